@@ -1,0 +1,77 @@
+"""The TODE-Trans training loss: a masked depth term plus a surface-normal term.
+
+    loss = D(mask & valid) + w * D(valid) + beta * (Nrm(mask' & valid') + w * Nrm(valid'))
+
+with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, Nrm the
+mean (1 - cosine) between normals of the back-projected prediction and ground truth, ``w``
+= :data:`UNMASKED_WEIGHT`, ``valid`` = GT >= :data:`MIN_GT_DEPTH`, ``valid'`` its erosion
+and ``mask'`` the transparent mask's dilation by a 3x3 cross (so every normal is built from
+valid neighbours and the object border counts). Means over an empty set are 0, so the loss
+stays finite on frames with no transparent pixel or no valid GT.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+from tode.geometry import dilate_cross, erode_cross, normals_from_depth
+
+#: weight of the all-valid-pixels terms relative to the transparent-mask terms
+UNMASKED_WEIGHT = 0.01
+#: GT below this (metres) is treated as invalid, as in the authors' code
+MIN_GT_DEPTH = 0.01
+#: normal-term weight of the authors' code; the paper writes 0.01
+DEFAULT_BETA = 0.1
+PAPER_BETA = 0.01
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` over ``mask`` (same shape), 0 when the mask is empty."""
+    mask = mask.to(values.dtype)
+    return (values * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+class TodeLoss(nn.Module):
+    """Depth + surface-normal loss.
+
+    Args:
+        depth_loss: "l1" (authors' configs) or "l2" (the paper).
+        beta: weight of the normal term (0.1 authors' code, 0.01 the paper; 0 disables).
+        unmasked_weight: weight of the terms over all valid pixels.
+    """
+
+    def __init__(self, depth_loss: Literal["l1", "l2"] = "l1", beta: float = DEFAULT_BETA,
+                 unmasked_weight: float = UNMASKED_WEIGHT) -> None:
+        super().__init__()
+        if depth_loss not in ("l1", "l2"):
+            raise ValueError(f"depth_loss must be 'l1' or 'l2', got {depth_loss!r}")
+        self.depth_loss = depth_loss
+        self.beta = beta
+        self.unmasked_weight = unmasked_weight
+
+    def forward(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor,
+                K: torch.Tensor) -> dict[str, torch.Tensor]:
+        """pred, gt (N,1,H,W) metres; mask (N,1,H,W) bool, True = transparent; K (N,3,3)
+        pixels, for the given resolution. Returns {"loss", "depth", "normal"} (scalars);
+        inputs are not modified."""
+        gt = torch.nan_to_num(gt, nan=0.0, posinf=0.0, neginf=0.0)
+        valid = gt >= MIN_GT_DEPTH
+        masked = mask.bool() & valid
+        diff = pred - gt
+        err = diff.abs() if self.depth_loss == "l1" else diff.square()
+        depth = masked_mean(err, masked) + self.unmasked_weight * masked_mean(err, valid)
+        loss = depth
+        normal = torch.zeros((), device=pred.device, dtype=pred.dtype)
+        if self.beta:
+            valid_n = erode_cross(valid)
+            masked_n = dilate_cross(mask.bool()) & valid_n
+            n_pred = normals_from_depth(pred, K)
+            n_gt = normals_from_depth(gt, K)
+            cos_err = 1.0 - (n_pred * n_gt).sum(dim=1, keepdim=True)
+            normal = (masked_mean(cos_err, masked_n)
+                      + self.unmasked_weight * masked_mean(cos_err, valid_n))
+            loss = depth + self.beta * normal
+        return {"loss": loss, "depth": depth.detach(), "normal": normal.detach()}

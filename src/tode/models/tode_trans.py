@@ -1,0 +1,179 @@
+"""TODE-Trans: Swin encoder over RGB + raw depth, a parameter-free feature fusion chain,
+a convolutional decoder with skips and a depth head (Chen et al.).
+
+Module and parameter names follow the authors' checkpoints (``encoder.``,
+``decoder.up{1..4}._net`` / ``.up_net``, ``final``) so their weights load by name.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tode.models.common import check_inputs, crop_to, pad_to_multiple
+from tode.models.registry import register_model
+from tode.models.swin import SwinEncoder, init_linear_and_norm
+
+#: BatchNorm eps of torch's default; "official" reproduces the authors' BatchNorm2d(C, C)
+#: slip, where the second argument (eps) is the channel count
+STANDARD_BN_EPS = 1e-5
+#: output channels of the four decoder blocks, deepest first
+DECODER_CHANNELS = (128, 128, 128, 64)
+HEAD_CHANNELS = 64
+
+BnEps = Literal["standard", "official"]
+Inputs = Literal["rgbd", "rgb", "depth"]
+INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
+
+
+def _eps(channels: int, bn_eps: BnEps) -> float:
+    if bn_eps == "standard":
+        return STANDARD_BN_EPS
+    if bn_eps == "official":
+        return float(channels)
+    raise ValueError(f"bn_eps must be 'standard' or 'official', got {bn_eps!r}")
+
+
+class FusionGate(nn.Module):
+    """One link of the feature fusion module: the channel mean of the higher-resolution
+    feature, average-pooled by 2, multiplies the next lower-resolution feature.
+
+    Parameter-free (the authors' code; the paper's squeeze-and-excitation wording has no
+    counterpart there). ``ceil_mode`` keeps any size working; at even sizes it is a plain
+    2x2 average.
+    """
+
+    def forward(self, high: torch.Tensor, low: torch.Tensor) -> torch.Tensor:
+        """high (N,C_hi,h,w), low (N,C_lo,h/2,w/2) -> low gated, same shape as low."""
+        gate = F.avg_pool2d(high.mean(dim=1, keepdim=True), kernel_size=2, ceil_mode=True)
+        return gate[..., : low.shape[-2], : low.shape[-1]] * low
+
+
+class DecoderBlock(nn.Module):
+    """conv3x3-BN-LeakyReLU x2 with a residual add (channels kept), then a 2x
+    transposed conv -> BN -> ReLU to ``out_channels``."""
+
+    def __init__(self, in_channels: int, out_channels: int, bn_eps: BnEps) -> None:
+        super().__init__()
+        self._net = nn.Sequential(
+            nn.Conv2d(in_channels, in_channels, 3, padding=1),
+            nn.BatchNorm2d(in_channels),
+            nn.LeakyReLU(),
+            nn.Conv2d(in_channels, in_channels, 3, padding=1),
+            nn.BatchNorm2d(in_channels),
+            nn.LeakyReLU(),
+        )
+        self.up_net = nn.Sequential(
+            nn.ConvTranspose2d(in_channels, out_channels, kernel_size=2, stride=2),
+            nn.BatchNorm2d(out_channels, eps=_eps(out_channels, bn_eps)),
+            nn.ReLU(),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(N,C_in,h,w) -> (N,C_out,2h,2w)."""
+        return self.up_net(x + self._net(x))
+
+
+class Decoder(nn.Module):
+    """Four decoder blocks; skips are concatenated before blocks 2-4."""
+
+    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps) -> None:
+        super().__init__()
+        c1, c2, c3, c4 = encoder_dims
+        o1, o2, o3, o4 = DECODER_CHANNELS
+        self.up1 = DecoderBlock(c4, o1, bn_eps)
+        self.up2 = DecoderBlock(o1 + c3, o2, bn_eps)
+        self.up3 = DecoderBlock(o2 + c2, o3, bn_eps)
+        self.up4 = DecoderBlock(o3 + c1, o4, bn_eps)
+
+    def forward(self, f1: torch.Tensor, f2: torch.Tensor, f3: torch.Tensor, f4: torch.Tensor
+                ) -> torch.Tensor:
+        """Stage features (fused where fusion is on; f1 always unfused) -> (N,64,H,W)."""
+        x = self.up1(f4)
+        x = self.up2(torch.cat([x, f3], dim=1))
+        x = self.up3(torch.cat([x, f2], dim=1))
+        return self.up4(torch.cat([x, f1], dim=1))
+
+
+class TodeTrans(nn.Module):
+    """The TODE-Trans network; see ``docs/model.md`` and the reference architecture note.
+
+    Args:
+        bn_eps: "standard" (1e-5 everywhere) or "official" (the authors' eps = channels
+            in the decoder's transposed-conv BNs and the head BN; needed for their weights).
+        fusion: use the feature fusion chain (False = the paper's "w/o FFM" ablation).
+        inputs: "rgbd", or "rgb" / "depth" alone (the paper's modality ablation); the
+            encoder's input channels follow.
+        drop_path_rate: stochastic depth, linear over the 12 Swin blocks.
+        pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels.
+    """
+
+    #: input sides must be multiples of this (patch 2 x three patch mergings)
+    SIZE_MULTIPLE = 16
+
+    def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
+                 drop_path_rate: float = 0.1, pad_mode: str = "replicate") -> None:
+        super().__init__()
+        if inputs not in INPUT_CHANNELS:
+            raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
+        _eps(HEAD_CHANNELS, bn_eps)  # validates bn_eps before anything is built
+        self.inputs = inputs
+        self.fusion = fusion
+        self.pad_mode = pad_mode
+        self.encoder = SwinEncoder(in_chans=INPUT_CHANNELS[inputs], drop_path_rate=drop_path_rate)
+        self.fuse = FusionGate()
+        self.decoder = Decoder(self.encoder.dims, bn_eps)
+        self.final = nn.Sequential(
+            nn.Conv2d(DECODER_CHANNELS[-1], HEAD_CHANNELS, 3, padding=1),
+            nn.BatchNorm2d(HEAD_CHANNELS, eps=_eps(HEAD_CHANNELS, bn_eps)),
+            nn.ReLU(),
+            nn.Conv2d(HEAD_CHANNELS, 1, 3, padding=1),
+            nn.ReLU(),
+        )
+        self.apply(_init_weights)
+
+    def _network_input(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        if self.inputs == "rgb":
+            return rgb
+        if self.inputs == "depth":
+            return depth
+        return torch.cat([rgb, depth], dim=1)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """rgb (N,3,H,W) in [0,1], depth (N,1,H,W) metres (0 = missing) -> (N,1,H,W)
+        metres, for any H, W >= 32."""
+        check_inputs(rgb, depth)
+        x, size = pad_to_multiple(self._network_input(rgb, depth), self.SIZE_MULTIPLE,
+                                  self.pad_mode)
+        f1, f2, f3, f4 = self.encoder(x)
+        if self.fusion:
+            f2 = self.fuse(f1, f2)
+            f3 = self.fuse(f2, f3)
+            f4 = self.fuse(f3, f4)
+        out = self.final(self.decoder(f1, f2, f3, f4))
+        return crop_to(out, size)
+
+
+def _init_weights(module: nn.Module) -> None:
+    """The authors' initialisation (see the reference note)."""
+    if isinstance(module, nn.Conv2d):
+        fan_out = module.kernel_size[0] * module.kernel_size[1] * module.out_channels
+        nn.init.normal_(module.weight, 0.0, math.sqrt(2.0 / fan_out))
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.BatchNorm2d):
+        nn.init.ones_(module.weight)
+        nn.init.zeros_(module.bias)
+    else:
+        init_linear_and_norm(module)
+
+
+@register_model("tode")
+def tode(bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
+         drop_path_rate: float = 0.1) -> TodeTrans:
+    """TODE-Trans as in the paper (4,679,267 parameters with the defaults)."""
+    return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate)

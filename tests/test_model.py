@@ -1,0 +1,117 @@
+"""The TODE-Trans network: size, shapes at any resolution, gradients, options, bad input."""
+
+import pytest
+import torch
+
+from tode.models import build_model, list_models
+
+#: 4,872,651 in the authors' module minus Swin's unused final LayerNorm(192) (2 x 192) and
+#: its Linear(192, 1000) head (192 x 1000 + 1000)
+EXPECTED_PARAMS = 4_872_651 - 2 * 192 - (192 * 1000 + 1000)
+
+
+def _inputs(n: int, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.rand(n, 3, h, w), torch.rand(n, 1, h, w) * 2
+
+
+def test_parameter_count_matches_the_authors_network() -> None:
+    model = build_model("tode")
+    assert EXPECTED_PARAMS == 4_679_267
+    assert sum(p.numel() for p in model.parameters()) == EXPECTED_PARAMS
+
+
+def test_registry_lists_tode_and_rejects_unknown_names() -> None:
+    assert "tode" in list_models()
+    with pytest.raises(ValueError, match="unknown model"):
+        build_model("no-such-net")
+    with pytest.raises(ValueError, match="bad options"):
+        build_model("tode", nonsense=1)
+
+
+@pytest.mark.parametrize("hw", [(32, 32), (37, 53), (48, 64), (61, 47)])
+def test_any_size_gives_same_size_nonnegative_output(hw: tuple[int, int]) -> None:
+    model = build_model("tode").eval()
+    rgb, depth = _inputs(2, *hw)
+    with torch.no_grad():
+        out = model(rgb, depth)
+    assert out.shape == (2, 1, *hw)
+    assert torch.isfinite(out).all() and (out >= 0).all()
+
+
+def test_stage_features_have_the_documented_shapes_at_240x320() -> None:
+    model = build_model("tode").eval()
+    with torch.no_grad():
+        feats = model.encoder(torch.rand(1, 4, 240, 320))
+    assert [tuple(f.shape[1:]) for f in feats] == [(24, 120, 160), (48, 60, 80), (96, 30, 40),
+                                                   (192, 15, 20)]
+
+
+def test_padding_does_not_leak_between_batch_items() -> None:
+    model = build_model("tode").eval()
+    rgb, depth = _inputs(2, 40, 44)
+    with torch.no_grad():
+        both = model(rgb, depth)
+        first = model(rgb[:1], depth[:1])
+    torch.testing.assert_close(both[:1], first, atol=1e-5, rtol=1e-5)
+
+
+def test_gradients_reach_every_parameter() -> None:
+    model = build_model("tode", drop_path_rate=0.0).train()
+    rgb, depth = _inputs(2, 32, 48)
+    # A loss with a positive slope everywhere; the output ReLU could hide dead units, so
+    # check the pre-ReLU head too by using a bias that keeps the output positive.
+    with torch.no_grad():
+        model.final[3].bias.fill_(1.0)
+    model(rgb, depth).sum().backward()
+    dead = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum()]
+    assert dead == []
+
+
+@pytest.mark.parametrize("options, channels", [({"inputs": "rgb"}, 3), ({"inputs": "depth"}, 1),
+                                               ({"inputs": "rgbd"}, 4)])
+def test_modality_ablation_sets_input_channels(options: dict, channels: int) -> None:
+    model = build_model("tode", **options).eval()
+    assert model.encoder.patch_embed.proj.in_channels == channels
+    rgb, depth = _inputs(1, 32, 32)
+    with torch.no_grad():
+        base = model(rgb, depth)
+        # the ignored modality must not change the output
+        if options["inputs"] == "rgb":
+            torch.testing.assert_close(model(rgb, depth * 0 + 5), base)
+        if options["inputs"] == "depth":
+            torch.testing.assert_close(model(rgb * 0, depth), base)
+
+
+def test_fusion_off_changes_the_output_and_keeps_the_parameters() -> None:
+    fused = build_model("tode").eval()
+    plain = build_model("tode", fusion=False).eval()
+    plain.load_state_dict(fused.state_dict())
+    rgb, depth = _inputs(1, 32, 32)
+    with torch.no_grad():
+        assert not torch.allclose(fused(rgb, depth), plain(rgb, depth))
+
+
+def test_official_bn_eps_is_the_channel_count() -> None:
+    model = build_model("tode", bn_eps="official")
+    assert model.decoder.up1.up_net[1].eps == 128
+    assert model.decoder.up4.up_net[1].eps == 64
+    assert model.final[1].eps == 64
+    assert model.decoder.up1._net[1].eps == pytest.approx(1e-5)
+    assert build_model("tode").decoder.up1.up_net[1].eps == pytest.approx(1e-5)
+    with pytest.raises(ValueError, match="bn_eps"):
+        build_model("tode", bn_eps="weird")
+
+
+@pytest.mark.parametrize("rgb, depth, message", [
+    (torch.rand(1, 4, 32, 32), torch.rand(1, 1, 32, 32), "rgb must be"),
+    (torch.rand(1, 3, 32, 32), torch.rand(1, 2, 32, 32), "depth must be"),
+    (torch.rand(1, 3, 32, 32), torch.rand(1, 1, 40, 32), "differ"),
+    (torch.rand(1, 3, 16, 32), torch.rand(1, 1, 16, 32), "at least"),
+    (torch.randint(0, 255, (1, 3, 32, 32)), torch.rand(1, 1, 32, 32), "float"),
+    (torch.rand(1, 3, 32, 32), torch.full((1, 1, 32, 32), float("nan")), "NaN"),
+])
+def test_bad_inputs_raise_value_errors(rgb: torch.Tensor, depth: torch.Tensor,
+                                       message: str) -> None:
+    model = build_model("tode").eval()
+    with pytest.raises(ValueError, match=message):
+        model(rgb, depth)
