@@ -131,8 +131,9 @@ def normals_from_points(points: torch.Tensor) -> torch.Tensor:
     """Unit normals from (N,3,H,W) points by forward differences.
 
     dx = P[:, :, v, u+1] - P[:, :, v, u] (last column 0), dy likewise along rows (last row
-    0); normal = cross(dx, dy) / max(|cross|, NORMAL_EPS). Points facing the camera get a
-    negative z component. Returns (N,3,H,W).
+    0); normal = cross(dx, dy) / max(|cross|, NORMAL_EPS), the authors' convention: with x
+    right, y down and z forward, a surface facing the camera gets a POSITIVE z component.
+    Returns (N,3,H,W).
     """
     dx = torch.zeros_like(points)
     dy = torch.zeros_like(points)

@@ -1,0 +1,71 @@
+"""The training loss: zero for a perfect prediction, the right weighting, finiteness."""
+
+import pytest
+import torch
+
+from tode.geometry import normals_from_depth
+from tode.losses import UNMASKED_WEIGHT, TodeLoss
+
+K = torch.tensor([[200.0, 0.0, 31.5], [0.0, 200.0, 23.5], [0.0, 0.0, 1.0]])
+
+
+def _scene() -> tuple[torch.Tensor, torch.Tensor]:
+    v, u = torch.meshgrid(torch.arange(48.0), torch.arange(64.0), indexing="ij")
+    gt = (0.8 + 0.002 * u + 0.001 * v)[None, None].repeat(2, 1, 1, 1)
+    mask = torch.zeros_like(gt, dtype=torch.bool)
+    mask[:, :, 10:30, 20:40] = True
+    return gt, mask
+
+
+def test_perfect_prediction_has_zero_loss() -> None:
+    gt, mask = _scene()
+    out = TodeLoss()(gt.clone(), gt, mask, K)
+    assert out["loss"].item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_depth_term_weighting_matches_hand_computation() -> None:
+    gt, mask = _scene()
+    pred = gt + 0.1 * mask  # error 0.1 m inside the mask only
+    loss = TodeLoss(beta=0.0)
+    frac = mask.float().mean().item()
+    # masked mean = 0.1; mean over all valid = 0.1 * fraction of masked pixels
+    expected = 0.1 + UNMASKED_WEIGHT * 0.1 * frac
+    assert loss(pred, gt, mask, K)["loss"].item() == pytest.approx(expected, rel=1e-5)
+    l2 = TodeLoss(depth_loss="l2", beta=0.0)(pred, gt, mask, K)["loss"].item()
+    assert l2 == pytest.approx(0.01 + UNMASKED_WEIGHT * 0.01 * frac, rel=1e-5)
+
+
+def test_normal_term_sees_a_tilted_prediction_and_is_weighted_by_beta() -> None:
+    gt, mask = _scene()
+    u = torch.arange(64.0).view(1, 1, 1, 64)
+    pred = gt + 0.01 * u  # a differently tilted plane
+    no_normal = TodeLoss(beta=0.0)(pred, gt, mask, K)["loss"]
+    with_normal = TodeLoss(beta=0.5)(pred, gt, mask, K)
+    assert with_normal["normal"] > 0.01
+    assert with_normal["loss"].item() == pytest.approx(
+        no_normal.item() + 0.5 * with_normal["normal"].item(), rel=1e-5)
+    # the normal of the GT plane computed independently: cross of the two tangents
+    n = normals_from_depth(gt[:1], K)[0, :, 24, 32]
+    assert n[2] > 0 and n.norm().item() == pytest.approx(1.0, rel=1e-5)
+
+
+def test_finite_on_empty_mask_and_invalid_gt_and_inputs_untouched() -> None:
+    gt, mask = _scene()
+    pred = gt * 1.1
+    gt[:, :, :5] = float("nan")
+    gt_copy, pred_copy, K_copy = gt.clone(), pred.clone(), K.clone()
+    loss = TodeLoss()
+    for m, g in ((torch.zeros_like(mask), gt), (mask, torch.zeros_like(gt)), (mask, gt)):
+        out = loss(pred, g, m, K)
+        assert torch.isfinite(out["loss"])
+    assert torch.equal(pred, pred_copy) and torch.equal(K, K_copy)
+    assert torch.equal(torch.isnan(gt), torch.isnan(gt_copy))
+
+
+def test_gradient_flows_to_the_prediction() -> None:
+    gt, mask = _scene()
+    pred = (gt * 1.05).requires_grad_(True)
+    TodeLoss()(pred, gt, mask, K)["loss"].backward()
+    assert pred.grad is not None and pred.grad[mask].abs().sum() > 0
+    with pytest.raises(ValueError, match="depth_loss"):
+        TodeLoss(depth_loss="huber")
