@@ -41,7 +41,7 @@ def ensure_venv() -> None:
     python = BIN / "python"
     if python.exists() and STAMP.exists() and STAMP.read_text().strip() == _fingerprint():
         return
-    if sys.version_info < (3, 11):
+    if sys.version_info < (3, 11):  # noqa: UP036 - dev.py runs on whatever python3 is
         sys.exit(f"dev.py: Python >= 3.11 is needed, this is {sys.version.split()[0]}")
     print(f"dev.py: setting up {VENV} from requirements.txt (first run only) ...", flush=True)
     if not python.exists():
