@@ -1,0 +1,152 @@
+"""Data-loading speed: one 1280x720 TransCG-format frame read and resized to 320x240.
+
+Writes ``--frames`` synthetic frames in the TransCG layout (photograph-like colour with
+sensor noise, uint16 millimetre depth with holes, GT, 0/1 mask) to a temporary folder,
+then times ``open_dataset("transcg", ..., size=(320, 240))[i]`` (decode four PNGs, resize,
+make tensors) on one core: OpenCV and torch are limited to one thread here. Reports the
+median and 90th percentile over frames and repeats; ``--write BENCHMARKS.md`` replaces
+this benchmark's section (between its markers) in that file, keeping everything else.
+
+Run: ``.venv/bin/python benchmarks/data_speed.py [--frames 20] [--repeats 3]
+[--write BENCHMARKS.md]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from tode.data import open_dataset
+from tode.fileio import write_text_atomic
+
+NATIVE = (1280, 720)
+TARGET = (320, 240)
+BUDGET_MS = 25.0
+START_MARK = "<!-- data_speed:start -->"
+END_MARK = "<!-- data_speed:end -->"
+#: D435 collector intrinsics at 1280x720 (datasets.md)
+D435_K = np.array([[927.17, 0, 651.32], [0, 927.37, 349.62], [0, 0, 1]])
+#: colour sensor noise (8-bit levels) and depth noise (mm) of the stand-in frames
+RGB_NOISE = 2.0
+DEPTH_NOISE_MM = 1.5
+HOLE_FRACTION = 0.1
+
+
+def synth_frame(rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """A photograph-like 1280x720 frame: RGB uint8, raw and GT depth uint16 mm, 0/1 mask."""
+    width, height = NATIVE
+    v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+    base = rng.uniform(60, 200, 3)
+    rgb = np.stack([base[c] + 40 * np.sin(u / (90 + 30 * c)) * np.cos(v / 70) for c in range(3)],
+                   axis=-1)
+    depth = 600 + 0.4 * v + 0.1 * u
+    mask = np.zeros((height, width), dtype=np.uint8)
+    for _ in range(6):
+        centre = (int(rng.integers(100, width - 100)), int(rng.integers(100, height - 100)))
+        axes = (int(rng.integers(30, 120)), int(rng.integers(30, 120)))
+        colour = tuple(float(c) for c in rng.uniform(0, 255, 3))
+        cv2.ellipse(rgb, centre, axes, 0, 0, 360, colour, thickness=-1)
+        cv2.ellipse(depth, centre, axes, 0, 0, 360, float(rng.uniform(450, 800)), thickness=-1)
+        cv2.ellipse(mask, centre, axes, 0, 0, 360, 1, thickness=-1)
+    rgb = np.clip(rgb + rng.normal(0, RGB_NOISE, rgb.shape), 0, 255).astype(np.uint8)
+    gt = np.round(depth).astype(np.uint16)
+    raw = np.round(depth + rng.normal(0, DEPTH_NOISE_MM, depth.shape)).astype(np.uint16)
+    raw[rng.random(raw.shape) < HOLE_FRACTION] = 0
+    return rgb, raw, gt, mask
+
+
+def write_dataset(root: Path, frames: int, seed: int = 0) -> None:
+    """``frames`` D435 frames in one TransCG scene under ``root``."""
+    rng = np.random.default_rng(seed)
+    (root / "camera_intrinsics").mkdir(parents=True)
+    np.save(root / "camera_intrinsics/1-camIntrinsics-D435.npy", D435_K)
+    np.save(root / "camera_intrinsics/2-camIntrinsics-L515.npy", D435_K)
+    (root / "metadata.json").write_text(json.dumps({"train": [1], "test": []}))
+    scene = root / "scene1"
+    scene.mkdir()
+    (scene / "metadata.json").write_text(json.dumps({
+        "type": "cluttered", "D435_valid_perspective_list": list(range(frames)),
+        "L515_valid_perspective_list": []}))
+    for p in range(frames):
+        rgb, raw, gt, mask = synth_frame(rng)
+        folder = scene / str(p)
+        folder.mkdir()
+        cv2.imwrite(str(folder / "rgb1.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(folder / "depth1.png"), raw)
+        cv2.imwrite(str(folder / "depth1-gt.png"), gt)
+        cv2.imwrite(str(folder / "depth1-gt-mask.png"), mask)
+
+
+def measure(root: Path, repeats: int) -> np.ndarray:
+    """Milliseconds per frame read (all frames x repeats), after one warm-up pass."""
+    dataset = open_dataset("transcg", root, "train", camera="d435", size=TARGET)
+    dataset[0]
+    times = []
+    for _ in range(repeats):
+        for index in range(len(dataset)):
+            start = time.perf_counter()
+            dataset[index]
+            times.append((time.perf_counter() - start) * 1000.0)
+    return np.array(times)
+
+
+def section(times: np.ndarray, frames: int, repeats: int) -> str:
+    """The markdown section this benchmark owns in BENCHMARKS.md."""
+    median, p90 = np.median(times), np.percentile(times, 90)
+    verdict = "within" if median <= BUDGET_MS else "over"
+    return "\n".join([
+        START_MARK,
+        "## Data loading (benchmarks/data_speed.py)",
+        "",
+        f"One TransCG-format frame ({NATIVE[0]}x{NATIVE[1]} PNGs: colour, raw depth, GT, "
+        f"mask) read and resized to {TARGET[0]}x{TARGET[1]}, one core "
+        f"(cv2 and torch at 1 thread), {frames} frames x {repeats} repeats.",
+        "",
+        "| machine | CPUs | load (1 min) | median ms | p90 ms | budget ms |",
+        "|---|---|---|---|---|---|",
+        f"| {platform.processor() or platform.machine()} | {os.cpu_count()} | "
+        f"{os.getloadavg()[0]:.1f} | {median:.1f} | {p90:.1f} | {BUDGET_MS:.0f} ({verdict}) |",
+        END_MARK,
+    ])
+
+
+def update_file(path: Path, text: str) -> None:
+    """Replace this benchmark's marked section in ``path`` (append when absent)."""
+    old = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    if START_MARK in old and END_MARK in old:
+        head, rest = old.split(START_MARK, 1)
+        tail = rest.split(END_MARK, 1)[1]
+        new = head + text + tail
+    else:
+        new = old.rstrip("\n") + "\n\n" + text + "\n"
+    write_text_atomic(path, new)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--write", type=Path, default=None, metavar="BENCHMARKS.md")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_dataset(Path(tmp), args.frames)
+        times = measure(Path(tmp), args.repeats)
+    text = section(times, args.frames, args.repeats)
+    print("\n".join(line for line in text.splitlines() if not line.startswith("<!--")))
+    if args.write is not None:
+        update_file(args.write, text)
+
+
+if __name__ == "__main__":
+    main()

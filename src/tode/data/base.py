@@ -1,0 +1,138 @@
+"""The dataset base class shared by every kind: frame list, error policy, epochs."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from torch.utils.data import Dataset
+
+from tode.data.sample import DEFAULT_DEPTH_RANGE, Item, RawFrame, finalize
+from tode.errors import InputError
+
+log = logging.getLogger("tode.data")
+
+ON_ERROR_CHOICES = ("raise", "skip")
+
+
+@dataclass
+class FrameRef:
+    """One frame of a dataset before it is read: its id, camera, the files it needs
+    (name -> path) and extra metadata copied into the item's ``meta``."""
+
+    frame: str
+    camera: str
+    files: dict[str, Path]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def source(self) -> str:
+        """The path that identifies the frame (its colour image, else its first file)."""
+        return str(self.files.get("rgb", next(iter(self.files.values()), "")))
+
+
+def check_common_options(size: Sequence[int] | None, depth_range: Sequence[float] | None,
+                         transform: Callable[[Item], Item] | None, on_error: str
+                         ) -> tuple[tuple[int, int] | None, tuple[float, float] | None]:
+    """Validate the options every kind takes; returns normalised size and depth range."""
+    if size is not None:
+        if len(size) != 2 or any(int(s) != s or s <= 0 for s in size):
+            raise InputError(f"size must be (width, height) in positive pixels, got {size!r}")
+        size = (int(size[0]), int(size[1]))
+    if depth_range is not None:
+        if len(depth_range) != 2 or not depth_range[0] < depth_range[1]:
+            raise InputError(f"depth_range must be (lo, hi) metres with lo < hi, "
+                             f"got {depth_range!r}")
+        depth_range = (float(depth_range[0]), float(depth_range[1]))
+    if transform is not None and not callable(transform):
+        raise InputError(f"transform must be callable, got {type(transform).__name__}")
+    if on_error not in ON_ERROR_CHOICES:
+        raise InputError(f"on_error must be one of {', '.join(ON_ERROR_CHOICES)}, "
+                         f"got {on_error!r}")
+    return size, depth_range
+
+
+class FrameDataset(Dataset):
+    """Base of every reader: subclasses list :class:`FrameRef` s and implement
+    :meth:`read_frame`; this class resizes, range-limits, transforms and applies the error
+    policy.
+
+    With ``on_error="raise"`` a bad frame raises :class:`InputError`. With ``"skip"`` it is
+    logged (logger ``tode.data``), recorded in :attr:`skipped` (path, reason) and the next
+    good frame is returned instead; when no frame can be read an InputError is raised.
+    Counts are per process (each DataLoader worker logs its own).
+
+    :meth:`set_epoch` stores the epoch in every item's ``meta`` so seeded transforms give a
+    different sample each epoch (see :mod:`tode.data.transforms`). DataLoader workers get a
+    copy of the dataset when they start, so call it before each epoch with
+    ``persistent_workers=False`` (the default).
+    """
+
+    kind = "frames"
+
+    def __init__(self, root: Path, frames: list[FrameRef], *,
+                 size: tuple[int, int] | None = None,
+                 depth_range: tuple[float, float] | None = DEFAULT_DEPTH_RANGE,
+                 transform: Callable[[Item], Item] | None = None, on_error: str = "raise"
+                 ) -> None:
+        self.size, self.depth_range = check_common_options(size, depth_range, transform,
+                                                           on_error)
+        self.root = Path(root)
+        self.frames = frames
+        self.transform = transform
+        self.on_error = on_error
+        self.epoch = 0
+        self.skipped: list[tuple[str, str]] = []
+        self._bad: set[int] = set()
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Set the epoch that seeded transforms mix into each frame's random stream."""
+        self.epoch = int(epoch)
+
+    def read_frame(self, ref: FrameRef) -> RawFrame:
+        """Decode one frame at its stored resolution (implemented by each kind)."""
+        raise NotImplementedError
+
+    def read_raw(self, index: int) -> RawFrame:
+        """The decoded frame ``index`` with its metadata, before resizing."""
+        ref = self.frames[index]
+        raw = self.read_frame(ref)
+        raw.meta = {"source": ref.source, "kind": self.kind, "camera": ref.camera,
+                    "frame": ref.frame, **ref.extra, "index": index, "epoch": self.epoch}
+        raw.files.update({name: str(path) for name, path in ref.files.items()
+                          if name not in raw.files})
+        return raw
+
+    def load(self, index: int) -> Item:
+        """Item ``index`` resized and range-limited, without the transform; errors raise."""
+        return finalize(self.read_raw(index), self.size, self.depth_range)
+
+    def __getitem__(self, index: int) -> Item:
+        if not 0 <= index < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} frames")
+        for attempt in range(len(self)):
+            current = (index + attempt) % len(self)
+            if current in self._bad:
+                continue
+            try:
+                item = self.load(current)
+            except InputError as err:
+                if self.on_error == "raise":
+                    raise
+                self._bad.add(current)
+                self.skipped.append((self.frames[current].source, str(err)))
+                log.warning("skipping frame %s: %s (%d skipped so far)",
+                            self.frames[current].source, err, len(self.skipped))
+                continue
+            return self.transform(item) if self.transform is not None else item
+        raise InputError(f"{self.root}: no frame could be read ({len(self.skipped)} skipped)")
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(root={str(self.root)!r}, frames={len(self)}, "
+                f"size={self.size}, depth_range={self.depth_range})")

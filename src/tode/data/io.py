@@ -1,0 +1,236 @@
+"""Low-level readers for the on-disk formats of the public datasets.
+
+Every reader returns numpy arrays and raises :class:`tode.errors.InputError` with a one-line
+message naming the file and the problem (missing, unreadable, wrong dtype, no depth channel,
+unparsable intrinsics). Depth is returned in metres as float32 with NaN and infinities
+already turned into 0 (invalid).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tode.errors import InputError
+
+#: EXR channels that may hold depth, in order of preference ("RGB"/"RGBA" layers use channel 0)
+EXR_DEPTH_CHANNELS = ("RGB", "RGBA", "R", "Y", "Z", "depth", "D")
+#: value above which a 0/255 mask pixel counts as set
+MASK_0255_THRESHOLD = 127
+#: keys that name the principal point in intrinsics dictionaries (ours, RealSense's)
+_CX_KEYS = ("cx", "ppx")
+_CY_KEYS = ("cy", "ppy")
+_MATRIX_KEYS = ("K", "k", "camera_matrix", "intrinsic_matrix", "intrinsics", "matrix")
+_WIDTH_KEYS = ("width", "xres", "image_width", "w")
+_HEIGHT_KEYS = ("height", "yres", "image_height", "h")
+_INTRINSICS_EXTENSIONS = (".yaml", ".yml", ".json", ".npy", ".txt")
+
+
+def _require_file(path: Path) -> None:
+    if not path.is_file():
+        raise InputError(f"{path}: file is missing")
+
+
+def clean_depth(depth: np.ndarray) -> np.ndarray:
+    """Return ``depth`` as float32 with NaN, +-inf and negative values set to 0 (invalid)."""
+    depth = np.asarray(depth, dtype=np.float32)
+    bad = ~np.isfinite(depth) | (depth < 0)
+    if bad.any():
+        depth = depth.copy()
+        depth[bad] = 0.0
+    return depth
+
+
+def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a colour image (PNG, JPEG, ...) as (H,W,3) uint8 in RGB order.
+
+    Alpha is dropped; 16-bit colour PNGs are reduced to 8 bits by OpenCV; grey images are
+    expanded to three channels.
+    """
+    path = Path(path)
+    _require_file(path)
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise InputError(f"{path}: cannot decode the colour image")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_depth_png(path: str | os.PathLike[str], scale: float) -> np.ndarray:
+    """Read a single-channel uint16 depth PNG and divide by ``scale`` (units per metre,
+    e.g. 1000 for millimetres). Returns (H,W) float32 metres, 0 = missing."""
+    path = Path(path)
+    _require_file(path)
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"{path}: cannot decode the depth image")
+    if image.dtype != np.uint16:
+        raise InputError(f"{path}: depth PNG is {image.dtype}, expected uint16")
+    if image.ndim != 2:
+        raise InputError(f"{path}: depth PNG has {image.shape[2]} channels, expected 1")
+    return image.astype(np.float32) / np.float32(scale)
+
+
+def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read planar depth in metres from an OpenEXR file (half or float).
+
+    Supports one ``"RGB"`` layer of shape (H,W,3) (the ClearGrasp files; channel 0 is used)
+    and separately named channels (R, or a single Y/Z/depth channel, or the only channel).
+    Returns (H,W) float32, NaN/inf -> 0.
+    """
+    import OpenEXR
+
+    path = Path(path)
+    _require_file(path)
+    try:
+        with OpenEXR.File(str(path)) as exr:
+            channels = {name: channel.pixels for name, channel in exr.channels().items()}
+    except Exception as err:  # the bindings raise plain RuntimeError/OSError on bad files
+        raise InputError(f"{path}: cannot read the OpenEXR file ({err})") from err
+    for name in EXR_DEPTH_CHANNELS:
+        if name in channels:
+            data = channels[name]
+            break
+    else:
+        if len(channels) != 1:
+            raise InputError(f"{path}: no depth channel in the EXR (channels: "
+                             f"{', '.join(sorted(channels)) or 'none'})")
+        data = next(iter(channels.values()))
+    if data is None or data.ndim not in (2, 3):
+        raise InputError(f"{path}: EXR depth channel has an unexpected layout")
+    if data.ndim == 3:
+        data = data[..., 0]
+    return clean_depth(data)
+
+
+def read_depth_any(path: str | os.PathLike[str], png_scale: float) -> np.ndarray:
+    """Depth from a uint16 PNG (divided by ``png_scale``), an EXR or a .npy (metres)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".exr":
+        return read_exr_depth(path)
+    if suffix == ".npy":
+        _require_file(path)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise InputError(f"{path}: cannot read the .npy depth ({err})") from err
+        data = np.squeeze(data)
+        if data.ndim != 2:
+            raise InputError(f"{path}: .npy depth has shape {data.shape}, expected (H,W)")
+        return clean_depth(data)
+    return read_depth_png(path, png_scale)
+
+
+def read_mask(path: str | os.PathLike[str], convention: str) -> np.ndarray:
+    """Read a uint8 mask as (H,W) bool.
+
+    ``convention``: ``"0255"`` (set where > 127, ClearGrasp), ``"01"`` (set where > 0,
+    TransCG) or ``"auto"`` (0/1 files when the maximum is 1, else 0/255). A colour mask uses
+    its first channel.
+    """
+    path = Path(path)
+    _require_file(path)
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"{path}: cannot decode the mask image")
+    if image.dtype != np.uint8:
+        raise InputError(f"{path}: mask is {image.dtype}, expected uint8")
+    if image.ndim == 3:
+        image = image[..., 0]
+    if convention == "auto":
+        convention = "01" if image.max(initial=0) <= 1 else "0255"
+    if convention == "01":
+        return image > 0
+    if convention == "0255":
+        return image > MASK_0255_THRESHOLD
+    raise ValueError(f"unknown mask convention {convention!r}")
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """Parse a JSON file; InputError naming the file when missing or malformed."""
+    path = Path(path)
+    _require_file(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"{path}: cannot parse JSON ({err})") from err
+
+
+def _first(mapping: Mapping[str, Any], keys: tuple[str, ...]) -> Any:
+    return next((mapping[k] for k in keys if k in mapping), None)
+
+
+def _matrix_from_numbers(values: np.ndarray, path: Path) -> np.ndarray:
+    """K from 9 numbers (row-major, or column-major as Open3D writes) or 4 (fx fy cx cy)."""
+    values = np.asarray(values, dtype=np.float64).ravel()
+    if values.size == 4:
+        fx, fy, cx, cy = values
+        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+    if values.size != 9:
+        raise InputError(f"{path}: intrinsics need 9 numbers (3x3) or 4 (fx fy cx cy), "
+                         f"got {values.size}")
+    K = values.reshape(3, 3)
+    if not np.allclose(K[2], [0, 0, 1]) and np.allclose(K.T[2], [0, 0, 1]):
+        K = K.T
+    return K
+
+
+def _matrix_from_mapping(data: Mapping[str, Any], path: Path) -> np.ndarray:
+    matrix = _first(data, _MATRIX_KEYS)
+    if isinstance(matrix, Mapping) and "data" in matrix:
+        matrix = matrix["data"]
+    if matrix is not None and not isinstance(matrix, Mapping):
+        return _matrix_from_numbers(np.asarray(matrix, dtype=np.float64), path)
+    fx, fy = data.get("fx"), data.get("fy")
+    cx, cy = _first(data, _CX_KEYS), _first(data, _CY_KEYS)
+    if None in (fx, fy, cx, cy):
+        raise InputError(f"{path}: intrinsics need fx, fy, cx, cy (or a 3x3 matrix)")
+    return _matrix_from_numbers(np.array([fx, fy, cx, cy], dtype=np.float64), path)
+
+
+def read_intrinsics(path: str | os.PathLike[str]) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """Read pinhole intrinsics from a YAML/JSON (fx, fy, cx|ppx, cy|ppy or a 3x3 matrix
+    under K/camera_matrix/intrinsic_matrix), a .npy (3x3) or a .txt (3x3 or fx fy cx cy).
+
+    Returns ``(K, size)``: K float64 (3,3) in pixels, and the (width, height) it refers to
+    when the file states it (keys width/height or xres/yres), else None.
+    """
+    import yaml
+
+    path = Path(path)
+    _require_file(path)
+    suffix = path.suffix.lower()
+    size = None
+    try:
+        if suffix == ".npy":
+            K = np.load(path, allow_pickle=False)
+            if K.shape != (3, 3):
+                raise InputError(f"{path}: intrinsics .npy has shape {K.shape}, expected (3, 3)")
+            K = K.astype(np.float64)
+        elif suffix == ".txt":
+            K = _matrix_from_numbers(np.loadtxt(path, dtype=np.float64, comments="#"), path)
+        elif suffix in (".yaml", ".yml", ".json"):
+            text = path.read_text(encoding="utf-8")
+            data = json.loads(text) if suffix == ".json" else yaml.safe_load(text)
+            if not isinstance(data, Mapping):
+                raise InputError(f"{path}: intrinsics file does not hold a mapping")
+            K = _matrix_from_mapping(data, path)
+            width, height = _first(data, _WIDTH_KEYS), _first(data, _HEIGHT_KEYS)
+            if width is not None and height is not None:
+                size = (int(width), int(height))
+        else:
+            raise InputError(f"{path}: unknown intrinsics format (use one of "
+                             f"{', '.join(_INTRINSICS_EXTENSIONS)})")
+    except InputError:
+        raise
+    except (OSError, ValueError, TypeError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise InputError(f"{path}: cannot parse the intrinsics ({err})") from err
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InputError(f"{path}: intrinsics have a non-positive or non-finite focal length")
+    return K, size

@@ -1,0 +1,392 @@
+"""Augmentations on dataset items, each keeping rgb, depth, depth_gt, mask and K consistent.
+
+Every transform is called ``t(item, rng)`` with an explicit ``np.random.Generator`` and
+returns the (new) item. Geometric transforms apply to every tensor of the item whose last
+two dimensions are the image's (H, W) and update ``K`` exactly (datasets.md conventions).
+
+Determinism: :class:`Compose` holds a ``seed``; called without a generator (as the
+datasets call their ``transform``) it derives one from ``(seed, meta["epoch"],
+meta["index"], crc32(meta["source"]))``. The index and epoch are written into ``meta`` by
+the dataset, so a DataLoader with any number of workers gives the same sample for a given
+(seed, epoch, index), and ``dataset.set_epoch(e)`` changes the draw each epoch.
+
+:func:`default_train_transform` is the TODE authors' recipe (tode-architecture.md, "Training
+as their configs set it"), except that flips also flip K (their code leaves K unchanged).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from tode.data.sample import Item, resize_rgb
+from tode.geometry import (
+    crop_intrinsics,
+    flip_intrinsics,
+    resize_nearest,
+    rotate90_intrinsics,
+    scale_intrinsics,
+)
+
+TransformFn = Callable[[Item, np.random.Generator], Item]
+
+#: the authors' HLS jitter: hue +-9 on OpenCV's 0..180 scale, lightness/saturation +-12.8 of 256
+HUE_SHIFT = 9.0 / 180.0
+LIGHTNESS_SHIFT = 12.8 / 256.0
+SATURATION_SHIFT = 12.8 / 256.0
+HUE_DEGREES = 360.0
+#: the authors' colour branch: applied with p=0.8; then noise 90% of the time, else blur
+COLOUR_PROBABILITY = 0.8
+NOISE_PROBABILITY = 0.9
+#: Gaussian noise: sigma = U(0,1) * U(0, MAX_NOISE_LEVEL) in [0,1] intensity units
+MAX_NOISE_LEVEL = 0.1
+MOTION_BLUR_SIZES = (3, 5, 7, 9, 11, 15)
+#: inpaint-and-ellipse depth augmentation (authors): ellipse centres = 0.4% of mask pixels,
+#: semi-axes ~ Gamma(shape 3, scale 2) pixels
+ELLIPSE_CENTRE_FRACTION = 0.004
+ELLIPSE_GAMMA_SHAPE = 3.0
+ELLIPSE_GAMMA_SCALE = 2.0
+#: Navier-Stokes inpainting neighbourhood (pixels): our choice, the notes do not give theirs
+INPAINT_RADIUS = 3
+UINT8_LEVELS = 255.0
+HALF_TURN_DEGREES = 180.0
+
+
+def item_rng(seed: int, meta: dict[str, Any]) -> np.random.Generator:
+    """The generator for one frame: from (seed, epoch, index, crc32 of the source path)."""
+    source = str(meta.get("source", ""))
+    entropy = [int(seed), int(meta.get("epoch", 0)), int(meta.get("index", 0)),
+               zlib.crc32(source.encode("utf-8"))]
+    return np.random.default_rng(entropy)
+
+
+def image_size(item: Item) -> tuple[int, int]:
+    """(width, height) of the item's images."""
+    height, width = item["rgb"].shape[-2:]
+    return width, height
+
+
+def _spatial_keys(item: Item) -> list[str]:
+    hw = tuple(item["rgb"].shape[-2:])
+    return [key for key, value in item.items() if key != "K" and isinstance(value, torch.Tensor)
+            and value.dim() >= 2 and tuple(value.shape[-2:]) == hw]
+
+
+def _set_K(item: Item, K: np.ndarray) -> None:
+    item["K"] = torch.as_tensor(K, dtype=torch.float32)
+
+
+def _rgb_hwc(item: Item) -> np.ndarray:
+    return np.ascontiguousarray(item["rgb"].permute(1, 2, 0).numpy(), dtype=np.float32)
+
+
+def _set_rgb(item: Item, rgb: np.ndarray) -> None:
+    item["rgb"] = torch.from_numpy(np.clip(rgb, 0.0, 1.0).astype(np.float32)
+                                   ).permute(2, 0, 1).contiguous()
+
+
+class Compose:
+    """Apply transforms in order with one generator; with no generator given, derive it
+    from ``seed`` and the item's meta (see the module docstring). Nests freely."""
+
+    def __init__(self, transforms: Sequence[TransformFn], seed: int = 0) -> None:
+        self.transforms = list(transforms)
+        self.seed = int(seed)
+
+    def __call__(self, item: Item, rng: np.random.Generator | None = None) -> Item:
+        if rng is None:
+            rng = item_rng(self.seed, item.get("meta", {}))
+        item = dict(item)
+        for transform in self.transforms:
+            item = transform(item, rng)
+        return item
+
+    def __repr__(self) -> str:
+        inner = ", ".join(repr(t) for t in self.transforms)
+        return f"Compose([{inner}], seed={self.seed})"
+
+
+class RandomApply:
+    """Apply ``transforms`` (in order) with probability ``p``."""
+
+    def __init__(self, transforms: TransformFn | Sequence[TransformFn], p: float) -> None:
+        self.transforms = list(transforms) if isinstance(transforms, Sequence) else [transforms]
+        self.p = p
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() < self.p:
+            for transform in self.transforms:
+                item = transform(item, rng)
+        return item
+
+
+class OneOf:
+    """Apply exactly one of ``transforms``, chosen with the given ``weights``."""
+
+    def __init__(self, transforms: Sequence[TransformFn], weights: Sequence[float]) -> None:
+        if len(transforms) != len(weights) or not transforms:
+            raise ValueError("OneOf needs one weight per transform")
+        total = float(sum(weights))
+        self.transforms = list(transforms)
+        self.weights = [w / total for w in weights]
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        choice = int(rng.choice(len(self.transforms), p=self.weights))
+        return self.transforms[choice](item, rng)
+
+
+class RandomFlip:
+    """Flip left-right (``horizontal``) or up-down with probability ``p``; K follows
+    (cx -> W - 1 - cx, or cy -> H - 1 - cy)."""
+
+    def __init__(self, horizontal: bool = True, p: float = 0.5) -> None:
+        self.horizontal = horizontal
+        self.p = p
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() >= self.p:
+            return item
+        size = image_size(item)
+        dim = -1 if self.horizontal else -2
+        for key in _spatial_keys(item):
+            item[key] = item[key].flip(dim)
+        _set_K(item, flip_intrinsics(item["K"].double().numpy(), size, self.horizontal))
+        return item
+
+
+def RandomHorizontalFlip(p: float = 0.5) -> RandomFlip:
+    """Left-right flip with probability ``p``."""
+    return RandomFlip(horizontal=True, p=p)
+
+
+def RandomVerticalFlip(p: float = 0.5) -> RandomFlip:
+    """Up-down flip with probability ``p``."""
+    return RandomFlip(horizontal=False, p=p)
+
+
+class RandomRotate90:
+    """With probability ``p``, rotate by k x 90 degrees counter-clockwise (k drawn from
+    ``ks``), as ``np.rot90``; K follows (fx/fy swap). Odd k swaps width and height, so
+    batch such items only at square sizes."""
+
+    def __init__(self, p: float = 0.5, ks: Sequence[int] = (1, 2, 3)) -> None:
+        self.p = p
+        self.ks = tuple(ks)
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() >= self.p:
+            return item
+        k = int(self.ks[int(rng.integers(len(self.ks)))])
+        size = image_size(item)
+        for key in _spatial_keys(item):
+            item[key] = torch.rot90(item[key], k, dims=(-2, -1)).contiguous()
+        _set_K(item, rotate90_intrinsics(item["K"].double().numpy(), size, k))
+        return item
+
+
+class RandomCrop:
+    """Crop a random window of ``size`` (width, height) pixels; K's principal point moves."""
+
+    def __init__(self, size: tuple[int, int]) -> None:
+        self.size = (int(size[0]), int(size[1]))
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        width, height = image_size(item)
+        crop_w, crop_h = self.size
+        if crop_w > width or crop_h > height:
+            raise ValueError(f"crop {crop_w}x{crop_h} is larger than the image "
+                             f"{width}x{height} ({item.get('meta', {}).get('source', '')})")
+        left = int(rng.integers(0, width - crop_w + 1))
+        top = int(rng.integers(0, height - crop_h + 1))
+        for key in _spatial_keys(item):
+            item[key] = item[key][..., top:top + crop_h, left:left + crop_w].contiguous()
+        _set_K(item, crop_intrinsics(item["K"].double().numpy(), left, top))
+        return item
+
+
+class RandomScale:
+    """Resize by a factor drawn uniformly from [``min_scale``, ``max_scale``] (scale
+    jitter): colour area/bilinear, every other image nearest; K scaled exactly. Follow with
+    :class:`RandomCrop` for a fixed output size."""
+
+    def __init__(self, min_scale: float = 0.8, max_scale: float = 1.25) -> None:
+        if not 0 < min_scale <= max_scale:
+            raise ValueError(f"need 0 < min_scale <= max_scale, got {min_scale}, {max_scale}")
+        self.min_scale = min_scale
+        self.max_scale = max_scale
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        width, height = image_size(item)
+        factor = rng.uniform(self.min_scale, self.max_scale)
+        new = (max(1, round(width * factor)), max(1, round(height * factor)))
+        if new == (width, height):
+            return item
+        for key in _spatial_keys(item):
+            if key != "rgb":
+                item[key] = resize_nearest(item[key], new).contiguous()
+        rgb = resize_rgb(_rgb_hwc(item), new)
+        _set_rgb(item, rgb)
+        _set_K(item, scale_intrinsics(item["K"].double().numpy(), (width, height), new))
+        return item
+
+
+class HLSJitter:
+    """Shift hue (fraction of the colour circle), lightness and saturation (in [0,1]
+    units) by amounts drawn uniformly from +-``hue``, +-``lightness``, +-``saturation``.
+    Defaults are the authors' (+-9/180, +-12.8/256, +-12.8/256)."""
+
+    def __init__(self, hue: float = HUE_SHIFT, lightness: float = LIGHTNESS_SHIFT,
+                 saturation: float = SATURATION_SHIFT) -> None:
+        self.hue, self.lightness, self.saturation = hue, lightness, saturation
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        d_h, d_l, d_s = rng.uniform(-1.0, 1.0, 3) * (self.hue, self.lightness, self.saturation)
+        hls = cv2.cvtColor(_rgb_hwc(item), cv2.COLOR_RGB2HLS)  # H in degrees, L, S in [0,1]
+        hls[..., 0] = np.mod(hls[..., 0] + d_h * HUE_DEGREES, HUE_DEGREES)
+        hls[..., 1] = np.clip(hls[..., 1] + d_l, 0.0, 1.0)
+        hls[..., 2] = np.clip(hls[..., 2] + d_s, 0.0, 1.0)
+        _set_rgb(item, cv2.cvtColor(hls, cv2.COLOR_HLS2RGB))
+        return item
+
+
+class GaussianNoise:
+    """Add grey (same on every channel) Gaussian noise with sigma = U(0,1) x U(0,
+    ``max_level``) in [0,1] intensity units; clip to [0,1]."""
+
+    def __init__(self, max_level: float = MAX_NOISE_LEVEL) -> None:
+        self.max_level = max_level
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        sigma = rng.random() * rng.uniform(0.0, self.max_level)
+        height, width = item["rgb"].shape[-2:]
+        noise = rng.standard_normal((height, width)).astype(np.float32) * np.float32(sigma)
+        _set_rgb(item, _rgb_hwc(item) + noise[..., None])
+        return item
+
+
+class MotionBlur:
+    """Blur the colour with a horizontal or vertical line kernel of a length drawn from
+    ``sizes`` (pixels)."""
+
+    def __init__(self, sizes: Sequence[int] = MOTION_BLUR_SIZES) -> None:
+        self.sizes = tuple(sizes)
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        size = int(self.sizes[int(rng.integers(len(self.sizes)))])
+        kernel = np.zeros((size, size), dtype=np.float32)
+        if rng.random() < 0.5:
+            kernel[size // 2, :] = 1.0 / size
+        else:
+            kernel[:, size // 2] = 1.0 / size
+        _set_rgb(item, cv2.filter2D(_rgb_hwc(item), -1, kernel))
+        return item
+
+
+def _ellipse_labels(shape: tuple[int, int], centres: np.ndarray,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Label image: 0 outside, i + 1 inside ellipse i (later ellipses paint over earlier)."""
+    labels = np.zeros(shape, dtype=np.int32)
+    for i, (row, col) in enumerate(centres):
+        axes = rng.gamma(ELLIPSE_GAMMA_SHAPE, ELLIPSE_GAMMA_SCALE, 2)
+        angle = rng.uniform(0.0, HALF_TURN_DEGREES)
+        semi_axes = tuple(int(a) for a in np.rint(axes))
+        cv2.ellipse(labels, (int(col), int(row)), semi_axes, angle, 0.0, 360.0, i + 1,
+                    thickness=-1)
+    return labels
+
+
+class InpaintEllipseDepth:
+    """The TODE authors' depth augmentation, with probability ``p``.
+
+    The transparent region of the raw depth is zeroed; an 8-bit copy of the depth (scaled
+    by its maximum) is inpainted there (Navier-Stokes); ellipses are centred on 0.4% of the
+    mask pixels (semi-axes ~ Gamma(3, 2) px, random angle), and inside the mask half of
+    them are filled with the inpainted depth and half with the GT. Outside the mask the raw
+    depth is kept.
+    """
+
+    def __init__(self, p: float = 1.0, centre_fraction: float = ELLIPSE_CENTRE_FRACTION) -> None:
+        self.p = p
+        self.centre_fraction = centre_fraction
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() >= self.p:
+            return item
+        mask = item["mask"][0].numpy()
+        if not mask.any():
+            return item
+        depth = item["depth"][0].numpy().copy()
+        gt = item["depth_gt"][0].numpy()
+        depth[mask] = 0.0
+        top = float(depth.max())
+        if top > 0:
+            scaled = np.round(depth / top * UINT8_LEVELS).astype(np.uint8)
+            filled = cv2.inpaint(scaled, mask.astype(np.uint8), INPAINT_RADIUS, cv2.INPAINT_NS)
+            inpainted = filled.astype(np.float32) * np.float32(top / UINT8_LEVELS)
+        else:
+            inpainted = np.zeros_like(depth)
+        rows, cols = np.nonzero(mask)
+        count = max(1, round(self.centre_fraction * rows.size))
+        picks = rng.choice(rows.size, size=min(count, rows.size), replace=False)
+        labels = _ellipse_labels(depth.shape, np.stack([rows[picks], cols[picks]], 1), rng)
+        order = rng.permutation(len(picks))
+        use_inpainted = np.zeros(len(picks) + 1, dtype=bool)
+        use_inpainted[order[: len(picks) // 2] + 1] = True
+        inside = mask & (labels > 0)
+        from_inpaint = inside & use_inpainted[labels]
+        from_gt = inside & ~use_inpainted[labels]
+        depth[from_inpaint] = inpainted[from_inpaint]
+        depth[from_gt] = gt[from_gt]
+        item["depth"] = torch.from_numpy(depth)[None]
+        return item
+
+
+class DepthDropout:
+    """Random holes and speckle in the raw depth, with probability ``p``: a number of
+    ellipses drawn from ``holes`` (inclusive range), semi-axes ``hole_size`` (fractions of
+    the shorter image side), and each pixel dropped with a probability drawn from
+    ``speckle``. ``mask_only`` restricts both to the transparent mask."""
+
+    def __init__(self, p: float = 0.5, holes: tuple[int, int] = (0, 4),
+                 hole_size: tuple[float, float] = (0.02, 0.08),
+                 speckle: tuple[float, float] = (0.0, 0.02), mask_only: bool = False) -> None:
+        self.p, self.holes, self.hole_size = p, holes, hole_size
+        self.speckle, self.mask_only = speckle, mask_only
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() >= self.p:
+            return item
+        depth = item["depth"][0].numpy().copy()
+        height, width = depth.shape
+        drop = np.zeros((height, width), dtype=np.uint8)
+        short = min(height, width)
+        for _ in range(int(rng.integers(self.holes[0], self.holes[1] + 1))):
+            centre = (int(rng.integers(width)), int(rng.integers(height)))
+            semi_axes = tuple(int(a) for a in np.rint(rng.uniform(*self.hole_size, 2) * short))
+            cv2.ellipse(drop, centre, semi_axes, rng.uniform(0.0, HALF_TURN_DEGREES), 0.0,
+                        360.0, 1, thickness=-1)
+        dropped = (drop > 0) | (rng.random((height, width)) < rng.uniform(*self.speckle))
+        if self.mask_only:
+            dropped &= item["mask"][0].numpy()
+        depth[dropped] = 0.0
+        item["depth"] = torch.from_numpy(depth)[None]
+        return item
+
+
+def default_train_transform(seed: int = 0, depth_augmentation: bool = False) -> Compose:
+    """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
+    jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
+    (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
+    the inpaint-and-ellipse depth fill."""
+    colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
+                                             [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
+                         p=COLOUR_PROBABILITY)
+    steps: list[TransformFn] = [colour, RandomHorizontalFlip(0.5), RandomVerticalFlip(0.5)]
+    if depth_augmentation:
+        steps.insert(0, InpaintEllipseDepth())
+    return Compose(steps, seed=seed)

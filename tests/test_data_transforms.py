@@ -1,0 +1,211 @@
+"""Augmentations: geometry stays consistent with K, colour maths, depth fills, seeding."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+sys.path.insert(0, str(Path(__file__).parent))
+import data_fixtures as fx
+
+from tode.data import collate, open_dataset
+from tode.data import transforms as T
+from tode.geometry import backproject
+
+
+def make_item(width: int = 8, height: int = 6, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    depth = torch.from_numpy(rng.uniform(0.5, 1.5, (1, height, width)).astype(np.float32))
+    mask = torch.zeros(1, height, width, dtype=torch.bool)
+    mask[:, 1:4, 2:5] = True
+    return {"rgb": torch.from_numpy(rng.random((3, height, width)).astype(np.float32)),
+            "depth": depth, "depth_gt": depth * 1.01, "mask": mask,
+            "K": torch.tensor([[7.0, 0, 3.2], [0, 6.0, 2.1], [0, 0, 1]]),
+            "meta": {"source": "x.png", "index": 0, "epoch": 0}}
+
+
+class Always:
+    """Stand-in generator: every draw fires (random() = 0), uniform() = its upper bound,
+    integers() = the lowest value, choice() = the first option."""
+
+    def random(self, size=None):
+        return 0.0 if size is None else np.zeros(size)
+
+    def uniform(self, low=0.0, high=1.0, size=None):
+        return high if size is None else np.full(size, high, dtype=np.float64)
+
+    def integers(self, low, high=None, size=None):
+        return 0 if high is None else low
+
+    def choice(self, n, p=None):
+        return 0
+
+
+class LargestSigma:
+    """Generator whose scalar draws are their maximum; normal draws are real ones."""
+
+    def __init__(self) -> None:
+        self.rng = np.random.default_rng(0)
+
+    def random(self):
+        return 1.0
+
+    def uniform(self, low, high):
+        return high
+
+    def standard_normal(self, shape):
+        return self.rng.standard_normal(shape)
+
+
+def points(item: dict) -> np.ndarray:
+    pts = backproject(item["depth"][None], item["K"][None])[0]
+    return pts.reshape(3, -1).T.numpy()
+
+
+def test_horizontal_flip_mirrors_the_point_cloud() -> None:
+    item = make_item()
+    out = T.RandomHorizontalFlip(p=1.0)(dict(item), Always())
+    assert torch.equal(out["depth"], item["depth"].flip(-1))
+    assert torch.equal(out["mask"], item["mask"].flip(-1))
+    assert out["K"][0, 2].item() == pytest.approx(8 - 1 - 3.2)
+    # the flipped image with the flipped K sees the mirrored scene: x -> -x, y and z kept
+    before = points(item).reshape(6, 8, 3)
+    after = points(out).reshape(6, 8, 3)
+    np.testing.assert_allclose(after[:, ::-1] * [-1, 1, 1], before, atol=1e-5)
+
+
+def test_vertical_flip_mirrors_y() -> None:
+    item = make_item()
+    out = T.RandomVerticalFlip(p=1.0)(dict(item), Always())
+    before = points(item).reshape(6, 8, 3)
+    after = points(out).reshape(6, 8, 3)
+    np.testing.assert_allclose(after[::-1] * [1, -1, 1], before, atol=1e-5)
+
+
+def test_rotation_rotates_the_point_cloud() -> None:
+    item = make_item()
+    out = T.RandomRotate90(p=1.0, ks=(1,))(dict(item), Always())
+    assert out["rgb"].shape == (3, 8, 6)
+    assert torch.equal(out["depth"][0], torch.rot90(item["depth"][0], 1))
+    # one counter-clockwise turn of the image: (x, y) -> (y, -x) in camera coordinates
+    before = points(item).reshape(6, 8, 3)
+    after = points(out).reshape(8, 6, 3)
+    rotated_back = np.rot90(after, -1)  # back to the original pixel grid
+    np.testing.assert_allclose(rotated_back[..., 0], before[..., 1], atol=1e-5)
+    np.testing.assert_allclose(rotated_back[..., 1], -before[..., 0], atol=1e-5)
+
+
+def test_crop_keeps_points() -> None:
+    item = make_item(width=10, height=8)
+    rng = np.random.default_rng(1)
+    out = T.RandomCrop((5, 4))(dict(item), rng)
+    assert out["depth"].shape == (1, 4, 5)
+    full = points(item).reshape(8, 10, 3)
+    cropped = points(out).reshape(4, 5, 3)
+    top = round(item["K"][1, 2].item() - out["K"][1, 2].item())
+    left = round(item["K"][0, 2].item() - out["K"][0, 2].item())
+    np.testing.assert_allclose(cropped, full[top:top + 4, left:left + 5], atol=1e-5)
+    with pytest.raises(ValueError, match="larger than the image"):
+        T.RandomCrop((20, 4))(dict(item), rng)
+
+
+def test_scale_jitter_scales_K_and_sizes() -> None:
+    item = make_item(width=10, height=8)
+    out = T.RandomScale(2.0, 2.0)(dict(item), np.random.default_rng(0))
+    assert out["rgb"].shape == (3, 16, 20) and out["mask"].shape == (1, 16, 20)
+    np.testing.assert_allclose(out["K"].numpy(), item["K"].numpy() * [[2, 1, 2], [1, 2, 2],
+                                                                      [1, 1, 1]], rtol=1e-6)
+    assert torch.equal(out["depth"][0, ::2, ::2], item["depth"][0])  # nearest keeps values
+
+
+def test_hls_hue_shift_turns_red_into_green() -> None:
+    item = make_item()
+    item["rgb"] = torch.zeros(3, 6, 8)
+    item["rgb"][0] = 1.0  # pure red
+    out = T.HLSJitter(hue=1 / 3, lightness=0, saturation=0)(dict(item), Always())
+    np.testing.assert_allclose(out["rgb"][:, 0, 0].numpy(), [0, 1, 0], atol=1e-5)
+    grey = dict(item, rgb=torch.full((3, 6, 8), 0.5))
+    lighter = T.HLSJitter(hue=0, lightness=0.1, saturation=0)(grey, Always())
+    np.testing.assert_allclose(lighter["rgb"].numpy(), 0.6, atol=1e-5)
+
+
+def test_noise_and_blur() -> None:
+    item = make_item(width=64, height=64)
+    item["rgb"] = torch.full((3, 64, 64), 0.5)
+    noisy = T.GaussianNoise(max_level=0.1)(dict(item), LargestSigma())  # sigma = 1 x 0.1
+    diff = (noisy["rgb"] - 0.5).numpy()
+    assert diff.std() == pytest.approx(0.1, rel=0.1)
+    assert np.array_equal(diff[0], diff[1])  # the same noise on every channel
+    dot = dict(item, rgb=torch.zeros(3, 64, 64))
+    dot["rgb"][:, 32, 32] = 1.0
+    blurred = T.MotionBlur(sizes=(5,))(dot, Always())["rgb"][0].numpy()
+    assert np.count_nonzero(blurred) == 5  # a 5-pixel line
+    assert set(np.nonzero(blurred)[0]) == {32} or set(np.nonzero(blurred)[1]) == {32}
+    np.testing.assert_allclose(blurred.sum(), 1.0, rtol=1e-5)
+
+
+def test_inpaint_ellipse_fills_only_the_mask_with_inpainted_or_gt() -> None:
+    height, width = 60, 80
+    mask = torch.zeros(1, height, width, dtype=torch.bool)
+    mask[:, 10:50, 20:60] = True
+    item = {"rgb": torch.zeros(3, height, width), "mask": mask,
+            "depth": torch.where(mask, torch.tensor(0.0), torch.tensor(1.0)),
+            "depth_gt": torch.where(mask, torch.tensor(0.7), torch.tensor(1.0)),
+            "K": torch.eye(3), "meta": {}}
+    out = T.InpaintEllipseDepth(centre_fraction=0.01)(dict(item), np.random.default_rng(3))
+    depth = out["depth"][0].numpy()
+    inside = depth[mask[0].numpy()]
+    np.testing.assert_array_equal(depth[~mask[0].numpy()], 1.0)  # raw kept outside
+    # the surroundings are all 1 m, so the 8-bit inpainting gives exactly 1 m
+    assert set(np.unique(inside)) <= {0.0, np.float32(0.7), 1.0}
+    assert (inside == 1.0).any() and (inside == np.float32(0.7)).any() and (inside == 0).any()
+
+
+def test_depth_dropout_only_removes() -> None:
+    item = make_item(width=40, height=30)
+    out = T.DepthDropout(p=1.0, holes=(2, 2), speckle=(0.1, 0.1))(dict(item),
+                                                                 np.random.default_rng(0))
+    before, after = item["depth"].numpy(), out["depth"].numpy()
+    changed = before != after
+    assert changed.any() and (after[changed] == 0).all()
+    masked = T.DepthDropout(p=1.0, holes=(3, 3), speckle=(0.2, 0.2), mask_only=True)(
+        dict(item), np.random.default_rng(0))
+    changed = item["depth"] != masked["depth"]
+    assert changed.any() and not changed[~item["mask"]].any()
+
+
+def test_default_recipe_is_seeded_per_index_and_epoch(tmp_path: Path) -> None:
+    fx.write_transcg(tmp_path)
+    transform = T.default_train_transform(seed=7)
+    ds = open_dataset("transcg", tmp_path, transform=transform)
+    again = open_dataset("transcg", tmp_path, transform=T.default_train_transform(seed=7))
+    other = open_dataset("transcg", tmp_path, transform=T.default_train_transform(seed=8))
+    firsts = [ds[i] for i in range(len(ds))]
+    for i, item in enumerate(firsts):
+        assert torch.equal(item["rgb"], again[i]["rgb"])
+        assert torch.equal(item["K"], again[i]["K"])
+    assert any(not torch.equal(a["rgb"], other[i]["rgb"]) for i, a in enumerate(firsts))
+    ds.set_epoch(1)
+    assert any(not torch.equal(a["rgb"], ds[i]["rgb"]) for i, a in enumerate(firsts))
+    # flips keep K consistent with the data: flipped principal points appear
+    plain = open_dataset("transcg", tmp_path)
+    cxs = {round(float(ds[i]["K"][0, 2] - plain[i]["K"][0, 2]), 3) for i in range(len(ds))}
+    assert len(cxs) > 1
+
+
+def test_workers_give_the_same_samples(tmp_path: Path) -> None:
+    fx.write_transcg(tmp_path, scenes={1: "cluttered"}, splits={"train": [1]})
+    ds = open_dataset("transcg", tmp_path, transform=T.default_train_transform(
+        seed=3, depth_augmentation=True))
+    ds.set_epoch(2)
+    serial = collate([ds[i] for i in range(len(ds))])
+    loader = DataLoader(ds, batch_size=len(ds), num_workers=2, collate_fn=collate)
+    parallel = next(iter(loader))
+    for key in ("rgb", "depth", "K", "mask"):
+        assert torch.equal(serial[key], parallel[key])
+    assert [m["epoch"] for m in parallel["meta"]] == [2] * len(ds)
