@@ -1,0 +1,95 @@
+"""``tode synth``: render a synthetic dataset; ``tode synth preview``: a contact sheet;
+``tode synth stats``: the sensor statistics of a dataset against the real D435 ranges."""
+
+from __future__ import annotations
+
+import argparse
+
+from tode.errors import InputError
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"shard must look like i/N (e.g. 0/4), got {text!r}"
+                                         ) from None
+    if n < 1 or not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"shard {text!r}: need 0 <= i < N")
+    return i, n
+
+
+def _render_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="tode synth",
+        description="Render synthetic RGB-D frames of transparent objects (Mitsuba 3) with a "
+                    "D435-like raw depth, in the TransCG layout. 'tode synth preview DIR "
+                    "--out sheet.png' draws a contact sheet.")
+    p.add_argument("--out", required=True, help="dataset folder (new, empty, or a dataset "
+                   "made with the same settings, which is then completed)")
+    p.add_argument("--frames", type=int, required=True, help="frames in the whole dataset")
+    p.add_argument("--width", type=int, default=320, help="image width, pixels")
+    p.add_argument("--height", type=int, default=240, help="image height, pixels")
+    p.add_argument("--spp", type=int, default=16, help="samples per pixel of the colour image")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (one core each)")
+    p.add_argument("--views", type=int, default=4, help="camera views per scene")
+    p.add_argument("--shard", type=_shard, default=(0, 1), metavar="i/N",
+                   help="render only share i (0-based) of N, e.g. a job-array task")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _preview_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tode synth preview",
+                                description="Contact sheet: RGB, raw, GT depth, mask per frame.")
+    p.add_argument("root", help="dataset folder")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--frames", type=int, default=8, help="frames shown at most")
+    return p
+
+
+def _stats(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="tode synth stats",
+                                description="Raw-vs-GT depth statistics of a dataset next to "
+                                            "the ranges of a real D435 on transparent objects.")
+    p.add_argument("root", help="dataset folder (TransCG layout)")
+    args = p.parse_args(argv)
+    from tode.synth.sensor import REAL_D435_RANGES, dataset_statistics
+
+    stats = dataset_statistics(args.root)
+    print(f"{int(stats.pop('frames'))} frames of {args.root}")
+    print(f"{'statistic':28s} {'measured':>9s}   real D435")
+    for key, value in stats.items():
+        lo, hi = REAL_D435_RANGES.get(key, (None, None))
+        real = f"{lo:g} - {hi:g}" if lo is not None else ""
+        flag = "" if lo is None else ("  ok" if lo <= value <= hi else "  OUTSIDE")
+        print(f"{key:28s} {value:9.4f}   {real}{flag}")
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``tode synth ...`` (argv after "synth"); returns the exit code."""
+    if argv and argv[0] == "preview":
+        args = _preview_parser().parse_args(argv[1:])
+        if args.frames < 1:
+            raise InputError(f"--frames must be at least 1, got {args.frames}")
+        from tode.synth.preview import write_contact_sheet
+
+        path = write_contact_sheet(args.root, args.out, max_frames=args.frames)
+        print(f"wrote {path}")
+        return 0
+    if argv and argv[0] == "stats":
+        return _stats(argv[1:])
+    args = _render_parser().parse_args(argv)
+    from tode.synth.dataset import render_dataset
+
+    s = render_dataset(args.out, frames=args.frames, width=args.width, height=args.height,
+                       spp=args.spp, seed=args.seed, workers=args.workers, shard=args.shard,
+                       views_per_scene=args.views, progress=not args.quiet)
+    splits = ", ".join(f"{k} {v}" for k, v in s["samples"].items())
+    print(f"synth: rendered {s['frames_rendered']} frames, skipped {s['frames_skipped']} "
+          f"already on disk, in {s['seconds']:.1f} s ({s['seconds_per_frame']:.2f} s/frame "
+          f"per worker); dataset now {s['scenes']} scenes, frames per split: {splits} "
+          f"-> {s['out_dir']}")
+    return 0
