@@ -15,6 +15,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCHMARKS_MD = ROOT / "BENCHMARKS.md"
+#: the published numbers stay the last section of BENCHMARKS.md
+LAST_SECTION = "<!-- published:start -->"
 sys.path.insert(0, str(ROOT / "src"))
 
 from tode.fileio import write_text_atomic  # noqa: E402  (after the src path is known)
@@ -57,6 +59,9 @@ def update_section(name: str, body: str, path: Path = BENCHMARKS_MD) -> None:
     if start in old and end in old:
         head, rest = old.split(start, 1)
         new = head + block + rest.split(end, 1)[1]
+    elif LAST_SECTION in old:  # new sections go before the published numbers
+        head, rest = old.split(LAST_SECTION, 1)
+        new = head.rstrip("\n") + "\n\n" + block + "\n\n" + LAST_SECTION + rest
     else:
         new = old.rstrip("\n") + "\n\n" + block + "\n"
     write_text_atomic(path, new)
