@@ -1,11 +1,14 @@
 """Seconds per synthetic frame at 320x240, 16 spp, on one core.
 
 Renders a few frames with one worker (Dr.Jit/Mitsuba limited to the calling thread) and
-reports the time of each stage: the colour path tracing, the two ground-truth AOV renders
-(with and without the glass), the sensor model, and the whole frame including scene
-loading and writing. Prints a table and writes it into BENCHMARKS.md between the
-``<!-- synth_speed:start -->`` / ``<!-- synth_speed:end -->`` markers (other sections are
-left untouched; the file is created if missing).
+reports the time of each stage: scene loading (once per scene, shared by its views), the
+colour path tracing, the ground-truth AOV render, the background AOV render (glass
+removed, inside the mask's bounding box), the sensor model, and the whole frame of
+``render_dataset`` (PNGs written). Each stage is given as CPU seconds of this process
+(``time.process_time``; what a quiet core needs, since the render runs on one thread) and
+wall seconds (inflated on a busy shared machine), with the load average. Prints a table and
+writes it into BENCHMARKS.md between the ``<!-- synth_speed:start -->`` /
+``<!-- synth_speed:end -->`` markers (``bench_report.update_section``).
 
 Run: ``.venv/bin/python benchmarks/synth_speed.py [--frames 8]``
 """
@@ -14,65 +17,64 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import re
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from bench_report import command_line, machine_line, update_section
 
-from tode.fileio import write_text_atomic
 from tode.synth import dataset, render, scene, sensor
 
 WIDTH, HEIGHT, SPP = 320, 240, 16
 TARGET_S = 1.5
-START, END = "<!-- synth_speed:start -->", "<!-- synth_speed:end -->"
-BENCH_FILE = Path(__file__).resolve().parent.parent / "BENCHMARKS.md"
+SECTION = "synth_speed"
+STAGES = ("scene load", "colour", "GT AOV", "background AOV", "sensor model")
 
 
-def measure(frames: int, seed: int) -> dict[str, float]:
-    """Mean seconds per frame of each stage over ``frames`` frames (views of 4 scenes)."""
-    mi = render.ensure_variant()
+def _timed(times: dict[str, list[tuple[float, float]]], stage: str, fn: Callable[..., Any],
+           *args: Any) -> Any:
+    """Return ``fn(*args)``, appending its (CPU s, wall s) to ``times[stage]``."""
+    cpu, wall = time.process_time(), time.perf_counter()
+    out = fn(*args)
+    times[stage].append((time.process_time() - cpu, time.perf_counter() - wall))
+    return out
+
+
+def measure(frames: int, seed: int) -> dict[str, tuple[float, float]]:
+    """Mean (CPU, wall) seconds per frame of each stage over ``frames`` frames (views of
+    scenes with ``DEFAULT_VIEWS_PER_SCENE`` views; scene loading is spread over them)."""
+    render.ensure_variant()
     render.set_single_thread()
     K = scene.intrinsics(WIDTH, HEIGHT)
-    stages: dict[str, list[float]] = {k: [] for k in
-                                      ("scene load", "colour", "GT AOV", "background AOV",
-                                       "sensor model")}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in STAGES}
     views = dataset.DEFAULT_VIEWS_PER_SCENE
-    renderer = None
+    renderer: render.SceneRenderer | None = None
+    spec: scene.SceneSpec | None = None
     for k in range(frames):
-        t = time.perf_counter()
         if k % views == 0:
             spec = scene.sample_scene(seed, k // views)
-            renderer = render.SceneRenderer(spec, WIDTH, HEIGHT)
-        stages["scene load"].append(time.perf_counter() - t)
+            renderer = _timed(times, "scene load", render.SceneRenderer, spec, WIDTH, HEIGHT)
+        assert renderer is not None and spec is not None
         view = scene.sample_view(seed, spec, k)
-        s = render._sensor(mi, view, WIDTH, HEIGHT, False, SPP, k)
-        t = time.perf_counter()
-        linear = np.array(mi.render(renderer.scene, sensor=s, integrator=renderer.path,
-                                    spp=SPP, seed=k))
-        stages["colour"].append(time.perf_counter() - t)
-        t = time.perf_counter()
-        depth, normals, index = renderer._aov(renderer.scene, view)
-        stages["GT AOV"].append(time.perf_counter() - t)
-        t = time.perf_counter()
-        behind, _, _ = renderer._aov(renderer.background, view)
-        stages["background AOV"].append(time.perf_counter() - t)
-        t = time.perf_counter()
-        sensor.simulate(depth, behind, renderer._instance_lut[index], normals,
-                        render.to_srgb8(linear[..., :3]), renderer._shiny_lut[index], K[0, 0],
-                        scene.sensor_rng(seed, k))
-        stages["sensor model"].append(time.perf_counter() - t)
-    return {k: float(np.mean(v)) for k, v in stages.items()}
+        linear = _timed(times, "colour", renderer.colour, view, SPP, scene.render_seed(seed, k))
+        depth, normals, instance, shiny = _timed(times, "GT AOV", renderer.ground_truth, view)
+        behind = _timed(times, "background AOV", renderer.behind, view, depth, instance)
+        _timed(times, "sensor model", sensor.simulate, depth, behind, instance, normals,
+               render.to_srgb8(linear), shiny, K[0, 0], scene.sensor_rng(seed, k))
+    return {k: tuple(float(x) for x in np.sum(v, axis=0) / frames) for k, v in times.items()}
 
 
-def end_to_end(frames: int, seed: int) -> float:
-    """Seconds per frame of ``render_dataset`` with one worker (everything, PNGs included)."""
+def end_to_end(frames: int, seed: int) -> tuple[float, float]:
+    """(CPU, wall) seconds per frame of ``render_dataset`` with one worker (everything, PNGs
+    included)."""
     with tempfile.TemporaryDirectory() as tmp:
-        s = dataset.render_dataset(Path(tmp) / "ds", frames=frames, width=WIDTH, height=HEIGHT,
-                                   spp=SPP, seed=seed, workers=1, progress=False)
-    return s["seconds"] / frames
+        cpu, wall = time.process_time(), time.perf_counter()
+        dataset.render_dataset(Path(tmp) / "ds", frames=frames, width=WIDTH, height=HEIGHT,
+                               spp=SPP, seed=seed, workers=1, progress=False)
+        return (time.process_time() - cpu) / frames, (time.perf_counter() - wall) / frames
 
 
 def main() -> None:
@@ -80,27 +82,29 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    load_before = os.getloadavg()[0]
     stages = measure(args.frames, args.seed)
-    total = end_to_end(args.frames, args.seed)
-    rows = [f"| {k} | {v:.3f} |" for k, v in stages.items()]
-    rows.append(f"| **whole frame (`render_dataset`, 1 worker, PNGs written)** | **{total:.3f}** |")
-    cpu = platform.processor() or platform.machine()
-    table = "\n".join([
+    total_cpu, total_wall = end_to_end(args.frames, args.seed)
+    load_after = os.getloadavg()[0]
+    stage_cpu = sum(c for c, _ in stages.values())
+    rows = [f"| {k} | {c:.3f} | {w:.3f} |" for k, (c, w) in stages.items()]
+    rows.append(f"| sum of the stages | {stage_cpu:.3f} | "
+                f"{sum(w for _, w in stages.values()):.3f} |")
+    rows.append(f"| **whole frame (`render_dataset`, 1 worker, PNGs written)** | "
+                f"**{total_cpu:.3f}** | **{total_wall:.3f}** |")
+    verdict = "met" if total_cpu <= TARGET_S else "NOT met"
+    body = "\n".join([
         "## Synthetic data generator speed (`benchmarks/synth_speed.py`)", "",
         f"{WIDTH}x{HEIGHT}, {SPP} spp, one core (Dr.Jit thread count 1), mean over "
-        f"{args.frames} frames (seed {args.seed}, {args.frames // 4 or 1} scenes); "
-        f"{cpu}, {os.cpu_count()} logical CPUs, shared machine. Target: {TARGET_S} s/frame "
-        f"or less -> {'met' if total <= TARGET_S else 'NOT met'}.", "",
-        "| stage | seconds per frame |", "|---|---|", *rows])
-    print(table)
-    text = BENCH_FILE.read_text() if BENCH_FILE.exists() else "# Benchmarks\n"
-    block = f"{START}\n{table}\n{END}"
-    if START in text and END in text:
-        text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text,
-                      flags=re.S)
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    write_text_atomic(BENCH_FILE, text)
+        f"{args.frames} frames (seed {args.seed}, {-(-args.frames // 4)} scenes; scene "
+        "loading spread over the views of a scene). CPU seconds are this process's CPU time "
+        "(the render runs on one thread, so this is what a quiet core takes); wall seconds "
+        f"grow with the machine's load (1-minute load average {load_before:.1f} before, "
+        f"{load_after:.1f} after). Target: {TARGET_S} CPU s/frame or less -> {verdict}.", "",
+        f"{machine_line()}. Command: `{command_line()}`", "",
+        "| stage | CPU s per frame | wall s per frame |", "|---|---|---|", *rows])
+    print(body)
+    update_section(SECTION, body)
 
 
 if __name__ == "__main__":

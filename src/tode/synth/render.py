@@ -7,8 +7,17 @@ Three renders per view:
    filter, un-jittered stratified sampler): world ``position`` of the first hit (glass
    included) -> planar depth in the camera frame, ``sh_normal`` -> camera-frame normals,
    ``shape_index`` -> which object each pixel sees;
-3. background: the same AOVs with the transparent objects removed (what a depth camera
-   "sees through" the glass).
+3. background: the ``position`` AOV with the transparent objects removed (what a depth
+   camera "sees through" the glass), rendered only inside the bounding box of the
+   transparent-object mask: every other pixel sees the same surface with or without glass.
+
+Cost (one core, 320x240, 16 spp; see docs/synth.md): the colour render dominates. Choices
+made for speed, each measured and checked by eye: meshes reach Mitsuba through its C++ PLY
+loader (a mesh built in Python pays a Python-override lookup on every ray hit), textures
+are looked up without bilinear interpolation (a texel is at most about two pixels at the
+nearest camera distance, and 16 jittered samples per pixel filter it), and the environment
+is black below the horizon, where no ray from inside the closed room can reach it, so no
+light sample is wasted there.
 
 Mitsuba is imported inside functions so that importing ``tode.synth`` stays light; each
 process selects the variant itself (``ensure_variant``).
@@ -16,7 +25,9 @@ process selects the variant itself (``ensure_variant``).
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +49,9 @@ FAR_CLIP_M = 100.0
 EXPOSURE_KEY = 0.22
 #: exposure never scales radiance by more than this (a black scene stays dark)
 EXPOSURE_MAX = 50.0
+#: texture lookups: "nearest" costs about 8% less colour-render time than "bilinear" and
+#: looks the same at 16 spp (a texel spans at most about two pixels at the closest views)
+TEXTURE_FILTER = "nearest"
 #: size of the procedural environment map (latitude-longitude), pixels
 ENV_SIZE = (64, 32)
 #: Rec. 709 luminance weights of linear RGB
@@ -75,35 +89,46 @@ class RenderResult:
 
 def _texture(mi: Any, kind_seed: tuple[str, int], repeats: float) -> dict[str, Any]:
     tex = textures.to_linear(textures.make_texture(*kind_seed))
-    return {"type": "bitmap", "bitmap": mi.Bitmap(tex), "raw": True, "filter_type": "bilinear",
+    return {"type": "bitmap", "bitmap": mi.Bitmap(tex), "raw": True,
+            "filter_type": TEXTURE_FILTER,
             "to_uv": mi.ScalarTransform4f().scale([repeats, repeats, 1.0])}
 
 
 def _environment(mi: Any, seed: int, strength: float) -> dict[str, Any]:
-    """A sky-like latitude-longitude map: bright zenith, darker horizon, soft blobs."""
+    """A sky-like latitude-longitude map: bright zenith, darker horizon, soft blobs.
+
+    Row 0 is the zenith (world +z; Mitsuba's envmap has +y up in its own frame, hence the
+    rotation); the rows below the horizon are black because the table and walls hide them
+    from every point in the room.
+    """
     rng = np.random.default_rng(seed)
     w, h = ENV_SIZE
     elev = np.linspace(1.0, -1.0, h)[:, None, None]
     sky = np.array([0.6, 0.7, 0.9]) * np.clip(elev, 0.05, 1) + np.array([0.3, 0.28, 0.25])
     blobs = textures.value_noise(rng, w, octaves=2, base_cells=2)[:h, :, None]
     img = (sky * (0.6 + 0.8 * blobs) * strength).astype(np.float32)
-    return {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(img))}
+    img[h // 2:] = 0.0
+    return {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(img)),
+            "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
 
 
-def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any]) -> Any:
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    m = mi.Mesh(name, vertex_count=len(mesh.vertices), face_count=len(mesh.faces), props=props,
+def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """A ``ply`` shape dict of ``mesh``, written with Mitsuba's own PLY writer into
+    ``folder`` (which must exist until the scene is loaded)."""
+    m = mi.Mesh(name, vertex_count=len(mesh.vertices), face_count=len(mesh.faces),
                 has_vertex_normals=True, has_vertex_texcoords=False)
     params = mi.traverse(m)
     for key, arr in (("vertex_positions", mesh.vertices), ("vertex_normals", mesh.normals),
                      ("faces", mesh.faces)):
         params[key] = type(params[key])(np.ascontiguousarray(arr).ravel())
     params.update()
-    return m
+    path = folder / f"{name}.ply"
+    m.write_ply(str(path))
+    return {"type": "ply", "filename": str(path), "face_normals": False, "bsdf": bsdf}
 
 
-def _scene_dict(mi: Any, spec: SceneSpec, with_glass: bool) -> dict[str, Any]:
+def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
+    """The Mitsuba scene dict of ``spec`` with every object (mesh files go to ``folder``)."""
     T = mi.ScalarTransform4f
     L = ROOM_HALF_SIZE
     table_tex = _texture(mi, spec.table_texture, 2 * L / spec.table_tile_m)
@@ -135,24 +160,38 @@ def _scene_dict(mi: Any, spec: SceneSpec, with_glass: bool) -> dict[str, Any]:
             d[f"light{i}"] = {"type": "point", "position": list(light.position),
                               "intensity": {"type": "rgb", "value": [light.radiance] * 3}}
     for obj in spec.objects:
-        if obj.transparent and not with_glass:
-            continue
-        d[obj.name] = _mesh(mi, obj.name, obj.mesh, materials.to_mitsuba(obj.material))
+        d[obj.name] = _mesh(mi, obj.name, obj.mesh, materials.to_mitsuba(obj.material), folder)
     return d
 
 
-def _sensor(mi: Any, view: View, width: int, height: int, gt: bool, spp: int, seed: int
-            ) -> Any:
+def _sensor(mi: Any, view: View, width: int, height: int, gt: bool, spp: int, seed: int,
+            crop: tuple[int, int, int, int] | None = None) -> Any:
+    """The camera of ``view``: ``gt`` selects one un-jittered sample at each pixel centre
+    with a box filter, else ``spp`` independent samples with the Gaussian filter. ``crop``
+    (left, top, width, height) in pixels renders only that window of the image."""
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if gt
                else {"type": "independent", "sample_count": spp, "seed": seed})
+    film: dict[str, Any] = {"type": "hdrfilm", "width": width, "height": height,
+                            "pixel_format": "rgb",
+                            "rfilter": {"type": "box" if gt else "gaussian"}}
+    if crop is not None:
+        film.update(crop_offset_x=crop[0], crop_offset_y=crop[1], crop_width=crop[2],
+                    crop_height=crop[3])
     return mi.load_dict({
         "type": "perspective", "fov": view.fov_x_deg, "fov_axis": "x",
         "near_clip": NEAR_CLIP_M, "far_clip": FAR_CLIP_M,
         "to_world": mi.ScalarTransform4f().look_at(origin=view.origin.tolist(),
                                                    target=view.target.tolist(), up=[0, 0, 1]),
-        "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb",
-                 "rfilter": {"type": "box" if gt else "gaussian"}},
-        "sampler": sampler})
+        "film": film, "sampler": sampler})
+
+
+def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(left, top, width, height) in pixels of the True pixels of ``mask``; None if none."""
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if rows.size == 0:
+        return None
+    return (int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1),
+            int(rows[-1] - rows[0] + 1))
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
@@ -173,13 +212,20 @@ class SceneRenderer:
         self.mi = ensure_variant()
         self.spec = spec
         self.width, self.height = width, height
-        self.scene = self.mi.load_dict(_scene_dict(self.mi, spec, with_glass=True))
-        self.background = self.mi.load_dict(_scene_dict(self.mi, spec, with_glass=False))
+        glass = [o.name for o in spec.objects if o.transparent]
+        with tempfile.TemporaryDirectory(prefix="tode-synth-") as folder:
+            d = _scene_dict(self.mi, spec, Path(folder))
+            # serial loading without Mitsuba's shape merging keeps the order of the emitters
+            # fixed (either shuffles it between runs, and with it which light each sample
+            # picks: the same frame would come out with other pixels)
+            self.scene = self.mi.load_dict(d, parallel=False, optimize=False)
+            self.background = self.mi.load_dict({k: v for k, v in d.items() if k not in glass},
+                                                parallel=False, optimize=False)
         self.path = self.mi.load_dict({"type": "path", "max_depth": MAX_DEPTH,
                                        "rr_depth": RR_DEPTH})
         self.aov = self.mi.load_dict({"type": "aov",
                                       "aovs": "pp:position,nn:sh_normal,si:shape_index"})
-        glass = [o.name for o in spec.objects if o.transparent]
+        self.aov_position = self.mi.load_dict({"type": "aov", "aovs": "pp:position"})
         shiny = {o.name for o in spec.objects
                  if not o.transparent and o.material["type"] in materials.SHINY_KINDS}
         ids = [s.id() for s in self.scene.shapes()]
@@ -188,24 +234,47 @@ class SceneRenderer:
                                              for i in ids], np.int16)
         self._shiny_lut = np.array([False] + [i in shiny for i in ids])
 
-    def _aov(self, scene: Any, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def colour(self, view: View, spp: int, seed: int) -> np.ndarray:
+        """Linear RGB radiance (H,W,3) float32 of ``view``, ``spp`` samples per pixel."""
+        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=spp, seed=seed)
+        out = self.mi.render(self.scene, sensor=sensor, integrator=self.path, spp=spp,
+                             seed=seed)
+        return np.nan_to_num(np.array(out)[..., :3])
+
+    def ground_truth(self, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Exact first-surface planar depth (H,W) metres, camera-frame unit normals (H,W,3),
+        transparent-object instance (H,W) int16 (0 = none) and shiny-distractor mask (H,W)."""
         sensor = _sensor(self.mi, view, self.width, self.height, gt=True, spp=1, seed=0)
-        out = np.array(self.mi.render(scene, sensor=sensor, integrator=self.aov, spp=1))
+        out = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.aov, spp=1))
         T = view.world_to_camera()
-        pos = out[..., 0:3].astype(np.float64)
-        cam = pos @ T[:3, :3].T + T[:3, 3]
+        depth = out[..., 0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
         normals = out[..., 3:6].astype(np.float64) @ T[:3, :3].T
         normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
         index = np.clip(np.round(out[..., 6]).astype(np.int64), 0, len(self._instance_lut) - 1)
-        return cam[..., 2].astype(np.float32), normals.astype(np.float32), index
+        return (depth.astype(np.float32), normals.astype(np.float32), self._instance_lut[index],
+                self._shiny_lut[index])
+
+    def behind(self, view: View, depth: np.ndarray, instance: np.ndarray) -> np.ndarray:
+        """Planar depth (H,W) metres with the transparent objects removed: rendered inside
+        the bounding box of ``instance > 0``, ``depth`` everywhere else (the same surface)."""
+        behind = depth.copy()
+        box = _bounding_box(instance > 0)
+        if box is None:
+            return behind
+        left, top, w, h = box
+        sensor = _sensor(self.mi, view, self.width, self.height, gt=True, spp=1, seed=0,
+                         crop=box)
+        out = np.array(self.mi.render(self.background, sensor=sensor,
+                                      integrator=self.aov_position, spp=1))
+        T = view.world_to_camera()
+        z = out[..., 0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
+        behind[top:top + h, left:left + w] = z.astype(np.float32)
+        return behind
 
     def render(self, view: View, spp: int, seed: int) -> RenderResult:
         """Render ``view`` with ``spp`` samples per pixel and sampler ``seed``."""
-        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=spp, seed=seed)
-        linear = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.path,
-                                         spp=spp, seed=seed))[..., :3]
-        depth, normals, index = self._aov(self.scene, view)
-        behind, _, _ = self._aov(self.background, view)
-        return RenderResult(rgb=to_srgb8(np.nan_to_num(linear)), depth=depth, depth_behind=behind,
-                            normals=normals, instance=self._instance_lut[index],
-                            shiny=self._shiny_lut[index])
+        linear = self.colour(view, spp, seed)
+        depth, normals, instance, shiny = self.ground_truth(view)
+        return RenderResult(rgb=to_srgb8(linear), depth=depth,
+                            depth_behind=self.behind(view, depth, instance), normals=normals,
+                            instance=instance, shiny=shiny)
