@@ -21,6 +21,9 @@ from tode.models.swin import SwinEncoder, init_linear_and_norm
 #: BatchNorm eps of torch's default; "official" reproduces the authors' BatchNorm2d(C, C)
 #: slip, where the second argument (eps) is the channel count
 STANDARD_BN_EPS = 1e-5
+#: the last conv's weights are scaled by this when ``init_depth`` is set, so the network
+#: starts as a near-constant map of ``init_depth`` metres
+HEAD_INIT_SCALE = 1e-2
 #: output channels of the four decoder blocks, deepest first
 DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
@@ -110,13 +113,19 @@ class TodeTrans(nn.Module):
             encoder's input channels follow.
         drop_path_rate: stochastic depth, linear over the 12 Swin blocks.
         pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels.
+        init_depth: metres the untrained network outputs everywhere (the last conv's
+            weights scaled by HEAD_INIT_SCALE, its bias set to this). With the authors'
+            init (None) the output starts at up to tens of metres with most pixels at the
+            ReLU's zero, and small CPU runs collapse to an all-zero map that never recovers;
+            the parameters (and weight import) are the same either way.
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
     SIZE_MULTIPLE = 16
 
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
-                 drop_path_rate: float = 0.1, pad_mode: str = "replicate") -> None:
+                 drop_path_rate: float = 0.1, pad_mode: str = "replicate",
+                 init_depth: float | None = 1.0) -> None:
         super().__init__()
         if inputs not in INPUT_CHANNELS:
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
@@ -135,6 +144,11 @@ class TodeTrans(nn.Module):
             nn.ReLU(),
         )
         self.apply(_init_weights)
+        if init_depth is not None:
+            head = self.final[3]
+            with torch.no_grad():
+                head.weight.mul_(HEAD_INIT_SCALE)
+                head.bias.fill_(init_depth)
 
     def _network_input(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         if self.inputs == "rgb":
@@ -174,6 +188,7 @@ def _init_weights(module: nn.Module) -> None:
 
 @register_model("tode")
 def tode(bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
-         drop_path_rate: float = 0.1) -> TodeTrans:
+         drop_path_rate: float = 0.1, init_depth: float | None = 1.0) -> TodeTrans:
     """TODE-Trans as in the paper (4,679,267 parameters with the defaults)."""
-    return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate)
+    return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate,
+                     init_depth=init_depth)

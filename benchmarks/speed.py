@@ -1,0 +1,384 @@
+"""Speed of every registered network and of the inference engines for TODE-Trans.
+
+For each model (``tode.models.list_models()``) and size: parameters, FLOPs
+(``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2), latency at batch 1,
+throughput at batch 8 and peak memory. Then, for TODE-Trans at the first size and batch 1,
+the engines: eager fp32, BatchNorm folded into the convolutions, channels-last,
+``torch.compile``, bf16 autocast (accepted only if within 1e-3 m of fp32), ONNX Runtime
+(2 threads and 1 thread), next to the authors' network (the plain re-statement in
+``tests/official_reference.py``, measured in the same run). Every engine's output is compared
+with eager fp32 on the same input.
+
+Timing: engines are timed in interleaved rounds (one call of each per round) and the median
+is reported, so that load from other processes hits all of them alike. The tables go into
+BENCHMARKS.md between ``<!-- speed:start -->`` and ``<!-- speed:end -->``; the plot into
+docs/images/latency_vs_pixels.png.
+
+    python benchmarks/speed.py                       # CPU, 2 threads, 320x240 and 640x480
+    python benchmarks/speed.py --quick               # a smoke run (fewer repeats, no compile)
+    python benchmarks/speed.py --device cuda         # eager, bf16 autocast, torch.compile
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for the tests
+
+from official_reference import OfficialTode  # noqa: E402
+
+from tode.export import example_inputs, export_onnx  # noqa: E402
+from tode.fileio import write_text_atomic  # noqa: E402
+from tode.inference import fold_batchnorm  # noqa: E402
+from tode.models import build_model, list_models  # noqa: E402
+
+START, END = "<!-- speed:start -->", "<!-- speed:end -->"
+#: agreement every engine must reach with eager fp32, metres (the issue's bound)
+TOLERANCE_M = 1e-3
+THROUGHPUT_BATCH = 8
+#: timed batch-8 calls (no warm-up: the batch-1 runs warmed the model)
+THROUGHPUT_ROUNDS = 2
+GIGA = 1e9
+MIB = 2**20
+KIB = 1024
+DEFAULT_SIZES = "320x240,640x480"
+#: glibc's mallopt parameter number and the threshold (its default start value, 128 KiB)
+M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD_BYTES = 128 * KIB
+AUTHORS = "authors' TODE-Trans"
+Engine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def machine(device: str, threads: int) -> str:
+    """One line naming the CPU (and GPU), threads, library versions and the load."""
+    cpu = platform.processor() or "unknown CPU"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    import onnxruntime
+
+    parts = [cpu, f"{threads} torch threads ({os.cpu_count()} CPUs visible)",
+             f"torch {torch.__version__}", f"onnxruntime {onnxruntime.__version__}",
+             f"load average {os.getloadavg()[0]:.1f} at start"]
+    if device == "cuda":
+        parts.insert(1, f"GPU {torch.cuda.get_device_name()}")
+    return ", ".join(parts)
+
+
+def exact_cpu_peaks() -> None:
+    """Make glibc return every large block to the OS when freed (fixed mmap threshold), so
+    the peak resident set measures each run's own tensors, not reused heap pages."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if name and platform.system() == "Linux":
+        ctypes.CDLL(name).mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+
+
+def sync(device: str) -> None:
+    if device == "cuda":
+        torch.cuda.synchronize()
+
+
+@contextlib.contextmanager
+def peak_memory(device: str) -> Iterator[dict[str, float]]:
+    """Peak memory of the block in MiB: CUDA allocated bytes, or on the CPU the growth of
+    the process's peak resident set (Linux VmHWM, reset through /proc/self/clear_refs)."""
+    result: dict[str, float] = {}
+    if device == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+        base = torch.cuda.memory_allocated()
+        yield result
+        result["mib"] = (torch.cuda.max_memory_allocated() - base) / MIB
+        return
+    status = Path("/proc/self/status")
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        base = _status_kib(status, "VmRSS")
+    except OSError:
+        base = None
+    yield result
+    result["mib"] = float("nan") if base is None else (_status_kib(status, "VmHWM") - base) / KIB
+
+
+def _status_kib(status: Path, key: str) -> int:
+    for line in status.read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    raise OSError(f"{key} not in {status}")
+
+
+def inputs(size: tuple[int, int], batch: int, device: str) -> tuple[torch.Tensor, torch.Tensor]:
+    rgb, depth = example_inputs(size, batch=batch)
+    return rgb.to(device), depth.to(device)
+
+
+def flops(model: torch.nn.Module, size: tuple[int, int], device: str) -> float:
+    counter = FlopCounterMode(display=False)
+    with torch.inference_mode(), counter:
+        model(*inputs(size, 1, device))
+    return counter.get_total_flops()
+
+
+def time_rounds(engines: dict[str, Engine], args: tuple[torch.Tensor, torch.Tensor],
+                rounds: int, device: str, warmup: int = 1) -> dict[str, float]:
+    """Median seconds per call of each engine over interleaved rounds."""
+    times: dict[str, list[float]] = {name: [] for name in engines}
+    with torch.inference_mode():
+        for _ in range(warmup):
+            for engine in engines.values():
+                engine(*args)
+        sync(device)
+        for _ in range(rounds):
+            for name, engine in engines.items():
+                start = time.perf_counter()
+                engine(*args)
+                sync(device)
+                times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rounds: int,
+                autocast: bool) -> tuple[list[str], dict[str, list[tuple[int, float]]]]:
+    """Rows of the per-model table, and (pixels, latency) points per model for the plot."""
+    from tqdm import tqdm
+
+    throughput_rounds = THROUGHPUT_ROUNDS if rounds > THROUGHPUT_ROUNDS + 1 else 1
+    rows, points = [], {name: [] for name in names}
+    models = {name: build_model(name).eval().to(device) for name in names}
+    models[AUTHORS] = OfficialTode().eval().to(device)
+    points[AUTHORS] = []
+    modes = ["eager"] + (["bf16 autocast"] if autocast else [])
+    jobs = [(s, n, m) for s in sizes for n in models for m in modes]
+    for size, name, mode in tqdm(jobs, desc="models", unit="run", file=sys.stderr):
+        model = models[name]
+        params = sum(p.numel() for p in model.parameters())
+        gflops = flops(model, size, device) / GIGA
+        ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == "bf16 autocast"
+               else contextlib.nullcontext())
+        with ctx:
+            with peak_memory(device) as mem:
+                latency = time_rounds({name: model}, inputs(size, 1, device), rounds,
+                                      device)[name]
+            batch_time = time_rounds({name: model}, inputs(size, THROUGHPUT_BATCH, device),
+                                     throughput_rounds, device, warmup=0)[name]
+        if mode == "eager":
+            points[name].append((size[0] * size[1], latency))
+        label = name if name == AUTHORS else f"`{name}`"
+        rows.append(f"| {label} | {mode} | {size[0]}x{size[1]} | {params:,} | {gflops:.1f} | "
+                    f"{latency * 1000:.0f} | {THROUGHPUT_BATCH / batch_time:.2f} | "
+                    f"{mem['mib']:.0f} |")
+    return rows, points
+
+
+def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor]
+              ) -> tuple[Engine | None, str]:
+    try:
+        compiled = torch.compile(model)
+        start = time.perf_counter()
+        with torch.inference_mode():
+            compiled(*args)
+        return compiled, f"compiled in {time.perf_counter() - start:.0f} s"
+    except Exception as err:  # report any backend failure as a table note, not a crash
+        return None, f"failed: {type(err).__name__}: {str(err).splitlines()[0][:80]}"
+
+
+def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
+                 threads: int) -> tuple[list[str], str]:
+    """Rows comparing the engines of TODE-Trans at ``size``, batch 1; and a summary line."""
+    import onnxruntime as ort
+
+    torch.manual_seed(0)
+    model = build_model("tode").eval().to(device)
+    args = inputs(size, 1, device)
+    engines: dict[str, Engine] = {"eager fp32": model}
+    notes: dict[str, str] = {"eager fp32": "reference"}
+    official = OfficialTode().eval().to(device)
+    engines["authors' network (eager)"] = official
+    notes["authors' network (eager)"] = "baseline (different weights; output not compared)"
+    folded = fold_batchnorm(model)
+    engines["eager, BN folded"] = folded
+    channels_last = copy.deepcopy(folded).to(memory_format=torch.channels_last)
+    engines["eager, BN folded, channels-last"] = lambda r, d: channels_last(
+        r.contiguous(memory_format=torch.channels_last),
+        d.contiguous(memory_format=torch.channels_last))
+    unfused = copy.deepcopy(model)
+    for module in unfused.modules():
+        if hasattr(module, "fused_attn"):
+            module.fused_attn = False
+    engines["eager, unfused attention"] = unfused
+    dtype_note = "bf16 autocast"
+    engines[dtype_note] = _autocast(model, device)
+    if compile_:
+        compiled, note = _compiled(folded, args)
+        if compiled is not None:
+            engines["torch.compile (inductor), BN folded"] = compiled
+        notes["torch.compile (inductor), BN folded"] = note
+    if device == "cpu":
+        onnx_path = Path(tempfile.mkdtemp()) / "tode.onnx"
+        export_onnx(model, onnx_path, size)
+        for ort_threads in sorted({threads, 1}, reverse=True):
+            options = ort.SessionOptions()
+            options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+            options.intra_op_num_threads = ort_threads
+            options.inter_op_num_threads = 1
+            session = ort.InferenceSession(str(onnx_path), options,
+                                           providers=["CPUExecutionProvider"])
+            engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _ort_engine(session)
+    with torch.inference_mode():
+        reference = model(*args).float()
+        diffs = {name: float((engine(*args).float() - reference).abs().max())
+                 for name, engine in engines.items() if not name.startswith("authors")}
+    times = time_rounds(engines, args, rounds, device)
+    authors = times["authors' network (eager)"]
+    accepted = {n: t for n, t in times.items()
+                if not n.startswith("authors") and diffs[n] <= TOLERANCE_M}
+    best = min(accepted, key=accepted.get)
+    rows = []
+    for name in engines:
+        diff = "-" if name not in diffs else f"{diffs[name]:.1e}"
+        verdict = notes.get(name, "")
+        if name in diffs and diffs[name] > TOLERANCE_M:
+            verdict = f"rejected: differs by more than {TOLERANCE_M:g} m"
+        rows.append(f"| {name} | {times[name] * 1000:.0f} | {times[name] / authors:.2f} | "
+                    f"{diff} | {verdict} |")
+    for name, note in notes.items():
+        if name not in engines:
+            rows.append(f"| {name} | - | - | - | {note} |")
+    summary = (f"Fastest accepted engine: **{best}**, {accepted[best] * 1000:.0f} ms per frame = "
+               f"{accepted[best] / authors:.2f} x the authors' network measured in the same "
+               f"run ({authors * 1000:.0f} ms); target <= 0.5 x: "
+               f"{'met' if accepted[best] <= 0.5 * authors else 'NOT met'}.")
+    return rows, summary
+
+
+def _autocast(model: torch.nn.Module, device: str) -> Engine:
+    def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(device, dtype=torch.bfloat16):
+            return model(rgb, depth)
+    return run
+
+
+def _ort_engine(session: Any) -> Engine:
+    def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})[0]
+        return torch.from_numpy(out)
+    return run
+
+
+def plot(points: dict[str, list[tuple[int, float]]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    for name, values in points.items():
+        pixels, seconds = zip(*sorted(values), strict=True)
+        ax.plot(np.array(pixels) / 1e3, np.array(seconds) * 1000, marker="o", label=name)
+    ax.set_xlabel("pixels per frame (thousands)")
+    ax.set_ylabel("latency, batch 1 (ms)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    from tode.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def write_section(path: Path, text: str) -> None:
+    """Replace the speed section of BENCHMARKS.md (or append it), leaving the rest alone."""
+    block = f"{START}\n{text.rstrip()}\n{END}"
+    old = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    if START in old and END in old:
+        head, rest = old.split(START, 1)
+        new = head + block + rest.split(END, 1)[1]
+    else:
+        new = old.rstrip() + "\n\n" + block + "\n"
+    write_text_atomic(path, new)
+
+
+def parse_sizes(text: str) -> list[tuple[int, int]]:
+    return [tuple(int(v) for v in item.lower().split("x")) for item in text.split(",")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument("--sizes", default=DEFAULT_SIZES, help="e.g. 320x240,640x480")
+    parser.add_argument("--models", default=",".join(list_models()))
+    parser.add_argument("--threads", type=int, default=2, help="torch threads on the CPU")
+    parser.add_argument("--rounds", type=int, default=None, help="timed rounds (default 5)")
+    parser.add_argument("--quick", action="store_true",
+                        help="3 rounds, first size only, no torch.compile")
+    parser.add_argument("--no-compile", action="store_true")
+    parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
+    parser.add_argument("--plot", type=Path,
+                        default=ROOT / "docs" / "images" / "latency_vs_pixels.png")
+    args = parser.parse_args(argv)
+    if args.device == "cuda" and not torch.cuda.is_available():
+        parser.error("--device cuda: no CUDA device here")
+    torch.set_num_threads(args.threads)
+    exact_cpu_peaks()
+    sizes = parse_sizes(args.sizes)
+    names = args.models.split(",")
+    rounds = args.rounds or (3 if args.quick else 5)
+    if args.quick:
+        sizes = sizes[:1]
+    info = machine(args.device, args.threads)
+    command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    started = time.perf_counter()
+    rows, points = model_table(names, sizes, args.device, rounds, args.device == "cuda")
+    engine_rows, summary = engine_table(sizes[0], args.device, rounds,
+                                        not (args.quick or args.no_compile), args.threads)
+    elapsed = time.perf_counter() - started
+    memory_note = ("CUDA memory allocated during the batch-1 runs" if args.device == "cuda"
+                   else "growth of the process's peak resident set during the batch-1 runs")
+    text = "\n".join([
+        "## Speed", "",
+        f"Machine: {info}; load average {os.getloadavg()[0]:.1f} at the end.  ",
+        f"Command: `{command.strip()}` ({elapsed / 60:.1f} min).  ",
+        f"Latency: median of {rounds} interleaved rounds after one warm-up; throughput at "
+        f"batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); memory: {memory_note}. "
+        f"Random weights (speed does not depend on them). {AUTHORS}: the plain re-statement of "
+        "the authors' network in tests/official_reference.py (their module, head included).",
+        "",
+        "| model | mode | size | parameters | GFLOPs | latency b=1 (ms) | "
+        f"throughput b={THROUGHPUT_BATCH} (frames/s) | peak memory (MiB) |",
+        "|---|---|---|---:|---:|---:|---:|---:|", *rows, "",
+        f"### Engines for TODE-Trans, {sizes[0][0]}x{sizes[0][1]}, batch 1, {args.device}", "",
+        "| engine | latency (ms) | x authors' network | max diff vs eager fp32 (m) | note |",
+        "|---|---:|---:|---:|---|", *engine_rows, "", summary, "",
+        f"![latency vs pixels](docs/images/{args.plot.name})",
+    ])
+    plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
+         f"(load avg {os.getloadavg()[0]:.1f})")
+    write_section(args.out, text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+# Cross-domain: TODE-Trans trained on ClearGrasp synthetic + Omniverse Object (OOD),
+# validated on TransCG's test split under the TransCG protocol. Paper settings as in
+# transcg.yaml. Roots (--data NAME=PATH or TODE_<NAME>_ROOT):
+#   cleargrasp_synthetic   the ClearGrasp synthetic training folder
+#   omniverse              the Omniverse Object dataset root (its 'train' split is used)
+#   transcg                the TransCG root
+run_dir: runs/cleargrasp_ood_to_transcg
+seed: 0
+deterministic: false
+model:
+  name: tode
+  options: {}
+loss:
+  depth_loss: l1
+  beta: 0.1
+data:
+  train:
+    - {kind: cleargrasp-synthetic, root: cleargrasp_synthetic, weight: 1.0}
+    - {kind: omniverse, root: omniverse, split: train, weight: 1.0}
+  val:
+    - {kind: transcg, root: transcg, split: test}
+  size: [320, 240]
+  depth_range: [0.0, 10.0]
+  augment: true
+  batch_size: 16
+  workers: 8
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.05
+schedule:
+  milestones: [20, 30, 35]
+  gamma: 0.1
+trainer:
+  epochs: 40
+  precision: "32"
+  accelerator: auto
+  devices: auto
+  strategy: auto
+  nodes: 1
+  log_every_n_steps: 50
+eval:
+  protocol: transcg

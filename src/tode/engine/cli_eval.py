@@ -1,0 +1,138 @@
+"""``tode eval --checkpoint C | --model raw|nearest|inpaint --dataset KIND:ROOT[:SPLIT]
+--protocol transcg|cleargrasp|tode [--out DIR] [--report]``: the paper's table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from tode.errors import InputError
+
+EXIT_OK = 0
+FILL_CHOICES = ("raw", "nearest", "inpaint")
+PROTOCOL_CHOICES = ("transcg", "cleargrasp", "tode")
+DEFAULT_REPORT_FRAMES = 12
+
+
+def parse_dataset(text: str) -> tuple[str, str, str | None]:
+    """``KIND:ROOT[:SPLIT]`` -> (kind, root, split). The split is the part after the last
+    colon when the rest is an existing folder (so roots may hold colons)."""
+    kind, sep, rest = text.partition(":")
+    if not sep or not kind or not rest:
+        raise InputError(f"--dataset {text!r}: expected KIND:ROOT[:SPLIT], e.g. "
+                         "transcg:/data/transcg:test")
+    root, sep, split = rest.rpartition(":")
+    if sep and root and not Path(rest).is_dir():
+        return kind, root, split or None
+    return kind, rest, None
+
+
+def parse_options(items: list[str]) -> dict[str, Any]:
+    """``["camera=d435"]`` -> {"camera": "d435"} (values parsed as YAML)."""
+    import yaml
+
+    options = {}
+    for text in items:
+        key, sep, value = text.partition("=")
+        if not sep or not key:
+            raise InputError(f"--dataset-option {text!r}: expected KEY=VALUE, e.g. camera=d435")
+        options[key] = yaml.safe_load(value)
+    return options
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode eval``."""
+    parser = argparse.ArgumentParser(
+        prog="tode eval", description="Evaluate a checkpoint or a non-learned fill on a "
+        "dataset: the paper's masked metrics under a named protocol (docs/evaluation.md).")
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--checkpoint", help="our .ckpt or .safetensors, or the authors' .tar")
+    what.add_argument("--model", choices=FILL_CHOICES, help="a non-learned floor instead")
+    parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
+    parser.add_argument("--dataset-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="reader option, e.g. camera=d435 (see docs/data.md)")
+    parser.add_argument("--protocol", required=True, choices=PROTOCOL_CHOICES)
+    parser.add_argument("--size", metavar="WxH", help="input size for the model (default: "
+                        "the size it was trained at, else the protocol's)")
+    parser.add_argument("--out", help="folder for metrics.json, frames.csv (and the report)")
+    parser.add_argument("--report", action="store_true", help="also write report.html")
+    parser.add_argument("--report-frames", type=int, default=DEFAULT_REPORT_FRAMES,
+                        help="frames shown in the report (evenly spaced)")
+    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    if not sep or not width.isdigit() or not height.isdigit():
+        raise InputError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 320x240")
+    return int(width), int(height)
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``tode eval``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    if args.report and not args.out:
+        raise InputError("--report needs --out DIR")
+    if args.report_frames < 0 or args.batch_size < 1:
+        raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
+    from tode.data import open_dataset
+    from tode.engine.evaluate import (
+        evaluate,
+        fill_method,
+        format_table,
+        model_method,
+        write_frames_csv,
+        write_metrics_json,
+    )
+    from tode.metrics import get_protocol
+
+    protocol = get_protocol(args.protocol)
+    kind, root, split = parse_dataset(args.dataset)
+    if args.checkpoint:
+        from tode.models import load_checkpoint
+
+        model = load_checkpoint(args.checkpoint, args.device)
+        data_info = model.checkpoint_info.get("data") or {}
+        size = (_parse_size(args.size) if args.size
+                else tuple(data_info.get("size") or protocol.size))
+        depth_range = data_info.get("depth_range") or protocol.depth_range
+        name = Path(args.checkpoint).stem
+        method = model_method(model, name, depth_range=depth_range, device=args.device)
+        described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
+                     f"model {model.model_config.get('name')})")
+    else:
+        size = _parse_size(args.size) if args.size else protocol.size
+        depth_range = protocol.depth_range
+        method = fill_method(args.model, depth_range=depth_range)
+        described = f"non-learned fill {args.model!r}"
+    # GT is not range-limited here: the protocol decides which GT pixels count
+    dataset = open_dataset(kind, root, split, size=size, depth_range=None,
+                           **parse_options(args.dataset_option))
+    count = min(args.report_frames, len(dataset)) if args.report else 0
+    keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
+    result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,
+                      workers=args.workers, keep=keep, progress=not args.no_progress)
+    print(f"{described} on {args.dataset}: {len(dataset)} frames at {size[0]}x{size[1]}, "
+          f"input depth limited to [{depth_range[0]:g}, {depth_range[1]:g}] m")
+    print(format_table({method.name: result.summary}, protocol.name))
+    if args.out:
+        out = Path(args.out)
+        write_metrics_json(out / "metrics.json", protocol.name, {method.name: result.summary},
+                           {"dataset": args.dataset, "what": described,
+                            "size": list(size)})
+        write_frames_csv(out / "frames.csv", [result])
+        written = [out / "metrics.json", out / "frames.csv"]
+        if args.report:
+            from tode.engine.report import write_report
+
+            written.append(write_report(out, {method.name: result.summary},
+                                        {method.name: result.samples}, protocol.name,
+                                        title=f"tode eval: {method.name} on {args.dataset}",
+                                        notes=[described]))
+        print("wrote " + ", ".join(str(p) for p in written))
+    return EXIT_OK

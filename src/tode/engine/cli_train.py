@@ -1,0 +1,54 @@
+"""``tode train --config CFG [--set key=value ...] [--data NAME=PATH ...] [--resume auto|PATH]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode train``."""
+    parser = argparse.ArgumentParser(
+        prog="tode train", description="Train a depth-completion model from a YAML config "
+        "on Lightning (see docs/training.md).")
+    parser.add_argument("--config", required=True, help="YAML config (see configs/)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="override a config key, e.g. --set optim.lr=1e-4 (YAML value)")
+    parser.add_argument("--data", action="append", default=[], metavar="NAME=PATH",
+                        help="folder of a dataset root the config names (else the "
+                             "environment variable TODE_<NAME>_ROOT)")
+    parser.add_argument("--resume", metavar="auto|PATH",
+                        help="'auto': continue from <run_dir>/checkpoints/last.ckpt when it "
+                             "exists; or a checkpoint path")
+    parser.add_argument("--run-dir", help="run folder (overrides run_dir of the config)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``tode train``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    from tode.engine.config import load_config, parse_data_args, resolve_roots
+    from tode.engine.train import TrainingError, train
+
+    overrides = list(args.overrides)
+    if args.run_dir:
+        overrides.append(f"run_dir={args.run_dir}")
+    config = load_config(args.config, overrides)
+    roots = resolve_roots(config, parse_data_args(args.data))
+    try:
+        result = train(config, roots, resume=args.resume, progress=not args.no_progress)
+    except TrainingError as err:
+        print(f"tode train: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    best = (f"{result.best_checkpoint} (val masked RMSE {result.best_rmse:.4f} m, protocol "
+            f"{config.eval.protocol})" if result.best_checkpoint else "none")
+    print(f"done: epoch {result.epoch}, global step {result.global_step}\n"
+          f"  last checkpoint: {result.last_checkpoint}\n  best checkpoint: {best}\n"
+          f"  logs: {result.run_dir / 'tensorboard'} (tensorboard --logdir), "
+          f"{result.run_dir / 'csv'}")
+    return EXIT_OK

@@ -1,0 +1,376 @@
+"""The training config: a typed schema, YAML loading, ``--set`` overrides, dataset roots.
+
+A config is a tree of dataclasses. Loading checks every key and every value's type and
+raises :class:`~tode.errors.InputError` naming the dotted key (``optim.lr``) of the first
+problem, so a typo never falls back silently to a default.
+
+Datasets name their root (``root: transcg``) instead of holding a path; the path comes
+from ``--data transcg=/path`` on the command line or the environment variable
+``TODE_TRANSCG_ROOT`` (see :func:`resolve_roots`), so configs travel between machines.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from tode.errors import InputError
+
+PRECISIONS = ("32", "bf16-mixed", "16-mixed")
+DATASET_KINDS = ("transcg", "cleargrasp-synthetic", "cleargrasp-real", "omniverse", "folder")
+PROTOCOL_NAMES = ("transcg", "cleargrasp", "tode")
+ROOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+ENV_PREFIX = "TODE_"
+ENV_SUFFIX = "_ROOT"
+
+
+@dataclass
+class DatasetConfig:
+    """One dataset: its kind, the *name* of its root, a split and kind-specific options."""
+
+    kind: str
+    root: str
+    split: str | None = None
+    #: keyword options of the kind's reader (e.g. ``camera: d435`` for TransCG)
+    options: dict[str, Any] = field(default_factory=dict)
+    #: use at most this many frames (evenly spaced); None = all
+    max_frames: int | None = None
+    #: sampling weight when several training datasets are mixed
+    weight: float = 1.0
+
+
+@dataclass
+class ModelConfig:
+    """The network: a registry name and its builder's options."""
+
+    name: str = "tode"
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LossConfig:
+    """The TODE loss (see :class:`tode.losses.TodeLoss`)."""
+
+    depth_loss: str = "l1"
+    beta: float = 0.1
+
+
+@dataclass
+class DataConfig:
+    """Training and validation data and their preprocessing."""
+
+    train: list[DatasetConfig] = field(default_factory=list)
+    val: list[DatasetConfig] = field(default_factory=list)
+    #: (width, height) pixels every frame is resized to
+    size: list[int] = field(default_factory=lambda: [320, 240])
+    #: depths (metres) outside [lo, hi] are treated as missing, in input and GT
+    depth_range: list[float] = field(default_factory=lambda: [0.3, 1.5])
+    #: the default training augmentation (colour jitter, noise/blur, flips)
+    augment: bool = True
+    batch_size: int = 16
+    val_batch_size: int | None = None
+    workers: int = 4
+    #: what a corrupt frame does: "raise" or "skip" (logged)
+    on_error: str = "raise"
+
+
+@dataclass
+class OptimConfig:
+    """AdamW."""
+
+    lr: float = 1e-3
+    weight_decay: float = 0.05
+
+
+@dataclass
+class ScheduleConfig:
+    """MultiStepLR, stepped once per epoch."""
+
+    milestones: list[int] = field(default_factory=lambda: [20, 30, 35])
+    gamma: float = 0.1
+
+
+@dataclass
+class TrainerConfig:
+    """What Lightning's Trainer takes from the config."""
+
+    epochs: int = 40
+    #: stop after this many optimizer steps (None = run all epochs)
+    max_steps: int | None = None
+    #: also stop after this much training time, minutes (None = no limit)
+    max_minutes: float | None = None
+    precision: str = "32"
+    accelerator: str = "auto"
+    devices: int | str = "auto"
+    strategy: str = "auto"
+    nodes: int = 1
+    gradient_clip: float | None = None
+    accumulate: int = 1
+    log_every_n_steps: int = 50
+    #: also write last.ckpt every N optimizer steps (None = at each epoch end only)
+    checkpoint_every_n_steps: int | None = None
+    #: run validation every N epochs
+    val_every_n_epochs: int = 1
+
+
+@dataclass
+class EvalConfig:
+    """How validation scores the model."""
+
+    protocol: str = "transcg"
+
+
+@dataclass
+class TrainConfig:
+    """A whole training run."""
+
+    #: run folder (checkpoints/, logs, config.yaml); relative paths are from the cwd
+    run_dir: str = "runs/run"
+    seed: int = 0
+    deterministic: bool = False
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+def _type_name(tp: Any) -> str:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return "null"
+    origin = typing.get_origin(tp)
+    if origin is not None:
+        args = ", ".join(_type_name(a) for a in typing.get_args(tp))
+        return f"{origin.__name__}[{args}]"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(value: Any, tp: Any, key: str) -> Any:
+    """``value`` checked against (and lightly converted to) the annotation ``tp``."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in typing.get_args(tp):
+            return None
+        for option in typing.get_args(tp):
+            if option is type(None):
+                continue
+            try:
+                return _convert(value, option, key)
+            except InputError:
+                continue
+        raise InputError(f"config key {key!r}: expected {_type_name(tp)}, got {value!r}")
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key)
+    if origin is list:
+        if not isinstance(value, list):
+            raise InputError(f"config key {key!r}: expected a list, got {value!r}")
+        (item_tp,) = typing.get_args(tp)
+        return [_convert(v, item_tp, f"{key}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise InputError(f"config key {key!r}: expected a mapping, got {value!r}")
+        return dict(value)
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):  # YAML 1.1 reads "1e-3" (no dot) as a string
+            try:
+                return float(value)
+            except ValueError:
+                pass
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    elif tp is Any:
+        return value
+    raise InputError(f"config key {key!r}: expected {_type_name(tp)}, got {value!r}")
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise InputError(f"config key {prefix or '<top>'!r}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        dotted = f"{prefix}.{key}" if prefix else str(key)
+        if key not in fields:
+            raise InputError(f"unknown config key {dotted!r} (known here: "
+                             f"{', '.join(fields)})")
+        kwargs[key] = _convert(value, hints[key], dotted)
+    for name, f in fields.items():
+        if (name not in kwargs and f.default is dataclasses.MISSING
+                and f.default_factory is dataclasses.MISSING):
+            raise InputError(f"config key {(prefix + '.' if prefix else '') + name!r} "
+                             "is required")
+    return cls(**kwargs)
+
+
+def _validate(config: TrainConfig) -> None:
+    """Checks of values (not types) that would otherwise fail deep inside training."""
+    def bad(key: str, why: str) -> InputError:
+        return InputError(f"config key {key!r}: {why}")
+
+    data, trainer = config.data, config.trainer
+    if len(data.size) != 2 or min(data.size) < 1:
+        raise bad("data.size", f"expected [width, height] in positive pixels, got {data.size}")
+    if len(data.depth_range) != 2 or not data.depth_range[0] < data.depth_range[1]:
+        raise bad("data.depth_range", f"expected [lo, hi] metres, lo < hi, got "
+                                      f"{data.depth_range}")
+    for group in ("train", "val"):
+        for i, ds in enumerate(getattr(data, group)):
+            if ds.kind not in DATASET_KINDS:
+                raise bad(f"data.{group}[{i}].kind", f"{ds.kind!r} is not one of "
+                                                     f"{', '.join(DATASET_KINDS)}")
+            if not ROOT_NAME.match(ds.root):
+                raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
+                          "(lower-case letters, digits, '_'), not a path; give the path "
+                          f"with --data NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
+    if trainer.precision not in PRECISIONS:
+        raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
+                                       f"{', '.join(PRECISIONS)}")
+    if config.eval.protocol not in PROTOCOL_NAMES:
+        raise bad("eval.protocol", f"{config.eval.protocol!r} is not one of "
+                                   f"{', '.join(PROTOCOL_NAMES)}")
+    if config.loss.depth_loss not in ("l1", "l2"):
+        raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not 'l1' or 'l2'")
+    if data.on_error not in ("raise", "skip"):
+        raise bad("data.on_error", f"{data.on_error!r} is not 'raise' or 'skip'")
+    positives = {"data.batch_size": data.batch_size, "trainer.epochs": trainer.epochs,
+                 "trainer.nodes": trainer.nodes, "trainer.accumulate": trainer.accumulate,
+                 "trainer.log_every_n_steps": trainer.log_every_n_steps,
+                 "trainer.val_every_n_epochs": trainer.val_every_n_epochs}
+    for key, value in positives.items():
+        if value < 1:
+            raise bad(key, f"must be >= 1, got {value}")
+    if data.workers < 0:
+        raise bad("data.workers", f"must be >= 0, got {data.workers}")
+    if config.optim.lr <= 0:
+        raise bad("optim.lr", f"must be > 0, got {config.optim.lr}")
+
+
+def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
+    """A checked :class:`TrainConfig` from a plain mapping (InputError naming the key)."""
+    config = _build(TrainConfig, data, "")
+    _validate(config)
+    return config
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"optim.lr=1e-4"`` -> (["optim", "lr"], 0.0001); the value is parsed as YAML."""
+    key, sep, value = text.partition("=")
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise InputError(f"--set {text!r}: expected KEY=VALUE with a dotted key, "
+                         "e.g. optim.lr=1e-4")
+    try:
+        parsed = yaml.safe_load(value) if value else None
+    except yaml.YAMLError as err:
+        raise InputError(f"--set {text!r}: value is not valid YAML ({err})") from err
+    return key.split("."), parsed
+
+
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Apply ``--set key=value`` overrides to a raw config mapping (in place; returned).
+    Intermediate mappings are created, so ``--set model.options.fusion=false`` works;
+    unknown keys are caught afterwards by :func:`config_from_dict`."""
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, dict):
+                raise InputError(f"--set {text!r}: {'.'.join(parts[:i + 1])!r} is not a "
+                                 "mapping")
+            node = child
+        node[parts[-1]] = value
+    return data
+
+
+def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> TrainConfig:
+    """Read a YAML config, apply ``--set`` overrides, check it; InputError naming the file
+    or the key otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: config file not found")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        first = str(err).strip().splitlines()[0]
+        raise InputError(f"{path}: not valid YAML ({first})") from err
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a mapping at the top level")
+    try:
+        return config_from_dict(apply_overrides(data, overrides))
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from err
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """The config as plain dicts/lists/scalars (YAML- and weights-only-checkpoint-safe)."""
+    return dataclasses.asdict(config)
+
+
+def env_var(name: str) -> str:
+    """The environment variable holding root ``name``: ``transcg`` -> ``TODE_TRANSCG_ROOT``."""
+    return f"{ENV_PREFIX}{name.upper()}{ENV_SUFFIX}"
+
+
+def parse_data_args(items: Sequence[str]) -> dict[str, str]:
+    """``["transcg=/data/transcg", ...]`` -> {"transcg": "/data/transcg"}."""
+    roots = {}
+    for text in items:
+        name, sep, path = text.partition("=")
+        if not sep or not ROOT_NAME.match(name) or not path:
+            raise InputError(f"--data {text!r}: expected NAME=PATH, e.g. transcg=/data/transcg")
+        roots[name] = path
+    return roots
+
+
+def resolve_roots(config: TrainConfig, given: Mapping[str, str] | None = None,
+                  environ: Mapping[str, str] | None = None) -> dict[str, Path]:
+    """Paths of every root the config names: ``given`` (``--data``) first, then the
+    environment. Raises InputError naming each missing root and how to set it, or a root
+    that is not a non-empty folder, before any training starts."""
+    given = dict(given or {})
+    environ = os.environ if environ is None else environ
+    names = sorted({ds.root for ds in (*config.data.train, *config.data.val)})
+    unused = sorted(set(given) - set(names))
+    if unused:
+        raise InputError(f"--data {', '.join(unused)}: not a root this config uses "
+                         f"(it uses: {', '.join(names) or 'none'})")
+    roots, missing = {}, []
+    for name in names:
+        value = given.get(name) or environ.get(env_var(name))
+        if not value:
+            missing.append(f"{name} (--data {name}=PATH or {env_var(name)})")
+            continue
+        path = Path(value).expanduser()
+        if not path.is_dir():
+            raise InputError(f"{path}: dataset root {name!r} is not a folder")
+        if not any(path.iterdir()):
+            raise InputError(f"{path}: dataset root {name!r} is empty")
+        roots[name] = path
+    if missing:
+        raise InputError(f"dataset root not given: {'; '.join(missing)}")
+    return roots

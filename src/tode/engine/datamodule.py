@@ -1,0 +1,105 @@
+"""The Lightning DataModule: config datasets -> DataLoaders (mixing, augmentation, workers)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, RandomSampler, Subset
+
+from tode.data import MixedDataset, collate, open_dataset
+from tode.data.transforms import default_train_transform
+from tode.engine.config import DataConfig, DatasetConfig
+from tode.errors import InputError
+
+#: mixes the run seed and the epoch into one sampler seed
+EPOCH_SEED_STRIDE = 1_000_003
+
+
+def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConfig,
+                    train: bool, seed: int) -> Dataset:
+    """Open one config dataset at the config's size and depth range; the training sets
+    get the default augmentation when ``data.augment``. ``max_frames`` keeps that many
+    evenly spaced frames."""
+    transform = default_train_transform(seed=seed) if (train and data.augment) else None
+    try:
+        dataset: Dataset = open_dataset(
+            ds.kind, roots[ds.root], ds.split, size=tuple(data.size),
+            depth_range=tuple(data.depth_range), transform=transform,
+            on_error=data.on_error, **ds.options)
+    except InputError as err:
+        raise InputError(f"dataset {ds.kind}:{ds.root}{':' + ds.split if ds.split else ''}: "
+                         f"{err}") from err
+    if ds.max_frames is not None and ds.max_frames < len(dataset):
+        keep = np.linspace(0, len(dataset) - 1, ds.max_frames).round().astype(int)
+        dataset = _EpochSubset(dataset, sorted(set(keep.tolist())))
+    return dataset
+
+
+class _EpochSubset(Subset):
+    """A Subset that passes :meth:`set_epoch` on to its dataset."""
+
+    def set_epoch(self, epoch: int) -> None:
+        if hasattr(self.dataset, "set_epoch"):
+            self.dataset.set_epoch(epoch)
+
+
+class TodeDataModule(L.LightningDataModule):
+    """Training and validation data from a :class:`DataConfig`.
+
+    Several training datasets are drawn through :class:`~tode.data.MixedDataset` with
+    their ``weight``; one is shuffled. Either way the order is seeded by (seed, epoch), and
+    the loaders are rebuilt every epoch (the Trainer's ``reload_dataloaders_every_n_epochs
+    = 1``) so the augmentation and order of epoch ``e`` are the same after a resume.
+    Validation datasets are concatenated and scored together.
+    """
+
+    def __init__(self, data: DataConfig, roots: Mapping[str, Path], seed: int = 0) -> None:
+        super().__init__()
+        if not data.train:
+            raise InputError("config key 'data.train': no training dataset given")
+        if not data.val:
+            raise InputError("config key 'data.val': no validation dataset given")
+        self.data = data
+        self.roots = dict(roots)
+        self.seed = seed
+        self.train_set: Dataset | None = None
+        self.val_set: Dataset | None = None
+
+    def setup(self, stage: str | None = None) -> None:
+        """Open the datasets (every file list is read here, before training starts)."""
+        if self.train_set is None:
+            parts = [open_configured(ds, self.roots, self.data, True, self.seed)
+                     for ds in self.data.train]
+            self.train_set = (parts[0] if len(parts) == 1 else MixedDataset(
+                parts, [ds.weight for ds in self.data.train], seed=self.seed))
+        if self.val_set is None:
+            parts = [open_configured(ds, self.roots, self.data, False, self.seed)
+                     for ds in self.data.val]
+            self.val_set = parts[0] if len(parts) == 1 else ConcatDataset(parts)
+
+    def _loader(self, dataset: Dataset, batch_size: int, **kwargs: object) -> DataLoader:
+        return DataLoader(dataset, batch_size=batch_size, num_workers=self.data.workers,
+                          collate_fn=collate, pin_memory=torch.cuda.is_available(), **kwargs)
+
+    def train_dataloader(self) -> DataLoader:
+        epoch = self.trainer.current_epoch if self.trainer is not None else 0
+        dataset = self.train_set
+        assert dataset is not None, "setup() was not called"
+        if hasattr(dataset, "set_epoch"):
+            dataset.set_epoch(epoch)
+        if isinstance(dataset, MixedDataset):
+            sampler = dataset.sampler(epoch=epoch)
+        else:
+            generator = torch.Generator().manual_seed(self.seed * EPOCH_SEED_STRIDE + epoch)
+            sampler = RandomSampler(dataset, generator=generator)
+        return self._loader(dataset, self.data.batch_size, sampler=sampler,
+                            drop_last=len(dataset) >= self.data.batch_size)  # type: ignore[arg-type]
+
+    def val_dataloader(self) -> DataLoader:
+        assert self.val_set is not None, "setup() was not called"
+        return self._loader(self.val_set, self.data.val_batch_size or self.data.batch_size,
+                            shuffle=False)

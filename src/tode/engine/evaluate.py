@@ -1,0 +1,231 @@
+"""Evaluation of a model or a non-learned fill over a dataset: per-frame rows, the
+summary (the paper's masked metrics under a named protocol) and kept frames for a report.
+Used by ``tode eval`` and ``tode demo``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Callable, Collection, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from tode.data import collate
+from tode.engine.fills import fill_batch, raw_scored_mask
+from tode.fileio import write_text_atomic
+from tode.geometry import resize_nearest
+from tode.metrics import METRIC_KEYS, DepthMetrics, frame_metrics, get_protocol
+
+#: column titles of the paper's table, in METRIC_KEYS order
+TABLE_TITLES = ("RMSE", "REL", "MAE", "d1.05", "d1.10", "d1.25")
+PERCENT = 100.0
+UINT8_MAX = 255.0
+
+
+@dataclass
+class Method:
+    """Something that completes depth: a name, ``predict(batch) -> (N,1,H,W)`` metres,
+    and ``scored(batch) -> (N,1,H,W)`` bool, the part of the mask it is scored on
+    (the whole mask except for the raw floor)."""
+
+    name: str
+    predict: Callable[[dict[str, Any]], torch.Tensor]
+    scored: Callable[[dict[str, Any]], torch.Tensor] = lambda batch: batch["mask"]
+    #: report coverage (scored / masked pixels), as the raw floor does
+    reports_coverage: bool = False
+
+
+def _limit(depth: torch.Tensor, depth_range: Sequence[float] | None) -> torch.Tensor:
+    """Zero input depths outside [lo, hi] metres (and non-finite), as training did."""
+    depth = torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0)
+    if depth_range is None:
+        return depth
+    lo, hi = depth_range
+    return torch.where((depth >= lo) & (depth <= hi), depth, torch.zeros_like(depth))
+
+
+def model_method(model: nn.Module, name: str = "model", *,
+                 depth_range: Sequence[float] | None = None,
+                 device: str | torch.device = "cpu") -> Method:
+    """A network as a :class:`Method`; the input depth is limited to ``depth_range``
+    (the range it was trained with) first."""
+    model = model.to(device).eval()
+
+    def predict(batch: dict[str, Any]) -> torch.Tensor:
+        with torch.inference_mode():
+            rgb = batch["rgb"].to(device)
+            depth = _limit(batch["depth"], depth_range).to(device)
+            return model(rgb, depth).float().cpu()
+
+    return Method(name, predict)
+
+
+def fill_method(fill: str, *, depth_range: Sequence[float] | None = None) -> Method:
+    """A non-learned fill (``raw``, ``nearest``, ``inpaint``) as a :class:`Method`."""
+    def predict(batch: dict[str, Any]) -> torch.Tensor:
+        return fill_batch(fill, _limit(batch["depth"], depth_range), batch["mask"])
+
+    if fill == "raw":
+        return Method("raw", predict,
+                      lambda batch: raw_scored_mask(_limit(batch["depth"], depth_range),
+                                                    batch["mask"]),
+                      reports_coverage=True)
+    return Method(fill, predict)
+
+
+@dataclass
+class FrameSample:
+    """One kept frame for the report: rgb (H,W,3) uint8, raw/gt/pred (H,W) metres, mask
+    (H,W) bool, K (3,3) float64 pixels at this resolution."""
+
+    index: int
+    frame: str
+    rgb: np.ndarray
+    raw: np.ndarray
+    gt: np.ndarray
+    mask: np.ndarray
+    pred: np.ndarray
+    K: np.ndarray
+
+
+@dataclass
+class EvalResult:
+    """``summary`` is :func:`tode.metrics.compute_metrics`'s dict (plus ``coverage`` in
+    percent for the raw floor); ``rows`` one dict per frame; ``samples`` the kept frames."""
+
+    method: str
+    protocol: str
+    summary: dict[str, float | int]
+    rows: list[dict[str, Any]]
+    samples: dict[int, FrameSample] = field(default_factory=dict)
+
+
+def scored_pixel_counts(gt: torch.Tensor, mask: torch.Tensor, protocol: str) -> torch.Tensor:
+    """(N,) pixels per frame that ``protocol`` scores: ``mask`` AND valid GT in its range,
+    counted at the protocol's resolution (as :func:`tode.metrics.frame_metrics` does)."""
+    proto = get_protocol(protocol)
+    gt_p = resize_nearest(gt[:, 0], proto.size).double()
+    mask_p = resize_nearest(mask[:, 0], proto.size).bool()
+    lo, hi = proto.depth_range
+    finite = torch.isfinite(gt_p)
+    gt_p = torch.where(finite, gt_p, torch.zeros_like(gt_p))
+    pixels = mask_p & finite & (gt_p > 0) & (gt_p >= lo) & (gt_p <= hi)
+    return pixels.sum(dim=(1, 2))
+
+
+def evaluate(method: Method, dataset: Dataset, protocol: str, *, batch_size: int = 4,
+             workers: int = 0, keep: Collection[int] = (), progress: bool = True
+             ) -> EvalResult:
+    """Score ``method`` on every frame of ``dataset`` under ``protocol`` (masked metrics).
+
+    Args:
+        method: see :func:`model_method`, :func:`fill_method`.
+        dataset: items as ``tode.data.open_dataset`` gives them.
+        protocol: ``transcg``, ``cleargrasp`` or ``tode`` (see tode.metrics.PROTOCOLS).
+        keep: dataset indices whose arrays are kept for a report.
+
+    Returns:
+        The summary, per-frame rows and kept samples.
+    """
+    get_protocol(protocol)
+    loader = DataLoader(dataset, batch_size=batch_size, num_workers=workers,
+                        collate_fn=collate, shuffle=False)
+    metric = DepthMetrics(protocol)
+    keep = set(keep)
+    rows: list[dict[str, Any]] = []
+    samples: dict[int, FrameSample] = {}
+    masked_total = scored_total = 0
+    bar = tqdm(loader, desc=f"eval {method.name}", unit="batch", disable=not progress)
+    for batch in bar:
+        pred = method.predict(batch)
+        gt, mask = batch["depth_gt"], batch["mask"].bool()
+        scored = method.scored(batch).bool() & mask
+        metric.update(pred, gt, scored)
+        values, nonempty = frame_metrics(pred, gt, scored, protocol)
+        masked = scored_pixel_counts(gt, mask, protocol)
+        scored_n = scored_pixel_counts(gt, scored, protocol)
+        masked_total += int(masked.sum())
+        scored_total += int(scored_n.sum())
+        for i, meta in enumerate(batch["meta"]):
+            index = len(rows)
+            row: dict[str, Any] = {"index": index, "frame": meta.get("frame", ""),
+                                   "source": meta.get("source", ""),
+                                   "pixels": int(scored_n[i]), "empty": not bool(nonempty[i])}
+            row.update({key: float(values[i, k]) for k, key in enumerate(METRIC_KEYS)})
+            if method.reports_coverage:
+                row["coverage"] = (PERCENT * int(scored_n[i]) / int(masked[i])
+                                   if int(masked[i]) else math.nan)
+            rows.append(row)
+            if index in keep:
+                samples[index] = FrameSample(
+                    index=index, frame=str(row["frame"]),
+                    rgb=np.round(batch["rgb"][i].permute(1, 2, 0).numpy() * UINT8_MAX
+                                 ).astype(np.uint8),
+                    raw=batch["depth"][i, 0].numpy(), gt=gt[i, 0].numpy(),
+                    mask=mask[i, 0].numpy(), pred=pred[i, 0].numpy(),
+                    K=batch["K"][i].double().numpy())
+    summary = metric.compute()
+    if method.reports_coverage:
+        summary["coverage"] = PERCENT * scored_total / masked_total if masked_total else math.nan
+    return EvalResult(method.name, protocol, summary, rows, samples)
+
+
+def format_table(summaries: Mapping[str, Mapping[str, float | int]], protocol: str) -> str:
+    """The paper's table (masked RMSE, REL, MAE in metres and d1.05/1.10/1.25 in percent)
+    for several methods, headed by the protocol; frame and empty-frame counts per row."""
+    proto = get_protocol(protocol)
+    lo, hi = proto.depth_range
+    header = (f"Masked metrics, protocol {proto.name} ({proto.source}): computed at "
+              f"{proto.size[0]}x{proto.size[1]} (nearest), GT in [{lo:g}, {hi:g}] m; "
+              "RMSE/MAE in m, REL a fraction, deltas in %")
+    width = max([len("method"), *(len(n) for n in summaries)])
+    lines = [header, f"{'method':<{width}}  " + "  ".join(f"{t:>7}" for t in TABLE_TITLES)
+             + f"  {'frames':>6}  {'empty':>5}  note"]
+    for name, s in summaries.items():
+        cells = [f"{s[k]:>7.4f}" if k in ("rmse", "rel", "mae") else f"{s[k]:>7.2f}"
+                 for k in METRIC_KEYS]
+        note = (f"scored where raw depth exists: coverage {s['coverage']:.1f}% of masked "
+                "pixels" if "coverage" in s else "")
+        lines.append(f"{name:<{width}}  " + "  ".join(cells)
+                     + f"  {int(s['frames']):>6}  {int(s['empty_frames']):>5}  {note}".rstrip())
+    return "\n".join(lines)
+
+
+def write_metrics_json(path: str | os.PathLike[str], protocol: str,
+                       summaries: Mapping[str, Mapping[str, float | int]],
+                       extra: Mapping[str, Any] | None = None) -> None:
+    """``{"protocol": ..., "methods": {name: summary}, **extra}`` as JSON, atomically
+    (NaN is written as null)."""
+    def clean(value: Any) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        return value
+
+    doc = {"protocol": protocol, "methods": clean(dict(summaries)), **clean(dict(extra or {}))}
+    write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
+
+
+def write_frames_csv(path: str | os.PathLike[str], results: Sequence[EvalResult]) -> None:
+    """One row per (method, frame): index, frame, source, pixels, empty, the six metrics
+    and coverage (raw floor only); written atomically."""
+    columns = ["method", "index", "frame", "source", "pixels", "empty", *METRIC_KEYS,
+               "coverage"]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, restval="", lineterminator="\n")
+    writer.writeheader()
+    for result in results:
+        for row in result.rows:
+            writer.writerow({"method": result.method, **row})
+    write_text_atomic(path, buffer.getvalue())

@@ -1,0 +1,181 @@
+"""Build the Lightning Trainer from a config and run it (DDP, precision, checkpoints, logs).
+
+Run folder layout::
+
+    <run_dir>/config.yaml            the resolved config (dataset roots are not in it)
+    <run_dir>/checkpoints/last.ckpt  the latest state (resume from it)
+    <run_dir>/checkpoints/best.ckpt  the lowest validation masked RMSE
+    <run_dir>/tensorboard/version_N  TensorBoard events, one version per launch
+    <run_dir>/csv/version_N          metrics.csv, one version per launch
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+import yaml
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from tode.engine.config import TrainConfig, config_to_dict
+from tode.engine.datamodule import TodeDataModule
+from tode.engine.module import NonFiniteLossError, TodeModule
+from tode.errors import InputError
+from tode.fileio import atomic_path, write_text_atomic
+
+CHECKPOINT_DIR = "checkpoints"
+LAST = "last"
+BEST = "best"
+MONITOR = "val/rmse"
+#: validation batches run before training as a smoke test of the validation code
+SANITY_VAL_STEPS = 1
+
+
+class TrainingError(RuntimeError):
+    """Training stopped for a reason the user must act on (the message says which)."""
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's torch checkpoint writer, but atomic: the file is written beside its
+    target and renamed onto it, so a kill or full disk never leaves a truncated
+    ``last.ckpt`` (Lightning writes in place). Write failures become one clear error."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike[str],
+                        storage_options: Any | None = None) -> None:
+        try:
+            with atomic_path(path) as tmp:
+                super().save_checkpoint(checkpoint, tmp, storage_options)
+        except OSError as err:
+            why = "disk full" if err.errno == errno.ENOSPC else (err.strerror or str(err))
+            raise TrainingError(f"{path}: cannot write checkpoint ({why}); the previous "
+                                "checkpoint is kept") from err
+
+
+@dataclass
+class TrainResult:
+    """What a run left: its folder, checkpoints and final counters."""
+
+    run_dir: Path
+    last_checkpoint: Path
+    best_checkpoint: Path | None
+    best_rmse: float | None
+    global_step: int
+    epoch: int
+
+
+def check_writable(folder: Path) -> None:
+    """Create ``folder`` and prove a file can be written there, else InputError."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / ".write-test") as tmp:
+            tmp.write_bytes(b"ok")
+        (folder / ".write-test").unlink()
+    except OSError as err:
+        raise InputError(f"{folder}: run folder is not writable ({err.strerror or err})") from err
+
+
+def resume_path(run_dir: Path, resume: str | None) -> Path | None:
+    """``None`` -> start fresh; ``"auto"`` -> ``<run_dir>/checkpoints/last.ckpt`` when it
+    exists (else fresh); a path -> that file (InputError if missing)."""
+    if resume is None:
+        return None
+    if resume == "auto":
+        last = run_dir / CHECKPOINT_DIR / f"{LAST}.ckpt"
+        return last if last.is_file() else None
+    path = Path(resume)
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint to resume from not found")
+    return path
+
+
+def checkpoint_step(path: Path) -> tuple[int, int]:
+    """(epoch, global_step) recorded in a Lightning checkpoint."""
+    obj = torch.load(path, map_location="cpu", weights_only=True)
+    return int(obj.get("epoch", 0)), int(obj.get("global_step", 0))
+
+
+def build_module(config: TrainConfig) -> TodeModule:
+    """The LightningModule of ``config`` (plain-dict hyperparameters)."""
+    plain = config_to_dict(config)
+    return TodeModule(
+        model={"name": config.model.name, **config.model.options},
+        data_info={"size": list(config.data.size), "depth_range": list(config.data.depth_range)},
+        loss=plain["loss"], optim=plain["optim"], schedule=plain["schedule"],
+        protocol=config.eval.protocol, config=plain)
+
+
+def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,
+                  callbacks: Sequence[Callback] = ()) -> L.Trainer:
+    """A Trainer with our checkpoints, loggers and the config's devices and precision."""
+    t = config.trainer
+    ckpt_dir = run_dir / CHECKPOINT_DIR
+    checkpoints: list[Callback] = [ModelCheckpoint(
+        dirpath=ckpt_dir, filename=BEST, monitor=MONITOR, mode="min", save_top_k=1,
+        save_last=True, auto_insert_metric_name=False, enable_version_counter=False)]
+    if t.checkpoint_every_n_steps:
+        checkpoints.append(ModelCheckpoint(
+            dirpath=ckpt_dir, save_top_k=0, save_last=True,
+            every_n_train_steps=t.checkpoint_every_n_steps, enable_version_counter=False))
+    loggers = [TensorBoardLogger(save_dir=run_dir, name="tensorboard"),
+               CSVLogger(save_dir=run_dir, name="csv")]
+    return L.Trainer(
+        max_epochs=t.epochs, max_steps=t.max_steps if t.max_steps is not None else -1,
+        max_time=timedelta(minutes=t.max_minutes) if t.max_minutes is not None else None,
+        accelerator=t.accelerator, devices=t.devices, strategy=t.strategy, num_nodes=t.nodes,
+        precision=t.precision, gradient_clip_val=t.gradient_clip,
+        accumulate_grad_batches=t.accumulate, deterministic=config.deterministic,
+        log_every_n_steps=t.log_every_n_steps, check_val_every_n_epoch=t.val_every_n_epochs,
+        reload_dataloaders_every_n_epochs=1, num_sanity_val_steps=SANITY_VAL_STEPS,
+        callbacks=[*checkpoints, LearningRateMonitor(logging_interval="epoch"), *callbacks],
+        logger=loggers, plugins=[AtomicCheckpointIO()], enable_progress_bar=progress,
+        enable_model_summary=progress, default_root_dir=run_dir)
+
+
+def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = None, *,
+          progress: bool = True, callbacks: Sequence[Callback] = ()) -> TrainResult:
+    """Train as ``config`` says on the datasets at ``roots`` (root name -> folder).
+
+    ``resume``: None (fresh), ``"auto"`` (the run folder's last.ckpt if there is one) or
+    a checkpoint path; a resumed run continues at the checkpoint's epoch and global step.
+
+    Raises:
+        InputError: bad datasets or an unwritable run folder (before training starts).
+        TrainingError: a NaN/inf loss or a checkpoint that cannot be written; the last good
+            checkpoint is kept and named in the message.
+    """
+    run_dir = Path(config.run_dir)
+    check_writable(run_dir)
+    ckpt_path = resume_path(run_dir, resume)
+    L.seed_everything(config.seed, workers=True, verbose=False)
+    datamodule = TodeDataModule(config.data, roots, seed=config.seed)
+    datamodule.setup("fit")
+    write_text_atomic(run_dir / "config.yaml",
+                      yaml.safe_dump(config_to_dict(config), sort_keys=False))
+    module = build_module(config)
+    trainer = build_trainer(config, run_dir, progress=progress, callbacks=callbacks)
+    if ckpt_path is not None:
+        epoch, step = checkpoint_step(ckpt_path)
+        print(f"resuming from {ckpt_path} (epoch {epoch}, global step {step})", flush=True)
+    last = run_dir / CHECKPOINT_DIR / f"{LAST}.ckpt"
+    try:
+        trainer.fit(module, datamodule=datamodule,
+                    ckpt_path=str(ckpt_path) if ckpt_path is not None else None)
+    except NonFiniteLossError as err:
+        kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint yet"
+        raise TrainingError(f"{err}; {kept}") from err
+    best_cb = trainer.checkpoint_callback
+    best_path = Path(best_cb.best_model_path) if best_cb and best_cb.best_model_path else None
+    best_score = (float(best_cb.best_model_score) if best_cb and best_cb.best_model_score
+                  is not None else None)
+    return TrainResult(run_dir=run_dir, last_checkpoint=last, best_checkpoint=best_path,
+                       best_rmse=best_score, global_step=trainer.global_step,
+                       epoch=trainer.current_epoch)

@@ -1,0 +1,130 @@
+"""The training config: schema errors name the key, overrides, dataset roots, shipped configs."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tode.engine.config import (
+    apply_overrides,
+    config_from_dict,
+    env_var,
+    load_config,
+    parse_data_args,
+    resolve_roots,
+)
+from tode.errors import InputError
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+MINIMAL = {"data": {"train": [{"kind": "transcg", "root": "transcg", "split": "train"}],
+                    "val": [{"kind": "transcg", "root": "transcg", "split": "test"}]}}
+
+
+def _write(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_defaults_are_the_papers_setting() -> None:
+    config = config_from_dict(MINIMAL)
+    assert (config.optim.lr, config.optim.weight_decay) == (1e-3, 0.05)
+    assert (config.schedule.milestones, config.schedule.gamma) == ([20, 30, 35], 0.1)
+    assert (config.trainer.epochs, config.data.batch_size, config.data.size) == (40, 16,
+                                                                               [320, 240])
+    assert config.data.augment is True
+
+
+@pytest.mark.parametrize(("data", "key"), [
+    ({"optim": {"lrr": 1.0}}, "optim.lrr"),
+    ({"trainer": {"epoch": 3}}, "trainer.epoch"),
+    ({"bogus": 1}, "bogus"),
+    ({"data": {"train": [{"kind": "transcg", "root": "x", "splt": "a"}]}}, "data.train[0].splt"),
+])
+def test_unknown_key_is_named(data: dict, key: str) -> None:
+    with pytest.raises(InputError, match=f"unknown config key {re.escape(repr(key))}"):
+        config_from_dict(data)
+
+
+@pytest.mark.parametrize(("data", "key"), [
+    ({"optim": {"lr": "fast"}}, "optim.lr"),
+    ({"trainer": {"epochs": 2.5}}, "trainer.epochs"),
+    ({"trainer": {"epochs": True}}, "trainer.epochs"),
+    ({"data": {"size": [320, "x"]}}, r"data.size\[1\]"),
+    ({"deterministic": "yes"}, "deterministic"),
+    ({"trainer": {"precision": "64"}}, "trainer.precision"),
+    ({"data": {"train": [{"kind": "transcg", "root": "/abs/path"}]}}, r"data.train\[0\].root"),
+])
+def test_wrong_type_or_value_is_named(data: dict, key: str) -> None:
+    with pytest.raises(InputError, match=rf"config key '{key}'"):
+        config_from_dict(data)
+
+
+def test_yaml_scientific_notation_without_dot_is_a_float() -> None:
+    assert config_from_dict({"optim": {"lr": "1e-4"}}).optim.lr == pytest.approx(1e-4)
+
+
+def test_overrides_parse_yaml_values_and_create_mappings(tmp_path: Path) -> None:
+    path = _write(tmp_path, MINIMAL)
+    config = load_config(path, ["optim.lr=2e-4", "schedule.milestones=[1, 2]",
+                                "model.name=dfnet", "model.options.bn_eps=0.001",
+                                "trainer.devices=2"])
+    assert config.optim.lr == pytest.approx(2e-4)
+    assert config.schedule.milestones == [1, 2]
+    assert config.model.name == "dfnet" and config.model.options == {"bn_eps": 0.001}
+    assert config.trainer.devices == 2
+    with pytest.raises(InputError, match=r"'optim\.lrr'"):
+        load_config(path, ["optim.lrr=1"])
+    with pytest.raises(InputError, match="KEY=VALUE"):
+        apply_overrides({}, ["optim.lr"])
+
+
+def test_bad_file_is_named(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="not found"):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: [1, 2\n")
+    with pytest.raises(InputError, match=r"bad.yaml: not valid YAML"):
+        load_config(bad)
+
+
+def test_roots_from_cli_then_environment(tmp_path: Path) -> None:
+    config = config_from_dict(MINIMAL)
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "metadata.json").write_text("{}")
+    assert env_var("transcg") == "TODE_TRANSCG_ROOT"
+    assert resolve_roots(config, {}, {"TODE_TRANSCG_ROOT": str(full)}) == {"transcg": full}
+    assert resolve_roots(config, parse_data_args([f"transcg={full}"]), {}) == {"transcg": full}
+    with pytest.raises(InputError, match=r"transcg \(--data transcg=PATH or TODE_TRANSCG_ROOT\)"):
+        resolve_roots(config, {}, {})
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputError, match=rf"{empty}: dataset root 'transcg' is empty"):
+        resolve_roots(config, {"transcg": str(empty)}, {})
+    with pytest.raises(InputError, match="is not a folder"):
+        resolve_roots(config, {"transcg": str(tmp_path / "missing")}, {})
+    with pytest.raises(InputError, match="not a root this config uses"):
+        resolve_roots(config, {"transcg": str(full), "other": str(full)}, {})
+
+
+@pytest.mark.parametrize("name", ["transcg", "cleargrasp_ood_to_cleargrasp",
+                                  "cleargrasp_ood_to_transcg", "synthetic", "cpu_small"])
+def test_shipped_configs_load(name: str) -> None:
+    config = load_config(CONFIGS / f"{name}.yaml")
+    assert config.data.train and config.data.val
+    assert all("/" not in ds.root for ds in (*config.data.train, *config.data.val))
+
+
+@pytest.mark.parametrize("name", ["transcg", "cleargrasp_ood_to_cleargrasp",
+                                  "cleargrasp_ood_to_transcg"])
+def test_paper_configs_are_the_papers_setting(name: str) -> None:
+    config = load_config(CONFIGS / f"{name}.yaml")
+    assert (config.optim.lr, config.optim.weight_decay) == (1e-3, 0.05)
+    assert (config.schedule.milestones, config.schedule.gamma) == ([20, 30, 35], 0.1)
+    assert (config.trainer.epochs, config.data.batch_size) == (40, 16)
+    assert config.data.size == [320, 240] and config.data.augment
+    assert config.model.name == "tode"

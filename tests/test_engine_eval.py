@@ -1,0 +1,125 @@
+"""Evaluation: the non-learned floors on hand-computable frames, and `tode eval`'s files.
+
+On the fixture (test_engine_fixtures.py) the object is at 0.6 m on a 0.8 m plane; the
+raw depth reads 0.7 m on the object's left half and nothing on its right half. So:
+raw is scored on half the mask with error 0.1 m; nearest and inpaint fill the object with
+the plane's 0.8 m, error 0.2 m.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_engine_fixtures import OBJECT_M, PLANE_M, RAW_ERROR_M, SIZE, write_transcg
+
+from tode.data import open_dataset
+from tode.engine import cli_eval
+from tode.engine.evaluate import evaluate, fill_method, format_table
+from tode.engine.fills import inpaint_fill, nearest_fill
+from tode.errors import InputError
+from tode.models import build_model, save_checkpoint
+
+#: Telea inpainting of a constant border is constant only to within a few millimetres
+INPAINT_TOL_M = 3e-3
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_transcg(tmp_path_factory.mktemp("eval") / "fixture")
+
+
+def _test_set(root: Path):
+    return open_dataset("transcg", root, "test", camera="d435", depth_range=None)
+
+
+def test_fills_on_a_hand_made_frame() -> None:
+    depth = np.full((6, 8), 0.8, np.float32)
+    depth[0, 0] = 0.5
+    mask = np.zeros((6, 8), bool)
+    mask[2:4, 2:5] = True
+    depth[5, 7] = 0.0
+    near = nearest_fill(depth, mask)
+    assert np.allclose(near[mask], 0.8) and near[5, 7] == pytest.approx(0.8)
+    assert near[0, 0] == pytest.approx(0.5)  # known pixels stay
+    filled = inpaint_fill(depth, mask)
+    assert np.abs(filled[mask] - 0.8).max() < INPAINT_TOL_M + 0.05
+    assert not nearest_fill(np.zeros((4, 4), np.float32), mask[:4, :4]).any()
+
+
+def test_floors_score_as_computed_by_hand(root: Path) -> None:
+    dataset = _test_set(root)
+    raw = evaluate(fill_method("raw", depth_range=(0.3, 1.5)), dataset, "transcg",
+                   progress=False).summary
+    assert raw["frames"] == 4 and raw["empty_frames"] == 0
+    assert raw["rmse"] == pytest.approx(RAW_ERROR_M, abs=1e-6)
+    assert raw["mae"] == pytest.approx(RAW_ERROR_M, abs=1e-6)
+    assert raw["rel"] == pytest.approx(RAW_ERROR_M / OBJECT_M, abs=1e-6)
+    assert (raw["delta_105"], raw["delta_110"], raw["delta_125"]) == (0.0, 0.0, 100.0)
+    assert raw["coverage"] == pytest.approx(50.0)
+    error = PLANE_M - OBJECT_M
+    nearest = evaluate(fill_method("nearest"), dataset, "transcg", progress=False).summary
+    assert nearest["rmse"] == pytest.approx(error, abs=1e-6)
+    assert nearest["rel"] == pytest.approx(error / OBJECT_M, abs=1e-6)
+    assert nearest["delta_125"] == 0.0 and "coverage" not in nearest
+    inpaint = evaluate(fill_method("inpaint"), dataset, "transcg", progress=False).summary
+    assert inpaint["rmse"] == pytest.approx(error, abs=INPAINT_TOL_M)
+    table = format_table({"raw": raw, "nearest": nearest}, "transcg")
+    assert "protocol transcg" in table and "coverage 50.0%" in table
+    assert "0.1000" in table and "0.2000" in table
+
+
+def test_input_range_limits_the_raw_floor(root: Path) -> None:
+    # the raw object reading (0.7 m) lies outside [0.75, 1.5]: nothing left to score there
+    raw = evaluate(fill_method("raw", depth_range=(0.75, 1.5)), _test_set(root), "transcg",
+                   progress=False).summary
+    assert raw["frames"] == 0 and raw["empty_frames"] == 4 and raw["coverage"] == 0.0
+
+
+def test_tode_eval_writes_table_json_csv_and_report(root: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "out"
+    code = cli_eval.main(["--model", "nearest", "--dataset", f"transcg:{root}:test",
+                          "--dataset-option", "camera=d435", "--protocol", "transcg",
+                          "--size", f"{SIZE[0]}x{SIZE[1]}", "--out", str(out), "--report",
+                          "--report-frames", "2", "--no-progress"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "protocol transcg" in printed and "nearest" in printed and "0.2000" in printed
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["protocol"] == "transcg"
+    assert doc["methods"]["nearest"]["rmse"] == pytest.approx(0.2, abs=1e-6)
+    assert doc["methods"]["nearest"]["frames"] == 4
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    assert len(rows) == 4 and {r["method"] for r in rows} == {"nearest"}
+    assert float(rows[0]["rmse"]) == pytest.approx(0.2, abs=1e-6)
+    page = (out / "report.html").read_text()
+    assert "<table>" in page and "transcg" in page
+    panels = sorted((out / "panels").glob("*.png"))
+    assert len(panels) == 2 and all(f'src="panels/{p.name}"' in page for p in panels)
+
+
+def test_tode_eval_reads_a_safetensors_checkpoint(root: Path, tmp_path: Path) -> None:
+    weights = tmp_path / "m.safetensors"
+    torch.manual_seed(0)
+    save_checkpoint(build_model("tode"), weights,
+                    data={"size": list(SIZE), "depth_range": [0.3, 1.5]})
+    out = tmp_path / "out"
+    assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
+                          "--dataset-option", "camera=d435", "--protocol", "tode",
+                          "--out", str(out), "--no-progress"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["protocol"] == "tode" and doc["size"] == list(SIZE)
+    assert doc["methods"]["m"]["frames"] == 4
+
+
+def test_bad_dataset_argument_is_named(root: Path) -> None:
+    with pytest.raises(InputError, match="KIND:ROOT"):
+        cli_eval.main(["--model", "raw", "--dataset", "transcg", "--protocol", "transcg"])
+    with pytest.raises(InputError, match="nope"):
+        cli_eval.main(["--model", "raw", "--dataset", f"transcg:{root}:nope",
+                       "--dataset-option", "camera=d435", "--protocol", "transcg"])

@@ -1,0 +1,149 @@
+"""Training on Lightning: a few steps on a fixture, checkpoints that load, the NaN guard,
+resume after kill -9 at the same global step, and clear errors before training starts."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from test_engine_fixtures import SIZE, write_transcg
+
+from tode.engine.config import config_from_dict, load_config
+from tode.engine.train import TrainingError, train
+from tode.errors import InputError
+from tode.losses import TodeLoss
+from tode.models import load_checkpoint
+
+KILL_TIMEOUT_S = 240
+POLL_S = 0.5
+
+
+def tiny_config(run_dir: Path, **trainer: object) -> dict:
+    """2 training scenes x 4 frames at 64x48, batch 4: 2 steps per epoch."""
+    source = {"kind": "transcg", "root": "fixture", "options": {"camera": "d435"}}
+    return {
+        "run_dir": str(run_dir), "seed": 0,
+        "model": {"name": "tode", "options": {}},
+        "data": {"train": [{**source, "split": "train"}], "val": [{**source, "split": "test"}],
+                 "size": list(SIZE), "batch_size": 4, "workers": 0, "augment": True},
+        "schedule": {"milestones": [1], "gamma": 0.1},
+        "trainer": {"epochs": 2, "accelerator": "cpu", "devices": 1, "log_every_n_steps": 1,
+                    **trainer},
+    }
+
+
+@pytest.fixture(scope="module")
+def fixture_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_transcg(tmp_path_factory.mktemp("engine") / "fixture")
+
+
+def _ckpt(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def test_two_epochs_write_loadable_checkpoints_and_logs(tmp_path: Path,
+                                                        fixture_root: Path) -> None:
+    config = config_from_dict(tiny_config(tmp_path / "run"))
+    result = train(config, {"fixture": fixture_root}, progress=False)
+    assert (result.global_step, result.epoch) == (4, 2)
+    last = _ckpt(result.last_checkpoint)  # weights_only=True must succeed
+    assert last["global_step"] == 4
+    assert last["hyper_parameters"]["model"] == {"name": "tode"}
+    assert last["hyper_parameters"]["data_info"] == {"size": [64, 48],
+                                                     "depth_range": [0.3, 1.5]}
+    # MultiStepLR actually stepped once per epoch: milestone 1 -> lr 1e-4 after epoch 1
+    scheduler = last["lr_schedulers"][0]
+    assert scheduler["last_epoch"] == 2
+    assert last["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(1e-4)
+    assert result.best_checkpoint is not None and result.best_checkpoint.name == "best.ckpt"
+    assert result.best_rmse is not None and result.best_rmse > 0
+    model = load_checkpoint(result.best_checkpoint)
+    assert model.checkpoint_info["format"] == "lightning"
+    out = model(torch.rand(1, 3, 48, 64), torch.rand(1, 1, 48, 64))
+    assert out.shape == (1, 1, 48, 64)
+    run = tmp_path / "run"
+    metrics = (run / "csv" / "version_0" / "metrics.csv").read_text()
+    assert "val/rmse" in metrics and "lr-AdamW" in metrics and "train/loss_step" in metrics
+    assert list((run / "tensorboard" / "version_0").glob("events.out.tfevents.*"))
+    assert yaml.safe_load((run / "config.yaml").read_text())["data"]["size"] == [64, 48]
+    assert not list(run.rglob("*.part*")), "temporary checkpoint files left behind"
+
+
+def test_nan_loss_stops_with_message_and_keeps_last_good_checkpoint(
+        tmp_path: Path, fixture_root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = {"train": 0}
+    original = TodeLoss.forward
+
+    def poisoned(self: TodeLoss, pred, gt, mask, K):
+        out = original(self, pred, gt, mask, K)
+        if pred.requires_grad:
+            calls["train"] += 1
+            if calls["train"] == 3:  # the first step of epoch 2
+                out["loss"] = out["loss"] * float("nan")
+        return out
+
+    monkeypatch.setattr(TodeLoss, "forward", poisoned)
+    config = config_from_dict(tiny_config(tmp_path / "run", checkpoint_every_n_steps=1))
+    with pytest.raises(TrainingError, match=r"training loss is nan .*global step 2.*last "
+                                            r"good checkpoint is .*last\.ckpt"):
+        train(config, {"fixture": fixture_root}, progress=False)
+    last = _ckpt(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert last["global_step"] == 2
+    assert all(torch.isfinite(v).all() for v in last["state_dict"].values()
+               if v.is_floating_point())
+
+
+def test_unwritable_run_folder_and_missing_root_fail_before_training(
+        tmp_path: Path, fixture_root: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    config = config_from_dict(tiny_config(blocker / "run"))
+    with pytest.raises(InputError, match="run folder is not writable"):
+        train(config, {"fixture": fixture_root}, progress=False)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    config = config_from_dict(tiny_config(tmp_path / "run"))
+    with pytest.raises(InputError, match=f"{empty}: dataset root is empty"):
+        train(config, {"fixture": empty}, progress=False)
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+@pytest.mark.slow
+def test_kill_9_then_resume_auto_continues_at_the_same_global_step(
+        tmp_path: Path, fixture_root: Path) -> None:
+    run = tmp_path / "run"
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump(tiny_config(run, epochs=1000, checkpoint_every_n_steps=1)))
+    env = {**os.environ, "TODE_FIXTURE_ROOT": str(fixture_root)}
+    proc = subprocess.Popen([sys.executable, "-m", "tode.cli", "train", "--config", str(cfg),
+                             "--no-progress"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    last = run / "checkpoints" / "last.ckpt"
+    deadline = time.monotonic() + KILL_TIMEOUT_S
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if last.is_file() and _ckpt(last)["global_step"] >= 3:
+                break
+            time.sleep(POLL_S)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    saved = _ckpt(last)  # complete and readable although the process was killed
+    step = saved["global_step"]
+    assert step >= 3
+    config = load_config(cfg, [f"trainer.max_steps={step + 2}"])
+    result = train(config, {"fixture": fixture_root}, resume="auto", progress=False)
+    assert result.global_step == step + 2
+    assert _ckpt(last)["global_step"] == step + 2
+    assert result.epoch >= saved["epoch"]

@@ -1,0 +1,108 @@
+"""tode.export: ONNX and TorchScript files agree with PyTorch; the ONNX engine of
+DepthCompleter and ``tode complete --engine onnxruntime``."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from tode.cli import main as tode_main
+from tode.export import example_inputs, parse_size
+from tode.inference import DepthCompleter
+from tode.models import build_model, load_checkpoint, save_checkpoint
+
+NET_W, NET_H = 64, 48
+#: the issue's agreement bound between engines, metres
+TOLERANCE_M = 1e-3
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory) -> tuple[Path, Path, Path]:
+    """(checkpoint, ONNX file, TorchScript file), the files written by ``tode export``."""
+    torch.manual_seed(0)
+    folder = tmp_path_factory.mktemp("export")
+    checkpoint = folder / "tiny.safetensors"
+    save_checkpoint(build_model("tode").eval(), checkpoint,
+                    {"size": [NET_W, NET_H], "depth_range": [0.1, 5.0]})
+    onnx_path, ts_path = folder / "tiny.onnx", folder / "tiny.pt"
+    assert tode_main(["export", "--checkpoint", str(checkpoint), "--format", "onnx",
+                      "--out", str(onnx_path)]) == 0
+    assert tode_main(["export", "--checkpoint", str(checkpoint), "--format", "torchscript",
+                      "--out", str(ts_path)]) == 0
+    return checkpoint, onnx_path, ts_path
+
+
+def _reference(checkpoint: Path, rgb: torch.Tensor, depth: torch.Tensor) -> np.ndarray:
+    model = load_checkpoint(checkpoint)
+    with torch.no_grad():
+        return model(rgb, depth).numpy()
+
+
+def test_onnx_matches_pytorch_with_dynamic_batch(exported) -> None:
+    checkpoint, onnx_path, _ = exported
+    session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["rgb", "depth"]
+    assert session.get_inputs()[0].shape == ["batch", 3, NET_H, NET_W]
+    for batch in (1, 3):
+        rgb, depth = example_inputs((NET_W, NET_H), batch=batch, seed=batch)
+        out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})[0]
+        expected = _reference(checkpoint, rgb, depth)
+        assert out.shape == (batch, 1, NET_H, NET_W)
+        assert np.abs(out - expected).max() < TOLERANCE_M
+    meta = session.get_modelmeta().custom_metadata_map
+    assert json.loads(meta["tode.model"])["name"] == "tode"
+    assert json.loads(meta["tode.data"]) == {"size": [NET_W, NET_H], "depth_range": [0.1, 5.0]}
+
+
+def test_torchscript_matches_pytorch(exported) -> None:
+    checkpoint, _, ts_path = exported
+    module = torch.jit.load(str(ts_path))
+    rgb, depth = example_inputs((NET_W, NET_H), batch=2, seed=7)
+    with torch.no_grad(), torch.jit.optimized_execution(False):  # skip the JIT's profiling runs
+        out = module(rgb, depth).numpy()
+    assert np.abs(out - _reference(checkpoint, rgb, depth)).max() < TOLERANCE_M
+
+
+def test_onnx_engine_of_the_completer(exported, tmp_path, capsys) -> None:
+    checkpoint, onnx_path, _ = exported
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (61, 83, 3), dtype=np.uint8)
+    depth = rng.integers(300, 1400, (61, 83)).astype(np.uint16)
+    torch_out = DepthCompleter.from_checkpoint(checkpoint)(rgb, depth, depth_scale=1000.0)
+    from_onnx = DepthCompleter.from_checkpoint(onnx_path)
+    assert from_onnx.size == (NET_W, NET_H) and from_onnx.depth_range == (0.1, 5.0)
+    assert np.abs(from_onnx(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
+    paired = DepthCompleter.from_checkpoint(checkpoint, engine=str(onnx_path), threads=1)
+    assert np.abs(paired(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
+
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "f_Color.png"), rgb[..., ::-1])
+    cv2.imwrite(str(tmp_path / "f_Depth.png"), depth)
+    out = tmp_path / "out"
+    code = tode_main(["complete", "--checkpoint", str(onnx_path), "--engine", "onnxruntime",
+                      "--rgb", str(tmp_path / "f_Color.png"), "--depth",
+                      str(tmp_path / "f_Depth.png"), "--out", str(out), "--npy", "--no-viz"])
+    assert code == 0, capsys.readouterr().err
+    assert np.abs(np.load(out / "f_depth.npy") - torch_out).max() < TOLERANCE_M
+
+
+def test_export_bad_usage(exported, tmp_path, capsys) -> None:
+    checkpoint, _, _ = exported
+    assert parse_size("320x240") == (320, 240)
+    cases = [(["--out", str(tmp_path)], "is a folder"),
+             (["--size", "64by48", "--out", str(tmp_path / "m.onnx")], "size"),
+             (["--size", "16x16", "--out", str(tmp_path / "m.onnx")], "minimum")]
+    for args, needle in cases:
+        code = tode_main(["export", "--checkpoint", str(checkpoint), "--format", "onnx", *args])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and needle in err[0], (args, err)
+    assert not (tmp_path / "m.onnx").exists()
+    code = tode_main(["export", "--checkpoint", str(tmp_path / "none.safetensors"), "--format",
+                      "onnx", "--out", str(tmp_path / "m.onnx")])
+    assert code == 2
+    with pytest.raises(Exception, match=r"onnxruntime engine runs an \.onnx"):
+        DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime")

@@ -1,0 +1,315 @@
+"""tode.inference (DepthCompleter) and ``tode complete``."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from tode.cli import main as tode_main
+from tode.errors import InputError
+from tode.geometry import read_ply
+from tode.inference import DepthCompleter
+from tode.models import build_model, save_checkpoint
+
+NET_W, NET_H = 64, 48
+DEPTH_RANGE = (0.1, 5.0)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    model = build_model("tode").eval()
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.safetensors"
+    save_checkpoint(model, path, {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def completer(checkpoint) -> DepthCompleter:
+    return DepthCompleter.from_checkpoint(checkpoint)
+
+
+def _frame(w: int, h: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(H,W,3) uint8 colour and (H,W) uint16 millimetre depth with a hole."""
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    depth = rng.integers(400, 1500, (h, w)).astype(np.uint16)
+    depth[h // 4: h // 2, w // 4: w // 2] = 0
+    return rgb, depth
+
+
+def test_settings_come_from_the_checkpoint(completer) -> None:
+    assert completer.size == (NET_W, NET_H)
+    assert completer.depth_range == DEPTH_RANGE
+    assert completer.policy == "replace"
+    assert completer.model_config["name"] == "tode"
+
+
+def test_network_size_output_equals_the_model(completer, checkpoint) -> None:
+    rgb, depth_mm = _frame(NET_W, NET_H)
+    out = completer(rgb, depth_mm, depth_scale=1000.0)
+    model = build_model("tode")
+    from safetensors.torch import load_file
+
+    model.load_state_dict(load_file(str(checkpoint)))
+    model.eval()
+    rgb_t = torch.from_numpy(rgb.astype(np.float32) / 255).permute(2, 0, 1)[None]
+    depth_t = torch.from_numpy(depth_mm.astype(np.float32) / 1000)[None, None]
+    with torch.no_grad():
+        expected = model(rgb_t, depth_t)[0, 0].clamp(*DEPTH_RANGE).numpy()
+    assert out.shape == (NET_H, NET_W) and out.dtype == np.float32
+    np.testing.assert_allclose(out, expected, atol=1e-5)
+
+
+@pytest.mark.parametrize("size", [(37, 53), (131, 97)])
+def test_any_size_gives_input_size_output(completer, size) -> None:
+    rgb, depth_mm = _frame(*size, seed=2)
+    out = completer(rgb, depth_mm, depth_scale=1000.0)
+    assert out.shape == (size[1], size[0]) and out.dtype == np.float32
+    assert out.min() >= DEPTH_RANGE[0] and out.max() <= DEPTH_RANGE[1]
+
+
+def test_resize_to_network_size_is_exact_for_an_integer_factor(completer) -> None:
+    # A 2x2-replicated frame shrinks back to the original exactly (area for colour,
+    # nearest for depth), so the network sees the same input.
+    rgb, depth_mm = _frame(NET_W, NET_H, seed=3)
+    big_rgb = np.repeat(np.repeat(rgb, 2, axis=0), 2, axis=1)
+    big_depth = np.repeat(np.repeat(depth_mm, 2, axis=0), 2, axis=1)
+    small = completer.complete(rgb, depth_mm, depth_scale=1000.0)
+    big = completer.complete(big_rgb, big_depth, depth_scale=1000.0)
+    np.testing.assert_allclose(big.network_depth, small.network_depth, atol=1e-5)
+    assert big.depth.shape == (2 * NET_H, 2 * NET_W)
+
+
+def test_uint16_with_scale_equals_float_metres(completer) -> None:
+    rgb, depth_mm = _frame(50, 40, seed=4)
+    metres = depth_mm.astype(np.float32) / np.float32(1000.0)
+    np.testing.assert_array_equal(completer(rgb, depth_mm, depth_scale=1000.0),
+                                  completer(rgb, metres))
+    quarter_mm = (depth_mm.astype(np.uint32) * 4).astype(np.uint16)  # L515-style 4000/m
+    np.testing.assert_allclose(completer(rgb, quarter_mm, depth_scale=4000.0),
+                               completer(rgb, metres), atol=1e-6)
+
+
+def test_depth_outside_the_range_is_missing(completer) -> None:
+    rgb, depth_mm = _frame(NET_W, NET_H, seed=5)
+    far = depth_mm.copy()
+    far[:5, :5] = 9000  # 9 m, beyond the 5 m range
+    zeroed = depth_mm.copy()
+    zeroed[:5, :5] = 0
+    np.testing.assert_array_equal(completer(rgb, far, depth_scale=1000.0),
+                                  completer(rgb, zeroed, depth_scale=1000.0))
+
+
+def test_policies(completer) -> None:
+    rgb, depth_mm = _frame(45, 35, seed=6)
+    raw = depth_mm.astype(np.float32) / np.float32(1000.0)
+    mask = np.zeros(raw.shape, bool)
+    mask[5:20, 10:30] = True
+    replaced = completer(rgb, raw)
+    in_mask = completer(rgb, raw, mask=mask, policy="fill-mask")
+    np.testing.assert_array_equal(in_mask[~mask], raw[~mask])  # raw kept exactly, holes too
+    np.testing.assert_array_equal(in_mask[mask], replaced[mask])
+    missing = completer(rgb, raw, policy="fill-missing")
+    hole = raw == 0
+    np.testing.assert_array_equal(missing[~hole], raw[~hole])
+    np.testing.assert_array_equal(missing[hole], replaced[hole])
+    with pytest.raises(InputError, match="needs a mask"):
+        completer(rgb, raw, policy="fill-mask")
+    with pytest.raises(ValueError, match="policy"):
+        completer(rgb, raw, policy="keep")
+
+
+def test_intrinsics_are_scaled_to_the_network_size(completer) -> None:
+    rgb, depth_mm = _frame(128, 72, seed=7)
+    K = np.array([[100.0, 0, 63.5], [0, 90.0, 35.5], [0, 0, 1]])
+    result = completer.complete(rgb, depth_mm, K=K, depth_scale=1000.0)
+    sx, sy = NET_W / 128, NET_H / 72
+    expected = np.array([[100.0 * sx, 0, 63.5 * sx], [0, 90.0 * sy, 35.5 * sy], [0, 0, 1]])
+    np.testing.assert_allclose(result.K_net, expected)
+    np.testing.assert_array_equal(result.K, K)
+    with pytest.raises(InputError, match="intrinsics"):
+        completer.complete(rgb, depth_mm, K=np.eye(2), depth_scale=1000.0)
+
+
+def test_batch_equals_single_frames(completer) -> None:
+    frames = [_frame(64, 48, 8), _frame(33, 70, 9), _frame(90, 60, 10)]
+    batch = completer.complete_batch([f[0] for f in frames], [f[1] for f in frames],
+                                     depth_scale=1000.0, batch_size=2)
+    assert len(batch) == 3
+    for (rgb, depth), result in zip(frames, batch, strict=True):
+        np.testing.assert_allclose(result.depth, completer(rgb, depth, depth_scale=1000.0),
+                                   atol=1e-5)
+
+
+def test_bad_inputs_raise_input_error(completer) -> None:
+    rgb, depth_mm = _frame(40, 40, seed=11)
+    metres = depth_mm.astype(np.float32) / 1000
+    nan = metres.copy()
+    nan[0, 0] = np.nan
+    cases = [
+        (dict(rgb=rgb, depth=depth_mm), "depth scale"),
+        (dict(rgb=rgb, depth=nan), "NaN"),
+        (dict(rgb=rgb, depth=np.zeros_like(metres)), "no value inside"),
+        (dict(rgb=rgb[:30], depth=metres), "colour is 40x30 but depth is 40x40"),
+        (dict(rgb=rgb.astype(np.float32), depth=metres), "uint8"),
+        (dict(rgb=rgb, depth=metres, mask=np.ones((3, 3), bool)), "mask"),
+    ]
+    for kwargs, message in cases:
+        with pytest.raises(InputError, match=message):
+            completer(**kwargs)
+    zero_nan = metres.copy()
+    zero_nan[0, 0] = 0
+    np.testing.assert_array_equal(completer(rgb, nan, nonfinite="missing"),
+                                  completer(rgb, zero_nan))
+
+
+# --- the command line -------------------------------------------------------------------
+
+def _write_pair(folder: Path, stem: str, w: int = 57, h: int = 43, seed: int = 0
+                ) -> tuple[Path, Path, np.ndarray, np.ndarray]:
+    rgb, depth_mm = _frame(w, h, seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    rgb_path, depth_path = folder / f"{stem}_Color.png", folder / f"{stem}_Depth.png"
+    cv2.imwrite(str(rgb_path), rgb[..., ::-1])
+    cv2.imwrite(str(depth_path), depth_mm)
+    return rgb_path, depth_path, rgb, depth_mm
+
+
+def _intrinsics(path: Path, w: int = 57, h: int = 43) -> np.ndarray:
+    path.write_text(json.dumps({"fx": 50.0, "fy": 55.0, "ppx": 28.0, "ppy": 21.0,
+                                "width": w, "height": h}))
+    return np.array([[50.0, 0, 28.0], [0, 55.0, 21.0], [0, 0, 1]])
+
+
+def _complete(args: list[str], capsys) -> tuple[int, str]:
+    code = tode_main(["complete", *args])
+    return code, capsys.readouterr().err
+
+
+def test_cli_single_pair_outputs(tmp_path, checkpoint, completer, capsys) -> None:
+    rgb_path, depth_path, rgb, depth_mm = _write_pair(tmp_path / "in", "cap")
+    K = _intrinsics(tmp_path / "in" / "K.json")
+    out = tmp_path / "out"
+    code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",
+                           str(depth_path), "--intrinsics", str(tmp_path / "in" / "K.json"),
+                           "--out", str(out), "--npy", "--exr"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == [
+        "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png"]
+    expected = completer(rgb, depth_mm, depth_scale=1000.0)
+    np.testing.assert_array_equal(np.load(out / "cap_depth.npy"), expected)
+    png = cv2.imread(str(out / "cap_depth.png"), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint16
+    np.testing.assert_array_equal(png, np.round(expected * 1000).astype(np.uint16))
+    from tode.data.io import read_exr_depth
+
+    np.testing.assert_array_equal(read_exr_depth(out / "cap_depth.exr"), expected)
+    points, colors = read_ply(out / "cap.ply")
+    valid = expected > 0
+    assert len(points) == int(valid.sum())
+    v, u = np.nonzero(valid)
+    z = expected[valid]
+    np.testing.assert_allclose(points[:, 0], (u - K[0, 2]) * z / K[0, 0], atol=1e-5)
+    np.testing.assert_allclose(points[:, 1], (v - K[1, 2]) * z / K[1, 1], atol=1e-5)
+    np.testing.assert_allclose(points[:, 2], z, atol=1e-6)
+    np.testing.assert_array_equal(colors, rgb[valid])
+    viz = cv2.imread(str(out / "cap_viz.png"))
+    assert viz.shape[1] >= 4 * 57 and viz.shape[0] > 43
+
+
+def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, capsys) -> None:
+    rgb_path, depth_path, _, _ = _write_pair(tmp_path, "x")
+    code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",
+                           str(depth_path), "--out", str(tmp_path / "o"), "--no-viz"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["x_depth.png"]
+
+
+def test_cli_folder_modes(tmp_path, checkpoint, capsys) -> None:
+    root = tmp_path / "rs"
+    for i in range(2):
+        _write_pair(root, f"frame{i}", seed=i)
+    _intrinsics(root / "intrinsics.json")
+    code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root), "--out",
+                           str(tmp_path / "o1"), "--batch-size", "2"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "o1").iterdir()) == [
+        "frame0.ply", "frame0_depth.png", "frame0_viz.png",
+        "frame1.ply", "frame1_depth.png", "frame1_viz.png"]
+    layout = tmp_path / "layout"
+    (layout / "color").mkdir(parents=True)
+    (layout / "depth").mkdir()
+    rgb, depth_mm = _frame(40, 32, 3)
+    cv2.imwrite(str(layout / "color" / "000001.png"), rgb)
+    cv2.imwrite(str(layout / "depth" / "000001.png"), depth_mm)
+    code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(layout), "--out",
+                           str(tmp_path / "o2"), "--no-viz"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "o2").iterdir()) == ["000001_depth.png"]
+
+
+def _bad_cases(tmp: Path) -> list[tuple[list[str], str]]:
+    """(arguments after --checkpoint, text the one-line error must hold)."""
+    rgb_path, depth_path, _, depth_mm = _write_pair(tmp / "ok", "ok")
+    garbage = tmp / "garbage.png"
+    garbage.write_bytes(b"not a png at all")
+    small_depth = tmp / "small_Depth.png"
+    cv2.imwrite(str(small_depth), depth_mm[:20, :20])
+    depth8 = tmp / "d8.png"
+    cv2.imwrite(str(depth8), (depth_mm // 10).astype(np.uint8))
+    nan = tmp / "nan.npy"
+    metres = depth_mm.astype(np.float32) / 1000
+    metres[3, 3] = np.inf
+    np.save(nan, metres)
+    zero = tmp / "zero.png"
+    cv2.imwrite(str(zero), np.zeros_like(depth_mm))
+    bad_k = tmp / "bad.json"
+    bad_k.write_text("{fx: 1,")
+    a_file = tmp / "plainfile"
+    a_file.write_text("x")
+    pair = ["--rgb", str(rgb_path), "--depth", str(depth_path)]
+    return [
+        (["--rgb", str(tmp / "nope.png"), "--depth", str(depth_path)], "nope.png"),
+        (["--rgb", str(garbage), "--depth", str(depth_path)], "garbage.png"),
+        (["--rgb", str(rgb_path), "--depth", str(small_depth)], "small_Depth.png"),
+        (["--rgb", str(rgb_path), "--depth", str(depth8)], "8-bit"),
+        (["--rgb", str(rgb_path), "--depth", str(nan)], "NaN/inf"),
+        (["--rgb", str(rgb_path), "--depth", str(zero)], "zero.png"),
+        ([*pair, "--intrinsics", str(bad_k)], "bad.json"),
+        ([*pair, "--out-placeholder", str(a_file)], "plainfile"),
+    ]
+
+
+def test_cli_bad_inputs_exit_2_with_one_line_and_no_outputs(tmp_path, checkpoint,
+                                                            capsys) -> None:
+    for i, (args, needle) in enumerate(_bad_cases(tmp_path)):
+        out = tmp_path / f"out{i}"
+        if "--out-placeholder" in args:
+            out = Path(args[-1])
+            args = args[:-2]
+        code, err = _complete(["--checkpoint", str(checkpoint), *args, "--out", str(out)], capsys)
+        lines = err.strip().splitlines()
+        assert code == 2, (args, err)
+        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, (args, err)
+        if out.name != "plainfile":
+            assert not out.exists(), args
+
+
+def test_cli_folder_with_a_bad_frame(tmp_path, checkpoint, capsys) -> None:
+    root = tmp_path / "rs"
+    _write_pair(root, "a", seed=1)
+    _write_pair(root, "b", seed=2)
+    cv2.imwrite(str(root / "b_Depth.png"), np.zeros((43, 57), np.uint16))
+    out = tmp_path / "out"
+    code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root),
+                           "--out", str(out)], capsys)
+    assert code == 2 and "b_Depth.png" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root), "--out",
+                           str(out), "--on-error", "skip", "--no-viz"], capsys)
+    assert code == 0 and "b_Depth.png" in err
+    assert sorted(p.name for p in out.iterdir()) == ["a_depth.png"]
