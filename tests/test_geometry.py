@@ -94,3 +94,4 @@ def test_erode_and_dilate_cross() -> None:
     assert g.erode_cross(d).sum() == 1
     full = torch.ones(1, 1, 3, 3, dtype=torch.bool)
     assert g.erode_cross(full).sum() == 1  # the image border erodes
+

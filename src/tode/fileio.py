@@ -8,6 +8,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+#: the mode ``open()`` creates files with, before the umask
+_DEFAULT_MODE = 0o666
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
@@ -25,6 +34,8 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        # mkstemp makes the file private (0600); give it the mode a plain open() would
+        os.chmod(tmp_path, _DEFAULT_MODE & ~_current_umask())
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
