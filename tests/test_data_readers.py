@@ -221,6 +221,22 @@ def test_transcg_generator_output_extra_splits_and_resize(tmp_path: Path) -> Non
     assert len(open_dataset("transcg", tmp_path)) == 2 * 2  # None: every scene once
 
 
+
+def test_transcg_d435_only_root_opens_with_both_cameras(tmp_path: Path) -> None:
+    # what `tode synth` writes: no L515 perspectives and no L515 intrinsics file
+    fx.write_transcg(tmp_path, scenes={1: "cluttered"}, splits={"train": [1], "test": []},
+                     perspectives=2)
+    meta_path = tmp_path / "scene1" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    meta["L515_valid_perspective_list"] = []
+    meta_path.write_text(json.dumps(meta))
+    (tmp_path / "camera_intrinsics" / "2-camIntrinsics-L515.npy").unlink()
+    ds = open_dataset("transcg", tmp_path, "train")
+    assert [ds[i]["meta"]["camera"] for i in range(len(ds))] == ["d435", "d435"]
+    with pytest.raises(InputError, match="L515"):
+        open_dataset("transcg", tmp_path, "train", camera="l515")
+
+
 # ---------------------------------------------------------------- folder
 
 

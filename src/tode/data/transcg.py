@@ -91,14 +91,6 @@ class TransCG(FrameDataset):
         self.mask_policy = mask_policy
         self.split = split
         cameras = list(CAMERAS.values()) if camera == "both" else [CAMERAS[camera]]
-        self._K: dict[str, np.ndarray | InputError] = {}
-        for cam in cameras:
-            try:
-                self._K[cam.name], _ = read_intrinsics(root / cam.intrinsics_file)
-            except InputError as err:
-                if common.get("on_error", "raise") == "raise":
-                    raise
-                self._K[cam.name] = err
         frames = []
         for scene in _scene_ids(root, split):
             scene_dir = root / f"scene{scene}"
@@ -115,6 +107,19 @@ class TransCG(FrameDataset):
                         files={"rgb": folder / f"rgb{c}.png", "depth": folder / f"depth{c}.png",
                                "depth_gt": folder / f"depth{c}-gt.png",
                                "mask": folder / f"depth{c}-gt-mask.png"}))
+        # intrinsics are needed only for the cameras that have frames (a dataset from
+        # `tode synth` holds the D435 alone)
+        used = {ref.camera for ref in frames} if camera == "both" else {camera}
+        self._K: dict[str, np.ndarray | InputError] = {}
+        for cam in cameras:
+            if cam.name not in used:
+                continue
+            try:
+                self._K[cam.name], _ = read_intrinsics(root / cam.intrinsics_file)
+            except InputError as err:
+                if common.get("on_error", "raise") == "raise":
+                    raise
+                self._K[cam.name] = err
         if not frames:
             raise InputError(f"{root}: no TransCG frames for split {split!r}, camera {camera!r}")
         super().__init__(root, frames, **common)
