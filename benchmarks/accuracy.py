@@ -36,6 +36,10 @@ DATA_SEED = 2024
 TEST_SPLITS = ("test_known", "test_novel")
 FLOORS = ("raw", "nearest", "inpaint")
 MODELS = ("tode", "dfnet", "rgbd-fcn")
+#: our faster-converging variant (raw depth added to the head's output), always run beside
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "tode residual": ("tode", {"residual": True}),
+}
 #: TODE-Trans ablations (the paper's "w/o FFM" and modality studies), with --ablations
 ABLATIONS: dict[str, dict[str, Any]] = {
     "tode w/o FFM": {"fusion": False},
@@ -262,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     sets = test_sets(root, budget)
     results: dict[str, list[dict[str, Any]]] = {}
     jobs = [(name, name, {}) for name in args.models]
+    jobs += [(label, model, options) for label, (model, options) in VARIANTS.items()
+             if model in args.models]
     if args.ablations:
         jobs += [(label, "tode", options) for label, options in ABLATIONS.items()]
     for label, model, options in jobs:

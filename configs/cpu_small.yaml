@@ -1,12 +1,13 @@
-# A small CPU run (the demo's and the tests' setting): TODE-Trans on a small synthetic
-# TransCG-layout set at 128x96. Give the dataset with --data synthetic=PATH or
+# A small CPU run (the demo's setting): TODE-Trans with the residual depth head (see
+# docs/model.md) on a small synthetic TransCG-layout set at 64x48, about 8 minutes of
+# training on 2 cores. Give the dataset with --data synthetic=PATH or
 # TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
 run_dir: runs/cpu_small
 seed: 0
 deterministic: false
 model:
   name: tode
-  options: {}
+  options: {residual: true}
 loss:
   depth_loss: l1
   beta: 0.1
@@ -15,7 +16,7 @@ data:
     - {kind: transcg, root: synthetic, split: train, options: {camera: d435}}
   val:
     - {kind: transcg, root: synthetic, split: test_known, options: {camera: d435}}
-  size: [128, 96]
+  size: [64, 48]
   depth_range: [0.3, 1.5]
   augment: true
   batch_size: 8
@@ -24,10 +25,11 @@ optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [8, 11]
+  milestones: [28, 33]
   gamma: 0.1
 trainer:
-  epochs: 12
+  epochs: 36
+  val_every_n_epochs: 4
   precision: "32"
   accelerator: cpu
   devices: 1

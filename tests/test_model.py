@@ -115,3 +115,24 @@ def test_bad_inputs_raise_value_errors(rgb: torch.Tensor, depth: torch.Tensor,
     model = build_model("tode").eval()
     with pytest.raises(ValueError, match=message):
         model(rgb, depth)
+
+
+def test_stable_init_starts_near_init_depth_and_official_init_does_not() -> None:
+    rgb, depth = _inputs(1, 48, 64)
+    with torch.no_grad():
+        out = build_model("tode", init_depth=0.8).eval()(rgb, depth)
+        official = build_model("tode", init_depth=None).eval()(rgb, depth)
+    assert (out - 0.8).abs().max() < 0.1
+    assert (official - 0.8).abs().max() > 1.0
+
+
+def test_residual_variant_starts_as_the_raw_depth() -> None:
+    rgb, depth = _inputs(2, 37, 53)
+    model = build_model("tode", residual=True).eval()
+    with torch.no_grad():
+        out = model(rgb, depth)
+    assert out.shape == depth.shape
+    assert (out - depth).abs().max() < 0.1
+    assert sum(p.numel() for p in model.parameters()) == EXPECTED_PARAMS
+    with pytest.raises(ValueError, match="residual"):
+        build_model("tode", residual=True, inputs="rgb")

@@ -44,9 +44,15 @@ class Budget:
     lr: float
 
 
-#: the default: about 10 minutes on 2 CPU cores
-FULL = Budget(frames=300, width=128, height=96, spp=8, views_per_scene=4, epochs=12,
-              milestones=(8, 11), batch_size=8, lr=1e-3)
+#: the default: about 10 minutes on 2 CPU cores. Small frames buy many optimiser steps,
+#: which matter more than pixels for a network trained from scratch in minutes.
+FULL = Budget(frames=320, width=64, height=48, spp=8, views_per_scene=4, epochs=36,
+              milestones=(28, 33), batch_size=8, lr=1e-3)
+#: the demo's network: TODE-Trans with the raw depth added to its output (``residual``),
+#: which converges several times faster than the paper's head on a CPU budget
+DEMO_MODEL: dict[str, Any] = {"name": "tode", "options": {"residual": True}}
+#: validation (on known shapes) every N epochs, to keep the budget for training
+VAL_EVERY = 4
 #: ``--quick`` (the tests): seconds, proves the pipeline, not the model
 QUICK = Budget(frames=10, width=64, height=48, spp=1, views_per_scene=2, epochs=1, milestones=(1,),
                batch_size=4, lr=1e-3)
@@ -73,14 +79,14 @@ def demo_config(budget: Budget, run_dir: Path, seed: int = 0) -> Any:
 
     return config_from_dict({
         "run_dir": str(run_dir), "seed": seed,
-        "model": {"name": "tode", "options": {}},
+        "model": DEMO_MODEL,
         "data": {"train": [source(TRAIN_SPLIT)], "val": [source(VAL_SPLIT)],
                  "size": [budget.width, budget.height], "depth_range": list(DEPTH_RANGE),
                  "augment": True, "batch_size": budget.batch_size, "workers": 0},
         "optim": {"lr": budget.lr, "weight_decay": 0.05},
         "schedule": {"milestones": list(budget.milestones), "gamma": 0.1},
         "trainer": {"epochs": budget.epochs, "accelerator": "cpu", "devices": 1,
-                    "log_every_n_steps": 5},
+                    "log_every_n_steps": 5, "val_every_n_epochs": min(VAL_EVERY, budget.epochs)},
         "eval": {"protocol": PROTOCOL},
     })
 

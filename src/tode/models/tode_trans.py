@@ -114,10 +114,15 @@ class TodeTrans(nn.Module):
         drop_path_rate: stochastic depth, linear over the 12 Swin blocks.
         pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels.
         init_depth: metres the untrained network outputs everywhere (the last conv's
-            weights scaled by HEAD_INIT_SCALE, its bias set to this). With the authors'
-            init (None) the output starts at up to tens of metres with most pixels at the
-            ReLU's zero, and small CPU runs collapse to an all-zero map that never recovers;
-            the parameters (and weight import) are the same either way.
+            weights scaled by HEAD_INIT_SCALE, its bias set to this; 0 with ``residual``,
+            so it starts as the raw depth). With the authors' init (None) the output starts
+            at up to tens of metres with most pixels at the ReLU's zero, and small CPU runs
+            collapse to an all-zero map that never recovers; the parameters (and weight
+            import) are the same either way.
+        residual: add the raw input depth to the head's output before its final ReLU, so
+            the network predicts a correction (and, where depth is missing, the depth
+            itself). Not in the paper (default off); it converges several times faster on
+            small CPU budgets such as ``tode demo``. Needs the depth input.
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -125,12 +130,16 @@ class TodeTrans(nn.Module):
 
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
                  drop_path_rate: float = 0.1, pad_mode: str = "replicate",
-                 init_depth: float | None = 1.0) -> None:
+                 init_depth: float | None = 1.0, residual: bool = False) -> None:
         super().__init__()
         if inputs not in INPUT_CHANNELS:
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
         _eps(HEAD_CHANNELS, bn_eps)  # validates bn_eps before anything is built
+        if residual and inputs == "rgb":
+            raise ValueError("residual=True adds the raw depth, so it needs inputs 'rgbd' or "
+                             "'depth', not 'rgb'")
         self.inputs = inputs
+        self.residual = residual
         self.fusion = fusion
         self.pad_mode = pad_mode
         self.encoder = SwinEncoder(in_chans=INPUT_CHANNELS[inputs], drop_path_rate=drop_path_rate)
@@ -148,7 +157,7 @@ class TodeTrans(nn.Module):
             head = self.final[3]
             with torch.no_grad():
                 head.weight.mul_(HEAD_INIT_SCALE)
-                head.bias.fill_(init_depth)
+                head.bias.fill_(0.0 if residual else init_depth)
 
     def _network_input(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         if self.inputs == "rgb":
@@ -168,8 +177,11 @@ class TodeTrans(nn.Module):
             f2 = self.fuse(f1, f2)
             f3 = self.fuse(f2, f3)
             f4 = self.fuse(f3, f4)
-        out = self.final(self.decoder(f1, f2, f3, f4))
-        return crop_to(out, size)
+        decoded = self.decoder(f1, f2, f3, f4)
+        if not self.residual:
+            return crop_to(self.final(decoded), size)
+        correction = self.final[:-1](decoded)  # the head without its output ReLU
+        return self.final[-1](crop_to(correction, size) + depth)
 
 
 def _init_weights(module: nn.Module) -> None:
@@ -188,7 +200,8 @@ def _init_weights(module: nn.Module) -> None:
 
 @register_model("tode")
 def tode(bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
-         drop_path_rate: float = 0.1, init_depth: float | None = 1.0) -> TodeTrans:
+         drop_path_rate: float = 0.1, init_depth: float | None = 1.0,
+         residual: bool = False) -> TodeTrans:
     """TODE-Trans as in the paper (4,679,267 parameters with the defaults)."""
     return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate,
-                     init_depth=init_depth)
+                     init_depth=init_depth, residual=residual)
