@@ -415,3 +415,27 @@ def test_skip_logs_counts_and_never_returns_garbage(tmp_path: Path,
     items = [ds[i] for i in range(len(ds))]
     assert all(it["meta"]["frame"] != "scene1/0/1" for it in items)
     assert len(ds.skipped) == 1  # a known bad frame is not retried or counted twice
+
+
+@pytest.mark.parametrize("flag", [cv2.IMREAD_UNCHANGED, cv2.IMREAD_COLOR])
+def test_fast_png_decoding_gives_opencvs_pixels(tmp_path: Path, flag: int) -> None:
+    from PIL import Image
+
+    from tode.data.io import _imread
+
+    rng = np.random.default_rng(0)
+    images = {"g16": rng.integers(0, 65535, (7, 9)).astype(np.uint16),
+              "g8": rng.integers(0, 255, (7, 9)).astype(np.uint8),
+              "rgb": rng.integers(0, 255, (7, 9, 3)).astype(np.uint8),
+              "rgba": rng.integers(0, 255, (7, 9, 4)).astype(np.uint8),
+              "rgb16": rng.integers(0, 65535, (7, 9, 3)).astype(np.uint16)}
+    for name, image in images.items():
+        cv2.imwrite(str(tmp_path / f"{name}.png"), image)
+    Image.fromarray(images["rgb"]).convert("P").save(tmp_path / "palette.png")
+    for path in sorted(tmp_path.glob("*.png")):
+        ours, theirs = _imread(path, flag), cv2.imread(str(path), flag)
+        assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, path.name
+        np.testing.assert_array_equal(ours, theirs, err_msg=path.name)
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes((tmp_path / "rgb.png").read_bytes()[:40])
+    assert _imread(corrupt, flag) is None
