@@ -25,6 +25,8 @@ TRAIN_SPLIT, VAL_SPLIT, TEST_SPLIT = "train", "test_known", "test_novel"
 #: the synthetic renders hold one camera (TransCG's D435 slot)
 CAMERA = "d435"
 SYNTH_ROOT = "synthetic"
+#: the model scored on the raw floor's pixels (where the sensor returned depth)
+LIKE_RAW = "tode@raw-pixels"
 #: scenes cycle train, test_known, train, test_novel, train: 5 scenes give every split one
 MIN_SCENES = 5
 
@@ -179,23 +181,31 @@ def main(argv: list[str]) -> int:
     from tode.engine.evaluate import format_table
 
     print(format_table(summaries, PROTOCOL))
-    tode_rmse = summaries["tode"]["rmse"]
-    beaten = [m for m in ("raw", "inpaint") if tode_rmse < summaries[m]["rmse"]]
-    verdict = ("beats both floors" if len(beaten) == 2 else
-               f"does NOT beat {', '.join(m for m in ('raw', 'inpaint') if m not in beaten)}")
-    print(f"TODE-Trans masked RMSE {tode_rmse:.4f} m {verdict} "
-          f"(raw {summaries['raw']['rmse']:.4f} m on its {summaries['raw']['coverage']:.1f}% "
-          f"coverage, inpaint {summaries['inpaint']['rmse']:.4f} m); "
-          f"{timings['total_s']:.0f} s in all")
+    for line in verdict_lines(summaries):
+        print(line)
+    print(f"{timings['total_s']:.0f} s in all")
     for path in written:
         print(f"  {path}")
     return EXIT_OK
 
 
+def verdict_lines(summaries: dict[str, Any]) -> list[str]:
+    """TODE-Trans against each floor on the same pixels, as measured."""
+    def verdict(ours: float, floor: float) -> str:
+        return "beaten" if ours < floor else "NOT beaten"
+
+    tode, like_raw = summaries["tode"]["rmse"], summaries[LIKE_RAW]["rmse"]
+    raw, inpaint = summaries["raw"]["rmse"], summaries["inpaint"]["rmse"]
+    return [f"All masked pixels: TODE-Trans RMSE {tode:.4f} m, inpainting {inpaint:.4f} m "
+            f"({verdict(tode, inpaint)}).",
+            f"Masked pixels where the sensor returned depth ({summaries['raw']['coverage']:.1f}%"
+            f"): TODE-Trans {like_raw:.4f} m, raw depth {raw:.4f} m ({verdict(like_raw, raw)})."]
+
+
 def _evaluate(checkpoint: Path, data_dir: Path, budget: Budget, progress: bool
               ) -> tuple[dict[str, Any], dict[str, Any], list[Any]]:
     from tode.data import open_dataset
-    from tode.engine.evaluate import evaluate, fill_method, model_method
+    from tode.engine.evaluate import Method, evaluate, fill_method, model_method
     from tode.models import load_checkpoint
 
     dataset = open_dataset("transcg", data_dir, TEST_SPLIT, size=(budget.width, budget.height),
@@ -203,9 +213,12 @@ def _evaluate(checkpoint: Path, data_dir: Path, budget: Budget, progress: bool
     count = min(REPORT_FRAMES, len(dataset))
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     model = load_checkpoint(checkpoint)
-    methods = [model_method(model, "tode", depth_range=DEPTH_RANGE),
-               fill_method("raw", depth_range=DEPTH_RANGE),
-               fill_method("inpaint", depth_range=DEPTH_RANGE)]
+    tode = model_method(model, "tode", depth_range=DEPTH_RANGE)
+    raw = fill_method("raw", depth_range=DEPTH_RANGE)
+    # the raw floor can only be scored where the sensor returned depth: score the model on
+    # exactly those pixels too, for a like-for-like comparison
+    like_raw = Method(LIKE_RAW, tode.predict, raw.scored, reports_coverage=True)
+    methods = [tode, like_raw, raw, fill_method("inpaint", depth_range=DEPTH_RANGE)]
     results = [evaluate(m, dataset, PROTOCOL, keep=keep, progress=progress) for m in methods]
     summaries = {r.method: r.summary for r in results}
     samples = {r.method: r.samples for r in results}
@@ -230,8 +243,9 @@ def _write_outputs(out: Path, checkpoint: Path, summaries: dict[str, Any],
     notes = [f"TODE-Trans trained {budget.epochs} epochs on {budget.width}x{budget.height} "
              f"synthetic frames (CPU); tested on the {TEST_SPLIT} split (novel shapes). "
              f"Wall time {timings['total_s']:.0f} s (render {timings['render_s']:.0f} s, "
-             f"train {timings['train_s']:.0f} s, eval {timings['eval_s']:.0f} s)."]
-    report = write_report(out, {k: summaries[k] for k in ("tode", "inpaint", "raw")},
+             f"train {timings['train_s']:.0f} s, eval {timings['eval_s']:.0f} s).",
+             *verdict_lines(summaries)]
+    report = write_report(out, {k: summaries[k] for k in ("tode", LIKE_RAW, "inpaint", "raw")},
                           {k: samples[k] for k in ("tode", "inpaint")}, PROTOCOL,
                           title="tode demo: TODE-Trans vs raw depth and inpainting",
                           notes=notes)
