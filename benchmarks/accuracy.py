@@ -6,7 +6,7 @@ resolution, epochs, batch size, optimiser and seeds, then scores it on held-out 
 known and of novel shape families, beside the non-learned floors (raw depth, nearest fill,
 inpainting). Masked metrics, ``transcg`` protocol; mean and spread over the seeds.
 
-    python benchmarks/accuracy.py                 # the default: about an hour on 2 CPU cores
+    python benchmarks/accuracy.py                 # the default: about 20 minutes on 2 CPU cores
     python benchmarks/accuracy.py --quick         # minutes: proves the pipeline only
     python benchmarks/accuracy.py --size 320x240 --frames 4000 --epochs 40 --device gpu
 
@@ -64,7 +64,9 @@ class Budget:
     seeds: tuple[int, ...]
 
 
-DEFAULT = Budget(frames=320, width=128, height=96, spp=8, epochs=10, batch_size=8, lr=1e-3,
+#: the default fits in about 20 minutes on 2 CPU cores (four networks x three seeds); scale
+#: it up with --size/--frames/--epochs (and --device gpu) for conclusions that hold
+DEFAULT = Budget(frames=320, width=64, height=48, spp=8, epochs=6, batch_size=8, lr=1e-3,
                  seeds=(0, 1, 2))
 QUICK = Budget(frames=24, width=64, height=48, spp=2, epochs=1, batch_size=4, lr=1e-3,
                seeds=(0,))

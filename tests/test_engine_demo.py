@@ -26,7 +26,7 @@ def test_quick_demo_writes_everything_and_reuses_its_render(
     assert "[4/4]" in printed and "protocol transcg" in printed
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["protocol"] == "transcg" and doc["split"] == "test_novel"
-    assert set(doc["methods"]) == {"tode", "raw", "inpaint"}
+    assert set(doc["methods"]) == {"tode", "tode@raw-pixels", "raw", "inpaint"}
     for summary in doc["methods"].values():
         assert {*METRIC_KEYS, "frames", "empty_frames"} <= set(summary)
         assert summary["frames"] + summary["empty_frames"] == 2  # one novel scene x 2 views

@@ -60,6 +60,32 @@ class AtomicCheckpointIO(TorchCheckpointIO):
                                 "checkpoint is kept") from err
 
 
+class LastCheckpoint(Callback):
+    """Write ``last.ckpt`` at every training-epoch end (after validation) and, when asked,
+    every ``every_n_steps`` optimiser steps.
+
+    Our own because Lightning 2.6's ``ModelCheckpoint(save_last=True)`` writes "last" only
+    in a step where a top-k checkpoint was written too, so a run whose validation stopped
+    improving would resume from an old step.
+    """
+
+    def __init__(self, path: Path, every_n_steps: int | None = None) -> None:
+        self.path = path
+        self.every_n_steps = every_n_steps
+
+    def _save(self, trainer: L.Trainer) -> None:
+        if not trainer.sanity_checking:
+            trainer.save_checkpoint(self.path)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._save(trainer)
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule,
+                           outputs: Any, batch: Any, batch_idx: int) -> None:
+        if self.every_n_steps and trainer.global_step % self.every_n_steps == 0:
+            self._save(trainer)
+
+
 @dataclass
 class TrainResult:
     """What a run left: its folder, checkpoints and final counters."""
@@ -118,13 +144,11 @@ def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,
     """A Trainer with our checkpoints, loggers and the config's devices and precision."""
     t = config.trainer
     ckpt_dir = run_dir / CHECKPOINT_DIR
-    checkpoints: list[Callback] = [ModelCheckpoint(
-        dirpath=ckpt_dir, filename=BEST, monitor=MONITOR, mode="min", save_top_k=1,
-        save_last=True, auto_insert_metric_name=False, enable_version_counter=False)]
-    if t.checkpoint_every_n_steps:
-        checkpoints.append(ModelCheckpoint(
-            dirpath=ckpt_dir, save_top_k=0, save_last=True,
-            every_n_train_steps=t.checkpoint_every_n_steps, enable_version_counter=False))
+    checkpoints: list[Callback] = [
+        ModelCheckpoint(dirpath=ckpt_dir, filename=BEST, monitor=MONITOR, mode="min",
+                        save_top_k=1, auto_insert_metric_name=False,
+                        enable_version_counter=False),
+        LastCheckpoint(ckpt_dir / f"{LAST}.ckpt", t.checkpoint_every_n_steps)]
     loggers = [TensorBoardLogger(save_dir=run_dir, name="tensorboard"),
                CSVLogger(save_dir=run_dir, name="csv")]
     return L.Trainer(
