@@ -190,12 +190,16 @@ def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rou
     return rows, points
 
 
-def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor]
-              ) -> tuple[Engine | None, str]:
+def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
+              freezing: bool = False) -> tuple[Engine | None, str]:
+    """``torch.compile`` of an inference model; ``freezing`` folds the weights into the
+    graph as constants (inductor then prepacks them for oneDNN on the CPU)."""
+    import torch._inductor.config as inductor_config
+
     try:
-        compiled = torch.compile(model)
         start = time.perf_counter()
-        with torch.inference_mode():
+        with inductor_config.patch(freezing=freezing), torch.inference_mode():
+            compiled = torch.compile(copy.deepcopy(model))
             compiled(*args)
         return compiled, f"compiled in {time.perf_counter() - start:.0f} s"
     except Exception as err:  # report any backend failure as a table note, not a crash
@@ -229,10 +233,12 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
     dtype_note = "bf16 autocast"
     engines[dtype_note] = _autocast(model, device)
     if compile_:
-        compiled, note = _compiled(folded, args)
-        if compiled is not None:
-            engines["torch.compile (inductor), BN folded"] = compiled
-        notes["torch.compile (inductor), BN folded"] = note
+        for label, freezing in (("torch.compile (inductor), BN folded", False),
+                                ("torch.compile (inductor, freezing), BN folded", True)):
+            compiled, note = _compiled(folded, args, freezing)
+            if compiled is not None:
+                engines[label] = compiled
+            notes[label] = note
     if device == "cpu":
         onnx_path = Path(tempfile.mkdtemp()) / "tode.onnx"
         export_onnx(model, onnx_path, size)

@@ -78,6 +78,15 @@ def _imread(path: Path, flag: int) -> np.ndarray | None:
     return cv2.imdecode(np.frombuffer(data, np.uint8), flag)
 
 
+def _read_image(path: Path, flag: int, what: str) -> np.ndarray:
+    """Decode the image at ``path`` (see :func:`_imread`), InputError naming it otherwise."""
+    _require_file(path)
+    image = _imread(path, flag)
+    if image is None:
+        raise InputError(f"{path}: cannot decode the {what} image")
+    return image
+
+
 def _require_file(path: Path) -> None:
     if not path.is_file():
         raise InputError(f"{path}: file is missing")
@@ -100,10 +109,7 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     expanded to three channels.
     """
     path = Path(path)
-    _require_file(path)
-    image = _imread(path, cv2.IMREAD_COLOR)
-    if image is None:
-        raise InputError(f"{path}: cannot decode the colour image")
+    image = _read_image(path, cv2.IMREAD_COLOR, "colour")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
@@ -111,10 +117,7 @@ def read_depth_png(path: str | os.PathLike[str], scale: float) -> np.ndarray:
     """Read a single-channel uint16 depth PNG and divide by ``scale`` (units per metre,
     e.g. 1000 for millimetres). Returns (H,W) float32 metres, 0 = missing."""
     path = Path(path)
-    _require_file(path)
-    image = _imread(path, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise InputError(f"{path}: cannot decode the depth image")
+    image = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
     if image.dtype != np.uint16:
         raise InputError(f"{path}: depth PNG is {image.dtype}, expected uint16")
     if image.ndim != 2:
@@ -181,10 +184,7 @@ def read_mask(path: str | os.PathLike[str], convention: str) -> np.ndarray:
     its first channel.
     """
     path = Path(path)
-    _require_file(path)
-    image = _imread(path, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise InputError(f"{path}: cannot decode the mask image")
+    image = _read_image(path, cv2.IMREAD_UNCHANGED, "mask")
     if image.dtype != np.uint8:
         raise InputError(f"{path}: mask is {image.dtype}, expected uint8")
     if image.ndim == 3:
