@@ -247,6 +247,9 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
             options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
             options.intra_op_num_threads = ort_threads
             options.inter_op_num_threads = 1
+            # ORT's idle threads spin after each run by default, stealing the cores from
+            # whichever engine is timed next in the interleaved rounds
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
             session = ort.InferenceSession(str(onnx_path), options,
                                            providers=["CPUExecutionProvider"])
             engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _ort_engine(session)
