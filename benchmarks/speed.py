@@ -41,14 +41,13 @@ from torch.utils.flop_counter import FlopCounterMode
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for the tests
 
+from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
 from tode.export import example_inputs, export_onnx  # noqa: E402
-from tode.fileio import write_text_atomic  # noqa: E402
 from tode.inference import fold_batchnorm  # noqa: E402
 from tode.models import build_model, list_models  # noqa: E402
 
-START, END = "<!-- speed:start -->", "<!-- speed:end -->"
 #: agreement every engine must reach with eager fp32, metres (the issue's bound)
 TOLERANCE_M = 1e-3
 THROUGHPUT_BATCH = 8
@@ -67,15 +66,9 @@ Engine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 def machine(device: str, threads: int) -> str:
     """One line naming the CPU (and GPU), threads, library versions and the load."""
-    cpu = platform.processor() or "unknown CPU"
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
     import onnxruntime
 
-    parts = [cpu, f"{threads} torch threads ({os.cpu_count()} CPUs visible)",
+    parts = [cpu_name(), f"{threads} torch threads ({os.cpu_count()} CPUs visible)",
              f"torch {torch.__version__}", f"onnxruntime {onnxruntime.__version__}",
              f"load average {os.getloadavg()[0]:.1f} at start"]
     if device == "cuda":
@@ -317,18 +310,6 @@ def plot(points: dict[str, list[tuple[int, float]]], path: Path, title: str) -> 
     plt.close(fig)
 
 
-def write_section(path: Path, text: str) -> None:
-    """Replace the speed section of BENCHMARKS.md (or append it), leaving the rest alone."""
-    block = f"{START}\n{text.rstrip()}\n{END}"
-    old = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
-    if START in old and END in old:
-        head, rest = old.split(START, 1)
-        new = head + block + rest.split(END, 1)[1]
-    else:
-        new = old.rstrip() + "\n\n" + block + "\n"
-    write_text_atomic(path, new)
-
-
 def parse_sizes(text: str) -> list[tuple[int, int]]:
     return [tuple(int(v) for v in item.lower().split("x")) for item in text.split(",")]
 
@@ -384,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     ])
     plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
          f"(load avg {os.getloadavg()[0]:.1f})")
-    write_section(args.out, text)
+    update_section("speed", text, args.out)
     print(text)
     return 0
 
