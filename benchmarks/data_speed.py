@@ -133,8 +133,12 @@ def section(wall: np.ndarray, cpu: np.ndarray, decode_ms: float, frames: int,
         "",
         "PNG decoding is nearly all of it. The reader decodes PNGs with Wuffs (pywuffs), "
         "1.6x faster than libpng with identical pixels (libpng via OpenCV: about 44 ms per "
-        "frame here; libspng and zlib-ng builds, tried through imagecodecs and pyspng, were "
-        "within 25% of libpng). Going lower would need a decode-once cache in another format.",
+        "frame here; Pillow with zlib-ng, libspng and zlib-ng builds through imagecodecs and "
+        "pyspng were all slower than Wuffs). Wuffs reads the files itself, colour is decoded "
+        "straight to RGB (no channel swap), and depth stays uint16 until the nearest resize "
+        "has picked the returned pixels (the float conversion touches 1/12 of them); "
+        "together these took the frame from 28.2 to about 25 ms. The rest is the area "
+        "resize of the colour image (about 1 ms) and pywuffs' copy of each decoded buffer.",
     ])
 
 

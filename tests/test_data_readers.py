@@ -436,6 +436,9 @@ def test_fast_png_decoding_gives_opencvs_pixels(tmp_path: Path, flag: int) -> No
         ours, theirs = _imread(path, flag), cv2.imread(str(path), flag)
         assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, path.name
         np.testing.assert_array_equal(ours, theirs, err_msg=path.name)
+        if theirs.ndim == 3 and theirs.shape[2] == 3:  # RGB order asked of either decoder
+            np.testing.assert_array_equal(_imread(path, flag, rgb=True), theirs[..., ::-1],
+                                          err_msg=path.name)
     corrupt = tmp_path / "corrupt.png"
     corrupt.write_bytes((tmp_path / "rgb.png").read_bytes()[:40])
     assert _imread(corrupt, flag) is None

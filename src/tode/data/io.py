@@ -40,48 +40,67 @@ _IHDR_BIT_DEPTH, _IHDR_COLOUR_TYPE = 24, 25
 _PNG_GREY, _PNG_RGB, _PNG_PALETTE = 0, 2, 3
 
 
-def _wuffs_decode(data: bytes, pixel_format: PixelFormat) -> np.ndarray | None:
+def _wuffs_decode(path: Path, pixel_format: PixelFormat) -> np.ndarray | None:
     config = ImageDecoderConfig()
     config.enabled_decoders = [ImageDecoderType.PNG]
     config.pixel_format = pixel_format
-    result = ImageDecoder(config).decode(data)
+    # Wuffs reads the file itself: one copy of the compressed bytes fewer than via Python
+    result = ImageDecoder(config).decode(str(path))
     return None if result.error_message else result.pixbuf
 
 
-def _imread(path: Path, flag: int) -> np.ndarray | None:
-    """``cv2.imread(path, flag)`` (IMREAD_UNCHANGED or IMREAD_COLOR), same pixels.
+def _png_pixel_format(header: bytes, flag: int, rgb: bool) -> PixelFormat | None:
+    """The Wuffs output format that gives ``cv2.imread(path, flag)``'s pixels for a PNG
+    with this header, or None when the file is not such a PNG (OpenCV decodes it)."""
+    if not header.startswith(_PNG_SIGNATURE) or len(header) <= _IHDR_COLOUR_TYPE:
+        return None
+    depth, colour = header[_IHDR_BIT_DEPTH], header[_IHDR_COLOUR_TYPE]
+    unchanged = flag == cv2.IMREAD_UNCHANGED
+    if colour == _PNG_GREY and depth == 16 and unchanged:
+        return PixelFormat.Y_16LE
+    if colour == _PNG_GREY and unchanged and depth <= 8:
+        return PixelFormat.Y
+    if depth <= 8 and (colour == _PNG_RGB or (not unchanged and colour in (
+            _PNG_GREY, _PNG_PALETTE))):
+        return PixelFormat.RGB if rgb else PixelFormat.BGR
+    return None
+
+
+def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
+    """``cv2.imread(path, flag)`` (IMREAD_UNCHANGED or IMREAD_COLOR), same pixels; with
+    ``rgb`` colour comes in RGB order instead of OpenCV's BGR. None when unreadable.
 
     PNGs without alpha (grey 8/16-bit, RGB 8-bit, and palette for colour reads: every PNG
     the datasets store) are decoded with Wuffs, which gives identical pixels about 1.6x
     faster than libpng; PNG decoding is nearly all of a TransCG frame's read time.
-    Anything else goes to OpenCV.
+    Anything else, or a PNG Wuffs rejects, goes to OpenCV.
     """
+    try:
+        with path.open("rb") as handle:
+            header = handle.read(_IHDR_COLOUR_TYPE + 1)
+    except OSError:
+        return None
+    pixel_format = _png_pixel_format(header, flag, rgb)
+    if pixel_format is not None:
+        image = _wuffs_decode(path, pixel_format)
+        if image is not None:
+            if pixel_format == PixelFormat.Y_16LE:
+                return image.view("<u2")[..., 0]
+            return image[..., 0] if pixel_format == PixelFormat.Y else image
     try:
         data = path.read_bytes()
     except OSError:
         return None
-    if data.startswith(_PNG_SIGNATURE) and len(data) > _IHDR_COLOUR_TYPE:
-        depth, colour = data[_IHDR_BIT_DEPTH], data[_IHDR_COLOUR_TYPE]
-        image = None
-        unchanged = flag == cv2.IMREAD_UNCHANGED
-        if colour == _PNG_GREY and depth == 16 and unchanged:
-            image = _wuffs_decode(data, PixelFormat.Y_16LE)
-            image = None if image is None else image.view("<u2")[..., 0]
-        elif colour == _PNG_GREY and unchanged and depth <= 8:
-            image = _wuffs_decode(data, PixelFormat.Y)
-            image = None if image is None else image[..., 0]
-        elif depth <= 8 and (colour == _PNG_RGB or (not unchanged and colour in (
-                _PNG_GREY, _PNG_PALETTE))):
-            image = _wuffs_decode(data, PixelFormat.BGR)
-        if image is not None:
-            return np.ascontiguousarray(image)
-    return cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    if rgb and image is not None and image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
 
 
-def _read_image(path: Path, flag: int, what: str) -> np.ndarray:
+def _read_image(path: Path, flag: int, what: str, rgb: bool = False) -> np.ndarray:
     """Decode the image at ``path`` (see :func:`_imread`), InputError naming it otherwise."""
     _require_file(path)
-    image = _imread(path, flag)
+    image = _imread(path, flag, rgb)
     if image is None:
         raise InputError(f"{path}: cannot decode the {what} image")
     return image
@@ -108,21 +127,30 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     Alpha is dropped; 16-bit colour PNGs are reduced to 8 bits by OpenCV; grey images are
     expanded to three channels.
     """
-    path = Path(path)
-    image = _read_image(path, cv2.IMREAD_COLOR, "colour")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return _read_image(Path(path), cv2.IMREAD_COLOR, "colour", rgb=True)
 
 
-def read_depth_png(path: str | os.PathLike[str], scale: float) -> np.ndarray:
-    """Read a single-channel uint16 depth PNG and divide by ``scale`` (units per metre,
-    e.g. 1000 for millimetres). Returns (H,W) float32 metres, 0 = missing."""
+def read_depth_png_units(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a single-channel uint16 depth PNG as stored: (H,W) uint16 in the file's units
+    (e.g. millimetres), 0 = missing."""
     path = Path(path)
     image = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
     if image.dtype != np.uint16:
         raise InputError(f"{path}: depth PNG is {image.dtype}, expected uint16")
     if image.ndim != 2:
         raise InputError(f"{path}: depth PNG has {image.shape[2]} channels, expected 1")
-    return image.astype(np.float32) / np.float32(scale)
+    return image
+
+
+def units_to_metres(depth: np.ndarray, scale: float) -> np.ndarray:
+    """Integer depth in units of 1/``scale`` metre -> float32 metres."""
+    return depth.astype(np.float32) / np.float32(scale)
+
+
+def read_depth_png(path: str | os.PathLike[str], scale: float) -> np.ndarray:
+    """Read a single-channel uint16 depth PNG and divide by ``scale`` (units per metre,
+    e.g. 1000 for millimetres). Returns (H,W) float32 metres, 0 = missing."""
+    return units_to_metres(read_depth_png_units(path), scale)
 
 
 def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:

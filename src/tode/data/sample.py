@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import torch
 
+from tode.data.io import units_to_metres
 from tode.errors import InputError
 from tode.geometry import scale_intrinsics
 
@@ -39,7 +40,9 @@ class RawFrame:
 
     rgb (H,W,3) uint8 RGB; depth and depth_gt (H,W) float32 metres (0 invalid); mask (H,W)
     bool; K (3,3) float64 for this resolution; ``files`` maps each array's name to the file
-    it came from (so size errors can name them).
+    it came from (so size errors can name them). With ``depth_scale`` set, depth and
+    depth_gt are the PNGs' integers in units of 1/depth_scale metre instead: resizing
+    picks those before the float conversion, which then touches only the returned pixels.
     """
 
     rgb: np.ndarray
@@ -49,6 +52,7 @@ class RawFrame:
     K: np.ndarray
     meta: dict[str, Any]
     files: dict[str, str] = field(default_factory=dict)
+    depth_scale: float | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -112,6 +116,9 @@ def finalize(raw: RawFrame, size: tuple[int, int] | None,
         depth = resize_nearest_np(depth, size)
         depth_gt = resize_nearest_np(depth_gt, size)
         mask = resize_nearest_np(mask, size)
+    if raw.depth_scale is not None:
+        depth = units_to_metres(depth, raw.depth_scale)
+        depth_gt = units_to_metres(depth_gt, raw.depth_scale)
     # nearest resizing picks pixels, so limiting the range after it gives the same result
     depth = zero_out_of_range(depth, depth_range)
     depth_gt = zero_out_of_range(depth_gt, depth_range)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from tode.data.base import FrameDataset, FrameRef
-from tode.data.io import read_depth_png, read_intrinsics, read_json, read_mask, read_rgb
+from tode.data.io import read_depth_png_units, read_intrinsics, read_json, read_mask, read_rgb
 from tode.data.sample import RawFrame
 from tode.errors import InputError
 
@@ -130,14 +130,14 @@ class TransCG(FrameDataset):
         if isinstance(K, InputError):
             raise K
         rgb = read_rgb(ref.files["rgb"])
-        depth = read_depth_png(ref.files["depth"], cam.depth_scale)
-        gt = read_depth_png(ref.files["depth_gt"], cam.depth_scale)
+        depth = read_depth_png_units(ref.files["depth"])
+        gt = read_depth_png_units(ref.files["depth_gt"])
         if self.mask_policy == "reference" and ref.extra["scene_type"] == "isolated":
             # the rule needs only valid GT here; finalize() ANDs with the range-limited GT
             mask = np.ones(gt.shape, dtype=bool)
         else:
             mask = read_mask(ref.files["mask"], "01")
-        return RawFrame(rgb, depth, gt, mask, K, {})
+        return RawFrame(rgb, depth, gt, mask, K, {}, depth_scale=cam.depth_scale)
 
     def load(self, index: int) -> dict[str, Any]:
         item = super().load(index)
