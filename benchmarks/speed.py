@@ -4,15 +4,19 @@ For each model (``tode.models.list_models()``) and size: parameters, FLOPs
 (``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2), latency at batch 1,
 throughput at batch 8 and peak memory. Then, for TODE-Trans at the first size and batch 1,
 the engines: eager fp32, BatchNorm folded into the convolutions, channels-last,
-``torch.compile``, bf16 autocast (accepted only if within 1e-3 m of fp32), ONNX Runtime
-(2 threads and 1 thread), next to the authors' network (the plain re-statement in
-``tests/official_reference.py``, measured in the same run). Every engine's output is compared
-with eager fp32 on the same input.
+``torch.compile``, bf16 autocast, ONNX Runtime (2 threads and 1 thread), OpenVINO (f32 and
+bf16), each accepted only if within 1e-3 m of eager fp32, next to the authors' network (the
+plain re-statement in ``tests/official_reference.py``, measured in the same run). Every
+engine's output is compared with eager fp32 on the same input.
 
-Timing: engines are timed in interleaved rounds (one call of each per round) and the median
-is reported, so that load from other processes hits all of them alike. The tables go into
-BENCHMARKS.md between ``<!-- speed:start -->`` and ``<!-- speed:end -->``; the plot into
-docs/images/latency_vs_pixels.png.
+Timing: engines are timed in interleaved rounds (per round and engine, one untimed call then
+one timed call, so each is timed warm, whatever ran before it) and the median is reported,
+so that load from other processes hits all of them alike. Peak memory is measured in a
+separate process whose allocator returns every large block to the OS (exact peaks); the
+timing process keeps glibc's default allocator, as users have it (the exact-peak mode
+makes eager PyTorch fault in fresh pages for every tensor and slows it by up to 1.7x). The
+tables go into BENCHMARKS.md between ``<!-- speed:start -->`` and ``<!-- speed:end -->``;
+the plot into docs/images/latency_vs_pixels.png.
 
     python benchmarks/speed.py                       # CPU, 2 threads, 320x240 and 640x480
     python benchmarks/speed.py --quick               # a smoke run (fewer repeats, no compile)
@@ -45,8 +49,8 @@ from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
 from tode.export import example_inputs, export_onnx  # noqa: E402
-from tode.inference import fold_batchnorm  # noqa: E402
-from tode.models import build_model, list_models  # noqa: E402
+from tode.inference import OPENVINO_PRECISIONS, _OpenVinoRunner, fold_batchnorm  # noqa: E402
+from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
 
 #: agreement every engine must reach with eager fp32, metres (the issue's bound)
 TOLERANCE_M = 1e-3
@@ -67,9 +71,11 @@ Engine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 def machine(device: str, threads: int) -> str:
     """One line naming the CPU (and GPU), threads, library versions and the load."""
     import onnxruntime
+    import openvino
 
     parts = [cpu_name(), f"{threads} torch threads ({os.cpu_count()} CPUs visible)",
              f"torch {torch.__version__}", f"onnxruntime {onnxruntime.__version__}",
+             f"openvino {openvino.__version__.split('-')[0]}",
              f"load average {os.getloadavg()[0]:.1f} at start"]
     if device == "cuda":
         parts.insert(1, f"GPU {torch.cuda.get_device_name()}")
@@ -134,15 +140,15 @@ def flops(model: torch.nn.Module, size: tuple[int, int], device: str) -> float:
 
 def time_rounds(engines: dict[str, Engine], args: tuple[torch.Tensor, torch.Tensor],
                 rounds: int, device: str, warmup: int = 1) -> dict[str, float]:
-    """Median seconds per call of each engine over interleaved rounds."""
+    """Median seconds per call of each engine over interleaved rounds; in each round every
+    engine gets one untimed call right before its timed one (skipped with ``warmup=0``)."""
     times: dict[str, list[float]] = {name: [] for name in engines}
     with torch.inference_mode():
-        for _ in range(warmup):
-            for engine in engines.values():
-                engine(*args)
-        sync(device)
         for _ in range(rounds):
             for name, engine in engines.items():
+                for _ in range(warmup):
+                    engine(*args)
+                sync(device)
                 start = time.perf_counter()
                 engine(*args)
                 sync(device)
@@ -150,28 +156,59 @@ def time_rounds(engines: dict[str, Engine], args: tuple[torch.Tensor, torch.Tens
     return {name: statistics.median(values) for name, values in times.items()}
 
 
+def _build(name: str, device: str) -> torch.nn.Module:
+    model = OfficialTode() if name == AUTHORS else build_model(name)
+    return model.eval().to(device)
+
+
+def _peak_mib(name: str, size: tuple[int, int], device: str, mode: str, threads: int) -> float:
+    """Peak memory (MiB) of one batch-1 forward of model ``name`` (see :func:`peak_memory`)."""
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    model = _build(name, device)
+    ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == "bf16 autocast"
+           else contextlib.nullcontext())
+    with ctx, torch.inference_mode(), peak_memory(device) as mem:
+        model(*inputs(size, 1, device))
+        sync(device)
+    return mem["mib"]
+
+
+def memory_table(jobs: list[tuple[tuple[int, int], str, str]], device: str,
+                 threads: int) -> list[float]:
+    """Peak MiB per (size, model, mode) job. On the CPU in one separate process with exact
+    peaks (:func:`exact_cpu_peaks`), so that the timing process keeps the default allocator."""
+    if device == "cuda":
+        return [_peak_mib(name, size, device, mode, threads) for size, name, mode in jobs]
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(1, initializer=exact_cpu_peaks) as pool:
+        return pool.starmap(_peak_mib, [(name, size, device, mode, threads)
+                                        for size, name, mode in jobs])
+
+
 def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rounds: int,
-                autocast: bool) -> tuple[list[str], dict[str, list[tuple[int, float]]]]:
+                autocast: bool, threads: int
+                ) -> tuple[list[str], dict[str, list[tuple[int, float]]]]:
     """Rows of the per-model table, and (pixels, latency) points per model for the plot."""
     from tqdm import tqdm
 
     throughput_rounds = THROUGHPUT_ROUNDS if rounds > THROUGHPUT_ROUNDS + 1 else 1
-    rows, points = [], {name: [] for name in names}
-    models = {name: build_model(name).eval().to(device) for name in names}
-    models[AUTHORS] = OfficialTode().eval().to(device)
-    points[AUTHORS] = []
+    rows, points = [], {name: [] for name in [*names, AUTHORS]}
+    torch.manual_seed(0)
+    models = {name: _build(name, device) for name in [*names, AUTHORS]}
     modes = ["eager"] + (["bf16 autocast"] if autocast else [])
     jobs = [(s, n, m) for s in sizes for n in models for m in modes]
-    for size, name, mode in tqdm(jobs, desc="models", unit="run", file=sys.stderr):
+    peaks = memory_table(jobs, device, threads)
+    for (size, name, mode), peak in zip(tqdm(jobs, desc="models", unit="run", file=sys.stderr),
+                                        peaks, strict=True):
         model = models[name]
         params = sum(p.numel() for p in model.parameters())
         gflops = flops(model, size, device) / GIGA
         ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == "bf16 autocast"
                else contextlib.nullcontext())
         with ctx:
-            with peak_memory(device) as mem:
-                latency = time_rounds({name: model}, inputs(size, 1, device), rounds,
-                                      device)[name]
+            latency = time_rounds({name: model}, inputs(size, 1, device), rounds, device)[name]
             batch_time = time_rounds({name: model}, inputs(size, THROUGHPUT_BATCH, device),
                                      throughput_rounds, device, warmup=0)[name]
         if mode == "eager":
@@ -179,7 +216,7 @@ def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rou
         label = name if name == AUTHORS else f"`{name}`"
         rows.append(f"| {label} | {mode} | {size[0]}x{size[1]} | {params:,} | {gflops:.1f} | "
                     f"{latency * 1000:.0f} | {THROUGHPUT_BATCH / batch_time:.2f} | "
-                    f"{mem['mib']:.0f} |")
+                    f"{peak:.0f} |")
     return rows, points
 
 
@@ -200,12 +237,16 @@ def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
 
 
 def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
-                 threads: int) -> tuple[list[str], str]:
-    """Rows comparing the engines of TODE-Trans at ``size``, batch 1; and a summary line."""
+                 threads: int, checkpoint: Path | None = None) -> tuple[list[str], str]:
+    """Rows comparing the engines of TODE-Trans at ``size``, batch 1; and a summary line.
+    With ``checkpoint``, our engines run its (trained) weights, else random ones."""
     import onnxruntime as ort
 
     torch.manual_seed(0)
-    model = build_model("tode").eval().to(device)
+    if checkpoint is None:
+        model = build_model("tode").eval().to(device)
+    else:
+        model = load_checkpoint(checkpoint, device).eval()
     args = inputs(size, 1, device)
     engines: dict[str, Engine] = {"eager fp32": model}
     notes: dict[str, str] = {"eager fp32": "reference"}
@@ -246,6 +287,9 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
             session = ort.InferenceSession(str(onnx_path), options,
                                            providers=["CPUExecutionProvider"])
             engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _ort_engine(session)
+        for precision in OPENVINO_PRECISIONS:
+            runner = _OpenVinoRunner(onnx_path, threads, precision)
+            engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
     with torch.inference_mode():
         reference = model(*args).float()
         diffs = {name: float((engine(*args).float() - reference).abs().max())
@@ -287,6 +331,12 @@ def _ort_engine(session: Any) -> Engine:
     return run
 
 
+def _numpy_engine(runner: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Engine:
+    def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(runner(rgb.numpy(), depth.numpy()))
+    return run
+
+
 def plot(points: dict[str, list[tuple[int, float]]], path: Path, title: str) -> None:
     import matplotlib
 
@@ -324,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help="3 rounds, first size only, no torch.compile")
     parser.add_argument("--no-compile", action="store_true")
+    parser.add_argument("--checkpoint", type=Path,
+                        help="a trained TODE-Trans checkpoint for the engine table: random "
+                        "weights give small outputs and understate low-precision errors")
     parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     parser.add_argument("--plot", type=Path,
                         default=ROOT / "docs" / "images" / "latency_vs_pixels.png")
@@ -331,7 +384,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.device == "cuda" and not torch.cuda.is_available():
         parser.error("--device cuda: no CUDA device here")
     torch.set_num_threads(args.threads)
-    exact_cpu_peaks()
     sizes = parse_sizes(args.sizes)
     names = args.models.split(",")
     rounds = args.rounds or (3 if args.quick else 5)
@@ -340,18 +392,23 @@ def main(argv: list[str] | None = None) -> int:
     info = machine(args.device, args.threads)
     command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
     started = time.perf_counter()
-    rows, points = model_table(names, sizes, args.device, rounds, args.device == "cuda")
+    rows, points = model_table(names, sizes, args.device, rounds, args.device == "cuda",
+                               args.threads)
     engine_rows, summary = engine_table(sizes[0], args.device, rounds,
-                                        not (args.quick or args.no_compile), args.threads)
+                                        not (args.quick or args.no_compile), args.threads,
+                                        args.checkpoint)
+    weights = (f"the trained weights of `{args.checkpoint.name}`" if args.checkpoint
+               else "random weights (low-precision errors understated: pass --checkpoint)")
     elapsed = time.perf_counter() - started
-    memory_note = ("CUDA memory allocated during the batch-1 runs" if args.device == "cuda"
-                   else "growth of the process's peak resident set during the batch-1 runs")
+    memory_note = ("CUDA memory allocated during a batch-1 forward" if args.device == "cuda"
+                   else "growth of the peak resident set during a batch-1 forward")
     text = "\n".join([
         "## Speed", "",
         f"Machine: {info}; load average {os.getloadavg()[0]:.1f} at the end.  ",
         f"Command: `{command.strip()}` ({elapsed / 60:.1f} min).  ",
-        f"Latency: median of {rounds} interleaved rounds after one warm-up; throughput at "
-        f"batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); memory: {memory_note}. "
+        f"Latency: median of {rounds} interleaved rounds, each call right after an untimed "
+        f"one; throughput at batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); "
+        f"memory: {memory_note} (measured in a separate process). "
         f"Random weights (speed does not depend on them). {AUTHORS}: the plain re-statement of "
         "the authors' network in tests/official_reference.py (their module, head included).",
         "",
@@ -359,6 +416,8 @@ def main(argv: list[str] | None = None) -> int:
         f"throughput b={THROUGHPUT_BATCH} (frames/s) | peak memory (MiB) |",
         "|---|---|---|---:|---:|---:|---:|---:|", *rows, "",
         f"### Engines for TODE-Trans, {sizes[0][0]}x{sizes[0][1]}, batch 1, {args.device}", "",
+        f"Our engines run {weights}; agreement is the largest difference from eager fp32 on "
+        "one input frame.", "",
         "| engine | latency (ms) | x authors' network | max diff vs eager fp32 (m) | note |",
         "|---|---:|---:|---:|---|", *engine_rows, "", summary, "",
         f"![latency vs pixels](docs/images/{args.plot.name})",

@@ -4,6 +4,7 @@ DepthCompleter and ``tode complete --engine onnxruntime``."""
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import onnxruntime as ort
 import pytest
@@ -77,6 +78,8 @@ def test_onnx_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     assert np.abs(from_onnx(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
     paired = DepthCompleter.from_checkpoint(checkpoint, engine=str(onnx_path), threads=1)
     assert np.abs(paired(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
+    by_name = DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime", onnx=onnx_path)
+    assert np.abs(by_name(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
 
     import cv2
 
@@ -88,6 +91,42 @@ def test_onnx_engine_of_the_completer(exported, tmp_path, capsys) -> None:
                       str(tmp_path / "f_Depth.png"), "--out", str(out), "--npy", "--no-viz"])
     assert code == 0, capsys.readouterr().err
     assert np.abs(np.load(out / "f_depth.npy") - torch_out).max() < TOLERANCE_M
+
+
+def test_openvino_engine_of_the_completer(exported, tmp_path, capsys) -> None:
+    checkpoint, onnx_path, _ = exported
+    rng = np.random.default_rng(1)
+    frames = [(rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+               rng.integers(300, 1400, (h, w)).astype(np.uint16)) for h, w in ((61, 83), (48, 64))]
+    reference = DepthCompleter.from_checkpoint(checkpoint)
+    completer = DepthCompleter.from_checkpoint(onnx_path, engine="openvino", threads=1)
+    assert completer.size == (NET_W, NET_H) and completer.depth_range == (0.1, 5.0)
+    for rgb, depth in frames:
+        expected = reference(rgb, depth, depth_scale=1000.0)
+        assert np.abs(completer(rgb, depth, depth_scale=1000.0) - expected).max() < 1e-5
+    batch = completer.complete_batch([rgb for rgb, _ in frames], [d for _, d in frames],
+                                     depth_scale=1000.0)  # batch of 2: another compiled shape
+    for (rgb, depth), result in zip(frames, batch, strict=True):
+        expected = reference(rgb, depth, depth_scale=1000.0)
+        assert np.abs(result.depth - expected).max() < 1e-5
+    with pytest.raises(ValueError, match="precision"):
+        DepthCompleter.from_checkpoint(checkpoint, precision="bf16")
+    rgb, depth = frames[0]
+    cv2.imwrite(str(tmp_path / "f_Color.png"), rgb[..., ::-1])
+    cv2.imwrite(str(tmp_path / "f_Depth.png"), depth)
+    out = tmp_path / "out"
+    code = tode_main(["complete", "--checkpoint", str(checkpoint), "--engine", "openvino",
+                      "--onnx", str(onnx_path), "--rgb", str(tmp_path / "f_Color.png"),
+                      "--depth", str(tmp_path / "f_Depth.png"), "--out", str(out), "--npy",
+                      "--no-viz"])
+    assert code == 0, capsys.readouterr().err
+    expected = reference(rgb, depth, depth_scale=1000.0)
+    assert np.abs(np.load(out / "f_depth.npy") - expected).max() < 1e-5
+    code = tode_main(["complete", "--checkpoint", str(checkpoint), "--precision", "bf16",
+                      "--rgb", str(tmp_path / "f_Color.png"), "--depth",
+                      str(tmp_path / "f_Depth.png"), "--out", str(tmp_path / "o2")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--precision needs" in err[0]
 
 
 def test_export_bad_usage(exported, tmp_path, capsys) -> None:
@@ -104,5 +143,7 @@ def test_export_bad_usage(exported, tmp_path, capsys) -> None:
     code = tode_main(["export", "--checkpoint", str(tmp_path / "none.safetensors"), "--format",
                       "onnx", "--out", str(tmp_path / "m.onnx")])
     assert code == 2
+    with pytest.raises(Exception, match=r"openvino engine runs an \.onnx"):
+        DepthCompleter.from_checkpoint(checkpoint, engine="openvino")
     with pytest.raises(Exception, match=r"onnxruntime engine runs an \.onnx"):
         DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime")

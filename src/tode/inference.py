@@ -15,9 +15,9 @@ What happens to a frame (``DepthCompleter.complete``):
    320x240): colour with area averaging (bilinear when enlarging), depth with nearest
    neighbour so that holes and edges are not blurred into fake depths. K is scaled to that
    size with :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
-4. The network runs (PyTorch, or ONNX Runtime on an exported file), its output is clipped to
-   the depth range and resized back to H x W bilinearly (it is dense and smooth; nearest
-   would show blocks). At the network size nothing is resampled.
+4. The network runs (PyTorch, or ONNX Runtime or OpenVINO on an exported file), its
+   output is clipped to the depth range and resized back to H x W bilinearly (it is dense
+   and smooth; nearest would show blocks). At the network size nothing is resampled.
 5. The policy decides what to keep from the raw depth (see :data:`POLICIES`).
 """
 
@@ -53,7 +53,12 @@ Policy = Literal["replace", "fill-mask", "fill-missing"]
 DEFAULT_POLICY: Policy = "replace"
 #: what to do with NaN/inf in float depth: refuse ("error") or treat as missing ("missing")
 NonFinite = Literal["error", "missing"]
-ENGINES = ("torch", "onnxruntime")
+#: inference engines: PyTorch on the checkpoint; ONNX Runtime or OpenVINO on an .onnx export
+ENGINES = ("torch", "onnxruntime", "openvino")
+#: compute precisions of the OpenVINO engine: "f32" (the default, outputs within ~1e-6 m of
+#: PyTorch's) or "bf16" (on CPUs with AMX/AVX512-BF16 several times faster; the speed
+#: benchmark measures its error against fp32, about 1e-3 m)
+OPENVINO_PRECISIONS = ("f32", "bf16")
 #: metadata keys of our ONNX files (written by tode.export)
 ONNX_META_MODEL = "tode.model"
 ONNX_META_DATA = "tode.data"
@@ -183,12 +188,29 @@ class _TorchRunner:
         return out.float().cpu().numpy()
 
 
+def _onnx_metadata(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model config, data info) that ``tode export`` stored in the ONNX file's metadata."""
+    import onnx
+
+    try:
+        proto = onnx.load(str(path), load_external_data=False)
+    except Exception as err:  # onnx raises DecodeError and friends
+        raise InputError(f"{path}: cannot load the ONNX model ({str(err).splitlines()[0]})"
+                         ) from err
+    meta = {prop.key: prop.value for prop in proto.metadata_props}
+    names = tuple(i.name for i in proto.graph.input)
+    if names != ONNX_INPUTS:
+        raise InputError(f"{path}: ONNX inputs are {names}, expected {ONNX_INPUTS}")
+    return json.loads(meta.get(ONNX_META_MODEL, "{}")), json.loads(meta.get(ONNX_META_DATA, "{}"))
+
+
 class _OnnxRunner:
     """An exported ONNX file in ONNX Runtime (CPU), inputs ``rgb`` and ``depth``."""
 
     def __init__(self, path: Path, threads: int | None = None) -> None:
         import onnxruntime as ort
 
+        self.model_config, self.data = _onnx_metadata(path)
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         if threads:
@@ -200,15 +222,43 @@ class _OnnxRunner:
         except Exception as err:  # ORT raises its own Fail/InvalidGraph types
             raise InputError(f"{path}: cannot load the ONNX model "
                              f"({str(err).splitlines()[0]})") from err
-        names = tuple(i.name for i in self.session.get_inputs())
-        if names != ONNX_INPUTS:
-            raise InputError(f"{path}: ONNX inputs are {names}, expected {ONNX_INPUTS}")
-        meta = self.session.get_modelmeta().custom_metadata_map
-        self.model_config = json.loads(meta.get(ONNX_META_MODEL, "{}"))
-        self.data = json.loads(meta.get(ONNX_META_DATA, "{}"))
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         return self.session.run(None, {"rgb": rgb, "depth": depth})[0]
+
+
+class _OpenVinoRunner:
+    """An exported ONNX file in OpenVINO on the CPU, compiled once per input shape (static
+    shapes let OpenVINO pick its fastest kernels, Winograd convolutions included)."""
+
+    def __init__(self, path: Path, threads: int | None = None, precision: str = "f32") -> None:
+        import openvino
+
+        if precision not in OPENVINO_PRECISIONS:
+            raise ValueError(f"precision must be one of {OPENVINO_PRECISIONS}, got {precision!r}")
+        self.model_config, self.data = _onnx_metadata(path)
+        self.core = openvino.Core()
+        try:
+            self.model = self.core.read_model(str(path))
+        except Exception as err:  # OpenVINO raises RuntimeError subclasses of its own
+            raise InputError(f"{path}: cannot load the ONNX model "
+                             f"({str(err).splitlines()[0]})") from err
+        self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": precision,
+                                       "PERFORMANCE_HINT": "LATENCY"}
+        if threads:
+            self.config["INFERENCE_NUM_THREADS"] = int(threads)
+        self._requests: dict[tuple[tuple[int, ...], tuple[int, ...]], Any] = {}
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        key = (rgb.shape, depth.shape)
+        if key not in self._requests:
+            model = self.model.clone()
+            model.reshape({"rgb": list(rgb.shape), "depth": list(depth.shape)})
+            compiled = self.core.compile_model(model, "CPU", self.config)
+            self._requests[key] = compiled.create_infer_request()
+        request = self._requests[key]
+        request.infer({"rgb": rgb, "depth": depth})
+        return np.array(request.get_output_tensor(0).data, dtype=np.float32)
 
 
 class DepthCompleter:
@@ -244,39 +294,53 @@ class DepthCompleter:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
                         engine: str = "torch", policy: Policy = DEFAULT_POLICY,
-                        size: tuple[int, int] | None = None, threads: int | None = None
+                        size: tuple[int, int] | None = None, threads: int | None = None,
+                        onnx: str | os.PathLike[str] | None = None, precision: str = "f32"
                         ) -> DepthCompleter:
         """A completer from any checkpoint ``tode eval`` takes, or from an exported ONNX file.
 
         Args:
             path: ``.safetensors`` / Lightning ``.ckpt`` / the authors' ``.tar``, or an
-                ``.onnx`` written by ``tode export`` (then ONNX Runtime runs it).
+                ``.onnx`` written by ``tode export`` (run with ONNX Runtime unless
+                ``engine="openvino"``).
             device: torch device for the PyTorch engine.
-            engine: "torch", "onnxruntime" (``path`` must be an .onnx file), or the path of
-                an .onnx file exported from this checkpoint (run with ONNX Runtime; size
-                and range come from the checkpoint).
+            engine: "torch", "onnxruntime" or "openvino" (see :data:`ENGINES`); the last two
+                run an .onnx file: ``path`` itself or ``onnx``. For backward compatibility
+                ``engine`` may also be the path of an .onnx file (run with ONNX Runtime).
             policy: the default policy (see :data:`POLICIES`).
             size: network input size (width, height); default the checkpoint's
                 ``data["size"]``, else 320x240. An ONNX file fixes its own size.
-            threads: ONNX Runtime intra-op threads (default: its own choice).
+            threads: CPU threads of ONNX Runtime / OpenVINO (default: their own choice).
+            onnx: the .onnx file exported from this checkpoint, for the ONNX engines when
+                ``path`` is not one (size and range then come from the checkpoint).
+            precision: OpenVINO compute precision (see :data:`OPENVINO_PRECISIONS`).
         """
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: checkpoint not found")
+        if engine not in ENGINES:
+            onnx, engine = engine, "onnxruntime"
+        if precision != "f32" and engine != "openvino":
+            raise ValueError(f"precision {precision!r} needs engine='openvino'")
         onnx_path: Path | None = None
         if path.suffix.lower() == ".onnx":
-            if engine not in ("torch", "onnxruntime"):
-                raise ValueError("give either an .onnx checkpoint or engine=<file.onnx>")
+            if engine == "torch":
+                engine = "onnxruntime"
+            if onnx is not None:
+                raise ValueError("give either an .onnx checkpoint or onnx=<file.onnx>")
             onnx_path = path
-        elif engine == "onnxruntime":
-            raise InputError(f"{path}: the onnxruntime engine runs an .onnx file; export one "
-                             "with 'tode export' and pass it")
         elif engine != "torch":
-            onnx_path = Path(engine)
+            if onnx is None:
+                raise InputError(f"{path}: the {engine} engine runs an .onnx file; export one "
+                                 "with 'tode export' and pass it")
+            onnx_path = Path(onnx)
             if not onnx_path.is_file():
                 raise InputError(f"{onnx_path}: ONNX file not found")
+        elif onnx is not None:
+            raise ValueError("onnx=<file.onnx> needs engine='onnxruntime' or 'openvino'")
         if onnx_path is not None:
-            runner: Any = _OnnxRunner(onnx_path, threads)
+            runner: Any = (_OpenVinoRunner(onnx_path, threads, precision)
+                           if engine == "openvino" else _OnnxRunner(onnx_path, threads))
             data, config = dict(runner.data), runner.model_config
             if path != onnx_path:
                 from tode.models import load_checkpoint

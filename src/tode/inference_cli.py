@@ -282,6 +282,8 @@ def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
 
 
 def _build_parser() -> argparse.ArgumentParser:
+    from tode.inference import ENGINES, OPENVINO_PRECISIONS
+
     parser = argparse.ArgumentParser(prog="tode complete",
                                      description="Complete the depth of your own RGB-D captures.")
     parser.add_argument("--checkpoint", required=True, type=Path,
@@ -305,9 +307,13 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--policy", choices=("replace", "fill-mask", "fill-missing"),
                         default="replace", help="what to keep from the raw depth "
                         "(default replace: the network everywhere)")
-    parser.add_argument("--engine", choices=("torch", "onnxruntime"), default="torch")
-    parser.add_argument("--onnx", type=Path, help="ONNX file for --engine onnxruntime when "
-                        "--checkpoint is not one")
+    parser.add_argument("--engine", choices=ENGINES, default="torch",
+                        help="torch (default), or onnxruntime / openvino on an .onnx export")
+    parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
+                        "engines when --checkpoint is not one")
+    parser.add_argument("--precision", choices=OPENVINO_PRECISIONS, default="f32",
+                        help="openvino compute precision (bf16: faster on CPUs with AMX, "
+                        "about 1e-3 m from f32)")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
     parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")
@@ -368,13 +374,13 @@ def main(argv: list[str]) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    engine = "torch"
-    if args.engine == "onnxruntime":
-        engine = "onnxruntime" if args.onnx is None else str(args.onnx)
-    elif args.onnx is not None:
-        raise InputError("--onnx needs --engine onnxruntime")
-    completer = DepthCompleter.from_checkpoint(args.checkpoint, args.device, engine=engine,
-                                               policy=args.policy, threads=args.threads)
+    if args.onnx is not None and args.engine == "torch":
+        raise InputError("--onnx needs --engine onnxruntime or openvino")
+    if args.precision != "f32" and args.engine != "openvino":
+        raise InputError("--precision needs --engine openvino")
+    completer = DepthCompleter.from_checkpoint(
+        args.checkpoint, args.device, engine=args.engine, policy=args.policy,
+        threads=args.threads, onnx=args.onnx, precision=args.precision)
     nonfinite = "missing" if args.nan_as_missing else "error"
     from tode.data.io import read_intrinsics
 
