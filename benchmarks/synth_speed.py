@@ -2,7 +2,7 @@
 
 Renders a few frames with one worker (Dr.Jit/Mitsuba limited to the calling thread) and
 reports the time of each stage: scene loading (once per scene, shared by its views), the
-colour path tracing, the ground-truth AOV render, the background AOV render (glass
+colour path tracing, the ground-truth renders, the background AOV render (glass
 removed, inside the mask's bounding box), the sensor model, and the whole frame of
 ``render_dataset`` (PNGs written). Each stage is given as CPU seconds of this process
 (``time.process_time``; what a quiet core needs, since the render runs on one thread) and
@@ -31,7 +31,7 @@ from tode.synth import dataset, render, scene, sensor
 WIDTH, HEIGHT, SPP = 320, 240, 16
 TARGET_S = 1.5
 SECTION = "synth_speed"
-STAGES = ("scene load", "colour", "GT AOV", "background AOV", "sensor model")
+STAGES = ("scene load", "colour", "ground truth", "background AOV", "sensor model")
 
 
 def _timed(times: dict[str, list[tuple[float, float]]], stage: str, fn: Callable[..., Any],
@@ -60,7 +60,8 @@ def measure(frames: int, seed: int) -> dict[str, tuple[float, float]]:
         assert renderer is not None and spec is not None
         view = scene.sample_view(seed, spec, k)
         linear = _timed(times, "colour", renderer.colour, view, SPP, scene.render_seed(seed, k))
-        depth, normals, instance, shiny = _timed(times, "GT AOV", renderer.ground_truth, view)
+        depth, normals, instance, shiny = _timed(times, "ground truth", renderer.ground_truth,
+                                                 view)
         behind = _timed(times, "background AOV", renderer.behind, view, depth, instance)
         _timed(times, "sensor model", sensor.simulate, depth, behind, instance, normals,
                render.to_srgb8(linear), shiny, K[0, 0], scene.sensor_rng(seed, k))
@@ -81,6 +82,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-write", action="store_true", help="leave BENCHMARKS.md alone")
     args = ap.parse_args()
     load_before = os.getloadavg()[0]
     stages = measure(args.frames, args.seed)
@@ -104,7 +106,8 @@ def main() -> None:
         f"{machine_line()}. Command: `{command_line()}`", "",
         "| stage | CPU s per frame | wall s per frame |", "|---|---|---|", *rows])
     print(body)
-    update_section(SECTION, body)
+    if not args.no_write:
+        update_section(SECTION, body)
 
 
 if __name__ == "__main__":

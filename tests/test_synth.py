@@ -147,6 +147,42 @@ def test_gt_depth_of_table_plane_backprojects_onto_it(tmp_path: Path) -> None:
     assert np.allclose(n_world, [0, 0, 1], atol=1e-4)
 
 
+def test_ground_truth_equals_mitsubas_aov_integrator() -> None:
+    """The emitter-based GT gives the aov integrator's position, shading normal and shape on
+    every pixel that sees a surface; pixels that see the open sky get depth 0 (invalid)."""
+    from tode.synth import render
+
+    mi = render.ensure_variant()
+    aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
+    spec = scene.sample_scene(5, 0)
+    renderer = render.SceneRenderer(spec, W, H)
+    glass = [o.name for o in spec.objects if o.transparent]
+    shiny = [o.name for o in spec.objects
+             if not o.transparent and o.material["type"] in render.materials.SHINY_KINDS]
+    ids = [shape.id() for shape in renderer.scene.shapes()]
+    instance_of = np.array([0] + [glass.index(i) + 1 if i in glass else 0 for i in ids])
+    shiny_of = np.array([False] + [i in shiny for i in ids])
+    seen = 0
+    for k in range(3):
+        view = scene.sample_view(5, spec, k)
+        sensor_ = render._sensor(mi, view, W, H, gt=True, spp=1, seed=0)
+        out = np.array(mi.render(renderer.scene, sensor=sensor_, integrator=aov, spp=1))
+        T = view.world_to_camera()
+        index = np.round(out[..., 6]).astype(int)
+        hit = index > 0
+        depth, normals, instance, is_shiny = renderer.ground_truth(view)
+        expected_depth = out[..., :3].astype(np.float64) @ T[2, :3] + T[2, 3]
+        expected_normals = out[..., 3:6].astype(np.float64) @ T[:3, :3].T
+        expected_normals /= np.linalg.norm(expected_normals, axis=-1, keepdims=True).clip(1e-12)
+        np.testing.assert_allclose(depth[hit], expected_depth[hit], atol=1e-4)
+        np.testing.assert_allclose(normals[hit], expected_normals[hit], atol=1e-3)
+        np.testing.assert_array_equal(instance, instance_of[index])
+        np.testing.assert_array_equal(is_shiny, shiny_of[index])
+        assert np.all(depth[~hit] == 0)
+        seen += int((instance > 0).sum())
+    assert seen > 0  # the views do see transparent objects
+
+
 def test_mask_lands_where_the_object_projects() -> None:
     from tode.synth import render
 

@@ -3,10 +3,18 @@
 Three renders per view:
 1. colour: the ``path`` integrator (linear radiance, Gaussian pixel filter), auto-exposed
    and encoded to 8-bit sRGB as a camera would;
-2. ground truth: the ``aov`` integrator at one sample exactly at each pixel centre (box
-   filter, un-jittered stratified sampler): world ``position`` of the first hit (glass
-   included) -> planar depth in the camera frame, ``sh_normal`` -> camera-frame normals,
-   ``shape_index`` -> which object each pixel sees;
+2. ground truth: one sample exactly at each pixel centre (box filter, un-jittered
+   stratified sampler) of two copies of the scene in which every surface is a two-sided
+   emitter whose radiance is a vertex attribute (Mitsuba's ``mesh_attribute`` texture),
+   seen by the ``path`` integrator at depth 1 (first hit only): the first copy emits the
+   world position of the hit (barycentric interpolation of the vertices' positions is the
+   hit point itself) -> planar depth in the camera frame; the second its interpolated
+   vertex normal (Mitsuba's shading normal) plus an integer code per object (transparent
+   instance, shiny distractor). This gives the ``aov`` integrator's ``position`` and
+   ``sh_normal`` (checked by a test), 3-4x faster: in the scalar variant the ``aov``
+   integrator costs about 2.5 us per sample, a first-hit path 0.3 us. The rare pixel whose
+   ray slips between two triangles of an emitting mesh takes the ``aov`` integrator's
+   value;
 3. background: the ``position`` AOV with the transparent objects removed (what a depth
    camera "sees through" the glass), rendered only inside the bounding box of the
    transparent-object mask: every other pixel sees the same surface with or without glass.
@@ -32,9 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from tode.synth import materials, textures
-from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, SceneSpec, View
+from tode.synth import materials, shapes, textures
+from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, SceneSpec, View, intrinsics
 
+#: bumped whenever the renderer's output changes for the same settings (caches key on it);
+#: 2: ground truth from emitter renders (the aov integrator's values within float rounding)
+RENDERER_VERSION = 2
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)
@@ -54,6 +65,11 @@ EXPOSURE_MAX = 50.0
 TEXTURE_FILTER = "nearest"
 #: size of the procedural environment map (latitude-longitude), pixels
 ENV_SIZE = (64, 32)
+#: ground-truth scenes emit position + this (metres) so that no radiance is negative
+GT_POSITION_OFFSET_M = 100.0
+#: ground-truth code of an object, added to its emitted (normal + 1) / 2 in [0, 1]: the
+#: red channel carries 2 x (transparent instance, 1-based; 0 for none), the green 2 x shiny
+GT_CODE_STEP = 2.0
 #: Rec. 709 luminance weights of linear RGB
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -112,9 +128,9 @@ def _environment(mi: Any, seed: int, strength: float) -> dict[str, Any]:
             "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
 
 
-def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """A ``ply`` shape dict of ``mesh``, written with Mitsuba's own PLY writer into
-    ``folder`` (which must exist until the scene is loaded)."""
+def _ply(mi: Any, name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None) -> str:
+    """Write ``mesh`` (and an optional per-vertex ``vertex_color`` attribute (V,3)) with
+    Mitsuba's own PLY writer into ``folder``; returns the file name."""
     m = mi.Mesh(name, vertex_count=len(mesh.vertices), face_count=len(mesh.faces),
                 has_vertex_normals=True, has_vertex_texcoords=False)
     params = mi.traverse(m)
@@ -122,9 +138,49 @@ def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> 
                      ("faces", mesh.faces)):
         params[key] = type(params[key])(np.ascontiguousarray(arr).ravel())
     params.update()
+    if colour is not None:
+        m.add_attribute("vertex_color", 3, np.ascontiguousarray(colour, np.float32).ravel())
     path = folder / f"{name}.ply"
     m.write_ply(str(path))
-    return {"type": "ply", "filename": str(path), "face_normals": False, "bsdf": bsdf}
+    return str(path)
+
+
+def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """A ``ply`` shape dict of ``mesh``, written into ``folder`` (which must exist until the
+    scene is loaded)."""
+    return {"type": "ply", "filename": _ply(mi, name, mesh, folder), "face_normals": False,
+            "bsdf": bsdf}
+
+
+def _rectangle_mesh(to_world: Any, inside: np.ndarray) -> shapes.Mesh:
+    """Mitsuba's ``rectangle`` ([-1, 1]^2 at z = 0) under ``to_world`` as two triangles whose
+    front faces the point ``inside`` (world metres)."""
+    M = np.array(to_world.matrix, dtype=np.float64)
+    corners = np.array([[-1, -1, 0, 1], [1, -1, 0, 1], [1, 1, 0, 1], [-1, 1, 0, 1]]) @ M.T
+    vertices = corners[:, :3]
+    normal = np.cross(vertices[1] - vertices[0], vertices[3] - vertices[0])
+    normal /= np.linalg.norm(normal)
+    faces = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    if np.dot(normal, inside - vertices.mean(axis=0)) < 0:
+        faces, normal = faces[:, ::-1].copy(), -normal
+    return shapes.Mesh(vertices.astype(np.float32), np.tile(normal, (4, 1)).astype(np.float32),
+                       faces)
+
+
+def _gt_scene(mi: Any, meshes: dict[str, tuple[Any, np.ndarray]], folder: Path,
+              tag: str) -> Any:
+    """A scene of emitting meshes: ``meshes`` maps a name to (mesh, per-vertex radiance).
+    Area emitters emit on their front side only, so every mesh carries each triangle twice,
+    once per orientation (grazing rays at silhouettes can meet a back face)."""
+    d: dict[str, Any] = {"type": "scene"}
+    for name, (mesh, colour) in meshes.items():
+        both = shapes.Mesh(mesh.vertices, mesh.normals,
+                           np.concatenate([mesh.faces, mesh.faces[:, ::-1]]))
+        d[name] = {"type": "ply", "filename": _ply(mi, f"gt_{tag}_{name}", both, folder, colour),
+                   "face_normals": False,
+                   "emitter": {"type": "area", "radiance": {"type": "mesh_attribute",
+                                                            "name": "vertex_color"}}}
+    return mi.load_dict(d, parallel=False, optimize=False)
 
 
 def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
@@ -185,6 +241,18 @@ def _sensor(mi: Any, view: View, width: int, height: int, gt: bool, spp: int, se
         "film": film, "sampler": sampler})
 
 
+def _sees_sky(view: View, width: int, height: int) -> np.ndarray:
+    """(H,W) bool: pixels whose centre ray leaves the room through its open top."""
+    K = intrinsics(width, height, view.fov_x_deg)
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    rays = rays @ view.world_to_camera()[:3, :3]  # camera -> world directions
+    up = rays[..., 2] > 0
+    t = np.where(up, (ROOM_HEIGHT - view.origin[2]) / np.where(up, rays[..., 2], 1.0), 0.0)
+    x, y = view.origin[0] + t * rays[..., 0], view.origin[1] + t * rays[..., 1]
+    return up & (np.abs(x) < ROOM_HALF_SIZE) & (np.abs(y) < ROOM_HALF_SIZE)
+
+
 def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """(left, top, width, height) in pixels of the True pixels of ``mask``; None if none."""
     rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
@@ -213,6 +281,8 @@ class SceneRenderer:
         self.spec = spec
         self.width, self.height = width, height
         glass = [o.name for o in spec.objects if o.transparent]
+        shiny = {o.name for o in spec.objects
+                 if not o.transparent and o.material["type"] in materials.SHINY_KINDS}
         with tempfile.TemporaryDirectory(prefix="tode-synth-") as folder:
             d = _scene_dict(self.mi, spec, Path(folder))
             # serial loading without Mitsuba's shape merging keeps the order of the emitters
@@ -221,14 +291,25 @@ class SceneRenderer:
             self.scene = self.mi.load_dict(d, parallel=False, optimize=False)
             self.background = self.mi.load_dict({k: v for k, v in d.items() if k not in glass},
                                                 parallel=False, optimize=False)
+            room_centre = np.array([0.0, 0.0, ROOM_HEIGHT / 2])
+            meshes = {k: _rectangle_mesh(v["to_world"], room_centre) for k, v in d.items()
+                      if isinstance(v, dict) and v.get("type") == "rectangle"}
+            meshes.update({o.name: o.mesh for o in spec.objects})
+            codes = {name: np.array([glass.index(name) + 1 if name in glass else 0,
+                                     name in shiny, 0.0]) * GT_CODE_STEP for name in meshes}
+            self.gt_position = _gt_scene(self.mi, {
+                k: (m, m.vertices + GT_POSITION_OFFSET_M) for k, m in meshes.items()},
+                Path(folder), "position")
+            self.gt_normal = _gt_scene(self.mi, {
+                k: (m, (m.normals + 1.0) / 2.0 + codes[k]) for k, m in meshes.items()},
+                Path(folder), "normal")
         self.path = self.mi.load_dict({"type": "path", "max_depth": MAX_DEPTH,
                                        "rr_depth": RR_DEPTH})
+        self.first_hit = self.mi.load_dict({"type": "path", "max_depth": 1})
         self.aov = self.mi.load_dict({"type": "aov",
                                       "aovs": "pp:position,nn:sh_normal,si:shape_index"})
         self.aov_position = self.mi.load_dict({"type": "aov", "aovs": "pp:position"})
-        shiny = {o.name for o in spec.objects
-                 if not o.transparent and o.material["type"] in materials.SHINY_KINDS}
-        ids = [s.id() for s in self.scene.shapes()]
+        ids = [shape.id() for shape in self.scene.shapes()]
         # the shape_index AOV is 0 where nothing is hit and i + 1 on scene.shapes()[i]
         self._instance_lut = np.array([0] + [glass.index(i) + 1 if i in glass else 0
                                              for i in ids], np.int16)
@@ -245,14 +326,40 @@ class SceneRenderer:
         """Exact first-surface planar depth (H,W) metres, camera-frame unit normals (H,W,3),
         transparent-object instance (H,W) int16 (0 = none) and shiny-distractor mask (H,W)."""
         sensor = _sensor(self.mi, view, self.width, self.height, gt=True, spp=1, seed=0)
-        out = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.aov, spp=1))
+        position = np.array(self.mi.render(self.gt_position, sensor=sensor,
+                                           integrator=self.first_hit, spp=1))[..., :3]
+        coded = np.array(self.mi.render(self.gt_normal, sensor=sensor,
+                                        integrator=self.first_hit, spp=1))[..., :3]
+        hit = position.any(axis=-1)  # every surface emits position + offset > 0
         T = view.world_to_camera()
-        depth = out[..., 0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
-        normals = out[..., 3:6].astype(np.float64) @ T[:3, :3].T
+        world = position.astype(np.float64) - GT_POSITION_OFFSET_M
+        depth = np.where(hit, world @ T[2, :3] + T[2, 3], 0.0)
+        code = np.floor(coded[..., :2] / GT_CODE_STEP)
+        normals = (coded.astype(np.float64) - GT_CODE_STEP * np.concatenate(
+            [code, np.zeros_like(code[..., :1])], axis=-1)) * 2.0 - 1.0
+        normals = normals @ T[:3, :3].T
         normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
-        index = np.clip(np.round(out[..., 6]).astype(np.int64), 0, len(self._instance_lut) - 1)
-        return (depth.astype(np.float32), normals.astype(np.float32), self._instance_lut[index],
-                self._shiny_lut[index])
+        normals[~hit] = 0.0
+        instance = np.where(hit, code[..., 0], 0).astype(np.int16)
+        shiny = hit & (code[..., 1] > 0)
+        # a ray that finds no emitter either leaves through the open top of the room (no
+        # surface: depth 0) or, at a few grazing silhouette pixels, slipped between two
+        # triangles: those take the aov integrator's answer, one pixel at a time
+        for row, col in zip(*np.nonzero(~hit & ~_sees_sky(view, self.width, self.height)),
+                            strict=True):
+            sensor = _sensor(self.mi, view, self.width, self.height, gt=True, spp=1, seed=0,
+                             crop=(int(col), int(row), 1, 1))
+            out = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.aov,
+                                          spp=1))[0, 0]
+            index = int(np.clip(np.round(out[6]), 0, len(self._instance_lut) - 1))
+            if index == 0:
+                continue
+            depth[row, col] = out[0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
+            normal = out[3:6].astype(np.float64) @ T[:3, :3].T
+            normals[row, col] = normal / max(float(np.linalg.norm(normal)), 1e-12)
+            instance[row, col] = self._instance_lut[index]
+            shiny[row, col] = self._shiny_lut[index]
+        return depth.astype(np.float32), normals.astype(np.float32), instance, shiny
 
     def behind(self, view: View, depth: np.ndarray, instance: np.ndarray) -> np.ndarray:
         """Planar depth (H,W) metres with the transparent objects removed: rendered inside
