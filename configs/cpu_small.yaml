@@ -1,13 +1,13 @@
-# A small CPU run (the demo's setting): TODE-Trans with the residual depth head (see
-# docs/model.md) on a small synthetic TransCG-layout set at 64x48, about 8 minutes of
-# training on 2 cores. Give the dataset with --data synthetic=PATH or
-# TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
+# A small CPU run (the demo's setting): TODE-Trans with the residual depth head on the
+# hole-filled raw depth (residual: filled; see docs/model.md), on a small synthetic
+# TransCG-layout set at 64x48, about 10 minutes of training on 2 cores. Give the dataset
+# with --data synthetic=PATH or TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
 run_dir: runs/cpu_small
 seed: 0
 deterministic: false
 model:
   name: tode
-  options: {residual: true}
+  options: {residual: filled}
 loss:
   depth_loss: l1
   beta: 0.1
@@ -25,10 +25,10 @@ optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [28, 33]
+  milestones: [42, 48]
   gamma: 0.1
 trainer:
-  epochs: 36
+  epochs: 52
   val_every_n_epochs: 4
   precision: "32"
   accelerator: cpu

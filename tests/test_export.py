@@ -147,3 +147,19 @@ def test_export_bad_usage(exported, tmp_path, capsys) -> None:
         DepthCompleter.from_checkpoint(checkpoint, engine="openvino")
     with pytest.raises(Exception, match=r"onnxruntime engine runs an \.onnx"):
         DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime")
+
+
+def test_filled_residual_network_exports_to_onnx(tmp_path: Path) -> None:
+    """The hole filling inside ``residual="filled"`` (pooling pyramid) survives the export."""
+    from tode.export import export_onnx
+
+    torch.manual_seed(0)
+    model = build_model("tode", residual="filled").eval()
+    path = tmp_path / "filled.onnx"
+    export_onnx(model, path, (NET_W, NET_H))
+    rgb, depth = example_inputs((NET_W, NET_H), batch=2, seed=3)
+    with torch.no_grad():
+        expected = model(rgb, depth).numpy()
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})[0]
+    assert np.abs(out - expected).max() < TOLERANCE_M

@@ -136,3 +136,42 @@ def test_residual_variant_starts_as_the_raw_depth() -> None:
     assert sum(p.numel() for p in model.parameters()) == EXPECTED_PARAMS
     with pytest.raises(ValueError, match="residual"):
         build_model("tode", residual=True, inputs="rgb")
+    with pytest.raises(ValueError, match="residual"):
+        build_model("tode", residual="inpainted")
+
+
+def test_fill_missing_depth_keeps_valid_pixels_and_fills_holes_from_their_surroundings() -> None:
+    from tode.models.common import fill_missing_depth
+
+    depth = torch.zeros(1, 1, 8, 8)
+    depth[..., :4] = 1.0
+    depth[..., 6:] = 2.0
+    # columns 4-5 are holes. Plain push-pull (power 0), per level (valid share, mean of
+    # valid): at 2x2 the right blocks hold (0.5, 2 m), at 1x1 (0.75, 4/3 m); pushing down,
+    # the right 2x2 block blends 0.5 x 2 + 0.5 x 4/3 = 5/3 m, and the holes inherit that
+    plain = fill_missing_depth(depth, power=0.0)
+    torch.testing.assert_close(plain[..., 4:6], torch.full((1, 1, 8, 2), 5.0 / 3.0))
+    # weighted by depth^-4 the 1x1 mean is (1 + 2 x 2^-4 / 2) / (1 + 2^-4 / 2) = 34/33 m, so
+    # the holes get 0.5 x 2 + 0.5 x 34/33 = 50/33 m: nearer than the plain mean
+    filled = fill_missing_depth(depth)
+    torch.testing.assert_close(filled[..., 4:6], torch.full((1, 1, 8, 2), 50.0 / 33.0))
+    assert torch.equal(filled[..., :4], depth[..., :4])
+    assert torch.equal(filled[..., 6:], depth[..., 6:])
+    single = torch.zeros(1, 1, 37, 53)
+    single[0, 0, 20, 30] = 0.7
+    torch.testing.assert_close(fill_missing_depth(single), torch.full_like(single, 0.7))
+    assert fill_missing_depth(torch.zeros(2, 1, 37, 53)).abs().max() == 0
+
+
+def test_filled_residual_starts_as_the_hole_filled_raw_depth() -> None:
+    from tode.models.common import fill_missing_depth
+
+    rgb, depth = _inputs(2, 37, 53)
+    depth = depth.masked_fill(torch.rand(depth.shape, generator=torch.Generator().manual_seed(3))
+                              < 0.4, 0.0)
+    model = build_model("tode", residual="filled").eval()
+    with torch.no_grad():
+        out = model(rgb, depth)
+    filled = fill_missing_depth(depth)
+    assert (filled > 0).all()
+    assert (out - filled).abs().max() < 0.1

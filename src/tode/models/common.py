@@ -59,3 +59,43 @@ def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "replicate"
 def crop_to(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
     """Crop (N,C,H,W) back to its top-left ``size_hw`` (H, W)."""
     return x[..., : size_hw[0], : size_hw[1]]
+
+
+#: pyramid levels of :func:`fill_missing_depth` (2^8 = 256: a hole up to that many pixels
+#: across at the network size is filled from its surroundings)
+FILL_LEVELS = 8
+
+
+#: :func:`fill_missing_depth` weighs valid depths by depth^-power: holes on transparent
+#: objects are closer than the surfaces around them, so nearer neighbours count more
+FILL_DEPTH_POWER = 4.0
+
+
+def fill_missing_depth(depth: torch.Tensor, levels: int = FILL_LEVELS,
+                       power: float = FILL_DEPTH_POWER) -> torch.Tensor:
+    """Fill the holes (0) of depth (N,1,H,W) metres by push-pull: valid values are averaged
+    down an image pyramid (per level, the 2x2 mean of the valid pixels weighted by
+    depth^-``power``), then each hole takes the value of the finest level that has valid
+    pixels near it, blended by their share.
+    Valid pixels are kept exactly; an all-missing map stays 0. No parameters, and
+    traceable/exportable (pooling and nearest upsampling only).
+
+    Written here because the libraries at hand (OpenCV's inpainting) run on numpy, outside
+    the network and its export.
+    """
+    valid = (depth > 0).to(depth.dtype)
+    weighted = valid * torch.where(valid > 0, depth, torch.ones_like(depth)).pow(-power)
+    shares, sums, weights = [valid], [depth * weighted], [weighted]
+    for _ in range(levels):
+        if min(sums[-1].shape[-2:]) < 2:
+            break
+        shares.append(F.avg_pool2d(shares[-1], 2, ceil_mode=True))
+        sums.append(F.avg_pool2d(sums[-1], 2, ceil_mode=True))
+        weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
+    tiny = torch.finfo(depth.dtype).tiny
+    filled = sums[-1] / weights[-1].clamp_min(tiny)
+    for share, total, weight in zip(reversed(shares[:-1]), reversed(sums[:-1]),
+                                    reversed(weights[:-1]), strict=True):
+        coarse = F.interpolate(filled, size=total.shape[-2:], mode="nearest")
+        filled = share * (total / weight.clamp_min(tiny)) + (1 - share) * coarse
+    return torch.where(valid > 0, depth, filled)

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tode.models.common import check_inputs, crop_to, pad_to_multiple
+from tode.models.common import check_inputs, crop_to, fill_missing_depth, pad_to_multiple
 from tode.models.registry import register_model
 from tode.models.swin import SwinEncoder, init_linear_and_norm
 
@@ -29,6 +29,9 @@ DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
 
 BnEps = Literal["standard", "official"]
+#: the ``residual`` option: off, add the raw depth (True or "raw"), or its hole-filled copy
+Residual = bool | Literal["raw", "filled"]
+RESIDUAL_MODES = (False, True, "raw", "filled")
 Inputs = Literal["rgbd", "rgb", "depth"]
 INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
 
@@ -119,10 +122,13 @@ class TodeTrans(nn.Module):
             at up to tens of metres with most pixels at the ReLU's zero, and small CPU runs
             collapse to an all-zero map that never recovers; the parameters (and weight
             import) are the same either way.
-        residual: add the raw input depth to the head's output before its final ReLU, so
-            the network predicts a correction (and, where depth is missing, the depth
-            itself). Not in the paper (default off); it converges several times faster on
-            small CPU budgets such as ``tode demo``. Needs the depth input.
+        residual: add a depth map to the head's output before its final ReLU, so the
+            network predicts a correction to it. ``True`` / ``"raw"``: the raw input depth
+            (where it is missing the network must supply the whole value); ``"filled"``:
+            the raw depth with its holes filled from their surroundings
+            (:func:`~tode.models.common.fill_missing_depth`), so the correction is small
+            everywhere. Not in the paper (default off); both converge several times faster
+            on small CPU budgets such as ``tode demo``. Needs the depth input.
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -130,8 +136,10 @@ class TodeTrans(nn.Module):
 
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
                  drop_path_rate: float = 0.1, pad_mode: str = "replicate",
-                 init_depth: float | None = 1.0, residual: bool = False) -> None:
+                 init_depth: float | None = 1.0, residual: Residual = False) -> None:
         super().__init__()
+        if residual not in RESIDUAL_MODES:
+            raise ValueError(f"residual must be one of {RESIDUAL_MODES}, got {residual!r}")
         if inputs not in INPUT_CHANNELS:
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
         _eps(HEAD_CHANNELS, bn_eps)  # validates bn_eps before anything is built
@@ -181,7 +189,8 @@ class TodeTrans(nn.Module):
         if not self.residual:
             return crop_to(self.final(decoded), size)
         correction = self.final[:-1](decoded)  # the head without its output ReLU
-        return self.final[-1](crop_to(correction, size) + depth)
+        base = fill_missing_depth(depth) if self.residual == "filled" else depth
+        return self.final[-1](crop_to(correction, size) + base)
 
 
 def _init_weights(module: nn.Module) -> None:
@@ -201,7 +210,7 @@ def _init_weights(module: nn.Module) -> None:
 @register_model("tode")
 def tode(bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
          drop_path_rate: float = 0.1, init_depth: float | None = 1.0,
-         residual: bool = False) -> TodeTrans:
+         residual: Residual = False) -> TodeTrans:
     """TODE-Trans as in the paper (4,679,267 parameters with the defaults)."""
     return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate,
                      init_depth=init_depth, residual=residual)
