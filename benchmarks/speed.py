@@ -48,6 +48,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for t
 from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
+from tode.errors import InputError  # noqa: E402
 from tode.export import example_inputs, export_onnx  # noqa: E402
 from tode.inference import OPENVINO_PRECISIONS, _OpenVinoRunner, fold_batchnorm  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
@@ -65,6 +66,9 @@ DEFAULT_SIZES = "320x240,640x480"
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 128 * KIB
 AUTHORS = "authors' TODE-Trans"
+#: rendered frames (besides the random input) on which every engine must agree with fp32
+AGREEMENT_FRAMES = 5
+AGREEMENT_SPP = 4
 Engine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
@@ -290,10 +294,14 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
         for precision in OPENVINO_PRECISIONS:
             runner = _OpenVinoRunner(onnx_path, threads, precision)
             engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
+    diffs: dict[str, float] = {}
     with torch.inference_mode():
-        reference = model(*args).float()
-        diffs = {name: float((engine(*args).float() - reference).abs().max())
-                 for name, engine in engines.items() if not name.startswith("authors")}
+        for frame in [args, *scene_frames(size, device)]:
+            reference = model(*frame).float()
+            for name, engine in engines.items():
+                if not name.startswith("authors"):
+                    diff = float((engine(*frame).float() - reference).abs().max())
+                    diffs[name] = max(diffs.get(name, 0.0), diff)
     times = time_rounds(engines, args, rounds, device)
     authors = times["authors' network (eager)"]
     accepted = {n: t for n, t in times.items()
@@ -315,6 +323,28 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
                f"run ({authors * 1000:.0f} ms); target <= 0.5 x: "
                f"{'met' if accepted[best] <= 0.5 * authors else 'NOT met'}.")
     return rows, summary
+
+
+def scene_frames(size: tuple[int, int], device: str) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """:data:`AGREEMENT_FRAMES` rendered synthetic frames (tode.synth, sensor model included)
+    at ``size``: real scene structure, where noise inputs would leave a trained network's
+    output nearly flat and hide low-precision errors."""
+    from tode.data import open_dataset
+    from tode.synth import render_dataset
+
+    with tempfile.TemporaryDirectory() as tmp:
+        render_dataset(tmp, frames=AGREEMENT_FRAMES, width=size[0], height=size[1],
+                       spp=AGREEMENT_SPP, seed=0, views_per_scene=1, progress=False)
+        frames = []
+        for split in ("train", "test_known", "test_novel"):
+            try:
+                dataset = open_dataset("transcg", tmp, split, camera="d435")
+            except InputError:  # a split with no scene in so small a set
+                continue
+            for i in range(len(dataset)):
+                item = dataset[i]
+                frames.append((item["rgb"][None].to(device), item["depth"][None].to(device)))
+        return frames
 
 
 def _autocast(model: torch.nn.Module, device: str) -> Engine:
@@ -416,8 +446,8 @@ def main(argv: list[str] | None = None) -> int:
         f"throughput b={THROUGHPUT_BATCH} (frames/s) | peak memory (MiB) |",
         "|---|---|---|---:|---:|---:|---:|---:|", *rows, "",
         f"### Engines for TODE-Trans, {sizes[0][0]}x{sizes[0][1]}, batch 1, {args.device}", "",
-        f"Our engines run {weights}; agreement is the largest difference from eager fp32 on "
-        "one input frame.", "",
+        f"Our engines run {weights}; agreement is the largest difference from eager fp32 over "
+        f"one random input and {AGREEMENT_FRAMES} rendered synthetic frames.", "",
         "| engine | latency (ms) | x authors' network | max diff vs eager fp32 (m) | note |",
         "|---|---:|---:|---:|---|", *engine_rows, "", summary, "",
         f"![latency vs pixels](docs/images/{args.plot.name})",
