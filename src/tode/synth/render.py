@@ -4,7 +4,7 @@ Three renders per view:
 1. colour: the ``path`` integrator (linear radiance, Gaussian pixel filter), auto-exposed
    and encoded to 8-bit sRGB as a camera would;
 2. ground truth: one sample exactly at each pixel centre (box filter, un-jittered
-   stratified sampler) of two copies of the scene in which every surface is a two-sided
+   stratified sampler) of two copies of the scene in which every surface is an
    emitter whose radiance is a vertex attribute (Mitsuba's ``mesh_attribute`` texture),
    seen by the ``path`` integrator at depth 1 (first hit only): the first copy emits the
    world position of the hit (barycentric interpolation of the vertices' positions is the
@@ -13,8 +13,8 @@ Three renders per view:
    instance, shiny distractor). This gives the ``aov`` integrator's ``position`` and
    ``sh_normal`` (checked by a test), 3-4x faster: in the scalar variant the ``aov``
    integrator costs about 2.5 us per sample, a first-hit path 0.3 us. The rare pixel whose
-   ray slips between two triangles of an emitting mesh takes the ``aov`` integrator's
-   value;
+   ray finds no emitter (it slipped between two triangles, or met a back face) but does not
+   leave the room through its open top takes the ``aov`` integrator's value;
 3. background: the ``position`` AOV with the transparent objects removed (what a depth
    camera "sees through" the glass), rendered only inside the bounding box of the
    transparent-object mask: every other pixel sees the same surface with or without glass.
@@ -170,13 +170,13 @@ def _rectangle_mesh(to_world: Any, inside: np.ndarray) -> shapes.Mesh:
 def _gt_scene(mi: Any, meshes: dict[str, tuple[Any, np.ndarray]], folder: Path,
               tag: str) -> Any:
     """A scene of emitting meshes: ``meshes`` maps a name to (mesh, per-vertex radiance).
-    Area emitters emit on their front side only, so every mesh carries each triangle twice,
-    once per orientation (grazing rays at silhouettes can meet a back face)."""
+    Area emitters emit on their front side only, which is the side camera rays meet:
+    object meshes are closed with outward faces and the room's rectangles face its inside
+    (a ray that still finds no emitter is re-rendered by :meth:`SceneRenderer.ground_truth`
+    with the ``aov`` integrator)."""
     d: dict[str, Any] = {"type": "scene"}
     for name, (mesh, colour) in meshes.items():
-        both = shapes.Mesh(mesh.vertices, mesh.normals,
-                           np.concatenate([mesh.faces, mesh.faces[:, ::-1]]))
-        d[name] = {"type": "ply", "filename": _ply(mi, f"gt_{tag}_{name}", both, folder, colour),
+        d[name] = {"type": "ply", "filename": _ply(mi, f"gt_{tag}_{name}", mesh, folder, colour),
                    "face_normals": False,
                    "emitter": {"type": "area", "radiance": {"type": "mesh_attribute",
                                                             "name": "vertex_color"}}}
