@@ -128,27 +128,36 @@ def _environment(mi: Any, seed: int, strength: float) -> dict[str, Any]:
             "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
 
 
-def _ply(mi: Any, name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None) -> str:
-    """Write ``mesh`` (and an optional per-vertex ``vertex_color`` attribute (V,3)) with
-    Mitsuba's own PLY writer into ``folder``; returns the file name."""
-    m = mi.Mesh(name, vertex_count=len(mesh.vertices), face_count=len(mesh.faces),
-                has_vertex_normals=True, has_vertex_texcoords=False)
-    params = mi.traverse(m)
-    for key, arr in (("vertex_positions", mesh.vertices), ("vertex_normals", mesh.normals),
-                     ("faces", mesh.faces)):
-        params[key] = type(params[key])(np.ascontiguousarray(arr).ravel())
-    params.update()
-    if colour is not None:
-        m.add_attribute("vertex_color", 3, np.ascontiguousarray(colour, np.float32).ravel())
+#: the binary PLY layout Mitsuba's own ``Mesh.write_ply`` produces (and its loader reads)
+_PLY_VERTEX = ("x", "y", "z", "nx", "ny", "nz")
+_PLY_COLOUR = ("color_0", "color_1", "color_2")  # loaded as the "vertex_color" attribute
+
+
+def _ply(name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None) -> str:
+    """Write ``mesh`` (and an optional per-vertex ``vertex_color`` attribute (V,3)) as a
+    binary PLY into ``folder``; returns the file name. Written with numpy in the layout of
+    Mitsuba's ``Mesh.write_ply`` because going through a Mitsuba ``Mesh`` object costs
+    about a fifth of a scene's loading time."""
+    columns = [mesh.vertices, mesh.normals] + ([colour] if colour is not None else [])
+    vertices = np.ascontiguousarray(np.concatenate(columns, axis=1), dtype="<f4")
+    names = _PLY_VERTEX + (_PLY_COLOUR if colour is not None else ())
+    faces = np.empty(len(mesh.faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"] = 3
+    faces["i"] = mesh.faces
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(vertices)}\n"
+              + "".join(f"property float {n}\n" for n in names)
+              + f"element face {len(faces)}\nproperty list uchar int vertex_indices\n"
+              "end_header\n")
     path = folder / f"{name}.ply"
-    m.write_ply(str(path))
+    path.write_bytes(header.encode("ascii") + vertices.tobytes() + faces.tobytes())
     return str(path)
 
 
 def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> dict[str, Any]:
     """A ``ply`` shape dict of ``mesh``, written into ``folder`` (which must exist until the
     scene is loaded)."""
-    return {"type": "ply", "filename": _ply(mi, name, mesh, folder), "face_normals": False,
+    return {"type": "ply", "filename": _ply(name, mesh, folder), "face_normals": False,
             "bsdf": bsdf}
 
 
@@ -176,7 +185,7 @@ def _gt_scene(mi: Any, meshes: dict[str, tuple[Any, np.ndarray]], folder: Path,
     with the ``aov`` integrator)."""
     d: dict[str, Any] = {"type": "scene"}
     for name, (mesh, colour) in meshes.items():
-        d[name] = {"type": "ply", "filename": _ply(mi, f"gt_{tag}_{name}", mesh, folder, colour),
+        d[name] = {"type": "ply", "filename": _ply(f"gt_{tag}_{name}", mesh, folder, colour),
                    "face_normals": False,
                    "emitter": {"type": "area", "radiance": {"type": "mesh_attribute",
                                                             "name": "vertex_color"}}}
