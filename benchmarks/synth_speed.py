@@ -16,6 +16,7 @@ Run: ``.venv/bin/python benchmarks/synth_speed.py [--frames 8]``
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import tempfile
 import time
@@ -32,6 +33,9 @@ WIDTH, HEIGHT, SPP = 320, 240, 16
 TARGET_S = 1.5
 SECTION = "synth_speed"
 STAGES = ("scene load", "colour", "ground truth", "background AOV", "sensor model")
+#: not a stage: the ground truth as Mitsuba's aov integrator renders it (what the emitter
+#: renders replaced), timed on the same views so that the saving is measured in this run
+AOV_REFERENCE = "ground truth with the aov integrator (replaced; reference only)"
 
 
 def _timed(times: dict[str, list[tuple[float, float]]], stage: str, fn: Callable[..., Any],
@@ -45,11 +49,13 @@ def _timed(times: dict[str, list[tuple[float, float]]], stage: str, fn: Callable
 
 def measure(frames: int, seed: int) -> dict[str, tuple[float, float]]:
     """Mean (CPU, wall) seconds per frame of each stage over ``frames`` frames (views of
-    scenes with ``DEFAULT_VIEWS_PER_SCENE`` views; scene loading is spread over them)."""
-    render.ensure_variant()
+    scenes with ``DEFAULT_VIEWS_PER_SCENE`` views; scene loading is spread over them), and
+    of :data:`AOV_REFERENCE`."""
+    mi = render.ensure_variant()
     render.set_single_thread()
     K = scene.intrinsics(WIDTH, HEIGHT)
-    times: dict[str, list[tuple[float, float]]] = {k: [] for k in STAGES}
+    aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in (*STAGES, AOV_REFERENCE)}
     views = dataset.DEFAULT_VIEWS_PER_SCENE
     renderer: render.SceneRenderer | None = None
     spec: scene.SceneSpec | None = None
@@ -62,6 +68,9 @@ def measure(frames: int, seed: int) -> dict[str, tuple[float, float]]:
         linear = _timed(times, "colour", renderer.colour, view, SPP, scene.render_seed(seed, k))
         depth, normals, instance, shiny = _timed(times, "ground truth", renderer.ground_truth,
                                                  view)
+        gt_sensor = render._sensor(mi, view, WIDTH, HEIGHT, gt=True, spp=1, seed=0)
+        _timed(times, AOV_REFERENCE, functools.partial(
+            mi.render, renderer.scene, sensor=gt_sensor, integrator=aov, spp=1))
         behind = _timed(times, "background AOV", renderer.behind, view, depth, instance)
         _timed(times, "sensor model", sensor.simulate, depth, behind, instance, normals,
                render.to_srgb8(linear), shiny, K[0, 0], scene.sensor_rng(seed, k))
@@ -88,10 +97,12 @@ def main() -> None:
     stages = measure(args.frames, args.seed)
     total_cpu, total_wall = end_to_end(args.frames, args.seed)
     load_after = os.getloadavg()[0]
+    reference = stages.pop(AOV_REFERENCE)
     stage_cpu = sum(c for c, _ in stages.values())
     rows = [f"| {k} | {c:.3f} | {w:.3f} |" for k, (c, w) in stages.items()]
     rows.append(f"| sum of the stages | {stage_cpu:.3f} | "
                 f"{sum(w for _, w in stages.values()):.3f} |")
+    rows.append(f"| *{AOV_REFERENCE}* | *{reference[0]:.3f}* | *{reference[1]:.3f}* |")
     rows.append(f"| **whole frame (`render_dataset`, 1 worker, PNGs written)** | "
                 f"**{total_cpu:.3f}** | **{total_wall:.3f}** |")
     verdict = "met" if total_cpu <= TARGET_S else "NOT met"
