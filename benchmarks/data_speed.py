@@ -137,8 +137,10 @@ def section(wall: np.ndarray, cpu: np.ndarray, decode_ms: float, frames: int,
         "pyspng were all slower than Wuffs). Wuffs reads the files itself, colour is decoded "
         "straight to RGB (no channel swap), and depth stays uint16 until the nearest resize "
         "has picked the returned pixels (the float conversion touches 1/12 of them); "
-        "together these took the frame from 28.2 to about 25 ms. The rest is the area "
-        "resize of the colour image (about 1 ms) and pywuffs' copy of each decoded buffer.",
+        "together they took the frame from 28.2 to 25.0 ms in a quiet hour of this shared "
+        "machine (its speed drifts by 10-25% within a day: check the decoding row). The "
+        "rest is the area resize of the colour image (about 1 ms) and pywuffs' copy of each "
+        "decoded buffer.",
     ])
 
 
