@@ -56,8 +56,8 @@ NonFinite = Literal["error", "missing"]
 #: inference engines: PyTorch on the checkpoint; ONNX Runtime or OpenVINO on an .onnx export
 ENGINES = ("torch", "onnxruntime", "openvino")
 #: compute precisions of the OpenVINO engine: "f32" (the default, outputs within ~1e-6 m of
-#: PyTorch's) or "bf16" (on CPUs with AMX/AVX512-BF16 several times faster; the speed
-#: benchmark measures its error against fp32, about 1e-3 m)
+#: PyTorch's) or "bf16" (on CPUs with AMX/AVX512-BF16 several times faster, but a trained
+#: network's output moves by up to centimetres; the speed benchmark measures it)
 OPENVINO_PRECISIONS = ("f32", "bf16")
 #: metadata keys of our ONNX files (written by tode.export)
 ONNX_META_MODEL = "tode.model"
@@ -188,20 +188,19 @@ class _TorchRunner:
         return out.float().cpu().numpy()
 
 
-def _onnx_metadata(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model config, data info) that ``tode export`` stored in the ONNX file's metadata."""
-    import onnx
-
-    try:
-        proto = onnx.load(str(path), load_external_data=False)
-    except Exception as err:  # onnx raises DecodeError and friends
-        raise InputError(f"{path}: cannot load the ONNX model ({str(err).splitlines()[0]})"
-                         ) from err
-    meta = {prop.key: prop.value for prop in proto.metadata_props}
-    names = tuple(i.name for i in proto.graph.input)
+def _onnx_info(path: Path, input_names: Sequence[str], metadata: dict[str, str]
+               ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model config, data info) from an ONNX file's input names and metadata (as its
+    engine read them), InputError when the inputs are not ours."""
+    names = tuple(input_names)
     if names != ONNX_INPUTS:
         raise InputError(f"{path}: ONNX inputs are {names}, expected {ONNX_INPUTS}")
-    return json.loads(meta.get(ONNX_META_MODEL, "{}")), json.loads(meta.get(ONNX_META_DATA, "{}"))
+    return (json.loads(metadata.get(ONNX_META_MODEL, "{}")),
+            json.loads(metadata.get(ONNX_META_DATA, "{}")))
+
+
+def _onnx_error(path: Path, err: Exception) -> InputError:
+    return InputError(f"{path}: cannot load the ONNX model ({str(err).splitlines()[0]})")
 
 
 class _OnnxRunner:
@@ -210,7 +209,6 @@ class _OnnxRunner:
     def __init__(self, path: Path, threads: int | None = None) -> None:
         import onnxruntime as ort
 
-        self.model_config, self.data = _onnx_metadata(path)
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         if threads:
@@ -220,8 +218,10 @@ class _OnnxRunner:
             self.session = ort.InferenceSession(str(path), options,
                                                 providers=["CPUExecutionProvider"])
         except Exception as err:  # ORT raises its own Fail/InvalidGraph types
-            raise InputError(f"{path}: cannot load the ONNX model "
-                             f"({str(err).splitlines()[0]})") from err
+            raise _onnx_error(path, err) from err
+        self.model_config, self.data = _onnx_info(
+            path, [i.name for i in self.session.get_inputs()],
+            self.session.get_modelmeta().custom_metadata_map)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         return self.session.run(None, {"rgb": rgb, "depth": depth})[0]
@@ -229,20 +229,25 @@ class _OnnxRunner:
 
 class _OpenVinoRunner:
     """An exported ONNX file in OpenVINO on the CPU, compiled once per input shape (static
-    shapes let OpenVINO pick its fastest kernels, Winograd convolutions included)."""
+    shapes let OpenVINO plan its kernels and memory for that shape)."""
 
     def __init__(self, path: Path, threads: int | None = None, precision: str = "f32") -> None:
+        import onnx
         import openvino
 
         if precision not in OPENVINO_PRECISIONS:
             raise ValueError(f"precision must be one of {OPENVINO_PRECISIONS}, got {precision!r}")
-        self.model_config, self.data = _onnx_metadata(path)
         self.core = openvino.Core()
         try:
             self.model = self.core.read_model(str(path))
-        except Exception as err:  # OpenVINO raises RuntimeError subclasses of its own
-            raise InputError(f"{path}: cannot load the ONNX model "
-                             f"({str(err).splitlines()[0]})") from err
+            # OpenVINO does not expose the ONNX metadata: read the header with onnx,
+            # skipping the weights
+            proto = onnx.load(str(path), load_external_data=False)
+        except Exception as err:  # OpenVINO and onnx raise error types of their own
+            raise _onnx_error(path, err) from err
+        self.model_config, self.data = _onnx_info(
+            path, [i.name for i in proto.graph.input],
+            {prop.key: prop.value for prop in proto.metadata_props})
         self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": precision,
                                        "PERFORMANCE_HINT": "LATENCY"}
         if threads:

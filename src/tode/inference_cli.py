@@ -312,8 +312,8 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
                         "engines when --checkpoint is not one")
     parser.add_argument("--precision", choices=OPENVINO_PRECISIONS, default="f32",
-                        help="openvino compute precision (bf16: faster on CPUs with AMX, "
-                        "about 1e-3 m from f32)")
+                        help="openvino compute precision (bf16: faster on CPUs with AMX, but "
+                        "moves a trained network's output by up to centimetres)")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
     parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")

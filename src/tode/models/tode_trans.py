@@ -144,8 +144,8 @@ class TodeTrans(nn.Module):
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
         _eps(HEAD_CHANNELS, bn_eps)  # validates bn_eps before anything is built
         if residual and inputs == "rgb":
-            raise ValueError("residual=True adds the raw depth, so it needs inputs 'rgbd' or "
-                             "'depth', not 'rgb'")
+            raise ValueError(f"residual={residual!r} adds the raw depth, so it needs inputs "
+                             "'rgbd' or 'depth', not 'rgb'")
         self.inputs = inputs
         self.residual = residual
         self.fusion = fusion

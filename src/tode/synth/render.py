@@ -262,6 +262,17 @@ def _sees_sky(view: View, width: int, height: int) -> np.ndarray:
     return up & (np.abs(x) < ROOM_HALF_SIZE) & (np.abs(y) < ROOM_HALF_SIZE)
 
 
+def _planar_depth(world: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Camera-frame z (metres) of world points (...,3) under world->camera ``T`` (4,4)."""
+    return world.astype(np.float64) @ T[2, :3] + T[2, 3]
+
+
+def _camera_normals(world: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """World normals (...,3) rotated into the camera frame of ``T`` and made unit length."""
+    normals = world.astype(np.float64) @ T[:3, :3].T
+    return normals / np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+
+
 def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """(left, top, width, height) in pixels of the True pixels of ``mask``; None if none."""
     rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
@@ -341,21 +352,22 @@ class SceneRenderer:
                                         integrator=self.first_hit, spp=1))[..., :3]
         hit = position.any(axis=-1)  # every surface emits position + offset > 0
         T = view.world_to_camera()
-        world = position.astype(np.float64) - GT_POSITION_OFFSET_M
-        depth = np.where(hit, world @ T[2, :3] + T[2, 3], 0.0)
+        depth = np.where(hit, _planar_depth(position.astype(np.float64) - GT_POSITION_OFFSET_M, T),
+                         0.0)
         code = np.floor(coded[..., :2] / GT_CODE_STEP)
-        normals = (coded.astype(np.float64) - GT_CODE_STEP * np.concatenate(
+        unit = (coded.astype(np.float64) - GT_CODE_STEP * np.concatenate(
             [code, np.zeros_like(code[..., :1])], axis=-1)) * 2.0 - 1.0
-        normals = normals @ T[:3, :3].T
-        normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+        normals = _camera_normals(unit, T)
         normals[~hit] = 0.0
         instance = np.where(hit, code[..., 0], 0).astype(np.int16)
         shiny = hit & (code[..., 1] > 0)
         # a ray that finds no emitter either leaves through the open top of the room (no
         # surface: depth 0) or, at a few grazing silhouette pixels, slipped between two
         # triangles: those take the aov integrator's answer, one pixel at a time
-        for row, col in zip(*np.nonzero(~hit & ~_sees_sky(view, self.width, self.height)),
-                            strict=True):
+        missed = ~hit
+        if missed.any():
+            missed &= ~_sees_sky(view, self.width, self.height)
+        for row, col in zip(*np.nonzero(missed), strict=True):
             sensor = _sensor(self.mi, view, self.width, self.height, gt=True, spp=1, seed=0,
                              crop=(int(col), int(row), 1, 1))
             out = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.aov,
@@ -363,9 +375,8 @@ class SceneRenderer:
             index = int(np.clip(np.round(out[6]), 0, len(self._instance_lut) - 1))
             if index == 0:
                 continue
-            depth[row, col] = out[0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
-            normal = out[3:6].astype(np.float64) @ T[:3, :3].T
-            normals[row, col] = normal / max(float(np.linalg.norm(normal)), 1e-12)
+            depth[row, col] = _planar_depth(out[0:3], T)
+            normals[row, col] = _camera_normals(out[3:6], T)
             instance[row, col] = self._instance_lut[index]
             shiny[row, col] = self._shiny_lut[index]
         return depth.astype(np.float32), normals.astype(np.float32), instance, shiny
@@ -383,7 +394,7 @@ class SceneRenderer:
         out = np.array(self.mi.render(self.background, sensor=sensor,
                                       integrator=self.aov_position, spp=1))
         T = view.world_to_camera()
-        z = out[..., 0:3].astype(np.float64) @ T[2, :3] + T[2, 3]
+        z = _planar_depth(out[..., 0:3], T)
         behind[top:top + h, left:left + w] = z.astype(np.float32)
         return behind
 
