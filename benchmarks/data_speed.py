@@ -16,6 +16,7 @@ import argparse
 import json
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -25,6 +26,7 @@ from bench_report import command_line, machine_line, update_section
 
 from tode.data import open_dataset
 from tode.data.io import _imread
+from tode.data.png import pixel_format, wuffs_decode
 
 NATIVE = (1280, 720)
 TARGET = (320, 240)
@@ -100,19 +102,49 @@ def measure(root: Path, repeats: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(wall), np.array(cpu)
 
 
-def decode_share(root: Path) -> float:
-    """Milliseconds of CPU spent only decoding one frame's four PNGs (as the reader does)."""
+#: the frame's four PNGs, each decoded as the TransCG reader does
+FRAME_PNGS = (("rgb1.png", cv2.IMREAD_COLOR, True), ("depth1.png", cv2.IMREAD_UNCHANGED, False),
+              ("depth1-gt.png", cv2.IMREAD_UNCHANGED, False),
+              ("depth1-gt-mask.png", cv2.IMREAD_UNCHANGED, False))
+
+
+def _ours(path: Path, flag: int, rgb: bool) -> None:
+    _imread(path, flag, rgb)
+
+
+def _wuffs_alone(path: Path, flag: int, rgb: bool) -> None:
+    data = path.read_bytes()
+    wuffs_decode(data, pixel_format(data, flag, rgb))
+
+
+def _opencv(path: Path, flag: int, rgb: bool) -> None:
+    image = cv2.imread(str(path), flag)
+    if rgb:
+        cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+#: decoders compared on the frame's PNGs: the reader's, and the two it improves on
+DECODERS = {"tode.data.png (libdeflate + numpy unfilter)": _ours,
+            "Wuffs alone (pywuffs)": _wuffs_alone, "OpenCV (libpng)": _opencv}
+
+
+def decode_ms(root: Path, decode: Callable[[Path, int, bool], None], repeats: int = 5) -> float:
+    """Median CPU milliseconds to decode one frame's four PNGs with ``decode``."""
     folder = root / "scene1" / "0"
-    start = time.process_time()
-    for name in ("rgb1.png", "depth1.png", "depth1-gt.png", "depth1-gt-mask.png"):
-        _imread(folder / name, cv2.IMREAD_UNCHANGED)
-    return (time.process_time() - start) * 1000.0
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        for name, flag, rgb in FRAME_PNGS:
+            decode(folder / name, flag, rgb)
+        times.append((time.process_time() - start) * 1000.0)
+    return float(np.median(times))
 
 
-def section(wall: np.ndarray, cpu: np.ndarray, decode_ms: float, frames: int,
+def section(wall: np.ndarray, cpu: np.ndarray, decoding: dict[str, float], frames: int,
             repeats: int) -> str:
     """The markdown section this benchmark owns in BENCHMARKS.md."""
     verdict = "met" if np.median(cpu) <= BUDGET_MS else "NOT met"
+    rows = [f"| decoding the four PNGs: {name} | {ms:.1f} | |" for name, ms in decoding.items()]
     return "\n".join([
         "## Data loading (`benchmarks/data_speed.py`)",
         "",
@@ -129,18 +161,18 @@ def section(wall: np.ndarray, cpu: np.ndarray, decode_ms: float, frames: int,
         f"{np.percentile(cpu, 90):.1f} |",
         f"| wall time per frame (this shared machine) | {np.median(wall):.1f} | "
         f"{np.percentile(wall, 90):.1f} |",
-        f"| of which decoding the four PNGs (Wuffs) | {decode_ms:.1f} | |",
+        *rows,
         "",
-        "PNG decoding is nearly all of it. The reader decodes PNGs with Wuffs (pywuffs), "
-        "1.6x faster than libpng with identical pixels (libpng via OpenCV: about 44 ms per "
-        "frame here; Pillow with zlib-ng, libspng and zlib-ng builds through imagecodecs and "
-        "pyspng were all slower than Wuffs). Wuffs reads the files itself, colour is decoded "
-        "straight to RGB (no channel swap), and depth stays uint16 until the nearest resize "
-        "has picked the returned pixels (the float conversion touches 1/12 of them); "
-        "together they took the frame from 28.2 to 25.0 ms in a quiet hour of this shared "
-        "machine (its speed drifts by 10-25% within a day: check the decoding row). The "
-        "rest is the area resize of the colour image (about 1 ms) and pywuffs' copy of each "
-        "decoded buffer.",
+        "PNG decoding is nearly all of it, and inflating the compressed rows is most of "
+        "decoding. The reader inflates 16-bit depth and 8-bit colour PNGs with libdeflate "
+        "(about twice zlib's speed) and undoes the None/Sub/Up row filters that OpenCV "
+        "writes with numpy running sums; rows with the Average or Paeth filters are "
+        "unfiltered by Wuffs from an uncompressed copy, and other PNGs (the 8-bit mask) go "
+        "to Wuffs whole. Pixels are identical to OpenCV's (tests). Colour comes straight "
+        "out in RGB order and depth stays uint16 until the nearest resize has picked the "
+        "returned pixels. The rest of the frame is the area resize of the colour image "
+        "(about 1 ms) and making tensors. This shared machine's speed drifts by 10-25% "
+        "within a day: compare rows of one run, not runs.",
     ])
 
 
@@ -155,8 +187,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(Path(tmp), args.frames)
         wall, cpu = measure(Path(tmp), args.repeats)
-        decode_ms = float(np.median([decode_share(Path(tmp)) for _ in range(5)]))
-    text = section(wall, cpu, decode_ms, args.frames, args.repeats)
+        decoding = {name: decode_ms(Path(tmp), decode) for name, decode in DECODERS.items()}
+    text = section(wall, cpu, decoding, args.frames, args.repeats)
     print(text)
     if not args.no_write:
         update_section("data_speed", text)

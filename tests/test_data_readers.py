@@ -442,3 +442,69 @@ def test_fast_png_decoding_gives_opencvs_pixels(tmp_path: Path, flag: int) -> No
     corrupt = tmp_path / "corrupt.png"
     corrupt.write_bytes((tmp_path / "rgb.png").read_bytes()[:40])
     assert _imread(corrupt, flag) is None
+    for name in images:  # one flipped byte in the compressed rows: rejected, as by OpenCV
+        data = bytearray((tmp_path / f"{name}.png").read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        corrupt.write_bytes(bytes(data))
+        assert cv2.imread(str(corrupt), flag) is None, name
+        assert _imread(corrupt, flag) is None, name
+
+
+def _png_with_filters(image: np.ndarray, filters: list[int]) -> bytes:
+    """A PNG of a (H, W) uint16 or (H, W, 3) uint8 image whose row r uses filter
+    ``filters[r]``, filtered here straight from the PNG spec (9.2), pixel by pixel."""
+    import struct
+    import zlib
+
+    height, width = image.shape[:2]
+    grey16 = image.dtype == np.uint16
+    rows = (image.astype(">u2").view(np.uint8) if grey16 else image).reshape(height, -1)
+    bpp = 2 if grey16 else 3
+    rows = rows.astype(int)
+    out = bytearray()
+    for r in range(height):
+        out.append(filters[r])
+        for i in range(rows.shape[1]):
+            left = rows[r, i - bpp] if i >= bpp else 0
+            up = rows[r - 1, i] if r else 0
+            up_left = rows[r - 1, i - bpp] if r and i >= bpp else 0
+            guess = left + up - up_left
+            paeth = min((abs(guess - left), 0, left), (abs(guess - up), 1, up),
+                        (abs(guess - up_left), 2, up_left))[2]
+            predictor = [0, left, up, (left + up) // 2, paeth][filters[r]]
+            out.append((rows[r, i] - predictor) % 256)
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind))))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 16 if grey16 else 8, 0 if grey16 else 2,
+                       0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(bytes(out))) + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("filters", [[0] * 6, [1] * 6, [2] * 6, [2, 1, 0, 2, 2, 1],
+                                     [1, 3, 4, 2, 0, 4]])
+def test_png_row_filters_are_undone_exactly(tmp_path: Path, filters: list[int]) -> None:
+    from tode.data.io import _imread
+    from tode.data.png import decode_png
+
+    rng = np.random.default_rng(sum(filters))
+    images = {"depth": rng.integers(0, 65535, (6, 5)).astype(np.uint16),
+              "colour": rng.integers(0, 255, (6, 5, 3)).astype(np.uint8)}
+    for name, image in images.items():
+        data = _png_with_filters(image, filters)
+        path = tmp_path / f"{name}.png"
+        path.write_bytes(data)
+        ours = decode_png(data, cv2.IMREAD_UNCHANGED)
+        assert ours is not None and ours.dtype == image.dtype, name
+        expected_bgr = image if image.ndim == 2 else image[..., ::-1]
+        np.testing.assert_array_equal(ours, expected_bgr, err_msg=name)
+        np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED),
+                                      expected_bgr, err_msg=name)
+        if image.ndim == 3:
+            np.testing.assert_array_equal(_imread(path, cv2.IMREAD_COLOR, rgb=True), image)
+        broken = bytearray(data)
+        broken[len(data) // 2] ^= 0xFF  # a flipped byte inside the compressed rows
+        assert decode_png(bytes(broken), cv2.IMREAD_UNCHANGED) is None, name

@@ -16,9 +16,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-from pywuffs import ImageDecoderType, PixelFormat
-from pywuffs.aux import ImageDecoder, ImageDecoderConfig
 
+from tode.data.png import decode_png
 from tode.errors import InputError
 
 #: EXR channels that may hold depth, in order of preference ("RGB"/"RGBA" layers use channel 0)
@@ -34,63 +33,22 @@ _HEIGHT_KEYS = ("height", "yres", "image_height", "h")
 _INTRINSICS_EXTENSIONS = (".yaml", ".yml", ".json", ".npy", ".txt")
 
 
-#: PNG signature and the offsets of the IHDR bit depth and colour type bytes
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_IHDR_BIT_DEPTH, _IHDR_COLOUR_TYPE = 24, 25
-_PNG_GREY, _PNG_RGB, _PNG_PALETTE = 0, 2, 3
-
-
-def _wuffs_decode(path: Path, pixel_format: PixelFormat) -> np.ndarray | None:
-    config = ImageDecoderConfig()
-    config.enabled_decoders = [ImageDecoderType.PNG]
-    config.pixel_format = pixel_format
-    # Wuffs reads the file itself: one copy of the compressed bytes fewer than via Python
-    result = ImageDecoder(config).decode(str(path))
-    return None if result.error_message else result.pixbuf
-
-
-def _png_pixel_format(header: bytes, flag: int, rgb: bool) -> PixelFormat | None:
-    """The Wuffs output format that gives ``cv2.imread(path, flag)``'s pixels for a PNG
-    with this header, or None when the file is not such a PNG (OpenCV decodes it)."""
-    if not header.startswith(_PNG_SIGNATURE) or len(header) <= _IHDR_COLOUR_TYPE:
-        return None
-    depth, colour = header[_IHDR_BIT_DEPTH], header[_IHDR_COLOUR_TYPE]
-    unchanged = flag == cv2.IMREAD_UNCHANGED
-    if colour == _PNG_GREY and depth == 16 and unchanged:
-        return PixelFormat.Y_16LE
-    if colour == _PNG_GREY and unchanged and depth <= 8:
-        return PixelFormat.Y
-    if depth <= 8 and (colour == _PNG_RGB or (not unchanged and colour in (
-            _PNG_GREY, _PNG_PALETTE))):
-        return PixelFormat.RGB if rgb else PixelFormat.BGR
-    return None
-
-
 def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
     """``cv2.imread(path, flag)`` (IMREAD_UNCHANGED or IMREAD_COLOR), same pixels; with
     ``rgb`` colour comes in RGB order instead of OpenCV's BGR. None when unreadable.
 
     PNGs without alpha (grey 8/16-bit, RGB 8-bit, and palette for colour reads: every PNG
-    the datasets store) are decoded with Wuffs, which gives identical pixels about 1.6x
-    faster than libpng; PNG decoding is nearly all of a TransCG frame's read time.
-    Anything else, or a PNG Wuffs rejects, goes to OpenCV.
+    the datasets store) go to :func:`tode.data.png.decode_png`, about twice as fast as
+    libpng; PNG decoding is nearly all of a TransCG frame's read time. Anything else, or a
+    PNG it rejects, goes to OpenCV.
     """
-    try:
-        with path.open("rb") as handle:
-            header = handle.read(_IHDR_COLOUR_TYPE + 1)
-    except OSError:
-        return None
-    pixel_format = _png_pixel_format(header, flag, rgb)
-    if pixel_format is not None:
-        image = _wuffs_decode(path, pixel_format)
-        if image is not None:
-            if pixel_format == PixelFormat.Y_16LE:
-                return image.view("<u2")[..., 0]
-            return image[..., 0] if pixel_format == PixelFormat.Y else image
     try:
         data = path.read_bytes()
     except OSError:
         return None
+    image = decode_png(data, flag, rgb)
+    if image is not None:
+        return image
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     if rgb and image is not None and image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
