@@ -50,7 +50,7 @@ from official_reference import OfficialTode  # noqa: E402
 
 from tode.errors import InputError  # noqa: E402
 from tode.export import example_inputs, export_onnx  # noqa: E402
-from tode.inference import OPENVINO_PRECISIONS, _OpenVinoRunner, fold_batchnorm  # noqa: E402
+from tode.inference import OPENVINO_PRECISIONS, OpenVinoRunner, fold_batchnorm  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
 
 #: agreement every engine must reach with eager fp32, metres (the issue's bound)
@@ -292,7 +292,7 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
                                            providers=["CPUExecutionProvider"])
             engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _ort_engine(session)
         for precision in OPENVINO_PRECISIONS:
-            runner = _OpenVinoRunner(onnx_path, threads, precision)
+            runner = OpenVinoRunner(onnx_path, threads, precision)
             engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
     diffs: dict[str, float] = {}
     with torch.inference_mode():

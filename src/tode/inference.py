@@ -33,6 +33,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from tode.data.io import units_to_metres
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
 
@@ -118,7 +119,7 @@ def depth_to_metres(depth: np.ndarray, depth_scale: float | None,
         if depth_scale is None:
             raise InputError(f"{name}: {depth.dtype} depth needs a depth scale (units per metre, "
                              "e.g. 1000 for millimetres)")
-        metres = depth.astype(np.float32) / np.float32(depth_scale)
+        metres = units_to_metres(depth, depth_scale)
     elif np.issubdtype(depth.dtype, np.floating):
         metres = depth.astype(np.float32)
         if depth_scale is not None:
@@ -227,7 +228,7 @@ class _OnnxRunner:
         return self.session.run(None, {"rgb": rgb, "depth": depth})[0]
 
 
-class _OpenVinoRunner:
+class OpenVinoRunner:
     """An exported ONNX file in OpenVINO on the CPU, compiled once per input shape (static
     shapes let OpenVINO plan its kernels and memory for that shape)."""
 
@@ -344,7 +345,7 @@ class DepthCompleter:
         elif onnx is not None:
             raise ValueError("onnx=<file.onnx> needs engine='onnxruntime' or 'openvino'")
         if onnx_path is not None:
-            runner: Any = (_OpenVinoRunner(onnx_path, threads, precision)
+            runner: Any = (OpenVinoRunner(onnx_path, threads, precision)
                            if engine == "openvino" else _OnnxRunner(onnx_path, threads))
             data, config = dict(runner.data), runner.model_config
             if path != onnx_path:

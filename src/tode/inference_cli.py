@@ -97,6 +97,7 @@ def read_depth_file(path: Path, depth_scale: float | None, nan_as_missing: bool
     with). Unlike the dataset readers it refuses NaN/inf unless ``nan_as_missing``."""
     import cv2
 
+    from tode.data.io import _read_image
     from tode.inference import depth_to_metres
 
     if not path.is_file():
@@ -111,10 +112,8 @@ def read_depth_file(path: Path, depth_scale: float | None, nan_as_missing: bool
             data = np.squeeze(np.load(path, allow_pickle=False))
         except (OSError, ValueError) as err:
             raise InputError(f"{path}: cannot read the .npy depth ({err})") from err
-    else:
-        data = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if data is None:
-            raise InputError(f"{path}: cannot decode the depth image")
+    else:  # the dataset readers' decoder: OpenCV's pixels, PNGs about twice as fast
+        data = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
     if data.ndim != 2:
         raise InputError(f"{path}: depth has shape {data.shape}; expected one channel")
     if data.dtype == np.uint8 and depth_scale is None:
