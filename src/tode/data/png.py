@@ -65,11 +65,8 @@ def decode_png(data: bytes, flag: int, rgb: bool = False) -> np.ndarray | None:
     fmt = pixel_format(data[:_IHDR_COLOUR_TYPE + 1], flag, rgb)
     if fmt is None:
         return None
-    if fmt in (PixelFormat.Y_16LE, PixelFormat.RGB, PixelFormat.BGR):
-        image = _inflate_and_unfilter(data, fmt)
-        if image is not None:
-            return image
-    return wuffs_decode(data, fmt)
+    image = _inflate_and_unfilter(data, fmt)
+    return image if image is not None else wuffs_decode(data, fmt)
 
 
 def _shaped(pixbuf: np.ndarray, fmt: PixelFormat) -> np.ndarray:
@@ -117,16 +114,16 @@ def _chunks(data: bytes) -> tuple[bytes, bytes, list[bytes]] | None:
 def _inflate_and_unfilter(data: bytes, fmt: PixelFormat) -> np.ndarray | None:
     """16-bit grey or 8-bit RGB PNG: libdeflate inflate, then unfilter. None hands the
     file to Wuffs as it is."""
+    bpp = _BYTES_PER_PIXEL.get((data[_IHDR_COLOUR_TYPE], data[_IHDR_BIT_DEPTH]))
+    if bpp is None:
+        return None  # 8-bit grey, palette, or grey read as colour: Wuffs expands it
     parts = _chunks(data)
     if parts is None:
         return None
     ihdr, idat, others = parts
-    width, height, depth, colour, compression, filtering, interlace = _IHDR.unpack(ihdr)
+    width, height, _, _, compression, filtering, interlace = _IHDR.unpack(ihdr)
     if interlace or compression or filtering or b"tRNS" in others or width * height == 0:
         return None
-    if (colour, depth) not in _BYTES_PER_PIXEL:
-        return None  # grey read as colour: Wuffs expands it
-    bpp = _BYTES_PER_PIXEL[colour, depth]
     try:
         raw = deflate.zlib_decompress(idat, height * (1 + width * bpp))
     except deflate.DeflateError:
