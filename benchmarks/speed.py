@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import functools
 import os
 import platform
 import statistics
@@ -290,7 +291,8 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
             options.add_session_config_entry("session.intra_op.allow_spinning", "0")
             session = ort.InferenceSession(str(onnx_path), options,
                                            providers=["CPUExecutionProvider"])
-            engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _ort_engine(session)
+            engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _numpy_engine(
+                functools.partial(_ort_run, session))
         for precision in OPENVINO_PRECISIONS:
             runner = OpenVinoRunner(onnx_path, threads, precision)
             engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
@@ -354,14 +356,12 @@ def _autocast(model: torch.nn.Module, device: str) -> Engine:
     return run
 
 
-def _ort_engine(session: Any) -> Engine:
-    def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})[0]
-        return torch.from_numpy(out)
-    return run
+def _ort_run(session: Any, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    return session.run(None, {"rgb": rgb, "depth": depth})[0]
 
 
 def _numpy_engine(runner: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Engine:
+    """An engine over a runner of numpy (rgb, depth) -> depth (ONNX Runtime, OpenVINO)."""
     def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         return torch.from_numpy(runner(rgb.numpy(), depth.numpy()))
     return run
