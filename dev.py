@@ -46,7 +46,9 @@ def ensure_venv() -> None:
     print(f"dev.py: setting up {VENV} from requirements.txt (first run only) ...", flush=True)
     if not python.exists():
         venv.create(VENV, with_pip=True)
-    pip = [python, "-m", "pip", "install", "--disable-pip-version-check", "-q"]
+    # no wheel cache: the torch build alone is several GB, and a cached copy beside the
+    # installed one has filled a CI machine's disk
+    pip = [python, "-m", "pip", "install", "--disable-pip-version-check", "--no-cache-dir", "-q"]
     _run(*pip, "-r", ROOT / "requirements.txt")
     _run(*pip, "--no-deps", "--no-build-isolation", "-e", ROOT)
     STAMP.write_text(_fingerprint() + "\n")
