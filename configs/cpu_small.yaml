@@ -1,5 +1,6 @@
 # A small CPU run (the demo's setting): TODE-Trans with the residual depth head on the
-# hole-filled raw depth (residual: filled; see docs/model.md), on a small synthetic
+# hole-filled raw depth (residual: filled; see docs/model.md) and the loss on each image's
+# masked RMSE (depth_loss: rmse, the metric the demo reports), on a small synthetic
 # TransCG-layout set at 64x48, about 10 minutes of training on 2 cores. Give the dataset
 # with --data synthetic=PATH or TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
 run_dir: runs/cpu_small
@@ -9,7 +10,7 @@ model:
   name: tode
   options: {residual: filled}
 loss:
-  depth_loss: l1
+  depth_loss: rmse
   beta: 0.1
 data:
   train:

@@ -50,4 +50,5 @@ def test_demo_config_matches_the_shipped_cpu_config(tmp_path: Path) -> None:
     shipped = load_config(CONFIGS / "cpu_small.yaml")
     assert ours.data == shipped.data and ours.optim == shipped.optim
     assert ours.schedule == shipped.schedule and ours.model == shipped.model
+    assert ours.loss == shipped.loss
     assert ours.trainer.epochs == shipped.trainer.epochs

@@ -3,8 +3,10 @@
 import pytest
 import torch
 
+from tode.engine import config
 from tode.geometry import normals_from_depth
-from tode.losses import UNMASKED_WEIGHT, TodeLoss
+from tode.losses import DEPTH_LOSSES, UNMASKED_WEIGHT, TodeLoss
+from tode.metrics import frame_metrics
 
 K = torch.tensor([[200.0, 0.0, 31.5], [0.0, 200.0, 23.5], [0.0, 0.0, 1.0]])
 
@@ -33,6 +35,37 @@ def test_depth_term_weighting_matches_hand_computation() -> None:
     assert loss(pred, gt, mask, K)["loss"].item() == pytest.approx(expected, rel=1e-5)
     l2 = TodeLoss(depth_loss="l2", beta=0.0)(pred, gt, mask, K)["loss"].item()
     assert l2 == pytest.approx(0.01 + UNMASKED_WEIGHT * 0.01 * frac, rel=1e-5)
+
+
+def test_rmse_loss_is_the_mean_of_per_image_rmse() -> None:
+    gt, mask = _scene()
+    err = torch.tensor([0.1, 0.3]).view(2, 1, 1, 1)
+    pred = gt + err * mask  # image 0 off by 0.1 m in its mask, image 1 by 0.3 m
+    frac = mask[0].float().mean().item()
+    got = TodeLoss(depth_loss="rmse", beta=0.0)(pred, gt, mask, K)["loss"].item()
+    # per image: RMSE 0.1 and 0.3 in the mask, e * sqrt(frac) over all valid pixels
+    expected = 0.2 + UNMASKED_WEIGHT * 0.2 * frac ** 0.5
+    assert got == pytest.approx(expected, rel=1e-5)
+    # an image with an empty mask is left out of the mean, not counted as zero error
+    one = mask.clone()
+    one[1] = False
+    masked_only = TodeLoss(depth_loss="rmse", beta=0.0, unmasked_weight=0.0)
+    assert masked_only(pred, gt, one, K)["loss"].item() == pytest.approx(0.1, rel=1e-5)
+
+
+def test_rmse_loss_agrees_with_the_metric_and_has_a_finite_gradient_at_zero() -> None:
+    gt, mask = _scene()
+    pred = gt + 0.05 * torch.randn(gt.shape, generator=torch.Generator().manual_seed(0))
+    loss = TodeLoss(depth_loss="rmse", beta=0.0, unmasked_weight=0.0)(pred, gt, mask, K)
+    rmse = frame_metrics(pred, gt, mask, "transcg")[0][:, 0].mean().item()
+    assert loss["loss"].item() == pytest.approx(rmse, rel=1e-4)
+    exact = gt.clone().requires_grad_(True)
+    TodeLoss(depth_loss="rmse")(exact, gt, mask, K)["loss"].backward()
+    assert exact.grad is not None and torch.isfinite(exact.grad).all()
+
+
+def test_the_config_checker_knows_every_depth_loss() -> None:
+    assert config.DEPTH_LOSSES == DEPTH_LOSSES
 
 
 def test_normal_term_sees_a_tilted_prediction_and_is_weighted_by_beta() -> None:

@@ -2,7 +2,9 @@
 
     loss = D(mask & valid) + w * D(valid) + beta * (Nrm(mask' & valid') + w * Nrm(valid'))
 
-with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, Nrm the
+with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, or
+(``"rmse"``) each image's root mean squared error averaged over the batch, which is what
+the metrics report per frame; Nrm the
 mean (1 - cosine) between normals of the back-projected prediction and ground truth, ``w``
 = :data:`UNMASKED_WEIGHT`, ``valid`` = GT >= :data:`MIN_GT_DEPTH`, ``valid'`` its erosion
 and ``mask'`` the transparent mask's dilation by a 3x3 cross (so every normal is built from
@@ -12,7 +14,7 @@ stays finite on frames with no transparent pixel or no valid GT.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 from torch import nn
@@ -26,6 +28,12 @@ MIN_GT_DEPTH = 0.01
 #: normal-term weight of the authors' code; the paper writes 0.01
 DEFAULT_BETA = 0.1
 PAPER_BETA = 0.01
+#: added to each image's mean squared error before its square root (m^2), so the "rmse"
+#: loss has a finite gradient when an image's error is zero
+RMSE_EPS = 1e-8
+
+DepthLoss = Literal["l1", "l2", "rmse"]
+DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -34,20 +42,31 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (values * mask).sum() / mask.sum().clamp_min(1.0)
 
 
+def mean_image_rmse(sq_err: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per-image RMSE over ``mask`` of ``sq_err`` (N,1,H,W squared errors), averaged over
+    the images whose mask is not empty; 0 when every mask is empty."""
+    mask = mask.to(sq_err.dtype)
+    count = mask.sum(dim=(1, 2, 3))
+    mse = (sq_err * mask).sum(dim=(1, 2, 3)) / count.clamp_min(1.0)
+    scored = (count > 0).to(sq_err.dtype)
+    return ((mse + RMSE_EPS).sqrt() * scored).sum() / scored.sum().clamp_min(1.0)
+
+
 class TodeLoss(nn.Module):
     """Depth + surface-normal loss.
 
     Args:
-        depth_loss: "l1" (authors' configs) or "l2" (the paper).
+        depth_loss: "l1" (authors' configs), "l2" (the paper) or "rmse" (per-image RMSE,
+            the metric itself; the demo's choice).
         beta: weight of the normal term (0.1 authors' code, 0.01 the paper; 0 disables).
         unmasked_weight: weight of the terms over all valid pixels.
     """
 
-    def __init__(self, depth_loss: Literal["l1", "l2"] = "l1", beta: float = DEFAULT_BETA,
+    def __init__(self, depth_loss: DepthLoss = "l1", beta: float = DEFAULT_BETA,
                  unmasked_weight: float = UNMASKED_WEIGHT) -> None:
         super().__init__()
-        if depth_loss not in ("l1", "l2"):
-            raise ValueError(f"depth_loss must be 'l1' or 'l2', got {depth_loss!r}")
+        if depth_loss not in DEPTH_LOSSES:
+            raise ValueError(f"depth_loss must be one of {DEPTH_LOSSES}, got {depth_loss!r}")
         self.depth_loss = depth_loss
         self.beta = beta
         self.unmasked_weight = unmasked_weight
@@ -61,8 +80,13 @@ class TodeLoss(nn.Module):
         valid = gt >= MIN_GT_DEPTH
         masked = mask.bool() & valid
         diff = pred - gt
-        err = diff.abs() if self.depth_loss == "l1" else diff.square()
-        depth = masked_mean(err, masked) + self.unmasked_weight * masked_mean(err, valid)
+        if self.depth_loss == "rmse":
+            sq_err = diff.square()
+            depth = (mean_image_rmse(sq_err, masked)
+                     + self.unmasked_weight * mean_image_rmse(sq_err, valid))
+        else:
+            err = diff.abs() if self.depth_loss == "l1" else diff.square()
+            depth = masked_mean(err, masked) + self.unmasked_weight * masked_mean(err, valid)
         loss = depth
         normal = torch.zeros((), device=pred.device, dtype=pred.dtype)
         if self.beta:

@@ -28,6 +28,9 @@ from tode.errors import InputError
 PRECISIONS = ("32", "bf16-mixed", "16-mixed")
 DATASET_KINDS = ("transcg", "cleargrasp-synthetic", "cleargrasp-real", "omniverse", "folder")
 PROTOCOL_NAMES = ("transcg", "cleargrasp", "tode")
+#: tode.losses.DEPTH_LOSSES, repeated so that checking a config does not import torch
+#: (tests/test_losses.py holds the two equal)
+DEPTH_LOSSES = ("l1", "l2", "rmse")
 ROOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 ENV_PREFIX = "TODE_"
 ENV_SUFFIX = "_ROOT"
@@ -60,6 +63,7 @@ class ModelConfig:
 class LossConfig:
     """The TODE loss (see :class:`tode.losses.TodeLoss`)."""
 
+    #: "l1" (the authors' configs), "l2" (the paper) or "rmse" (per-image RMSE)
     depth_loss: str = "l1"
     beta: float = 0.1
 
@@ -251,8 +255,9 @@ def _validate(config: TrainConfig) -> None:
     if config.eval.protocol not in PROTOCOL_NAMES:
         raise bad("eval.protocol", f"{config.eval.protocol!r} is not one of "
                                    f"{', '.join(PROTOCOL_NAMES)}")
-    if config.loss.depth_loss not in ("l1", "l2"):
-        raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not 'l1' or 'l2'")
+    if config.loss.depth_loss not in DEPTH_LOSSES:
+        raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not one of "
+                                     f"{', '.join(DEPTH_LOSSES)}")
     if data.on_error not in ("raise", "skip"):
         raise bad("data.on_error", f"{data.on_error!r} is not 'raise' or 'skip'")
     positives = {"data.batch_size": data.batch_size, "trainer.epochs": trainer.epochs,
