@@ -4,12 +4,12 @@
 
 with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, or
 (``"rmse"``) each image's root mean squared error averaged over the batch, which is what
-the metrics report per frame; Nrm the
-mean (1 - cosine) between normals of the back-projected prediction and ground truth, ``w``
-= :data:`UNMASKED_WEIGHT`, ``valid`` = GT >= :data:`MIN_GT_DEPTH`, ``valid'`` its erosion
-and ``mask'`` the transparent mask's dilation by a 3x3 cross (so every normal is built from
-valid neighbours and the object border counts). Means over an empty set are 0, so the loss
-stays finite on frames with no transparent pixel or no valid GT.
+the metrics report per frame; Nrm the mean (1 - cosine) between normals of the
+back-projected prediction and ground truth, ``w`` = :data:`UNMASKED_WEIGHT`, ``valid`` =
+GT >= :data:`MIN_GT_DEPTH`, ``valid'`` its erosion and ``mask'`` the transparent mask's
+dilation by a 3x3 cross (so every normal is built from valid neighbours and the object
+border counts). Means over an empty set are 0, so the loss stays finite on frames with no
+transparent pixel or no valid GT.
 """
 
 from __future__ import annotations
