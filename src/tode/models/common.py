@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 #: smallest height and width any registered model accepts, in pixels
 MIN_SIZE = 32
@@ -54,6 +55,17 @@ def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "replicate"
     if pad_h or pad_w:
         x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
     return x, (h, w)
+
+
+def float32_layer(layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """Run ``layer`` on ``x`` in float32 with autocast switched off.
+
+    The last layer of every depth head goes through this: under bf16 autocast its output
+    would be rounded to bf16, whose steps are 7.8 mm between 1 and 2 m (as large as the
+    paper's MAE). Only the output layer and what follows it stay in float32.
+    """
+    with torch.autocast(x.device.type, enabled=False):
+        return layer(x.float())
 
 
 def crop_to(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:

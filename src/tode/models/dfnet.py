@@ -47,7 +47,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tode.models.common import check_inputs, crop_to, pad_to_multiple
+from tode.models.common import check_inputs, crop_to, float32_layer, pad_to_multiple
 from tode.models.registry import register_model
 
 #: channels of the RGB input
@@ -200,7 +200,7 @@ class DFNet(nn.Module):
             if level > 0:
                 x = torch.cat([x, skips[scale - 1]], dim=1)
             x = up(x, depths[scale])
-        return crop_to(F.softplus(self.head(x)), size_hw)
+        return crop_to(F.softplus(float32_layer(self.head[1], self.head[0](x))), size_hw)
 
 
 @register_model("dfnet")

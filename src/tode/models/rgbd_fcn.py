@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 from torchvision.models import resnet34
 
-from tode.models.common import check_inputs, crop_to, pad_to_multiple
+from tode.models.common import check_inputs, crop_to, float32_layer, pad_to_multiple
 from tode.models.registry import register_model
 
 #: channels of the network input: RGB + depth
@@ -137,7 +137,7 @@ class RGBDFCN(nn.Module):
         y = features[-1]
         for level, skip in zip(self.decoder, skips, strict=True):
             y = level(y, skip)
-        return crop_to(F.softplus(self.head(y)), size_hw)
+        return crop_to(F.softplus(float32_layer(self.head, y)), size_hw)
 
 
 @register_model("rgbd-fcn")

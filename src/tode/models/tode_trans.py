@@ -14,7 +14,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tode.models.common import check_inputs, crop_to, fill_missing_depth, pad_to_multiple
+from tode.models.common import (
+    check_inputs,
+    crop_to,
+    fill_missing_depth,
+    float32_layer,
+    pad_to_multiple,
+)
 from tode.models.registry import register_model
 from tode.models.swin import SwinEncoder, init_linear_and_norm
 
@@ -185,12 +191,13 @@ class TodeTrans(nn.Module):
             f2 = self.fuse(f1, f2)
             f3 = self.fuse(f2, f3)
             f4 = self.fuse(f3, f4)
-        decoded = self.decoder(f1, f2, f3, f4)
-        if not self.residual:
-            return crop_to(self.final(decoded), size)
-        correction = self.final[:-1](decoded)  # the head without its output ReLU
-        base = fill_missing_depth(depth) if self.residual == "filled" else depth
-        return self.final[-1](crop_to(correction, size) + base)
+        hidden = self.final[:3](self.decoder(f1, f2, f3, f4))
+        # the output conv, the residual add and the ReLU run in float32 under autocast
+        correction = crop_to(float32_layer(self.final[3], hidden), size)
+        if self.residual:
+            base = fill_missing_depth(depth) if self.residual == "filled" else depth
+            correction = correction + base.float()
+        return self.final[4](correction)
 
 
 def _init_weights(module: nn.Module) -> None:
