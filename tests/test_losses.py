@@ -5,7 +5,7 @@ import torch
 
 from tode.engine import config
 from tode.geometry import normals_from_depth
-from tode.losses import DEPTH_LOSSES, UNMASKED_WEIGHT, TodeLoss
+from tode.losses import DEFAULT_BETA, DEPTH_LOSSES, UNMASKED_WEIGHT, TodeLoss
 from tode.metrics import frame_metrics
 
 K = torch.tensor([[200.0, 0.0, 31.5], [0.0, 200.0, 23.5], [0.0, 0.0, 1.0]])
@@ -19,10 +19,19 @@ def _scene() -> tuple[torch.Tensor, torch.Tensor]:
     return gt, mask
 
 
-def test_perfect_prediction_has_zero_loss() -> None:
+def test_perfect_prediction_leaves_only_the_authors_border_constant() -> None:
     gt, mask = _scene()
-    out = TodeLoss()(gt.clone(), gt, mask, K)
-    assert out["loss"].item() == pytest.approx(0.0, abs=1e-6)
+    pred = gt.clone().requires_grad_(True)
+    out = TodeLoss()(pred, gt, mask, K)
+    out["loss"].backward()
+    # the authors' sets keep the last row and column, whose forward-difference normals are
+    # zero: each scores 1 - cos = 1 in the all-valid term whatever the prediction
+    h, w = gt.shape[-2:]
+    border = (h + w - 1) / (h * w)
+    assert out["depth"].item() == pytest.approx(0.0, abs=1e-7)
+    assert out["normal"].item() == pytest.approx(UNMASKED_WEIGHT * border, rel=1e-4)
+    assert out["loss"].item() == pytest.approx(DEFAULT_BETA * UNMASKED_WEIGHT * border, rel=1e-4)
+    assert pred.grad.abs().max().item() < 1e-4
 
 
 def test_depth_term_weighting_matches_hand_computation() -> None:

@@ -1,15 +1,17 @@
 """The TODE-Trans training loss: a masked depth term plus a surface-normal term.
 
-    loss = D(mask & valid) + w * D(valid) + beta * (Nrm(mask' & valid') + w * Nrm(valid'))
+    loss = D(mask & valid) + w * D(valid) + beta * (Nrm(mask & valid') + w * Nrm(valid'))
 
 with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, or
 (``"rmse"``) each image's root mean squared error averaged over the batch, which is what
 the metrics report per frame; Nrm the mean (1 - cosine) between normals of the
 back-projected prediction and ground truth, ``w`` = :data:`UNMASKED_WEIGHT`, ``valid`` =
-GT >= :data:`MIN_GT_DEPTH`, ``valid'`` its erosion and ``mask'`` the transparent mask's
-dilation by a 3x3 cross (so every normal is built from valid neighbours and the object
-border counts). Means over an empty set are 0, so the loss stays finite on frames with no
-transparent pixel or no valid GT.
+GT >= :data:`MIN_GT_DEPTH` and ``valid'`` the pixels whose 3x3 cross holds no invalid GT
+inside the image (pixels beyond the border do not count as invalid). These are the
+authors' pixel sets exactly (``NOT cv2.dilate(gt < 0.01, cross)``; the transparent mask
+itself is not dilated), so ``TodeLoss("l1", beta=0.1)`` is their objective. Means over an
+empty set are 0, so the loss stays finite on frames with no transparent pixel or no valid
+GT.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Literal, get_args
 import torch
 from torch import nn
 
-from tode.geometry import dilate_cross, erode_cross, normals_from_depth
+from tode.geometry import dilate_cross, normals_from_depth
 
 #: weight of the all-valid-pixels terms relative to the transparent-mask terms
 UNMASKED_WEIGHT = 0.01
@@ -90,8 +92,10 @@ class TodeLoss(nn.Module):
         loss = depth
         normal = torch.zeros((), device=pred.device, dtype=pred.dtype)
         if self.beta:
-            valid_n = erode_cross(valid)
-            masked_n = dilate_cross(mask.bool()) & valid_n
+            # the authors' sets: the valid GT eroded by a cross, where the image border
+            # does not erode (OpenCV's dilation of the invalid set ignores the outside)
+            valid_n = ~dilate_cross(~valid)
+            masked_n = mask.bool() & valid_n
             n_pred = normals_from_depth(pred, K)
             n_gt = normals_from_depth(gt, K)
             cos_err = 1.0 - (n_pred * n_gt).sum(dim=1, keepdim=True)
