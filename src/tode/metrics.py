@@ -3,9 +3,14 @@
 Per frame, on a pixel set P: RMSE, REL, MAE (metres) and delta_t = 100 x fraction of P
 with max(d/d*, d*/d) < t for t in 1.05, 1.10, 1.25; then the mean over frames. P is the
 given mask (the transparent mask for the "masked" numbers tables report) AND finite GT > 0
-inside the protocol's depth range. Frames whose P is empty are left out of the means and
-counted in ``empty_frames``. Everything is computed at the protocol's resolution: inputs
-of another size are resized with OpenCV's nearest-neighbour rule first.
+inside the protocol's depth range. A prediction <= 0 (or NaN) is never a delta hit.
+Everything is computed at the protocol's resolution: inputs of another size are resized
+with OpenCV's nearest-neighbour rule first.
+
+Frames whose P is empty are counted in ``empty_frames``. Under ``transcg`` and
+``cleargrasp`` they are left out of the means; under ``tode`` they are scored as the
+authors' metric code scores them (every sum divided by count + 1e-8: error 0 and delta 0%)
+and counted in the means, so that protocol reproduces their published numbers.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from tode.geometry import resize_nearest
 METRIC_KEYS = ("rmse", "rel", "mae", "delta_105", "delta_110", "delta_125")
 DELTA_THRESHOLDS = (1.05, 1.10, 1.25)
 PERCENT = 100.0
+#: the authors' metric code divides every per-frame sum by (pixel count + this)
+AUTHORS_COUNT_EPS = 1e-8
 
 
 @dataclass(frozen=True)
@@ -33,18 +40,22 @@ class Protocol:
         size: (width, height) in pixels the metrics are computed at.
         depth_range: GT depths (metres) outside [lo, hi] are excluded; GT must also be > 0.
         source: whose code defines it.
+        score_empty: frames with an empty pixel set count in the means as error 0 and
+            delta 0% (the authors' code), instead of being left out.
     """
 
     name: str
     size: tuple[int, int]
     depth_range: tuple[float, float]
     source: str
+    score_empty: bool = False
 
 
 PROTOCOLS: dict[str, Protocol] = {
     "transcg": Protocol("transcg", (320, 240), (0.3, 1.5), "TransCG / DFNet paper code"),
     "cleargrasp": Protocol("cleargrasp", (256, 144), (0.0, math.inf), "ClearGrasp and LIDF"),
-    "tode": Protocol("tode", (256, 144), (0.0, 10.0), "the TODE-Trans authors' code"),
+    "tode": Protocol("tode", (256, 144), (0.0, 10.0), "the TODE-Trans authors' code",
+                     score_empty=True),
 }
 
 
@@ -79,8 +90,9 @@ def frame_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray
         protocol: a key of :data:`PROTOCOLS`.
 
     Returns:
-        (N,6) float64 metrics in :data:`METRIC_KEYS` order (NaN rows for empty frames) and
-        (N,) bool, True where the frame's pixel set is not empty.
+        (N,6) float64 metrics in :data:`METRIC_KEYS` order and (N,) bool, True where the
+        frame's pixel set is not empty. Empty frames' rows are NaN, or 0 under a protocol
+        that scores them (``tode``).
     """
     proto = get_protocol(protocol)
     pred_t, gt_t, mask_t = (_as_batch(x, n) for x, n in ((pred, "pred"), (gt, "gt"),
@@ -97,18 +109,21 @@ def frame_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray
     pixels = mask_t.bool() & finite & (gt_safe > 0) & (gt_safe >= lo) & (gt_safe <= hi)
     count = pixels.sum(dim=(1, 2)).to(torch.float64)
     nonempty = count > 0
-    denom = count.clamp_min(1.0)
+    denom = count + AUTHORS_COUNT_EPS if proto.score_empty else count.clamp_min(1.0)
     gt_div = torch.where(pixels, gt_safe, torch.ones_like(gt_safe))
     err = torch.where(pixels, pred64 - gt_safe, torch.zeros_like(gt_safe))
     rmse = (err.square().sum(dim=(1, 2)) / denom).sqrt()
     mae = err.abs().sum(dim=(1, 2)) / denom
     rel = (err.abs() / gt_div).sum(dim=(1, 2)) / denom
     with torch.no_grad():
+        # a prediction <= 0 (-0.0 included, whose ratio would be -inf) or NaN is no hit
         ratio = torch.maximum(pred64 / gt_div, gt_div / pred64)
-    deltas = [PERCENT * ((ratio < t) & pixels).sum(dim=(1, 2)).to(torch.float64) / denom
+        hits = pixels & (pred64 > 0)
+    deltas = [PERCENT * (hits & (ratio < t)).sum(dim=(1, 2)).to(torch.float64) / denom
               for t in DELTA_THRESHOLDS]
     values = torch.stack([rmse, rel, mae, *deltas], dim=1)
-    values[~nonempty] = math.nan
+    if not proto.score_empty:
+        values[~nonempty] = math.nan
     return values, nonempty
 
 
@@ -124,10 +139,18 @@ def compute_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarr
                     mask: torch.Tensor | np.ndarray, protocol: str = "transcg"
                     ) -> dict[str, float | int]:
     """Frame-averaged metrics: ``rmse rel mae`` (metres), ``delta_105 delta_110
-    delta_125`` (percent), ``frames`` (frames scored) and ``empty_frames`` (frames left out
-    because their pixel set was empty). See :func:`frame_metrics` for the arguments."""
+    delta_125`` (percent), ``frames`` (frames in the means) and ``empty_frames`` (frames
+    whose pixel set was empty: left out of the means, or under ``tode`` scored as 0 and
+    included). See :func:`frame_metrics` for the arguments."""
     values, nonempty = frame_metrics(pred, gt, mask, protocol)
-    return _summary(values[nonempty].sum(dim=0), int(nonempty.sum()), int((~nonempty).sum()))
+    scored = _scored(nonempty, protocol)
+    return _summary(values[scored].sum(dim=0), int(scored.sum()), int((~nonempty).sum()))
+
+
+def _scored(nonempty: torch.Tensor, protocol: str) -> torch.Tensor:
+    """The frames that count in the means: all under a protocol that scores empty frames,
+    else the non-empty ones."""
+    return torch.ones_like(nonempty) if get_protocol(protocol).score_empty else nonempty
 
 
 class DepthMetrics(Metric):
@@ -149,8 +172,9 @@ class DepthMetrics(Metric):
     def update(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> None:
         """Add a batch: (N,1,H,W) or (N,H,W) pred and gt (metres) and mask (bool)."""
         values, nonempty = frame_metrics(pred, gt, mask, self.protocol)
-        self.sums += values[nonempty].sum(dim=0).to(self.sums.device)
-        self.frames += int(nonempty.sum())
+        scored = _scored(nonempty, self.protocol)
+        self.sums += values[scored].sum(dim=0).to(self.sums.device)
+        self.frames += int(scored.sum())
         self.empty_frames += int((~nonempty).sum())
 
     def compute(self) -> dict[str, float | int]:
