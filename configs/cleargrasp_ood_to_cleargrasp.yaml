@@ -1,6 +1,8 @@
 # TODE-Trans trained on ClearGrasp synthetic + Omniverse Object (OOD), validated on
 # ClearGrasp real (known and novel objects together; `tode eval` reports each split).
-# Paper settings as in transcg.yaml. Roots (--data NAME=PATH or TODE_<NAME>_ROOT):
+# Paper settings as in transcg.yaml, with the authors' depth augmentation ON as in their
+# config, under the authors' metric (protocol tode). Roots (--data NAME=PATH or
+# TODE_<NAME>_ROOT):
 #   cleargrasp_synthetic   the ClearGrasp synthetic training folder (cleargrasp-dataset-train)
 #   omniverse              the Omniverse Object dataset root (its 'train' split is used)
 #   cleargrasp_real_known  ClearGrasp real-test (known objects)
@@ -23,7 +25,9 @@ data:
     - {kind: cleargrasp-real, root: cleargrasp_real_novel}
   size: [320, 240]
   depth_range: [0.0, 10.0]
+  rgb_resize: bilinear
   augment: true
+  depth_augmentation: true
   batch_size: 16
   workers: 8
 optim:
@@ -41,4 +45,4 @@ trainer:
   nodes: 1
   log_every_n_steps: 50
 eval:
-  protocol: cleargrasp
+  protocol: tode

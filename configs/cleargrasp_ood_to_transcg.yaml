@@ -1,6 +1,7 @@
 # Cross-domain: TODE-Trans trained on ClearGrasp synthetic + Omniverse Object (OOD),
-# validated on TransCG's test split under the TransCG protocol. Paper settings as in
-# transcg.yaml. Roots (--data NAME=PATH or TODE_<NAME>_ROOT):
+# validated on TransCG's test split under the authors' metric (protocol tode). Paper
+# settings as in transcg.yaml, with the authors' depth augmentation ON as in their config.
+# Roots (--data NAME=PATH or TODE_<NAME>_ROOT):
 #   cleargrasp_synthetic   the ClearGrasp synthetic training folder
 #   omniverse              the Omniverse Object dataset root (its 'train' split is used)
 #   transcg                the TransCG root
@@ -21,7 +22,9 @@ data:
     - {kind: transcg, root: transcg, split: test}
   size: [320, 240]
   depth_range: [0.0, 10.0]
+  rgb_resize: bilinear
   augment: true
+  depth_augmentation: true
   batch_size: 16
   workers: 8
 optim:
@@ -39,4 +42,4 @@ trainer:
   nodes: 1
   log_every_n_steps: 50
 eval:
-  protocol: transcg
+  protocol: tode

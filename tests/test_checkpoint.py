@@ -117,6 +117,11 @@ def test_convert_command_writes_safetensors_matching_the_authors(official: tuple
     assert cli(["convert", "--official", str(path), "--out", str(out)]) == 0
     model = load_checkpoint(out)
     assert model.model_config["bn_eps"] == "official"
+    # both files record the authors' preprocessing, so they score the same
+    authors = {"size": [320, 240], "depth_range": [0.0, 10.0], "rgb_resize": "bilinear"}
+    assert load_official_checkpoint(path).checkpoint_info["data"] == authors
+    assert load_checkpoint(path).checkpoint_info["data"] == authors
+    assert model.checkpoint_info["data"] == {**authors, "source": "official"}
     rgb, depth = _inputs()
     with torch.no_grad():
         assert (model(rgb, depth) - ref(rgb, depth)).abs().max() < IMPORT_TOLERANCE

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -57,7 +58,8 @@ def test_two_epochs_write_loadable_checkpoints_and_logs(tmp_path: Path,
     assert last["global_step"] == 4
     assert last["hyper_parameters"]["model"] == {"name": "tode"}
     assert last["hyper_parameters"]["data_info"] == {"size": [64, 48],
-                                                     "depth_range": [0.3, 1.5]}
+                                                     "depth_range": [0.3, 1.5],
+                                                     "rgb_resize": "area"}
     # MultiStepLR actually stepped once per epoch: milestone 1 -> lr 1e-4 after epoch 1
     scheduler = last["lr_schedulers"][0]
     assert scheduler["last_epoch"] == 2
@@ -147,3 +149,40 @@ def test_kill_9_then_resume_auto_continues_at_the_same_global_step(
     assert result.global_step == step + 2
     assert _ckpt(last)["global_step"] == step + 2
     assert result.epoch >= saved["epoch"]
+
+
+#: optimiser steps of the learning test, and the masked RMSE (m) its frames must end below
+LEARN_STEPS = 48
+LEARN_RMSE_BOUND = 0.05
+
+
+def test_training_learns_the_frames_it_sees(tmp_path: Path, fixture_root: Path) -> None:
+    """The optimiser step must do something: on the 8 training frames (no augmentation),
+    the loss falls and the masked RMSE drops well below the untrained network's."""
+    from tode.data import open_dataset
+    from tode.engine.evaluate import evaluate, model_method
+    from tode.engine.train import build_module
+
+    raw = tiny_config(tmp_path / "learn", max_steps=LEARN_STEPS, epochs=LEARN_STEPS,
+                      val_every_n_epochs=LEARN_STEPS)
+    raw["data"]["augment"] = False
+    raw["schedule"] = {"milestones": [LEARN_STEPS], "gamma": 0.1}
+    config = config_from_dict(raw)
+    frames = open_dataset("transcg", fixture_root, "train", size=SIZE, camera="d435",
+                          depth_range=tuple(config.data.depth_range))
+
+    def masked_rmse(model: torch.nn.Module) -> float:
+        return evaluate(model_method(model), frames, "transcg", progress=False).summary["rmse"]
+
+    torch.manual_seed(config.seed)
+    before = masked_rmse(build_module(config).model)
+    result = train(config, {"fixture": fixture_root}, progress=False)
+    assert result.global_step == LEARN_STEPS
+    after = masked_rmse(load_checkpoint(result.last_checkpoint))
+    assert after < LEARN_RMSE_BOUND < before
+    csv_text = (tmp_path / "learn" / "csv" / "version_0" / "metrics.csv").read_text()
+    rows = [line.split(",") for line in csv_text.strip().splitlines()]
+    column = rows[0].index("train/loss_step")
+    losses = [float(r[column]) for r in rows[1:] if len(r) > column and r[column]]
+    assert len(losses) >= LEARN_STEPS // 2
+    assert np.mean(losses[-4:]) < 0.5 * np.mean(losses[:4])

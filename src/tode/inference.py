@@ -8,13 +8,14 @@ What happens to a frame (``DepthCompleter.complete``):
 1. Checks: rgb is (H,W,3) uint8; depth is (H,W), integer with ``depth_scale`` (units per
    metre) or float metres; the same H, W; no NaN/inf (unless ``nonfinite="missing"``); at
    least one pixel inside the depth range. Failures raise :class:`tode.errors.InputError`.
-2. Raw depth outside the checkpoint's ``depth_range`` (default 0-10 m) becomes 0 (missing),
-   as the training loaders do.
-3. Both images are resized to the network size (``checkpoint_info["data"]["size"]``, default
+2. Colour and raw depth become the network's inputs exactly as the training loaders make
+   them (:func:`tode.data.preprocess.network_inputs`, with the checkpoint's recorded
+   :class:`~tode.data.preprocess.Preprocessing`): resized to the network size (default
    320x240; aspect ratio NOT kept, as the public datasets' tools resize 1280x720 to
-   320x240): colour with area averaging (bilinear when enlarging), depth with nearest
-   neighbour so that holes and edges are not blurred into fake depths. K is scaled to that
-   size with :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
+   320x240), colour bilinear or area-averaged as the network was trained, depth with
+   nearest neighbour so that holes and edges are not blurred into fake depths, and raw
+   depth outside the ``depth_range`` (default 0-10 m) set to 0 (missing). K is scaled to
+   that size with :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
 4. The network runs (PyTorch, or ONNX Runtime or OpenVINO on an exported file), its
    output is clipped to the depth range and resized back to H x W bilinearly (it is dense
    and smooth; nearest would show blocks). At the network size nothing is resampled.
@@ -34,13 +35,19 @@ import cv2
 import numpy as np
 
 from tode.data.io import units_to_metres
+from tode.data.preprocess import (
+    DEFAULT_DEPTH_RANGE,
+    DEFAULT_RGB_RESIZE,
+    DEFAULT_SIZE,
+    Preprocessing,
+    RgbResize,
+    check_rgb_resize,
+    in_depth_range,
+    network_inputs,
+)
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
 
-#: network input size (width, height) when the checkpoint does not record one
-DEFAULT_SIZE = (320, 240)
-#: valid depth range in metres when the checkpoint does not record one (the authors' loaders)
-DEFAULT_DEPTH_RANGE = (0.0, 10.0)
 #: frames per forward pass in :meth:`DepthCompleter.complete_batch`
 DEFAULT_BATCH_SIZE = 8
 #: what to keep from the raw depth:
@@ -160,19 +167,6 @@ def fold_batchnorm(model: Any) -> Any:
     return model
 
 
-def _resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    if (rgb.shape[1], rgb.shape[0]) == size:
-        return rgb
-    shrinking = size[0] < rgb.shape[1] and size[1] < rgb.shape[0]
-    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
-
-
-def _resize_depth_nearest(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    if (depth.shape[1], depth.shape[0]) == size:
-        return depth
-    return cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)
-
-
 class _TorchRunner:
     """The network in PyTorch: (N,3,h,w), (N,1,h,w) float32 arrays -> (N,1,h,w)."""
 
@@ -281,12 +275,13 @@ class DepthCompleter:
             output is clipped to it.
         policy: default policy of the calls (see :data:`POLICIES`).
         model_config: the network's config, for information.
+        rgb_resize: colour resizing, as the network was trained ("bilinear" or "area").
     """
 
     def __init__(self, runner: Any, size: tuple[int, int] = DEFAULT_SIZE,
                  depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE,
-                 policy: Policy = DEFAULT_POLICY, model_config: dict[str, Any] | None = None
-                 ) -> None:
+                 policy: Policy = DEFAULT_POLICY, model_config: dict[str, Any] | None = None,
+                 rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> None:
         self._check_policy(policy)
         lo, hi = (float(v) for v in depth_range)
         if not (0 <= lo < hi):
@@ -294,8 +289,14 @@ class DepthCompleter:
         self.runner = runner
         self.size = (int(size[0]), int(size[1]))
         self.depth_range = (lo, hi)
+        self.rgb_resize = check_rgb_resize(rgb_resize)
         self.policy = policy
         self.model_config = dict(model_config or {})
+
+    @property
+    def preprocessing(self) -> Preprocessing:
+        """The network-input preprocessing this completer applies."""
+        return Preprocessing(self.size, self.depth_range, self.rgb_resize)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
@@ -364,9 +365,19 @@ class DepthCompleter:
             model = load_checkpoint(path, device)
             runner = _TorchRunner(model, device)
             data, config = dict(model.checkpoint_info.get("data") or {}), model.model_config
-        net_size = tuple(size or data.get("size") or DEFAULT_SIZE)
-        depth_range = tuple(data.get("depth_range") or DEFAULT_DEPTH_RANGE)
-        return cls(runner, net_size, depth_range, policy, config)
+        recorded = Preprocessing.from_dict(data)
+        return cls(runner, tuple(size or recorded.size), recorded.depth_range, policy, config,
+                   recorded.rgb_resize)
+
+    @classmethod
+    def from_pretrained(cls, name: str | None = None, device: str = "cpu", **options: Any
+                        ) -> DepthCompleter:
+        """A completer with a model bundled in the package (no download): ``name`` from
+        :func:`tode.list_pretrained` (None: the default, docs/pretrained.md); ``options``
+        as :meth:`from_checkpoint` takes them (``engine``, ``policy``, ``size``, ...)."""
+        from tode.pretrained import pretrained_path
+
+        return cls.from_checkpoint(pretrained_path(name), device, **options)
 
     @staticmethod
     def _check_policy(policy: str) -> None:
@@ -386,8 +397,7 @@ class DepthCompleter:
             raise InputError(f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is "
                              f"{raw.shape[1]}x{raw.shape[0]} pixels")
         lo, hi = self.depth_range
-        net_depth = np.where((raw > lo) & (raw <= hi), raw, np.float32(0))
-        if not net_depth.any():
+        if not (in_depth_range(raw, self.depth_range) & (raw > 0)).any():
             raise InputError(f"depth has no value inside {lo:g}-{hi:g} m (all zero, or a wrong "
                              "depth scale?)")
         if mask is not None:
@@ -401,10 +411,9 @@ class DepthCompleter:
         elif policy == "fill-mask":
             raise InputError("policy 'fill-mask' needs a mask")
         K_checked = None if K is None else _check_K(K)
-        rgb_net = _resize_rgb(rgb, self.size).astype(np.float32) / np.float32(RGB_MAX)
-        depth_net = _resize_depth_nearest(net_depth, self.size)
-        return (np.ascontiguousarray(rgb_net.transpose(2, 0, 1)), depth_net[None], raw, mask,
-                K_checked)
+        rgb_net, depth_net = network_inputs(rgb, raw, self.size, self.depth_range,
+                                            self.rgb_resize)
+        return rgb_net, depth_net, raw, mask, K_checked
 
     def _finish(self, out_net: np.ndarray, raw: np.ndarray, mask: np.ndarray | None,
                 K: np.ndarray | None, policy: str) -> Completion:
@@ -416,7 +425,7 @@ class DepthCompleter:
         if policy == "fill-mask":
             full = np.where(mask, full, raw)
         elif policy == "fill-missing":
-            full = np.where((raw > lo) & (raw <= hi), raw, full)
+            full = np.where(in_depth_range(raw, self.depth_range) & (raw > 0), raw, full)
         K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
                           K_net=K_net)

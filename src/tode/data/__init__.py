@@ -17,7 +17,8 @@ from tode.data.cleargrasp import ClearGraspReal, ClearGraspSynthetic
 from tode.data.folder import Folder
 from tode.data.mixed import MixedDataset
 from tode.data.omniverse import Omniverse
-from tode.data.sample import DEFAULT_DEPTH_RANGE, TENSOR_KEYS, Item, RawFrame, collate
+from tode.data.preprocess import DEFAULT_DEPTH_RANGE, RGB_RESIZES
+from tode.data.sample import TENSOR_KEYS, Item, RawFrame, collate
 from tode.data.transcg import TransCG
 from tode.errors import InputError
 
@@ -30,7 +31,7 @@ KINDS: dict[str, type[FrameDataset]] = {
     "folder": Folder,
 }
 #: options every kind takes (see FrameDataset)
-COMMON_OPTIONS = ("size", "depth_range", "transform", "on_error")
+COMMON_OPTIONS = ("size", "depth_range", "rgb_resize", "transform", "on_error")
 
 
 def kind_options(kind: str) -> tuple[str, ...]:
@@ -58,8 +59,10 @@ def open_dataset(kind: str, root: str | Path, split: str | None = None,
         split: ``omniverse``: ``train``/``val``; ``transcg``: any split list of its
             metadata.json (``train``, ``test``, ...); None = everything.
         options: common ``size=(width, height)`` (None = native), ``depth_range=(lo, hi)``
-            metres (default (0, 10); None = keep all finite), ``transform`` (callable on
-            items), ``on_error`` (``"raise"`` or ``"skip"``), plus the kind's own (for
+            metres (default (0, 10); None = keep all finite), ``rgb_resize``
+            (``"bilinear"``, the authors' loaders, or ``"area"``, the default; see
+            :mod:`tode.data.preprocess`), ``transform`` (callable on items), ``on_error``
+            (``"raise"`` or ``"skip"``), plus the kind's own (for
             example ``camera``, ``mask_policy``, ``depth_scale``).
 
     Raises:
@@ -82,6 +85,7 @@ def open_dataset(kind: str, root: str | Path, split: str | None = None,
 __all__ = [
     "DEFAULT_DEPTH_RANGE",
     "KINDS",
+    "RGB_RESIZES",
     "TENSOR_KEYS",
     "ClearGraspReal",
     "ClearGraspSynthetic",

@@ -10,7 +10,13 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
-from tode.data.sample import DEFAULT_DEPTH_RANGE, Item, RawFrame, finalize
+from tode.data.preprocess import (
+    DEFAULT_DEPTH_RANGE,
+    DEFAULT_RGB_RESIZE,
+    RgbResize,
+    check_rgb_resize,
+)
+from tode.data.sample import Item, RawFrame, finalize
 from tode.errors import InputError
 
 log = logging.getLogger("tode.data")
@@ -35,9 +41,14 @@ class FrameRef:
 
 
 def check_common_options(size: Sequence[int] | None, depth_range: Sequence[float] | None,
-                         transform: Callable[[Item], Item] | None, on_error: str
+                         transform: Callable[[Item], Item] | None, on_error: str,
+                         rgb_resize: str = DEFAULT_RGB_RESIZE
                          ) -> tuple[tuple[int, int] | None, tuple[float, float] | None]:
     """Validate the options every kind takes; returns normalised size and depth range."""
+    try:
+        check_rgb_resize(rgb_resize)
+    except ValueError as err:
+        raise InputError(str(err)) from None
     if size is not None:
         if len(size) != 2 or any(int(s) != s or s <= 0 for s in size):
             raise InputError(f"size must be (width, height) in positive pixels, got {size!r}")
@@ -76,10 +87,11 @@ class FrameDataset(Dataset):
     def __init__(self, root: Path, frames: list[FrameRef], *,
                  size: tuple[int, int] | None = None,
                  depth_range: tuple[float, float] | None = DEFAULT_DEPTH_RANGE,
-                 transform: Callable[[Item], Item] | None = None, on_error: str = "raise"
-                 ) -> None:
+                 transform: Callable[[Item], Item] | None = None, on_error: str = "raise",
+                 rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> None:
         self.size, self.depth_range = check_common_options(size, depth_range, transform,
-                                                           on_error)
+                                                           on_error, rgb_resize)
+        self.rgb_resize = rgb_resize
         self.root = Path(root)
         self.frames = frames
         self.transform = transform
@@ -111,7 +123,7 @@ class FrameDataset(Dataset):
 
     def load(self, index: int) -> Item:
         """Item ``index`` resized and range-limited, without the transform; errors raise."""
-        return finalize(self.read_raw(index), self.size, self.depth_range)
+        return finalize(self.read_raw(index), self.size, self.depth_range, self.rgb_resize)
 
     def __getitem__(self, index: int) -> Item:
         if not 0 <= index < len(self):
@@ -135,4 +147,5 @@ class FrameDataset(Dataset):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(root={str(self.root)!r}, frames={len(self)}, "
-                f"size={self.size}, depth_range={self.depth_range})")
+                f"size={self.size}, depth_range={self.depth_range}, "
+                f"rgb_resize={self.rgb_resize!r})")

@@ -17,11 +17,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
-from tode.data.io import units_to_metres
+from tode.data.preprocess import (
+    DEFAULT_RGB_RESIZE,
+    RgbResize,
+    network_inputs,
+    prepare_depth,
+    resize_nearest_np,
+)
 from tode.errors import InputError
 from tode.geometry import scale_intrinsics
 
@@ -29,9 +34,6 @@ Item = dict[str, Any]
 
 #: the tensor keys every item carries
 TENSOR_KEYS = ("rgb", "depth", "depth_gt", "mask", "K")
-#: default valid depth range in metres (the TODE authors' loaders: [0, 10])
-DEFAULT_DEPTH_RANGE = (0.0, 10.0)
-_UINT8_MAX = 255.0
 
 
 @dataclass
@@ -70,62 +72,23 @@ class RawFrame:
                     f"colour image {self.files.get('rgb', '')} is {width}x{height}")
 
 
-def zero_out_of_range(depth: np.ndarray, depth_range: tuple[float, float] | None) -> np.ndarray:
-    """Set values outside ``[lo, hi]`` metres (and NaN/inf) to 0; returns float32."""
-    depth = np.asarray(depth, dtype=np.float32)
-    if depth_range is None:
-        keep = np.isfinite(depth)
-    else:
-        lo, hi = depth_range
-        keep = (depth >= lo) & (depth <= hi)  # False for NaN
-    if keep.all():
-        return depth
-    return np.where(keep, depth, np.float32(0.0))
-
-
-def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Resize (H,W,3) uint8 to ``size`` (width, height): area averaging when shrinking,
-    bilinear when enlarging."""
-    width, height = size
-    if (rgb.shape[1], rgb.shape[0]) == (width, height):
-        return rgb
-    shrinking = width <= rgb.shape[1] and height <= rgb.shape[0]
-    interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
-    return cv2.resize(rgb, (width, height), interpolation=interpolation)
-
-
-def resize_nearest_np(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Nearest-neighbour resize of an (H,W) array (OpenCV ``INTER_NEAREST``)."""
-    if (image.shape[1], image.shape[0]) == tuple(size):
-        return image
-    if image.dtype == np.bool_:
-        return cv2.resize(image.view(np.uint8), tuple(size),
-                          interpolation=cv2.INTER_NEAREST).astype(bool)
-    return cv2.resize(image, tuple(size), interpolation=cv2.INTER_NEAREST)
-
-
 def finalize(raw: RawFrame, size: tuple[int, int] | None,
-             depth_range: tuple[float, float] | None) -> Item:
-    """Turn a decoded frame into an item: check sizes, zero out-of-range depth, resize
-    (colour area/bilinear, depth/GT/mask nearest, K scaled exactly), make tensors."""
+             depth_range: tuple[float, float] | None,
+             rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> Item:
+    """Turn a decoded frame into an item: check sizes, then colour and raw depth through
+    :func:`tode.data.preprocess.network_inputs`, GT and mask nearest-resized the same way
+    (GT range-limited like the depth), K scaled exactly; make tensors."""
     raw.check_sizes()
-    rgb, depth, depth_gt, mask, K = raw.rgb, raw.depth, raw.depth_gt, raw.mask, raw.K
+    rgb, depth = network_inputs(raw.rgb, raw.depth, size, depth_range, rgb_resize,
+                                raw.depth_scale)
+    depth_gt = prepare_depth(raw.depth_gt, size, depth_range, raw.depth_scale)
+    mask, K = raw.mask, raw.K
     if size is not None and tuple(size) != raw.size:
         K = scale_intrinsics(K, raw.size, size)
-        rgb = resize_rgb(rgb, size)
-        depth = resize_nearest_np(depth, size)
-        depth_gt = resize_nearest_np(depth_gt, size)
         mask = resize_nearest_np(mask, size)
-    if raw.depth_scale is not None:
-        depth = units_to_metres(depth, raw.depth_scale)
-        depth_gt = units_to_metres(depth_gt, raw.depth_scale)
-    # nearest resizing picks pixels, so limiting the range after it gives the same result
-    depth = zero_out_of_range(depth, depth_range)
-    depth_gt = zero_out_of_range(depth_gt, depth_range)
-    rgb_t = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float()
     return {
-        "rgb": rgb_t.mul_(1.0 / _UINT8_MAX),
-        "depth": torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None],
+        "rgb": torch.from_numpy(rgb),
+        "depth": torch.from_numpy(depth),
         "depth_gt": torch.from_numpy(np.ascontiguousarray(depth_gt, dtype=np.float32))[None],
         "mask": torch.from_numpy(np.ascontiguousarray(mask, dtype=bool))[None],
         "K": torch.from_numpy(np.asarray(K, dtype=np.float32)),

@@ -24,7 +24,8 @@ import cv2
 import numpy as np
 import torch
 
-from tode.data.sample import Item, resize_rgb
+from tode.data.preprocess import resize_colour
+from tode.data.sample import Item
 from tode.geometry import (
     crop_intrinsics,
     flip_intrinsics,
@@ -46,13 +47,13 @@ NOISE_PROBABILITY = 0.9
 #: Gaussian noise: sigma = U(0,1) * U(0, MAX_NOISE_LEVEL) in [0,1] intensity units
 MAX_NOISE_LEVEL = 0.1
 MOTION_BLUR_SIZES = (3, 5, 7, 9, 11, 15)
-#: inpaint-and-ellipse depth augmentation (authors): ellipse centres = 0.4% of mask pixels,
-#: semi-axes ~ Gamma(shape 3, scale 2) pixels
+#: inpaint-and-ellipse depth augmentation (authors): ellipse centres = int(0.4% of the mask
+#: pixels), drawn with replacement; semi-axes ~ Gamma(shape 3, scale 2) pixels
 ELLIPSE_CENTRE_FRACTION = 0.004
 ELLIPSE_GAMMA_SHAPE = 3.0
 ELLIPSE_GAMMA_SCALE = 2.0
-#: Navier-Stokes inpainting neighbourhood (pixels): our choice, the notes do not give theirs
-INPAINT_RADIUS = 3
+#: Navier-Stokes inpainting neighbourhood (pixels), the authors'
+INPAINT_RADIUS = 5
 UINT8_LEVELS = 255.0
 HALF_TURN_DEGREES = 180.0
 
@@ -229,7 +230,7 @@ class RandomScale:
         for key in _spatial_keys(item):
             if key != "rgb":
                 item[key] = resize_nearest(item[key], new).contiguous()
-        rgb = resize_rgb(_rgb_hwc(item), new)
+        rgb = resize_colour(_rgb_hwc(item), new)
         _set_rgb(item, rgb)
         _set_K(item, scale_intrinsics(item["K"].double().numpy(), (width, height), new))
         return item
@@ -304,10 +305,11 @@ class InpaintEllipseDepth:
     """The TODE authors' depth augmentation, with probability ``p``.
 
     The transparent region of the raw depth is zeroed; an 8-bit copy of the depth (scaled
-    by its maximum) is inpainted there (Navier-Stokes); ellipses are centred on 0.4% of the
-    mask pixels (semi-axes ~ Gamma(3, 2) px, random angle), and inside the mask half of
-    them are filled with the inpainted depth and half with the GT. Outside the mask the raw
-    depth is kept.
+    by its maximum) is inpainted there (Navier-Stokes, radius 5); ellipses are centred on
+    int(0.4% of the mask pixels) mask pixels drawn with replacement (semi-axes ~ Gamma(3,
+    2) px, random angle), and inside the mask half of them are filled with the inpainted
+    depth and half with the GT; the rest of the mask stays 0 (no ellipse when the mask
+    has fewer than 250 pixels). Outside the mask the raw depth is kept.
     """
 
     def __init__(self, p: float = 1.0, centre_fraction: float = ELLIPSE_CENTRE_FRACTION) -> None:
@@ -331,8 +333,7 @@ class InpaintEllipseDepth:
         else:
             inpainted = np.zeros_like(depth)
         rows, cols = np.nonzero(mask)
-        count = max(1, round(self.centre_fraction * rows.size))
-        picks = rng.choice(rows.size, size=min(count, rows.size), replace=False)
+        picks = rng.choice(rows.size, size=int(self.centre_fraction * rows.size), replace=True)
         labels = _ellipse_labels(depth.shape, np.stack([rows[picks], cols[picks]], 1), rng)
         order = rng.permutation(len(picks))
         use_inpainted = np.zeros(len(picks) + 1, dtype=bool)

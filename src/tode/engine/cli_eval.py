@@ -81,6 +81,7 @@ def main(argv: list[str]) -> int:
     if args.report_frames < 0 or args.batch_size < 1:
         raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
     from tode.data import open_dataset
+    from tode.data.preprocess import DEFAULT_RGB_RESIZE
     from tode.engine.evaluate import (
         evaluate,
         fill_method,
@@ -93,6 +94,7 @@ def main(argv: list[str]) -> int:
 
     protocol = get_protocol(args.protocol)
     kind, root, split = parse_dataset(args.dataset)
+    rgb_resize = DEFAULT_RGB_RESIZE
     if args.checkpoint:
         from tode.models import load_checkpoint
 
@@ -101,6 +103,8 @@ def main(argv: list[str]) -> int:
         size = (_parse_size(args.size) if args.size
                 else tuple(data_info.get("size") or protocol.size))
         depth_range = data_info.get("depth_range") or protocol.depth_range
+        # the authors' .tar records their bilinear colour, as its converted copy does
+        rgb_resize = data_info.get("rgb_resize") or DEFAULT_RGB_RESIZE
         name = Path(args.checkpoint).stem
         method = model_method(model, name, depth_range=depth_range, device=args.device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
@@ -111,20 +115,21 @@ def main(argv: list[str]) -> int:
         method = fill_method(args.model, depth_range=depth_range)
         described = f"non-learned fill {args.model!r}"
     # GT is not range-limited here: the protocol decides which GT pixels count
-    dataset = open_dataset(kind, root, split, size=size, depth_range=None,
+    dataset = open_dataset(kind, root, split, size=size, depth_range=None, rgb_resize=rgb_resize,
                            **parse_options(args.dataset_option))
     count = min(args.report_frames, len(dataset)) if args.report else 0
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,
                       workers=args.workers, keep=keep, progress=not args.no_progress)
-    print(f"{described} on {args.dataset}: {len(dataset)} frames at {size[0]}x{size[1]}, "
-          f"input depth limited to [{depth_range[0]:g}, {depth_range[1]:g}] m")
+    print(f"{described} on {args.dataset}: {len(dataset)} frames at {size[0]}x{size[1]} "
+          f"({rgb_resize} colour), input depth limited to [{depth_range[0]:g}, "
+          f"{depth_range[1]:g}] m")
     print(format_table({method.name: result.summary}, protocol.name))
     if args.out:
         out = Path(args.out)
         write_metrics_json(out / "metrics.json", protocol.name, {method.name: result.summary},
                            {"dataset": args.dataset, "what": described,
-                            "size": list(size)})
+                            "size": list(size), "rgb_resize": rgb_resize})
         write_frames_csv(out / "frames.csv", [result])
         written = [out / "metrics.json", out / "frames.csv"]
         if args.report:

@@ -31,6 +31,8 @@ PROTOCOL_NAMES = ("transcg", "cleargrasp", "tode")
 #: tode.losses.DEPTH_LOSSES, repeated so that checking a config does not import torch
 #: (tests/test_losses.py holds the two equal)
 DEPTH_LOSSES = ("l1", "l2", "rmse")
+#: tode.data.preprocess.RGB_RESIZES, repeated for the same reason (tests hold them equal)
+RGB_RESIZES = ("bilinear", "area")
 ROOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 ENV_PREFIX = "TODE_"
 ENV_SUFFIX = "_ROOT"
@@ -78,8 +80,13 @@ class DataConfig:
     size: list[int] = field(default_factory=lambda: [320, 240])
     #: depths (metres) outside [lo, hi] are treated as missing, in input and GT
     depth_range: list[float] = field(default_factory=lambda: [0.3, 1.5])
+    #: colour resizing: "bilinear" (the authors' loaders) or "area" (anti-aliased)
+    rgb_resize: str = "area"
     #: the default training augmentation (colour jitter, noise/blur, flips)
     augment: bool = True
+    #: with ``augment``, also the authors' inpaint-and-ellipse depth augmentation (on in
+    #: their ClearGrasp + OOD configs; off for TransCG, as the first author advises)
+    depth_augmentation: bool = False
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -258,6 +265,9 @@ def _validate(config: TrainConfig) -> None:
     if config.loss.depth_loss not in DEPTH_LOSSES:
         raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not one of "
                                      f"{', '.join(DEPTH_LOSSES)}")
+    if data.rgb_resize not in RGB_RESIZES:
+        raise bad("data.rgb_resize", f"{data.rgb_resize!r} is not one of "
+                                     f"{', '.join(RGB_RESIZES)}")
     if data.on_error not in ("raise", "skip"):
         raise bad("data.on_error", f"{data.on_error!r} is not 'raise' or 'skip'")
     positives = {"data.batch_size": data.batch_size, "trainer.epochs": trainer.epochs,

@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from tode.data import collate
+from tode.data.preprocess import limit_depth
 from tode.engine.fills import fill_batch, raw_scored_mask
 from tode.fileio import write_text_atomic
 from tode.geometry import resize_nearest
@@ -46,12 +47,10 @@ class Method:
 
 
 def _limit(depth: torch.Tensor, depth_range: Sequence[float] | None) -> torch.Tensor:
-    """Zero input depths outside [lo, hi] metres (and non-finite), as training did."""
-    depth = torch.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0)
-    if depth_range is None:
-        return depth
-    lo, hi = depth_range
-    return torch.where((depth >= lo) & (depth <= hi), depth, torch.zeros_like(depth))
+    """Zero input depths outside [lo, hi] metres (and non-finite) by the training loaders'
+    rule (:func:`tode.data.preprocess.limit_depth`)."""
+    limits = None if depth_range is None else (float(depth_range[0]), float(depth_range[1]))
+    return torch.from_numpy(limit_depth(depth.detach().cpu().numpy(), limits))
 
 
 def model_method(model: nn.Module, name: str = "model", *,

@@ -2,7 +2,9 @@
 
 Checkpoint contract (read by :func:`tode.models.load_checkpoint`): ``hparams['model']`` is
 the model config ({"name": ..., **options}), ``hparams['data_info']`` is {"size": [w, h],
-"depth_range": [lo, hi]}, and the network is ``self.model`` (state-dict keys ``model.*``).
+"depth_range": [lo, hi], "rgb_resize": "bilinear"|"area"} (a
+:class:`tode.data.preprocess.Preprocessing`), and the network is ``self.model``
+(state-dict keys ``model.*``).
 Every hyperparameter is a plain dict/list/str/number, so checkpoints load with
 ``torch.load(weights_only=True)``.
 """
@@ -30,7 +32,8 @@ class TodeModule(L.LightningModule):
 
     Args:
         model: model config, ``{"name": "tode", **options}`` (see ``build_model``).
-        data_info: {"size": [w, h], "depth_range": [lo, hi]}: the preprocessing trained with.
+        data_info: {"size": [w, h], "depth_range": [lo, hi], "rgb_resize": ...}: the
+            preprocessing trained with.
         loss: TodeLoss options (``depth_loss``, ``beta``).
         optim: {"lr", "weight_decay"}.
         schedule: {"milestones", "gamma"}.

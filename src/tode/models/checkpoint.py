@@ -18,6 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open, save_file
 from torch import nn
 
+from tode.data.preprocess import AUTHORS_PREPROCESSING
 from tode.errors import InputError
 from tode.fileio import atomic_path
 from tode.models.registry import build_model
@@ -108,7 +109,8 @@ def load_official_checkpoint(path: str | os.PathLike[str], device: str | torch.d
     model = build_model(**OFFICIAL_MODEL_CONFIG)
     state = convert_official_state_dict(official_state_dict(_torch_load(path), path), model, path)
     model.load_state_dict(state)
-    model.checkpoint_info = {"format": "official", "path": str(path), "data": {}}
+    model.checkpoint_info = {"format": "official", "path": str(path),
+                             "data": AUTHORS_PREPROCESSING.to_dict()}
     return model.to(device).eval()
 
 
@@ -192,5 +194,6 @@ def load_checkpoint(path: str | os.PathLike[str], device: str | torch.device = "
             model = build_model(**OFFICIAL_MODEL_CONFIG)
             model.load_state_dict(convert_official_state_dict(official_state_dict(obj, path),
                                                               model, path))
-            model.checkpoint_info = {"format": "official", "path": str(path), "data": {}}
+            model.checkpoint_info = {"format": "official", "path": str(path),
+                             "data": AUTHORS_PREPROCESSING.to_dict()}
     return model.to(device).eval()

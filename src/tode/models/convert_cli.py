@@ -22,9 +22,9 @@ def main(argv: list[str]) -> int:
     if not args.out.endswith(".safetensors"):
         raise InputError(f"{args.out}: output must end in .safetensors")
     model = load_official_checkpoint(args.official)
-    # the authors train and test at 320x240 with depth in [0, 10] m
-    save_checkpoint(model, args.out, data={"size": [320, 240], "depth_range": [0.0, 10.0],
-                                           "source": "official"})
+    # the authors' preprocessing (320x240, [0, 10] m, bilinear colour), as loading the
+    # .tar itself records it, so both files score the same
+    save_checkpoint(model, args.out, data={**model.checkpoint_info["data"], "source": "official"})
     print(f"wrote {args.out} ({sum(p.numel() for p in model.parameters()):,} parameters, "
           "bn_eps=official)")
     return 0

@@ -1,0 +1,163 @@
+"""The one path from a frame's colour and raw depth to the network's inputs at size S.
+
+Training readers (:func:`tode.data.sample.finalize`), ``tode eval`` and
+:class:`tode.DepthCompleter` all call :func:`network_inputs` (or its two halves
+:func:`prepare_colour` and :func:`prepare_depth`), so a frame gives the network the same
+tensors whichever way it arrives. What a network was trained with is a
+:class:`Preprocessing`, recorded in every checkpoint under ``data``.
+
+The rules, in the authors' order:
+
+- colour: ``"bilinear"`` (the authors' loaders: float RGB resized with ``cv2.INTER_LINEAR``,
+  no anti-aliasing) or ``"area"`` (``cv2.INTER_AREA`` on the 8-bit image when shrinking,
+  bilinear when enlarging); then divided by 255.
+- depth: nearest neighbour (``cv2.INTER_NEAREST``: holes and edges are not blurred into
+  fake depths), then values outside ``[lo, hi]`` metres (and NaN/inf) become 0, so 0 =
+  missing. Nearest resizing picks pixels, so the order of the two does not matter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
+
+import cv2
+import numpy as np
+
+from tode.data.io import units_to_metres
+
+RgbResize = Literal["bilinear", "area"]
+RGB_RESIZES: tuple[str, ...] = get_args(RgbResize)
+#: colour resizing of our own datasets and checkpoints when none is recorded
+DEFAULT_RGB_RESIZE: RgbResize = "area"
+#: the authors' loaders (and so their released weights)
+AUTHORS_RGB_RESIZE: RgbResize = "bilinear"
+#: network input size (width, height) in pixels when a checkpoint records none
+DEFAULT_SIZE = (320, 240)
+#: valid depth range in metres when none is given (the authors' loaders: [0, 10])
+DEFAULT_DEPTH_RANGE = (0.0, 10.0)
+RGB_MAX = 255.0
+
+
+def check_rgb_resize(rgb_resize: str) -> RgbResize:
+    """``rgb_resize`` if it is one of :data:`RGB_RESIZES`, else ValueError."""
+    if rgb_resize not in RGB_RESIZES:
+        raise ValueError(f"rgb_resize must be one of {', '.join(RGB_RESIZES)}, "
+                         f"got {rgb_resize!r}")
+    return rgb_resize  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    """What a network's inputs went through: ``size`` (width, height) pixels,
+    ``depth_range`` (lo, hi) metres, ``rgb_resize`` (see :data:`RGB_RESIZES`)."""
+
+    size: tuple[int, int] = DEFAULT_SIZE
+    depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE
+    rgb_resize: RgbResize = DEFAULT_RGB_RESIZE
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able form, as checkpoints store it under ``data``."""
+        return {"size": list(self.size), "depth_range": list(self.depth_range),
+                "rgb_resize": self.rgb_resize}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None,
+                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> Preprocessing:
+        """From a checkpoint's ``data`` dict; keys it lacks take the defaults
+        (``rgb_resize`` for files that predate the key)."""
+        data = data or {}
+        size = data.get("size") or DEFAULT_SIZE
+        depth_range = data.get("depth_range") or DEFAULT_DEPTH_RANGE
+        return cls(size=(int(size[0]), int(size[1])),
+                   depth_range=(float(depth_range[0]), float(depth_range[1])),
+                   rgb_resize=check_rgb_resize(data.get("rgb_resize") or rgb_resize))
+
+
+#: the authors' loaders for TransCG, ClearGrasp and OOD (what their weights expect)
+AUTHORS_PREPROCESSING = Preprocessing(size=(320, 240), depth_range=(0.0, 10.0),
+                                      rgb_resize=AUTHORS_RGB_RESIZE)
+
+
+def in_depth_range(depth: np.ndarray, depth_range: tuple[float, float] | None) -> np.ndarray:
+    """Bool mask of the depths (metres) kept as valid: finite and ``lo <= d <= hi``
+    (finite only when ``depth_range`` is None)."""
+    if depth_range is None:
+        return np.isfinite(depth)
+    lo, hi = depth_range
+    return (depth >= lo) & (depth <= hi)  # False for NaN
+
+
+def limit_depth(depth: np.ndarray, depth_range: tuple[float, float] | None) -> np.ndarray:
+    """float32 copy (or the array itself when nothing changes) with the depths outside
+    ``depth_range`` (see :func:`in_depth_range`) set to 0."""
+    depth = np.asarray(depth, dtype=np.float32)
+    keep = in_depth_range(depth, depth_range)
+    if keep.all():
+        return depth
+    return np.where(keep, depth, np.float32(0.0))
+
+
+def resize_nearest_np(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour resize of an (H,W) array to ``size`` (width, height)
+    (OpenCV ``INTER_NEAREST``); bool arrays stay bool."""
+    size = (int(size[0]), int(size[1]))
+    if (image.shape[1], image.shape[0]) == size:
+        return image
+    if image.dtype == np.bool_:
+        return cv2.resize(image.view(np.uint8), size,
+                          interpolation=cv2.INTER_NEAREST).astype(bool)
+    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
+
+
+def resize_colour(rgb: np.ndarray, size: tuple[int, int],
+                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> np.ndarray:
+    """Resize (H,W,3) colour (uint8 or float, any scale) to ``size`` (width, height),
+    keeping its scale. ``"bilinear"``: ``INTER_LINEAR`` on float32 values, as the authors
+    resize (returns float32); ``"area"``: ``INTER_AREA`` when shrinking both sides, else
+    ``INTER_LINEAR``, in the input's dtype."""
+    check_rgb_resize(rgb_resize)
+    size = (int(size[0]), int(size[1]))
+    if (rgb.shape[1], rgb.shape[0]) == size:
+        return rgb
+    if rgb_resize == "bilinear":
+        return cv2.resize(rgb.astype(np.float32, copy=False), size,
+                          interpolation=cv2.INTER_LINEAR)
+    shrinking = size[0] <= rgb.shape[1] and size[1] <= rgb.shape[0]
+    interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
+    return cv2.resize(rgb, size, interpolation=interpolation)
+
+
+def prepare_colour(rgb: np.ndarray, size: tuple[int, int] | None,
+                   rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> np.ndarray:
+    """(H,W,3) uint8 RGB -> (h,w,3) float32 in [0,1] at ``size`` (width, height; None =
+    as stored), resized as ``rgb_resize`` says."""
+    if rgb.dtype != np.uint8:
+        raise ValueError(f"colour must be uint8, got {rgb.dtype}")
+    resized = rgb if size is None else resize_colour(rgb, size, rgb_resize)
+    return resized.astype(np.float32) * np.float32(1 / RGB_MAX)
+
+
+def prepare_depth(depth: np.ndarray, size: tuple[int, int] | None,
+                  depth_range: tuple[float, float] | None,
+                  depth_scale: float | None = None) -> np.ndarray:
+    """(H,W) depth -> (h,w) float32 metres at ``size`` (nearest), 0 outside
+    ``depth_range``. ``depth`` is metres, or integer units of 1/``depth_scale`` metre when
+    ``depth_scale`` is given (converted after resizing, so only the kept pixels are)."""
+    if size is not None:
+        depth = resize_nearest_np(depth, size)
+    if depth_scale is not None:
+        depth = units_to_metres(depth, depth_scale)
+    return limit_depth(depth, depth_range)
+
+
+def network_inputs(rgb: np.ndarray, depth: np.ndarray, size: tuple[int, int] | None,
+                   depth_range: tuple[float, float] | None,
+                   rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
+                   depth_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A frame's colour (H,W,3) uint8 and raw depth (H,W) -> the network's inputs at
+    ``size`` (width, height): colour (3,h,w) float32 in [0,1] and depth (1,h,w) float32
+    metres (0 = missing). See the module docstring for the rules."""
+    colour = prepare_colour(rgb, size, rgb_resize)
+    raw = prepare_depth(depth, size, depth_range, depth_scale)
+    return np.ascontiguousarray(colour.transpose(2, 0, 1)), raw[None]
