@@ -45,7 +45,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, SceneSpec, View, intri
 
 #: bumped whenever the renderer's output changes for the same settings (caches key on it);
 #: 2: ground truth from emitter renders (the aov integrator's values within float rounding)
-RENDERER_VERSION = 2
+#: 3: camera elevations up to 88 degrees (nearly top-down views), distances 0.35-1.0 m
+RENDERER_VERSION = 3
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

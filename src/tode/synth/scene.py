@@ -20,8 +20,8 @@ from tode.synth import materials, shapes, textures
 #: horizontal field of view of the camera (the D435 colour camera: 69.4 x 42.5 degrees)
 FOV_X_DEG = 69.4
 #: camera distance to the look-at point, metres, and elevation above the table, degrees
-CAMERA_DISTANCE = (0.35, 1.2)
-CAMERA_ELEVATION_DEG = (20.0, 80.0)
+CAMERA_DISTANCE = (0.35, 1.0)
+CAMERA_ELEVATION_DEG = (20.0, 88.0)
 #: transparent objects and opaque distractors per scene (inclusive ranges)
 GLASS_COUNT = (1, 6)
 DISTRACTOR_COUNT = (0, 3)
@@ -229,8 +229,9 @@ def sample_scene(seed: int, scene_index: int) -> SceneSpec:
 def sample_view(seed: int, scene: SceneSpec, frame: int) -> View:
     """The camera of ``frame`` (global 0-based frame index) looking at ``scene``.
 
-    The camera aims near the middle of the transparent objects, from 0.35-1.2 m away and
-    20-80 degrees above the table, from any side.
+    The camera aims near the middle of the transparent objects, from 0.35-1.0 m away and
+    20-88 degrees above the table (88: nearly top-down, as many real captures), from any
+    side.
     """
     rng = stream(seed, _TAG_VIEW, frame)
     glass = [o for o in scene.objects if o.transparent] or scene.objects
