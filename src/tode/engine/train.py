@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import errno
 import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import timedelta
@@ -38,6 +39,8 @@ BEST = "best"
 MONITOR = "val/rmse"
 #: validation batches run before training as a smoke test of the validation code
 SANITY_VAL_STEPS = 1
+#: name prefix of the file :func:`check_writable` writes and removes in the run folder
+WRITE_PROBE_PREFIX = ".write-test."
 
 
 class TrainingError(RuntimeError):
@@ -99,12 +102,19 @@ class TrainResult:
 
 
 def check_writable(folder: Path) -> None:
-    """Create ``folder`` and prove a file can be written there, else InputError."""
+    """Create ``folder`` and prove a file can be written there, else InputError.
+
+    Every process of a DDP run calls this at once on the same folder, so each writes and
+    removes a probe file of its own (a unique temporary name), never a shared one.
+    """
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with atomic_path(folder / ".write-test") as tmp:
-            tmp.write_bytes(b"ok")
-        (folder / ".write-test").unlink()
+        fd, probe = tempfile.mkstemp(prefix=WRITE_PROBE_PREFIX, dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(b"ok")
+        finally:
+            os.unlink(probe)
     except OSError as err:
         raise InputError(f"{folder}: run folder is not writable ({err.strerror or err})") from err
 
