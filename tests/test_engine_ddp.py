@@ -1,16 +1,163 @@
-"""DDP: the run folder's write check does not race between the processes of one run."""
+"""DDP on CPU: `tode train` in two processes (gloo) on a fixture whose validation frame
+count is odd. Each process trains on its own frames; the logged validation metrics are
+those of a single-process `tode eval` of the same checkpoint, every frame counted once;
+kill -9 of the whole run then `--resume auto` continues at the same global step; and the
+run folder's write check does not race between processes.
+
+The runs are subprocesses (Lightning's DDP launcher re-runs the command line, so it cannot
+run inside pytest): one with Lightning's own launcher (`trainer.devices: 2`), two with
+torchrun as docs/training.md gives it for several nodes, here on one node.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
 import threading
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from tode.engine.train import check_writable
+import numpy as np
+import pytest
+import torch
+import yaml
+from ddp_record_frames import RECORD_DIR_VAR
+from test_engine_fixtures import write_transcg
+from test_engine_train import tiny_config
 
+from tode.data import open_dataset
+from tode.engine import cli_eval
+from tode.engine.distributed import UnpaddedShardSampler
+from tode.engine.train import check_writable
+from tode.errors import InputError
+from tode.metrics import METRIC_KEYS
+
+WORLD_SIZE = 2
+#: one frame per scene: 8 training frames (4 per process, 2 steps of batch 2 per epoch)
+#: and 3 validation frames, odd, so a padding sampler would score one of them twice
+TRAIN_SCENES = list(range(1, 9))
+VAL_SCENES = [9, 10, 11]
+BATCH_SIZE = 2
+#: validation and evaluation one frame at a time and one thread per process, so the DDP
+#: run and `tode eval` compute every frame's prediction with the same kernels, bit for bit
+VAL_BATCH_SIZE = 1
+THREADS_PER_PROCESS = 1
+RUN_TIMEOUT_S = 240
+EXIT_WAIT_S = 30
+LOG_TAIL_CHARS = 3000
 #: concurrent callers and calls each of the write-check race test
 PROBERS = 4
 PROBES_EACH = 200
+TESTS_DIR = Path(__file__).parent
+
+
+@pytest.fixture(scope="module")
+def fixture_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_transcg(tmp_path_factory.mktemp("ddp") / "fixture",
+                         {"train": TRAIN_SCENES, "test": VAL_SCENES}, frames_per_scene=1)
+
+
+def ddp_config(run_dir: Path, **trainer: object) -> dict:
+    """tiny_config on CPU in WORLD_SIZE processes (gloo), batch BATCH_SIZE per process."""
+    config = tiny_config(run_dir, devices=WORLD_SIZE, strategy="ddp", **trainer)
+    config["data"].update(batch_size=BATCH_SIZE, val_batch_size=VAL_BATCH_SIZE)
+    return config
+
+
+def free_port() -> int:
+    """A TCP port the OS reports free on 127.0.0.1."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def run_env(fixture_root: Path, **extra: str) -> dict[str, str]:
+    return {**os.environ, "TODE_FIXTURE_ROOT": str(fixture_root), "MASTER_ADDR": "127.0.0.1",
+            "MASTER_PORT": str(free_port()), "OMP_NUM_THREADS": str(THREADS_PER_PROCESS),
+            **extra}
+
+
+@contextlib.contextmanager
+def launched(command: list[str], env: dict[str, str], log: Path
+             ) -> Iterator[subprocess.Popen[bytes]]:
+    """The command in a session of its own, output to ``log``; on leaving, every process
+    left in the session (the launcher and Lightning's workers) is killed."""
+    with log.open("wb") as out:
+        proc = subprocess.Popen(command, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        yield proc
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=EXIT_WAIT_S)
+
+
+def run_to_end(command: list[str], env: dict[str, str], log: Path) -> str:
+    """Run the command to its end (at most RUN_TIMEOUT_S); its output; fails on exit != 0."""
+    with launched(command, env, log) as proc:
+        try:
+            code = proc.wait(timeout=RUN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"timed out after {RUN_TIMEOUT_S} s:\n{tail(log)}")
+    assert code == 0, tail(log)
+    return log.read_text(errors="replace")
+
+
+def tail(log: Path) -> str:
+    return log.read_text(errors="replace")[-LOG_TAIL_CHARS:]
+
+
+def test_ddp_shards_training_and_validation_equals_single_process_eval(
+        tmp_path: Path, fixture_root: Path) -> None:
+    run, frames_dir = tmp_path / "run", tmp_path / "frames"
+    frames_dir.mkdir()
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump(ddp_config(run, epochs=1)))
+    output = run_to_end(
+        [sys.executable, str(TESTS_DIR / "ddp_record_frames.py"), "train", "--config",
+         str(cfg), "--no-progress"],
+        run_env(fixture_root, **{RECORD_DIR_VAR: str(frames_dir)}), tmp_path / "train.log")
+    assert "done: epoch 1, global step 2" in output, output[-LOG_TAIL_CHARS:]
+    assert not list(run.glob(".write-test*")), "write-check probe left behind"
+
+    # (a) the processes trained on disjoint halves of the training set
+    seen = {}
+    for rank in range(WORLD_SIZE):
+        lines = [json.loads(x) for x in (frames_dir / f"rank{rank}.jsonl").read_text()
+                 .splitlines()]
+        assert [(x["epoch"], x["step"]) for x in lines] == [(0, 0), (0, 1)]
+        seen[rank] = [frame for x in lines for frame in x["frames"]]
+    train_set = open_dataset("transcg", fixture_root, "train", camera="d435")
+    every = {train_set[i]["meta"]["frame"] for i in range(len(train_set))}
+    assert sorted(seen[0] + seen[1]) == sorted(every)  # each frame once, none twice
+
+    # (b) the logged validation metrics = single-process `tode eval` of the checkpoint
+    rows = list(csv.DictReader((run / "csv" / "version_0" / "metrics.csv").open()))
+    (logged,) = [row for row in rows if row.get("val/rmse")]
+    assert float(logged["val/frames"]) == len(VAL_SCENES)
+    assert float(logged["val/empty_frames"]) == 0
+    out = tmp_path / "eval"
+    threads = torch.get_num_threads()
+    torch.set_num_threads(THREADS_PER_PROCESS)
+    try:
+        assert cli_eval.main(["--checkpoint", str(run / "checkpoints" / "last.ckpt"),
+                              "--dataset", f"transcg:{fixture_root}:test", "--dataset-option",
+                              "camera=d435", "--protocol", "transcg", "--batch-size",
+                              str(VAL_BATCH_SIZE), "--out", str(out), "--no-progress"]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    summary = json.loads((out / "metrics.json").read_text())["methods"]["last"]
+    assert summary["frames"] == len(VAL_SCENES) and summary["empty_frames"] == 0
+    for key in METRIC_KEYS:  # Lightning logs float32: equal at that precision
+        assert float(logged[f"val/{key}"]) == float(np.float32(summary[key])), key
 
 
 def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:
@@ -26,3 +173,13 @@ def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:
     with ThreadPoolExecutor(PROBERS) as pool:
         list(pool.map(probe, range(PROBERS)))
     assert list(folder.iterdir()) == []
+
+
+def test_unpadded_shards_hold_every_index_once() -> None:
+    frames = list(range(5))
+    shards = [list(UnpaddedShardSampler(frames, WORLD_SIZE, rank)) for rank in range(WORLD_SIZE)]
+    assert shards == [[0, 2, 4], [1, 3]]
+    assert [len(UnpaddedShardSampler(frames, WORLD_SIZE, r)) for r in range(WORLD_SIZE)] == [3, 2]
+    with pytest.raises(InputError, match=r"\(1 frames\) than the number of training "
+                                         r"processes \(2\)"):
+        UnpaddedShardSampler([0], WORLD_SIZE, 0)

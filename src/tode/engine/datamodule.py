@@ -13,6 +13,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset, RandomSampler, 
 from tode.data import MixedDataset, collate, open_dataset
 from tode.data.transforms import default_train_transform
 from tode.engine.config import DataConfig, DatasetConfig
+from tode.engine.distributed import UnpaddedShardSampler
 from tode.errors import InputError
 
 #: mixes the run seed and the epoch into one sampler seed
@@ -101,5 +102,10 @@ class TodeDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         assert self.val_set is not None, "setup() was not called"
-        return self._loader(self.val_set, self.data.val_batch_size or self.data.batch_size,
-                            shuffle=False)
+        batch_size = self.data.val_batch_size or self.data.batch_size
+        if self.trainer is None or self.trainer.world_size == 1:
+            return self._loader(self.val_set, batch_size, shuffle=False)
+        # under DDP each process scores its own frames, none twice (Lightning's sampler pads)
+        sampler = UnpaddedShardSampler(self.val_set, self.trainer.world_size,  # type: ignore[arg-type]
+                                       self.trainer.global_rank)
+        return self._loader(self.val_set, batch_size, sampler=sampler)

@@ -1,0 +1,40 @@
+"""Evaluation data under DDP: every frame scored exactly once across the processes.
+
+Lightning gives a DDP validation loader a ``DistributedSampler``, which pads the frame
+list with repeats until it divides by the number of processes, so a validation set of 5
+frames on 2 processes would score frame 0 twice. :class:`UnpaddedShardSampler` shards
+without padding instead; Lightning keeps it because it is a ``DistributedSampler``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sized
+
+from torch.utils.data import DistributedSampler
+
+from tode.errors import InputError
+
+
+class UnpaddedShardSampler(DistributedSampler):
+    """Process ``rank`` of ``num_replicas`` gets dataset indices ``rank, rank +
+    num_replicas, rank + 2 * num_replicas, ...`` in order: over all processes every
+    index once, none repeated or dropped. The processes' counts differ by at most one.
+
+    For evaluation only: DDP keeps the processes in step during training, which needs
+    equal counts. Every process must get at least one frame (the first DDP forward of an
+    evaluation synchronises the model's buffers), so a dataset smaller than
+    ``num_replicas`` is an InputError.
+    """
+
+    def __init__(self, dataset: Sized, num_replicas: int, rank: int) -> None:
+        if len(dataset) < num_replicas:
+            raise InputError(f"validation set smaller ({len(dataset)} frames) than the number "
+                             f"of training processes ({num_replicas}); each process needs at "
+                             "least one frame")
+        super().__init__(dataset, num_replicas=num_replicas, rank=rank,  # type: ignore[arg-type]
+                         shuffle=False, drop_last=False)
+        self.num_samples = len(range(rank, len(dataset), num_replicas))
+        self.total_size = len(dataset)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(range(self.rank, self.total_size, self.num_replicas))
