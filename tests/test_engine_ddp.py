@@ -5,8 +5,10 @@ kill -9 of the whole run then `--resume auto` continues at the same global step;
 run folder's write check does not race between processes.
 
 The runs are subprocesses (Lightning's DDP launcher re-runs the command line, so it cannot
-run inside pytest): one with Lightning's own launcher (`trainer.devices: 2`), two with
-torchrun as docs/training.md gives it for several nodes, here on one node.
+run inside pytest): the fresh and the killed run with Lightning's own launcher
+(`trainer.devices: 2`), the resumed one with torchrun as docs/training.md gives it for
+several nodes, here on one node. The output of every process is checked: the resume line
+and the closing summary are printed once, by rank 0.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -50,7 +53,12 @@ BATCH_SIZE = 2
 VAL_BATCH_SIZE = 1
 THREADS_PER_PROCESS = 1
 RUN_TIMEOUT_S = 240
+KILL_AT_STEP = 3
+RESUMED_STEPS = 2
+POLL_S = 0.5
 EXIT_WAIT_S = 30
+#: longer than the 30 s torchrun gives its workers to stop before it kills them
+TERMINATE_WAIT_S = 60
 LOG_TAIL_CHARS = 3000
 #: concurrent callers and calls each of the write-check race test
 PROBERS = 4
@@ -84,17 +92,29 @@ def run_env(fixture_root: Path, **extra: str) -> dict[str, str]:
             **extra}
 
 
+def torchrun(*args: str) -> list[str]:
+    """`torchrun` of docs/training.md on one node: `tode` in WORLD_SIZE processes."""
+    return [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1",
+            "--nproc-per-node", str(WORLD_SIZE), "--rdzv-backend", "c10d", "--rdzv-endpoint",
+            f"127.0.0.1:{free_port()}", "--local-addr", "127.0.0.1", "-m", "tode.cli", *args]
+
+
 @contextlib.contextmanager
 def launched(command: list[str], env: dict[str, str], log: Path
              ) -> Iterator[subprocess.Popen[bytes]]:
-    """The command in a session of its own, output to ``log``; on leaving, every process
-    left in the session (the launcher and Lightning's workers) is killed."""
+    """The command in a session of its own, output to ``log``. On leaving, a launcher still
+    running is sent SIGTERM (torchrun then stops its workers, which run in sessions of their
+    own), then every process left in the session (Lightning's workers) is killed."""
     with log.open("wb") as out:
         proc = subprocess.Popen(command, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     try:
         yield proc
     finally:
+        if proc.poll() is None:
+            proc.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=TERMINATE_WAIT_S)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=EXIT_WAIT_S)
@@ -115,6 +135,10 @@ def tail(log: Path) -> str:
     return log.read_text(errors="replace")[-LOG_TAIL_CHARS:]
 
 
+def _ckpt(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
 def test_ddp_shards_training_and_validation_equals_single_process_eval(
         tmp_path: Path, fixture_root: Path) -> None:
     run, frames_dir = tmp_path / "run", tmp_path / "frames"
@@ -125,7 +149,7 @@ def test_ddp_shards_training_and_validation_equals_single_process_eval(
         [sys.executable, str(TESTS_DIR / "ddp_record_frames.py"), "train", "--config",
          str(cfg), "--no-progress"],
         run_env(fixture_root, **{RECORD_DIR_VAR: str(frames_dir)}), tmp_path / "train.log")
-    assert "done: epoch 1, global step 2" in output, output[-LOG_TAIL_CHARS:]
+    assert output.count("done: epoch 1, global step 2") == 1, output[-LOG_TAIL_CHARS:]
     assert not list(run.glob(".write-test*")), "write-check probe left behind"
 
     # (a) the processes trained on disjoint halves of the training set
@@ -158,6 +182,39 @@ def test_ddp_shards_training_and_validation_equals_single_process_eval(
     assert summary["frames"] == len(VAL_SCENES) and summary["empty_frames"] == 0
     for key in METRIC_KEYS:  # Lightning logs float32: equal at that precision
         assert float(logged[f"val/{key}"]) == float(np.float32(summary[key])), key
+
+
+def test_ddp_kill_9_then_resume_auto_continues_at_the_same_global_step(
+        tmp_path: Path, fixture_root: Path) -> None:
+    run = tmp_path / "run"
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump(ddp_config(run, epochs=1000, checkpoint_every_n_steps=1)))
+    last = run / "checkpoints" / "last.ckpt"
+    train = ["train", "--config", str(cfg), "--no-progress"]
+    log = tmp_path / "killed.log"
+    # Lightning's launcher: its workers share the session, so killpg kills the whole run
+    with launched([sys.executable, "-m", "tode.cli", *train], run_env(fixture_root),
+                  log) as proc:
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        while time.monotonic() < deadline and proc.poll() is None:
+            if last.is_file() and _ckpt(last)["global_step"] >= KILL_AT_STEP:
+                break
+            time.sleep(POLL_S)
+        assert proc.poll() is None, tail(log)
+        os.killpg(proc.pid, signal.SIGKILL)  # the launcher and both workers at once
+        proc.wait(timeout=EXIT_WAIT_S)
+    assert proc.returncode == -signal.SIGKILL
+    saved = _ckpt(last)  # complete and readable although every process was killed
+    step = saved["global_step"]
+    assert step >= KILL_AT_STEP
+    # resumed by torchrun, docs/training.md's command for several nodes, here on one
+    output = run_to_end(
+        torchrun(*train, "--resume", "auto", "--set", f"trainer.max_steps={step + RESUMED_STEPS}"),
+        run_env(fixture_root), tmp_path / "resumed.log")
+    resumed = f"resuming from {last} (epoch {saved['epoch']}, global step {step})"
+    assert output.count(resumed) == 1, output[-LOG_TAIL_CHARS:]
+    assert output.count(f"global step {step + RESUMED_STEPS}\n") == 1
+    assert _ckpt(last)["global_step"] == step + RESUMED_STEPS
 
 
 def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:

@@ -33,7 +33,7 @@ def main(argv: list[str]) -> int:
     """Entry point of ``tode train``; returns the exit code."""
     args = build_parser().parse_args(argv)
     from tode.engine.config import load_config, parse_data_args, resolve_roots
-    from tode.engine.train import TrainingError, train
+    from tode.engine.train import TrainingError, print_rank_zero, train
 
     overrides = list(args.overrides)
     if args.run_dir:
@@ -47,8 +47,8 @@ def main(argv: list[str]) -> int:
         return EXIT_FAILED
     best = (f"{result.best_checkpoint} (val masked RMSE {result.best_rmse:.4f} m, protocol "
             f"{config.eval.protocol})" if result.best_checkpoint else "none")
-    print(f"done: epoch {result.epoch}, global step {result.global_step}\n"
-          f"  last checkpoint: {result.last_checkpoint}\n  best checkpoint: {best}\n"
-          f"  logs: {result.run_dir / 'tensorboard'} (tensorboard --logdir), "
-          f"{result.run_dir / 'csv'}")
+    print_rank_zero(f"done: epoch {result.epoch}, global step {result.global_step}\n"
+                    f"  last checkpoint: {result.last_checkpoint}\n  best checkpoint: {best}\n"
+                    f"  logs: {result.run_dir / 'tensorboard'} (tensorboard --logdir), "
+                    f"{result.run_dir / 'csv'}")
     return EXIT_OK

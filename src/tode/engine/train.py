@@ -26,6 +26,7 @@ import yaml
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
+from lightning.pytorch.utilities import rank_zero_only
 
 from tode.engine.config import TrainConfig, config_to_dict
 from tode.engine.datamodule import TodeDataModule
@@ -99,6 +100,12 @@ class TrainResult:
     best_rmse: float | None
     global_step: int
     epoch: int
+
+
+@rank_zero_only
+def print_rank_zero(text: str) -> None:
+    """Print ``text`` from the first process only, so a DDP run says it once."""
+    print(text, flush=True)
 
 
 def check_writable(folder: Path) -> None:
@@ -198,7 +205,7 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
     trainer = build_trainer(config, run_dir, progress=progress, callbacks=callbacks)
     if ckpt_path is not None:
         epoch, step = checkpoint_step(ckpt_path)
-        print(f"resuming from {ckpt_path} (epoch {epoch}, global step {step})", flush=True)
+        print_rank_zero(f"resuming from {ckpt_path} (epoch {epoch}, global step {step})")
     last = run_dir / CHECKPOINT_DIR / f"{LAST}.ckpt"
     try:
         trainer.fit(module, datamodule=datamodule,
