@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import errno
 import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import timedelta
@@ -25,6 +26,7 @@ import yaml
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
+from lightning.pytorch.utilities import rank_zero_only
 
 from tode.engine.config import TrainConfig, config_to_dict
 from tode.engine.datamodule import TodeDataModule
@@ -38,6 +40,8 @@ BEST = "best"
 MONITOR = "val/rmse"
 #: validation batches run before training as a smoke test of the validation code
 SANITY_VAL_STEPS = 1
+#: name prefix of the file :func:`check_writable` writes and removes in the run folder
+WRITE_PROBE_PREFIX = ".write-test."
 
 
 class TrainingError(RuntimeError):
@@ -98,13 +102,26 @@ class TrainResult:
     epoch: int
 
 
+@rank_zero_only
+def print_rank_zero(text: str) -> None:
+    """Print ``text`` from the first process only, so a DDP run says it once."""
+    print(text, flush=True)
+
+
 def check_writable(folder: Path) -> None:
-    """Create ``folder`` and prove a file can be written there, else InputError."""
+    """Create ``folder`` and prove a file can be written there, else InputError.
+
+    Every process of a DDP run calls this at once on the same folder, so each writes and
+    removes a probe file of its own (a unique temporary name), never a shared one.
+    """
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with atomic_path(folder / ".write-test") as tmp:
-            tmp.write_bytes(b"ok")
-        (folder / ".write-test").unlink()
+        fd, probe = tempfile.mkstemp(prefix=WRITE_PROBE_PREFIX, dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(b"ok")
+        finally:
+            os.unlink(probe)
     except OSError as err:
         raise InputError(f"{folder}: run folder is not writable ({err.strerror or err})") from err
 
@@ -189,7 +206,7 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
     trainer = build_trainer(config, run_dir, progress=progress, callbacks=callbacks)
     if ckpt_path is not None:
         epoch, step = checkpoint_step(ckpt_path)
-        print(f"resuming from {ckpt_path} (epoch {epoch}, global step {step})", flush=True)
+        print_rank_zero(f"resuming from {ckpt_path} (epoch {epoch}, global step {step})")
     last = run_dir / CHECKPOINT_DIR / f"{LAST}.ckpt"
     try:
         trainer.fit(module, datamodule=datamodule,
