@@ -9,7 +9,9 @@ __version__ = "0.1.0"
 if TYPE_CHECKING:
     from tode.inference import DepthCompleter
 
-__all__ = ["DepthCompleter", "__version__"]
+from tode.pretrained import list_pretrained
+
+__all__ = ["DepthCompleter", "__version__", "list_pretrained"]
 
 
 def __getattr__(name: str) -> Any:

@@ -2,8 +2,11 @@
 
 One pair::
 
-    tode complete --checkpoint C --rgb A_Color.png --depth A_Depth.png \
+    tode complete [--checkpoint C|NAME] --rgb A_Color.png --depth A_Depth.png \
         [--depth-scale 1000] [--intrinsics K.json] [--mask M.png] --out DIR
+
+Without ``--checkpoint`` the bundled pretrained model completes the frames
+(``tode.pretrained``; ``--checkpoint NAME`` picks a bundled model by name).
 
 or a folder of pairs (``--folder DIR``), paired by the first of the data readers' default
 patterns that matches (``color/{id}.png`` + ``depth/{id}.png``, RealSense Viewer snapshots
@@ -282,11 +285,15 @@ def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
 
 def _build_parser() -> argparse.ArgumentParser:
     from tode.inference import ENGINES, OPENVINO_PRECISIONS
+    from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
+    bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
     parser = argparse.ArgumentParser(prog="tode complete",
                                      description="Complete the depth of your own RGB-D captures.")
-    parser.add_argument("--checkpoint", required=True, type=Path,
-                        help="a checkpoint 'tode eval' takes, or an .onnx from 'tode export'")
+    parser.add_argument("--checkpoint", type=str, default=None, metavar="C|NAME",
+                        help="a checkpoint 'tode eval' takes, an .onnx from 'tode export', or "
+                        f"the name of a bundled model (default: the bundled "
+                        f"{DEFAULT_PRETRAINED}). Bundled: {bundled}")
     parser.add_argument("--rgb", type=Path, help="colour image (one pair)")
     parser.add_argument("--depth", type=Path, help="depth image: uint16 PNG, EXR or .npy (metres)")
     parser.add_argument("--mask", type=Path,
@@ -377,8 +384,16 @@ def main(argv: list[str]) -> int:
         raise InputError("--onnx needs --engine onnxruntime or openvino")
     if args.precision != "f32" and args.engine != "openvino":
         raise InputError("--precision needs --engine openvino")
+    from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
+
+    checkpoint = args.checkpoint
+    if checkpoint is None or (checkpoint in BUNDLED and not Path(checkpoint).exists()):
+        name = checkpoint or DEFAULT_PRETRAINED
+        checkpoint = pretrained_path(name)
+        print(f"tode complete: using the bundled model {name} ({checkpoint.name}; "
+              "--checkpoint to choose another)", file=sys.stderr)
     completer = DepthCompleter.from_checkpoint(
-        args.checkpoint, args.device, engine=args.engine, policy=args.policy,
+        checkpoint, args.device, engine=args.engine, policy=args.policy,
         threads=args.threads, onnx=args.onnx, precision=args.precision)
     nonfinite = "missing" if args.nan_as_missing else "error"
     from tode.data.io import read_intrinsics
