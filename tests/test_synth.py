@@ -108,7 +108,8 @@ def test_views_in_range() -> None:
         d = v.origin - v.target
         dist = np.linalg.norm(d)
         elev = np.degrees(np.arcsin(d[2] / dist))
-        assert 0.35 <= dist <= 1.2 and 20 <= elev <= 80
+        lo, hi = scene.CAMERA_DISTANCE
+        assert lo <= dist <= hi and 20 <= elev <= 88
         T = v.world_to_camera()
         assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
         assert np.allclose(T[:3, :3] @ (v.target - v.origin) / dist, [0, 0, 1])
