@@ -52,12 +52,11 @@ FULL = Budget(frames=320, width=64, height=48, spp=8, views_per_scene=2, epochs=
               milestones=(42, 48), batch_size=8, lr=1e-3)
 #: the demo's network: TODE-Trans predicting a correction to the hole-filled raw depth
 #: (``residual="filled"``), which converges several times faster than the paper's head on
-#: a CPU budget (novel-shape masked RMSE 0.079 m against 0.085 with the raw-depth residual
-#: and about 0.12 with the paper's head, same budget)
+#: a CPU budget (docs/experiments.md)
 DEMO_MODEL: dict[str, Any] = {"name": "tode", "options": {"residual": "filled"}}
-#: the loss on each image's masked RMSE, the very figure the demo reports (novel-shape masked
-#: RMSE 0.0651 m against 0.0692 with the authors' pooled L1 and 0.0680 with pooled L2, same
-#: budget; the normal term as the authors')
+#: the loss on each image's masked RMSE, the very figure the demo reports (it beat the
+#: authors' pooled L1 and the paper's pooled L2 at the same budget, docs/experiments.md;
+#: the normal term as the authors')
 DEMO_LOSS: dict[str, Any] = {"depth_loss": "rmse", "beta": 0.1}
 #: validation (on known shapes) every N epochs, to keep the budget for training
 VAL_EVERY = 4
