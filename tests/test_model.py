@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from tode.models import build_model, list_models
+from tode.models import build_model, list_models, model_options
 
 #: 4,872,651 in the authors' module minus Swin's unused final LayerNorm(192) (2 x 192) and
 #: its Linear(192, 1000) head (192 x 1000 + 1000)
@@ -24,8 +24,31 @@ def test_registry_lists_tode_and_rejects_unknown_names() -> None:
     assert "tode" in list_models()
     with pytest.raises(ValueError, match="unknown model"):
         build_model("no-such-net")
-    with pytest.raises(ValueError, match="bad options"):
+    with pytest.raises(ValueError, match=r"bad options.*'nonsense'.*accepted: .*pad_mode"):
         build_model("tode", nonsense=1)
+
+
+@pytest.mark.parametrize("name", ["tode", "dfnet", "rgbd-fcn"])
+def test_every_constructor_argument_is_an_option(name: str) -> None:
+    """The builders pass ``**kwargs`` on, so each class argument is reachable by name."""
+    options = {key: param.default for key, param in model_options(name).parameters.items()}
+    assert options  # the class's own arguments, not the builder's bare **kwargs
+    model = build_model(name, **options)
+    assert model.model_config == {"name": name, **options}
+
+
+def test_pad_mode_is_an_option_and_only_changes_the_padding() -> None:
+    zeros = build_model("tode", pad_mode="zeros").eval()
+    edges = build_model("tode").eval()
+    edges.load_state_dict(zeros.state_dict())
+    assert zeros.model_config == {"name": "tode", "pad_mode": "zeros"}
+    with torch.no_grad():
+        rgb, depth = _inputs(1, 48, 64)  # multiples of 16: nothing is padded
+        assert torch.equal(zeros(rgb, depth), edges(rgb, depth))
+        rgb, depth = _inputs(1, 37, 53)
+        assert not torch.allclose(zeros(rgb, depth), edges(rgb, depth))
+    with pytest.raises(ValueError, match="pad_mode"):
+        build_model("tode", pad_mode="edge")
 
 
 @pytest.mark.parametrize("hw", [(32, 32), (37, 53), (48, 64), (61, 47)])
@@ -100,6 +123,19 @@ def test_official_bn_eps_is_the_channel_count() -> None:
     assert build_model("tode").decoder.up1.up_net[1].eps == pytest.approx(1e-5)
     with pytest.raises(ValueError, match="bn_eps"):
         build_model("tode", bn_eps="weird")
+
+
+@pytest.mark.parametrize("name", ["tode", "dfnet", "rgbd-fcn"])
+def test_bn_eps_means_the_same_for_every_model(name: str) -> None:
+    """A number is the eps of every BatchNorm, "standard" is torch's 1e-5, in every model."""
+    def eps(model: torch.nn.Module) -> set[float]:
+        return {m.eps for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)}
+
+    assert eps(build_model(name, bn_eps=1e-3)) == {1e-3}
+    assert eps(build_model(name, bn_eps="standard")) == eps(build_model(name)) == {1e-5}
+    for bad in (0.0, -1e-3, True, "1e-3"):
+        with pytest.raises(ValueError, match="bn_eps"):
+            build_model(name, bn_eps=bad)
 
 
 @pytest.mark.parametrize("rgb, depth, message", [

@@ -2,12 +2,39 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 #: smallest height and width any registered model accepts, in pixels
 MIN_SIZE = 32
+#: BatchNorm epsilon of PyTorch's default: what ``bn_eps="standard"`` means for every model
+STANDARD_BN_EPS = 1e-5
+#: the ``bn_eps`` option every model takes: "standard" or a positive epsilon for all of its
+#: BatchNorms (``tode`` adds "official", the authors' values)
+BnEps = float | Literal["standard"]
+#: ``pad_mode`` names (those of ``nn.Conv2d(padding_mode=...)``) -> ``F.pad`` modes
+PAD_MODES: dict[str, str] = {"zeros": "constant", "reflect": "reflect",
+                             "replicate": "replicate", "circular": "circular"}
+
+
+def bn_epsilon(bn_eps: BnEps) -> float:
+    """The BatchNorm epsilon a ``bn_eps`` option names: "standard" -> STANDARD_BN_EPS, a
+    positive number -> itself; anything else raises ``ValueError``."""
+    if bn_eps == "standard":
+        return STANDARD_BN_EPS
+    if isinstance(bn_eps, bool) or not isinstance(bn_eps, int | float) or not bn_eps > 0:
+        raise ValueError(f"bn_eps must be 'standard' or a positive number, got {bn_eps!r}")
+    return float(bn_eps)
+
+
+def check_pad_mode(pad_mode: str) -> str:
+    """Return ``pad_mode`` if it is one of PAD_MODES, else raise ``ValueError``."""
+    if pad_mode not in PAD_MODES:
+        raise ValueError(f"pad_mode must be one of {sorted(PAD_MODES)}, got {pad_mode!r}")
+    return pad_mode
 
 
 def _is_tracing() -> bool:
@@ -45,7 +72,8 @@ def check_inputs(rgb: torch.Tensor, depth: torch.Tensor, *, check_finite: bool =
 
 def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "replicate"
                     ) -> tuple[torch.Tensor, tuple[int, int]]:
-    """Pad (N,C,H,W) at the bottom and right up to multiples of ``multiple``.
+    """Pad (N,C,H,W) at the bottom and right up to multiples of ``multiple``; ``mode`` is
+    one of PAD_MODES ("zeros", "reflect", "replicate", "circular").
 
     Returns the padded tensor and the original (H, W) for :func:`crop_to`.
     """
@@ -53,7 +81,7 @@ def pad_to_multiple(x: torch.Tensor, multiple: int, mode: str = "replicate"
     pad_h = (-h) % multiple
     pad_w = (-w) % multiple
     if pad_h or pad_w:
-        x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
+        x = F.pad(x, (0, pad_w, 0, pad_h), mode=PAD_MODES[check_pad_mode(mode)])
     return x, (h, w)
 
 

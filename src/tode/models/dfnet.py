@@ -43,11 +43,20 @@ What the description leaves open, and how it is decided here:
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tode.models.common import check_inputs, crop_to, float32_layer, pad_to_multiple
+from tode.models.common import (
+    BnEps,
+    bn_epsilon,
+    check_inputs,
+    crop_to,
+    float32_layer,
+    pad_to_multiple,
+)
 from tode.models.registry import register_model
 
 #: channels of the RGB input
@@ -62,8 +71,6 @@ DEFAULT_DENSE_LAYERS = 5
 DEFAULT_GROWTH = 12
 #: a dense layer's conv1x1 widens to this many times the growth rate
 DENSE_BOTTLENECK_FACTOR = 4
-#: BatchNorm epsilon, PyTorch's default
-DEFAULT_BN_EPS = 1e-5
 #: encoder levels, each with a stride-2 "normal" branch
 ENCODER_LEVELS = 3
 #: decoder levels: one more than the encoder, undoing the stem's stride as well
@@ -148,33 +155,35 @@ class DFNet(nn.Module):
         hidden_channels: width between blocks (64 in the paper).
         dense_layers: layers per dense block, L (5).
         growth: growth rate of the dense blocks, k (12).
-        bn_eps: BatchNorm epsilon.
+        bn_eps: the epsilon of every BatchNorm: "standard" (PyTorch's 1e-5) or a
+            positive number.
     """
 
     def __init__(self, hidden_channels: int = DEFAULT_HIDDEN_CHANNELS,
                  dense_layers: int = DEFAULT_DENSE_LAYERS, growth: int = DEFAULT_GROWTH,
-                 bn_eps: float = DEFAULT_BN_EPS) -> None:
+                 bn_eps: BnEps = "standard") -> None:
         super().__init__()
         if min(hidden_channels, dense_layers, growth) < 1:
             raise ValueError("hidden_channels, dense_layers and growth must be positive, got "
                              f"{hidden_channels}, {dense_layers}, {growth}")
         hidden = hidden_channels
+        eps = bn_epsilon(bn_eps)
 
         def unit(in_channels: int, exit_module: nn.Module) -> DepthDenseUnit:
-            return DepthDenseUnit(in_channels, hidden, dense_layers, growth, exit_module, bn_eps)
+            return DepthDenseUnit(in_channels, hidden, dense_layers, growth, exit_module, eps)
 
-        self.stem = _conv_bn_relu(RGB_CHANNELS + DEPTH_CHANNELS, hidden, 3, bn_eps,
+        self.stem = _conv_bn_relu(RGB_CHANNELS + DEPTH_CHANNELS, hidden, 3, eps,
                                   stride=SCALE_STEP)
         self.encoder_skip = nn.ModuleList(
-            unit(hidden, _conv_bn_relu(growth, hidden, 3, bn_eps)) for _ in range(ENCODER_LEVELS))
+            unit(hidden, _conv_bn_relu(growth, hidden, 3, eps)) for _ in range(ENCODER_LEVELS))
         self.encoder_normal = nn.ModuleList(
-            unit(hidden, _conv_bn_relu(growth, hidden, 3, bn_eps, stride=SCALE_STEP))
+            unit(hidden, _conv_bn_relu(growth, hidden, 3, eps, stride=SCALE_STEP))
             for _ in range(ENCODER_LEVELS))
-        self.bottleneck = unit(hidden, _conv_bn_relu(growth, hidden, 3, bn_eps))
+        self.bottleneck = unit(hidden, _conv_bn_relu(growth, hidden, 3, eps))
         self.decoder = nn.ModuleList(
-            unit(hidden if level == 0 else 2 * hidden, _dense_upsampling(growth, hidden, bn_eps))
+            unit(hidden if level == 0 else 2 * hidden, _dense_upsampling(growth, hidden, eps))
             for level in range(DECODER_LEVELS))
-        self.head = nn.Sequential(_conv_bn_relu(hidden, hidden, 3, bn_eps),
+        self.head = nn.Sequential(_conv_bn_relu(hidden, hidden, 3, eps),
                                   nn.Conv2d(hidden, 1, kernel_size=1))
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
@@ -204,9 +213,7 @@ class DFNet(nn.Module):
 
 
 @register_model("dfnet")
-def build_dfnet(hidden_channels: int = DEFAULT_HIDDEN_CHANNELS,
-                dense_layers: int = DEFAULT_DENSE_LAYERS, growth: int = DEFAULT_GROWTH,
-                bn_eps: float = DEFAULT_BN_EPS) -> DFNet:
-    """Build DFNet; the defaults are the paper's network (1,251,197 parameters)."""
-    return DFNet(hidden_channels=hidden_channels, dense_layers=dense_layers, growth=growth,
-                 bn_eps=bn_eps)
+def build_dfnet(**kwargs: Any) -> DFNet:
+    """Build DFNet with :class:`DFNet`'s options (``kwargs``); the defaults are the paper's
+    network (1,251,197 parameters)."""
+    return DFNet(**kwargs)

@@ -3,10 +3,16 @@
 Every registered network follows one contract: ``forward(rgb, depth)`` with rgb (N,3,H,W)
 float in [0,1] and depth (N,1,H,W) float metres (0 = missing) returns (N,1,H,W) metres,
 for any H, W >= :data:`tode.models.common.MIN_SIZE`.
+
+Builders follow timm: ``builder(**kwargs)`` passes its options on to the network's class,
+so every constructor argument is an option and none is restated; the class's signature
+(the builder's return annotation) says which options exist.
 """
 
 from __future__ import annotations
 
+import inspect
+import typing
 from collections.abc import Callable
 from typing import Any
 
@@ -34,14 +40,33 @@ def list_models() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def model_options(name: str) -> inspect.Signature:
+    """The options model ``name`` accepts: the signature of the class its builder returns
+    when the builder passes ``**kwargs`` on (the timm way), else the builder's own."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown model {name!r}; registered: {', '.join(list_models())}")
+    builder = _REGISTRY[name]
+    signature = inspect.signature(builder)
+    if any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):
+        returned = typing.get_type_hints(builder).get("return")
+        if isinstance(returned, type):
+            signature = inspect.signature(returned)
+    return signature
+
+
 def build_model(name: str, **options: Any) -> nn.Module:
     """Build the registered model ``name`` with ``options``.
 
-    The returned module carries ``model_config`` = {"name": name, **options}, which is what
-    our checkpoints store so that a file alone rebuilds its network.
+    An option the model does not take raises ``ValueError`` naming it and the accepted
+    ones. The returned module carries ``model_config`` = {"name": name, **options}, which
+    is what our checkpoints store so that a file alone rebuilds its network.
     """
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown model {name!r}; registered: {', '.join(list_models())}")
+    signature = model_options(name)
+    try:
+        signature.bind(**options)
+    except TypeError as err:
+        raise ValueError(f"bad options for model {name!r}: {err} (accepted: "
+                         f"{', '.join(signature.parameters)})") from None
     try:
         model = _REGISTRY[name](**options)
     except TypeError as err:

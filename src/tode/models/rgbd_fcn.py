@@ -24,13 +24,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import partial
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 from torchvision.models import resnet34
 
-from tode.models.common import check_inputs, crop_to, float32_layer, pad_to_multiple
+from tode.models.common import (
+    BnEps,
+    bn_epsilon,
+    check_inputs,
+    crop_to,
+    float32_layer,
+    pad_to_multiple,
+)
 from tode.models.registry import register_model
 
 #: channels of the network input: RGB + depth
@@ -42,8 +50,6 @@ STEM_KERNEL = 7
 STEM_STRIDE = 2
 #: decoder widths, from the 1/16-scale level up to full resolution
 DEFAULT_DECODER_CHANNELS = (256, 128, 64, 64, 32)
-#: BatchNorm epsilon, PyTorch's default
-DEFAULT_BN_EPS = 1e-5
 #: each decoder level doubles the resolution
 UPSAMPLE_FACTOR = 2
 #: H and W the network needs to be multiples of: ResNet's total stride
@@ -57,7 +63,7 @@ class ResNet34Encoder(nn.Module):
     layer3 1/16, layer4 1/32], channels :data:`ENCODER_CHANNELS`.
     """
 
-    def __init__(self, bn_eps: float = DEFAULT_BN_EPS) -> None:
+    def __init__(self, bn_eps: float) -> None:
         super().__init__()
         net = resnet34(weights=None, norm_layer=partial(nn.BatchNorm2d, eps=bn_eps))
         stem_channels = ENCODER_CHANNELS[0]
@@ -107,22 +113,24 @@ class RGBDFCN(nn.Module):
 
     Args:
         decoder_channels: widths of the five decoder levels, 1/16 scale first.
-        bn_eps: BatchNorm epsilon (encoder and decoder).
+        bn_eps: the epsilon of every BatchNorm (encoder and decoder): "standard"
+            (PyTorch's 1e-5) or a positive number.
     """
 
     def __init__(self, decoder_channels: Sequence[int] = DEFAULT_DECODER_CHANNELS,
-                 bn_eps: float = DEFAULT_BN_EPS) -> None:
+                 bn_eps: BnEps = "standard") -> None:
         super().__init__()
         decoder_channels = tuple(decoder_channels)
         if len(decoder_channels) != len(ENCODER_CHANNELS) or min(decoder_channels) < 1:
             raise ValueError(f"decoder_channels must be {len(ENCODER_CHANNELS)} positive "
                              f"widths, got {decoder_channels}")
-        self.encoder = ResNet34Encoder(bn_eps)
+        eps = bn_epsilon(bn_eps)
+        self.encoder = ResNet34Encoder(eps)
         # skips from the 1/16 features down to the input itself at full scale
         skip_channels = (*ENCODER_CHANNELS[-2::-1], INPUT_CHANNELS)
         in_channels = (ENCODER_CHANNELS[-1], *decoder_channels[:-1])
         self.decoder = nn.ModuleList(
-            DecoderLevel(cin, cskip, cout, bn_eps)
+            DecoderLevel(cin, cskip, cout, eps)
             for cin, cskip, cout in zip(in_channels, skip_channels, decoder_channels,
                                         strict=True))
         self.head = nn.Conv2d(decoder_channels[-1], 1, kernel_size=3, padding=1)
@@ -141,7 +149,7 @@ class RGBDFCN(nn.Module):
 
 
 @register_model("rgbd-fcn")
-def build_rgbd_fcn(decoder_channels: Sequence[int] = DEFAULT_DECODER_CHANNELS,
-                   bn_eps: float = DEFAULT_BN_EPS) -> RGBDFCN:
-    """Build the RGBD-FCN baseline (ResNet-34 encoder, U-Net decoder, random init)."""
-    return RGBDFCN(decoder_channels=decoder_channels, bn_eps=bn_eps)
+def build_rgbd_fcn(**kwargs: Any) -> RGBDFCN:
+    """Build the RGBD-FCN baseline (ResNet-34 encoder, U-Net decoder, random init) with
+    :class:`RGBDFCN`'s options (``kwargs``)."""
+    return RGBDFCN(**kwargs)

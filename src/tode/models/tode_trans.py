@@ -8,14 +8,17 @@ Module and parameter names follow the authors' checkpoints (``encoder.``,
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from tode.models.common import (
+    STANDARD_BN_EPS,
+    bn_epsilon,
     check_inputs,
+    check_pad_mode,
     crop_to,
     fill_missing_depth,
     float32_layer,
@@ -24,9 +27,6 @@ from tode.models.common import (
 from tode.models.registry import register_model
 from tode.models.swin import SwinEncoder, init_linear_and_norm
 
-#: BatchNorm eps of torch's default; "official" reproduces the authors' BatchNorm2d(C, C)
-#: slip, where the second argument (eps) is the channel count
-STANDARD_BN_EPS = 1e-5
 #: the last conv's weights are scaled by this when ``init_depth`` is set, so the network
 #: starts as a near-constant map of ``init_depth`` metres
 HEAD_INIT_SCALE = 1e-2
@@ -34,7 +34,9 @@ HEAD_INIT_SCALE = 1e-2
 DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
 
-BnEps = Literal["standard", "official"]
+#: ``bn_eps``: as every model's (:data:`tode.models.common.BnEps`), or "official": the
+#: authors' ``BatchNorm2d(C, C)`` slip, where the second argument (eps) is the channel count
+BnEps = float | Literal["standard", "official"]
 #: the ``residual`` option: off, add the raw depth (True or "raw"), or its hole-filled copy
 Residual = bool | Literal["raw", "filled"]
 RESIDUAL_MODES = (False, True, "raw", "filled")
@@ -42,12 +44,17 @@ Inputs = Literal["rgbd", "rgb", "depth"]
 INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
 
 
-def _eps(channels: int, bn_eps: BnEps) -> float:
-    if bn_eps == "standard":
-        return STANDARD_BN_EPS
+def _eps(bn_eps: BnEps, slip_channels: int | None = None) -> float:
+    """The epsilon of one BatchNorm. With "official", a BN the authors' slip hit (its
+    channel count given as ``slip_channels``) gets that count, the others torch's default;
+    otherwise every BN gets :func:`~tode.models.common.bn_epsilon` of ``bn_eps``."""
     if bn_eps == "official":
-        return float(channels)
-    raise ValueError(f"bn_eps must be 'standard' or 'official', got {bn_eps!r}")
+        return STANDARD_BN_EPS if slip_channels is None else float(slip_channels)
+    try:
+        return bn_epsilon(bn_eps)
+    except ValueError:
+        raise ValueError(f"bn_eps must be 'standard', 'official' or a positive number, got "
+                         f"{bn_eps!r}") from None
 
 
 class FusionGate(nn.Module):
@@ -73,15 +80,15 @@ class DecoderBlock(nn.Module):
         super().__init__()
         self._net = nn.Sequential(
             nn.Conv2d(in_channels, in_channels, 3, padding=1),
-            nn.BatchNorm2d(in_channels),
+            nn.BatchNorm2d(in_channels, eps=_eps(bn_eps)),
             nn.LeakyReLU(),
             nn.Conv2d(in_channels, in_channels, 3, padding=1),
-            nn.BatchNorm2d(in_channels),
+            nn.BatchNorm2d(in_channels, eps=_eps(bn_eps)),
             nn.LeakyReLU(),
         )
         self.up_net = nn.Sequential(
             nn.ConvTranspose2d(in_channels, out_channels, kernel_size=2, stride=2),
-            nn.BatchNorm2d(out_channels, eps=_eps(out_channels, bn_eps)),
+            nn.BatchNorm2d(out_channels, eps=_eps(bn_eps, slip_channels=out_channels)),
             nn.ReLU(),
         )
 
@@ -115,13 +122,16 @@ class TodeTrans(nn.Module):
     """The TODE-Trans network; see ``docs/model.md`` and the reference architecture note.
 
     Args:
-        bn_eps: "standard" (1e-5 everywhere) or "official" (the authors' eps = channels
-            in the decoder's transposed-conv BNs and the head BN; needed for their weights).
+        bn_eps: the epsilon of every BatchNorm: "standard" (torch's 1e-5) or a positive
+            number, as for every model; or "official": the authors' eps = channels in the
+            decoder's transposed-conv BNs and the head BN, 1e-5 in the others (their
+            weights need it).
         fusion: use the feature fusion chain (False = the paper's "w/o FFM" ablation).
         inputs: "rgbd", or "rgb" / "depth" alone (the paper's modality ablation); the
             encoder's input channels follow.
         drop_path_rate: stochastic depth, linear over the 12 Swin blocks.
-        pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels.
+        pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels:
+            "replicate" (edges), "zeros", "reflect" or "circular" (``nn.Conv2d``'s names).
         init_depth: metres the untrained network outputs everywhere (the last conv's
             weights scaled by HEAD_INIT_SCALE, its bias set to this; 0 with ``residual``,
             so it starts as the raw depth). With the authors' init (None) the output starts
@@ -148,20 +158,20 @@ class TodeTrans(nn.Module):
             raise ValueError(f"residual must be one of {RESIDUAL_MODES}, got {residual!r}")
         if inputs not in INPUT_CHANNELS:
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
-        _eps(HEAD_CHANNELS, bn_eps)  # validates bn_eps before anything is built
+        _eps(bn_eps)  # validates bn_eps before anything is built
         if residual and inputs == "rgb":
             raise ValueError(f"residual={residual!r} adds the raw depth, so it needs inputs "
                              "'rgbd' or 'depth', not 'rgb'")
         self.inputs = inputs
         self.residual = residual
         self.fusion = fusion
-        self.pad_mode = pad_mode
+        self.pad_mode = check_pad_mode(pad_mode)
         self.encoder = SwinEncoder(in_chans=INPUT_CHANNELS[inputs], drop_path_rate=drop_path_rate)
         self.fuse = FusionGate()
         self.decoder = Decoder(self.encoder.dims, bn_eps)
         self.final = nn.Sequential(
             nn.Conv2d(DECODER_CHANNELS[-1], HEAD_CHANNELS, 3, padding=1),
-            nn.BatchNorm2d(HEAD_CHANNELS, eps=_eps(HEAD_CHANNELS, bn_eps)),
+            nn.BatchNorm2d(HEAD_CHANNELS, eps=_eps(bn_eps, slip_channels=HEAD_CHANNELS)),
             nn.ReLU(),
             nn.Conv2d(HEAD_CHANNELS, 1, 3, padding=1),
             nn.ReLU(),
@@ -215,9 +225,7 @@ def _init_weights(module: nn.Module) -> None:
 
 
 @register_model("tode")
-def tode(bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
-         drop_path_rate: float = 0.1, init_depth: float | None = 1.0,
-         residual: Residual = False) -> TodeTrans:
-    """TODE-Trans as in the paper (4,679,267 parameters with the defaults)."""
-    return TodeTrans(bn_eps=bn_eps, fusion=fusion, inputs=inputs, drop_path_rate=drop_path_rate,
-                     init_depth=init_depth, residual=residual)
+def tode(**kwargs: Any) -> TodeTrans:
+    """TODE-Trans with :class:`TodeTrans`'s options (``kwargs``); the defaults are the
+    paper's network (4,679,267 parameters)."""
+    return TodeTrans(**kwargs)
