@@ -450,6 +450,28 @@ def test_fast_png_decoding_gives_opencvs_pixels(tmp_path: Path, flag: int) -> No
         assert _imread(corrupt, flag) is None, name
 
 
+def test_corrupt_images_raise_without_native_messages(tmp_path: Path, capfd) -> None:
+    """OpenCV's and libpng's own lines (written to fd 2, which capfd sees) are silenced:
+    the InputError naming the file is the only message."""
+    from tode.data.io import read_depth_png, read_rgb
+
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), np.random.default_rng(0).integers(0, 255, (16, 16, 3), np.uint8))
+    data = bytearray(good.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    flipped, bare = tmp_path / "flipped.png", tmp_path / "bare.png"
+    flipped.write_bytes(bytes(data))
+    bare.write_bytes(bytes(data[:8]))
+    capfd.readouterr()
+    for path in (flipped, bare):
+        for read in (read_rgb, lambda p: read_depth_png(p, 1000.0)):
+            with pytest.raises(InputError, match=path.name):
+                read(path)
+    assert capfd.readouterr().err == ""
+    print("still here", file=sys.stderr)  # stderr is restored afterwards
+    assert capfd.readouterr().err == "still here\n"
+
+
 def _png_with_filters(image: np.ndarray, filters: list[int]) -> bytes:
     """A PNG of a (H, W) uint16 or (H, W, 3) uint8 image whose row r uses filter
     ``filters[r]``, filtered here straight from the PNG spec (9.2), pixel by pixel."""

@@ -1,6 +1,9 @@
 """tode.inference (DepthCompleter) and ``tode complete``."""
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -8,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import tode
 from tode.cli import main as tode_main
 from tode.errors import InputError
 from tode.geometry import read_ply
@@ -297,6 +301,38 @@ def test_cli_bad_inputs_exit_2_with_one_line_and_no_outputs(tmp_path, checkpoint
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, (args, err)
         if out.name != "plainfile":
             assert not out.exists(), args
+
+
+def _corrupt_pngs(folder: Path, good: Path) -> dict[str, Path]:
+    """PNGs that make OpenCV print its own lines: a flipped byte in the compressed rows
+    (libpng's "IDAT: CRC error") and the bare signature (OpenCV's WARN and ERROR lines)."""
+    data = bytearray(good.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    flipped, bare = folder / "flipped.png", folder / "bare.png"
+    flipped.write_bytes(bytes(data))
+    bare.write_bytes(bytes(data[:8]))
+    return {"flipped": flipped, "bare": bare}
+
+
+def test_cli_corrupt_png_prints_exactly_one_line(tmp_path, checkpoint) -> None:
+    """Run as a process: OpenCV and libpng write to the process's stderr, which capsys
+    does not see."""
+    rgb_path, depth_path, _, _ = _write_pair(tmp_path / "ok", "ok")
+    src = str(Path(tode.__file__).parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    cases = [(["--rgb", str(bad), "--depth", str(depth_path)], bad)
+             for bad in _corrupt_pngs(tmp_path, rgb_path).values()]
+    cases += [(["--rgb", str(rgb_path), "--depth", str(bad)], bad)
+              for bad in _corrupt_pngs(tmp_path / "ok", depth_path).values()]
+    for args, bad in cases:
+        out = tmp_path / "out"
+        run = subprocess.run([sys.executable, "-m", "tode.cli", "complete", "--checkpoint",
+                              str(checkpoint), *args, "--out", str(out)],
+                             env=env, capture_output=True, text=True, timeout=300)
+        lines = run.stderr.strip().splitlines()
+        assert run.returncode == 2, (args, run.stderr)
+        assert len(lines) == 1 and str(bad) in lines[0], (args, run.stderr)
+        assert not out.exists()
 
 
 def test_cli_folder_with_a_bad_frame(tmp_path, checkpoint, capsys) -> None:

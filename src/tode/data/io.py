@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+import sys
+import threading
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +34,31 @@ _MATRIX_KEYS = ("K", "k", "camera_matrix", "intrinsic_matrix", "intrinsics", "ma
 _WIDTH_KEYS = ("width", "xres", "image_width", "w")
 _HEIGHT_KEYS = ("height", "yres", "image_height", "h")
 _INTRINSICS_EXTENSIONS = (".yaml", ".yml", ".json", ".npy", ".txt")
+#: the process's standard error file descriptor, and a lock so that two threads decoding at
+#: once do not restore each other's redirection
+_STDERR_FD = 2
+_STDERR_LOCK = threading.Lock()
+
+
+@contextmanager
+def _native_stderr_silenced() -> Iterator[None]:
+    """Send what native code writes to the process's stderr during the block to the null
+    device: OpenCV's own ``[ WARN]`` / ``[ERROR]`` log lines and libpng's / libjpeg's
+    messages on a corrupt file, which the readers' one-line ``InputError`` replaces
+    (``cv2.utils.logging.setLogLevel`` alone leaves libpng's lines). Python's
+    ``sys.stderr`` is flushed first so nothing already written is lost; other threads'
+    writes to stderr during the block are lost too, so keep the block to one decode.
+    """
+    sys.stderr.flush()
+    with _STDERR_LOCK:
+        saved = os.dup(_STDERR_FD)
+        try:
+            with open(os.devnull, "wb") as null:
+                os.dup2(null.fileno(), _STDERR_FD)
+            yield
+        finally:
+            os.dup2(saved, _STDERR_FD)
+            os.close(saved)
 
 
 def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
@@ -40,7 +68,8 @@ def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
     PNGs without alpha (grey 8/16-bit, RGB 8-bit, and palette for colour reads: every PNG
     the datasets store) go to :func:`tode.data.png.decode_png`, about twice as fast as
     libpng; PNG decoding is nearly all of a TransCG frame's read time. Anything else, or a
-    PNG it rejects, goes to OpenCV.
+    PNG it rejects, goes to OpenCV, whose messages about a corrupt file are silenced (the
+    caller reports None as one line naming the file).
     """
     try:
         data = path.read_bytes()
@@ -49,7 +78,8 @@ def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
     image = decode_png(data, flag, rgb)
     if image is not None:
         return image
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    with _native_stderr_silenced():
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     if rgb and image is not None and image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return image

@@ -286,6 +286,7 @@ def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, float]:
     ``depth1.png`` raw, ``depth1-gt.png`` GT, ``depth1-gt-mask.png``; millimetres)."""
     from pathlib import Path
 
+    from tode.data.io import _imread
     from tode.errors import InputError
 
     paths = sorted(Path(root).glob("scene*/*/depth1.png"))[:max_frames]
@@ -293,7 +294,7 @@ def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, float]:
         raise InputError(f"{root}: no frames found (expected sceneN/P/depth1.png)")
     raws, gts, masks = [], [], []
     for p in paths:
-        imgs = [cv2.imread(str(p.with_name(n)), cv2.IMREAD_UNCHANGED)
+        imgs = [_imread(p.with_name(n), cv2.IMREAD_UNCHANGED)
                 for n in ("depth1.png", "depth1-gt.png", "depth1-gt-mask.png")]
         if any(i is None for i in imgs):
             raise InputError(f"{p.parent}: missing or unreadable depth/GT/mask PNG")
