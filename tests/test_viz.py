@@ -83,3 +83,106 @@ def test_depth_range_uses_valid_pixels_only() -> None:
     b = np.array([[2.0, 0.0, np.inf]], np.float32)
     assert viz.depth_range([a, b], percentile=100.0) == (0.5, 2.0)
     assert viz.depth_range([np.zeros((2, 2), np.float32)]) == (0.0, 1.0)
+
+
+def test_frame_depth_range_is_the_robust_range_of_the_valid_gt() -> None:
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(0.85, 0.95, (60, 80)).astype(np.float32)  # a scene at 0.9 m
+    gt[:5] = 0.0
+    gt[5, :3] = [np.nan, np.inf, -1.0]
+    gt[6, 0], gt[6, 1] = 0.01, 9.0  # single stray pixels fall outside the 1-99 percentiles
+    lo, hi = viz.frame_depth_range(gt)
+    valid = gt[np.isfinite(gt) & (gt > 0)]
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(valid, viz.FRAME_RANGE_PERCENTILES)))
+    assert 0.85 <= lo < 0.87 and 0.93 < hi <= 0.95
+    colours = viz.colorize(gt, lo, hi)[7:]
+    assert len(np.unique(colours.reshape(-1, 3), axis=0)) > viz.LUT_SIZE // 2  # not flat
+    flat = np.full((4, 4), 0.9, np.float32)
+    assert viz.frame_depth_range(flat) == pytest.approx((0.9, 0.9 + viz.MIN_DEPTH_SPAN_M))
+    assert viz.frame_depth_range(np.zeros((4, 4), np.float32)) == viz.EMPTY_DEPTH_RANGE
+
+
+def test_depth_error_colorize_marks_missing_predictions_as_errors() -> None:
+    gt = np.array([[1.0, 1.0, 1.0, 1.0, 0.0, 1.0]], np.float32)
+    pred = np.array([[1.0, 1.0 + viz.ERROR_RANGE_M, 0.0, -0.5, 1.2, np.nan]], np.float32)
+    out = viz.depth_error_colorize(pred, gt)
+    np.testing.assert_array_equal(out[0, :2], viz.error_colorize(
+        np.array([[0.0, viz.ERROR_RANGE_M]], np.float32), viz.ERROR_RANGE_M)[0])
+    for col in (2, 3, 5):  # GT valid, no predicted depth: an error, not "missing"
+        np.testing.assert_array_equal(out[0, col], viz.NO_PREDICTION_RGB)
+    np.testing.assert_array_equal(out[0, 4], viz.MISSING_RGB)  # no reference
+    with pytest.raises(ValueError):
+        viz.depth_error_colorize(pred, gt[:, :3])
+
+
+def _sample(index: int, gt: np.ndarray, pred: np.ndarray):
+    from tode.engine.evaluate import FrameSample
+
+    h, w = gt.shape
+    return FrameSample(index=index, frame=f"f{index}", rgb=np.zeros((h, w, 3), np.uint8),
+                       raw=gt.copy(), gt=gt, mask=np.ones((h, w), bool), pred=pred,
+                       K=np.eye(3))
+
+
+def test_report_panels_use_each_frames_gt_range_and_a_fixed_error_range(
+        tmp_path, monkeypatch) -> None:
+    from tode.engine import report
+
+    drawn = []
+    real_panel = viz.panel
+
+    def spy(images, titles, colorbar=None, cmap="turbo"):
+        drawn.append((images, titles, colorbar))
+        return real_panel(images, titles, colorbar=colorbar, cmap=cmap)
+
+    monkeypatch.setattr(report.viz, "panel", spy)
+    near = np.tile(np.linspace(0.85, 0.95, 40, dtype=np.float32), (30, 1))
+    far = near + 2.0
+    pred = near.copy()
+    pred[:, :5] = 0.0  # the network gave no depth here, where the GT is valid
+    samples = {"tode": {0: _sample(0, near, pred), 1: _sample(1, far, far + 0.01)}}
+    summary = {"tode": {k: 0.0 for k in ("rmse", "rel", "mae", "delta_105", "delta_110",
+                                          "delta_125", "frames", "empty_frames")}}
+    page = report.write_report(tmp_path, summary, samples, "transcg").read_text()
+    assert [d[2][:2] for d in drawn] == [viz.frame_depth_range(near), viz.frame_depth_range(far)]
+    images, titles, _ = drawn[0]
+    assert titles[-1] == "tode - GT, ±5 cm"
+    scale = images[-1].shape[0] // near.shape[0]
+    np.testing.assert_array_equal(images[-1][0, 0], viz.NO_PREDICTION_RGB)
+    np.testing.assert_array_equal(
+        images[-1][::scale, ::scale], viz.depth_error_colorize(pred, near, viz.ERROR_RANGE_M))
+    assert f"[-{viz.ERROR_RANGE_M:g}, {viz.ERROR_RANGE_M:g}] m" in page
+
+
+def test_contact_sheet_row_is_drawn_with_viz_on_the_frames_range(tmp_path, monkeypatch) -> None:
+    import cv2
+
+    from tode.synth import preview
+
+    frame = tmp_path / "scene1" / "0"
+    frame.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    gt_mm = np.tile(np.linspace(850, 950, 64), (48, 1)).astype(np.uint16)
+    raw_mm = gt_mm.copy()
+    raw_mm[10:20, 10:20] = 0
+    mask = np.zeros((48, 64), np.uint8)
+    mask[10:20, 10:20] = 1
+    cv2.imwrite(str(frame / "rgb1.png"), rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    for name, image in (("depth1", raw_mm), ("depth1-gt", gt_mm), ("depth1-gt-mask", mask)):
+        cv2.imwrite(str(frame / f"{name}.png"), image)
+    drawn = []
+    real_panel = viz.panel
+
+    def spy(images, titles, colorbar=None, cmap="turbo"):
+        drawn.append((images, titles, colorbar))
+        return real_panel(images, titles, colorbar=colorbar, cmap=cmap)
+
+    monkeypatch.setattr(preview.viz, "panel", spy)
+    sheet = preview.contact_sheet(tmp_path, tile_width=128)
+    (images, titles, colorbar), = drawn
+    gt = gt_mm.astype(np.float32) / 1000
+    lo, hi = viz.frame_depth_range(gt)
+    assert colorbar == (lo, hi, "depth (m)") and titles[0].startswith("scene1/0")
+    np.testing.assert_array_equal(images[2][::2, ::2], viz.colorize(gt, lo, hi))
+    np.testing.assert_array_equal(images[1][20:40, 20:40], 0)  # missing raw depth: black
+    assert sheet.shape[1] == 4 * 128 + 3 * viz.TILE_GAP_PX

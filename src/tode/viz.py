@@ -4,6 +4,16 @@ Every function takes and returns numpy arrays; images are (H,W,3) uint8 RGB. Dep
 metres with 0 (or NaN/inf) meaning missing, which is drawn black so holes stand out.
 Text is drawn with PIL using the DejaVu Sans font that matplotlib ships, so nothing depends
 on the system's fonts.
+
+The conventions of the pictures drawn against a ground truth (the ``tode synth preview``
+contact sheet, the ``tode eval`` / ``tode demo`` report):
+
+* depth is coloured on each frame's own scale, :func:`frame_depth_range` of its ground
+  truth (a scene at 0.9 m gets the whole colormap, not a sliver of a fixed 0.4-3 m scale);
+* signed errors (prediction - GT) are coloured on the fixed symmetric range
+  ``[-ERROR_RANGE_M, ERROR_RANGE_M]`` (:func:`depth_error_colorize`), stated on the picture;
+* a prediction <= 0 where the GT is valid is an error, drawn NO_PREDICTION_RGB, not the
+  black of "no reference".
 """
 
 from __future__ import annotations
@@ -23,6 +33,19 @@ LUT_SIZE = 256
 ERROR_CMAP = "RdBu_r"
 #: colour of missing / non-finite pixels
 MISSING_RGB = (0, 0, 0)
+#: colour, in error maps, of pixels whose GT is valid but whose prediction is not (<= 0 or
+#: non-finite): magenta, which neither the diverging map nor "missing" black uses
+NO_PREDICTION_RGB = (255, 0, 255)
+#: percentiles of a frame's valid GT that bound its depth colour scale (robust to a few
+#: stray near or far pixels)
+FRAME_RANGE_PERCENTILES = (1.0, 99.0)
+#: narrowest depth colour scale, in metres (a flat frame still gets a valid range)
+MIN_DEPTH_SPAN_M = 1e-3
+#: colour scale of an empty frame (no valid GT), in metres
+EMPTY_DEPTH_RANGE = (0.0, 1.0)
+#: the fixed limit of signed error maps, in metres: errors are coloured on [-0.05, 0.05] m
+#: (blue = prediction nearer than GT, red = farther), larger magnitudes clipped
+ERROR_RANGE_M = 0.05
 BACKGROUND_RGB = (255, 255, 255)
 TEXT_RGB = (0, 0, 0)
 #: title font height as a fraction of the tile height, and its bounds in pixels
@@ -59,7 +82,7 @@ def _font(size_px: int) -> ImageFont.FreeTypeFont:
 def _map(values: np.ndarray, lo: float, hi: float, cmap: str, valid: np.ndarray) -> np.ndarray:
     if not hi > lo:
         raise ValueError(f"colour range must have vmax > vmin, got [{lo}, {hi}]")
-    t = np.clip((np.nan_to_num(values, nan=lo) - lo) / (hi - lo), 0.0, 1.0)
+    t = np.clip((np.nan_to_num(values, nan=lo, posinf=hi, neginf=lo) - lo) / (hi - lo), 0.0, 1.0)
     out = _lut(cmap)[np.round(t * (LUT_SIZE - 1)).astype(np.intp)]
     out[~valid] = MISSING_RGB
     return out
@@ -92,6 +115,27 @@ def error_colorize(err_hw: np.ndarray, vmax: float) -> np.ndarray:
     if not vmax > 0:
         raise ValueError(f"vmax must be positive, got {vmax}")
     return _map(err, -vmax, vmax, ERROR_CMAP, np.isfinite(err))
+
+
+def depth_error_colorize(pred_hw: np.ndarray, gt_hw: np.ndarray,
+                         vmax: float = ERROR_RANGE_M) -> np.ndarray:
+    """Colour the signed error ``pred - gt`` of two (H,W) depth maps in metres with
+    :func:`error_colorize` over [-vmax, vmax]. Where the GT is invalid (<= 0 or non-finite)
+    there is no reference: black. Where the GT is valid but the prediction is not (<= 0 or
+    non-finite) the network gave no depth, which is an error: NO_PREDICTION_RGB.
+
+    Returns (H,W,3) uint8 RGB.
+    """
+    pred = np.asarray(pred_hw, dtype=np.float32)
+    gt = np.asarray(gt_hw, dtype=np.float32)
+    if pred.shape != gt.shape or pred.ndim != 2:
+        raise ValueError(f"prediction and GT must be (H,W) of one size, got {pred.shape} and "
+                         f"{gt.shape}")
+    reference = np.isfinite(gt) & (gt > 0)
+    predicted = np.isfinite(pred) & (pred > 0)
+    out = error_colorize(np.where(reference & predicted, pred - gt, np.nan), vmax)
+    out[reference & ~predicted] = NO_PREDICTION_RGB
+    return out
 
 
 def _fit_height(image: np.ndarray, height: int) -> np.ndarray:
@@ -202,10 +246,27 @@ def save_png(path: str | os.PathLike[str], image_rgb_uint8: np.ndarray) -> None:
 def depth_range(depths: Sequence[np.ndarray], percentile: float = 99.0) -> tuple[float, float]:
     """A shared colour range (metres) for several depth maps: from the smallest valid value
     to the ``percentile``-th valid value over all of them (robust to a few far outliers).
-    Falls back to (0, 1) when no pixel is valid."""
+    Falls back to EMPTY_DEPTH_RANGE when no pixel is valid. For a frame with ground truth,
+    :func:`frame_depth_range` is the scale to use."""
     valid = [d[np.isfinite(d) & (d > 0)] for d in (np.asarray(x, np.float32) for x in depths)]
     values = np.concatenate([v.ravel() for v in valid]) if valid else np.empty(0)
     if values.size == 0:
-        return 0.0, 1.0
+        return EMPTY_DEPTH_RANGE
     lo, hi = float(values.min()), float(np.percentile(values, percentile))
-    return (lo, hi) if hi > lo else (lo, lo + 1e-3)
+    return (lo, hi) if hi > lo else (lo, lo + MIN_DEPTH_SPAN_M)
+
+
+def frame_depth_range(gt_hw: np.ndarray,
+                      percentiles: tuple[float, float] = FRAME_RANGE_PERCENTILES
+                      ) -> tuple[float, float]:
+    """The depth colour scale (metres) of one frame: the ``percentiles`` (by default the 1st
+    and 99th) of its valid ground truth (finite, > 0), any shape. A frame whose valid GT
+    spans less than MIN_DEPTH_SPAN_M gets that span from its low end; a frame without
+    valid GT gets EMPTY_DEPTH_RANGE. Returns (vmin, vmax) with vmax > vmin.
+    """
+    gt = np.asarray(gt_hw, dtype=np.float32)
+    values = gt[np.isfinite(gt) & (gt > 0)]
+    if values.size == 0:
+        return EMPTY_DEPTH_RANGE
+    lo, hi = (float(v) for v in np.percentile(values, percentiles))
+    return (lo, hi) if hi - lo >= MIN_DEPTH_SPAN_M else (lo, lo + MIN_DEPTH_SPAN_M)

@@ -1,6 +1,7 @@
 """An HTML evaluation report: the metrics table and, per kept frame, a panel
-RGB | raw | prediction(s) | GT | error map(s), depths on one colour scale for all frames and
-errors on another."""
+RGB | raw | prediction(s) | GT | error map(s), drawn with :mod:`tode.viz`: depths on the
+frame's own scale (:func:`tode.viz.frame_depth_range` of its GT), errors on the fixed
+symmetric :data:`tode.viz.ERROR_RANGE_M`."""
 
 from __future__ import annotations
 
@@ -16,35 +17,31 @@ from tode.engine.evaluate import TABLE_TITLES, FrameSample, format_table
 from tode.fileio import write_text_atomic
 from tode.metrics import METRIC_KEYS, get_protocol
 
-#: the error colour scale's limit is this percentile of |error| over all kept frames
-ERROR_PERCENTILE = 95.0
-#: ... but never below this (metres), so a near-perfect frame does not look noisy
-MIN_ERROR_SCALE_M = 0.005
 PANEL_DIR = "panels"
 #: small frames are enlarged (nearest, by an integer factor) to at least this height
 MIN_TILE_HEIGHT_PX = 192
 RAW_METHOD = "raw"
+CM_PER_M = 100
 
 
-def error_scale(samples: Sequence[FrameSample]) -> float:
-    """Shared limit (metres) of the signed error colour scale."""
-    errors = [np.abs(s.pred - s.gt)[s.gt > 0] for s in samples]
-    values = np.concatenate([e.ravel() for e in errors]) if errors else np.empty(0)
-    if values.size == 0:
-        return MIN_ERROR_SCALE_M
-    return max(MIN_ERROR_SCALE_M, float(np.percentile(values, ERROR_PERCENTILE)))
+def error_title(name: str, error_lim: float) -> str:
+    """Title of a method's error tile, stating the error scale, e.g. "tode - GT, ±5 cm"."""
+    return f"{name} - GT, ±{error_lim * CM_PER_M:g} cm"
 
 
-def frame_panel(frames: Mapping[str, FrameSample], depth_lim: tuple[float, float],
-                error_lim: float) -> np.ndarray:
+def frame_panel(frames: Mapping[str, FrameSample],
+                error_lim: float = viz.ERROR_RANGE_M) -> np.ndarray:
     """RGB | raw | one prediction per method | GT | one signed error map per method.
 
     ``frames`` maps method names to the same frame as each method completed it. Depths
-    use ``depth_lim`` (metres); errors (prediction - GT, metres, where GT is valid) use
-    [-error_lim, error_lim]; missing values are black. Returns (H,W,3) uint8.
+    (metres) use the frame's own scale, :func:`tode.viz.frame_depth_range` of its GT, shown
+    in the colour bar; missing depth is black. Errors (prediction - GT, metres) use
+    [-error_lim, error_lim], stated in the tiles' titles: black where the GT is invalid,
+    :data:`tode.viz.NO_PREDICTION_RGB` where the GT is valid and the prediction <= 0.
+    Returns (H,W,3) uint8.
     """
     first = next(iter(frames.values()))
-    lo, hi = depth_lim
+    lo, hi = viz.frame_depth_range(first.gt)
     scale = -(-MIN_TILE_HEIGHT_PX // first.gt.shape[0])  # ceiling division
     images = [first.rgb, viz.colorize(first.raw, lo, hi)]
     titles = ["RGB", "raw depth"]
@@ -55,9 +52,8 @@ def frame_panel(frames: Mapping[str, FrameSample], depth_lim: tuple[float, float
     images.append(viz.colorize(first.gt, lo, hi))
     titles.append("ground truth")
     for name, sample in frames.items():
-        err = np.where((sample.gt > 0) & (sample.pred > 0), sample.pred - sample.gt, np.nan)
-        images.append(viz.error_colorize(err, error_lim))
-        titles.append(f"{name} - GT")
+        images.append(viz.depth_error_colorize(sample.pred, sample.gt, error_lim))
+        titles.append(error_title(name, error_lim))
     if scale > 1:
         images = [np.repeat(np.repeat(im, scale, axis=0), scale, axis=1) for im in images]
     return viz.panel(images, titles, colorbar=(lo, hi, "depth (m)"))
@@ -81,16 +77,15 @@ def write_report(out_dir: str | os.PathLike[str], summaries: Mapping[str, Mappin
     out_dir = Path(out_dir)
     methods = list(samples)
     indices = sorted(set.intersection(*(set(s) for s in samples.values()))) if methods else []
-    every = [samples[m][i] for m in methods for i in indices]
-    depth_lim = viz.depth_range([s.gt for s in every])
-    error_lim = error_scale(every)
     figures = []
     for i in indices:
-        image = frame_panel({m: samples[m][i] for m in methods}, depth_lim, error_lim)
+        image = frame_panel({m: samples[m][i] for m in methods})
         name = f"{PANEL_DIR}/frame_{i:05d}.png"
         viz.save_png(out_dir / name, image)
         figures.append((name, samples[methods[0]][i].frame))
     proto = get_protocol(protocol)
+    low, high = viz.FRAME_RANGE_PERCENTILES
+    error_lim = viz.ERROR_RANGE_M
     head = "".join(f"<th>{t}</th>" for t in ("method", *TABLE_TITLES, "frames", "empty frames"))
     body = []
     for name, s in summaries.items():
@@ -116,9 +111,11 @@ resizing, GT in [{proto.depth_range[0]:g}, {proto.depth_range[1]:g}] m. RMSE and
 metres, REL a fraction, deltas in percent. Frames with no scored pixel are counted as empty
 and left out of the means.</p>
 <table><tr>{head}</tr>{''.join(body)}</table>{notes_html}
-<h2>Frames</h2><p>Depths on one scale for every frame ({depth_lim[0]:.3f} to
-{depth_lim[1]:.3f} m, black = missing); error maps are prediction minus GT on
-[-{error_lim:.3f}, {error_lim:.3f}] m (blue = nearer than GT, red = farther).</p>
+<h2>Frames</h2><p>Depths on each frame's own scale, percentiles {low:g} to {high:g} of
+its valid GT (the colour bar under each panel; black = missing); error maps
+are prediction minus GT on the fixed [-{error_lim:g}, {error_lim:g}] m for every frame
+(blue = nearer than GT, red = farther, black = no valid GT, magenta = GT valid but no
+predicted depth).</p>
 {figures_html}
 <pre>{html.escape(format_table(summaries, protocol))}</pre>
 </body></html>
