@@ -107,7 +107,8 @@ def real(checkpoint: Path, out: Path) -> dict[str, Any]:
             raw_t = torch.from_numpy(raw)[None, None]
             mask_t = torch.from_numpy(mask)[None, None]
             scored["raw"] = compute_metrics(raw, gt, mask & (raw > 0), PROTOCOL)
-            scored["raw"]["coverage"] = float((mask & (raw > 0)).sum() / mask.sum())
+            # percent of the mask, as tode.engine.evaluate reports it
+            scored["raw"]["coverage"] = float(100 * (mask & (raw > 0)).sum() / mask.sum())
             for fill in ("nearest", "inpaint"):
                 filled = fill_batch(fill, raw_t, mask_t)[0, 0].numpy()
                 scored[fill] = compute_metrics(filled, gt, mask, PROTOCOL)
@@ -145,7 +146,7 @@ def latency(checkpoint: Path) -> dict[str, float]:
 def _row(name: str, m: dict[str, Any]) -> str:
     values = " | ".join(f"{m[k]:.4f}" if k in ("rmse", "rel", "mae") else f"{m[k]:.1f}"
                         for k in SHOWN)
-    note = f" ({100 * m['coverage']:.0f}% of the mask)" if "coverage" in m else ""
+    note = f" ({m['coverage']:.0f}% of the mask)" if "coverage" in m else ""
     return f"| {name}{note} | {values} |"
 
 

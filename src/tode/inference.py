@@ -71,8 +71,6 @@ OPENVINO_PRECISIONS = ("f32", "bf16")
 ONNX_META_MODEL = "tode.model"
 ONNX_META_DATA = "tode.data"
 ONNX_INPUTS = ("rgb", "depth")
-#: 8-bit colour to [0, 1]
-RGB_MAX = 255.0
 
 
 @dataclass

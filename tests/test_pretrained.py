@@ -1,0 +1,81 @@
+"""The bundled pretrained model: found by name with no download, loaded by
+``DepthCompleter.from_pretrained`` and used by ``tode complete`` without ``--checkpoint``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import tode
+from tode.errors import InputError
+from tode.inference import DepthCompleter
+from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the issue's limit on the package's model file
+MAX_BUNDLED_BYTES = 25 * 2**20
+H, W = 120, 160
+
+
+def _frame() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A table plane at 0.6 m with a hole where a glass would be; K for 160x120."""
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(90, 140, (H, W, 3), dtype=np.uint8)
+    depth_mm = np.full((H, W), 600, dtype=np.uint16)
+    depth_mm[40:80, 60:100] = 0
+    K = np.array([[110.0, 0, 79.5], [0, 110.0, 59.5], [0, 0, 1]])
+    return rgb, depth_mm, K
+
+
+def test_the_default_is_listed_and_shipped_as_package_data() -> None:
+    assert tode.list_pretrained()[0] == DEFAULT_PRETRAINED
+    assert set(tode.list_pretrained()) == set(BUNDLED)
+    path = pretrained_path()
+    assert path.suffix == ".safetensors" and path.stat().st_size <= MAX_BUNDLED_BYTES
+    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]["tode.pretrained"]
+    assert any(path.match(pattern) for pattern in package_data)
+
+
+def test_an_unknown_name_names_the_bundled_ones() -> None:
+    with pytest.raises(InputError, match=DEFAULT_PRETRAINED):
+        pretrained_path("no-such-model")
+
+
+def test_from_pretrained_completes_a_hole_with_a_plausible_depth() -> None:
+    completer = DepthCompleter.from_pretrained()
+    assert completer.size == (160, 120) and completer.rgb_resize == "area"
+    rgb, depth_mm, K = _frame()
+    out = completer.complete(rgb, depth_mm, K=K, depth_scale=1000)
+    assert out.depth.shape == (H, W) and np.isfinite(out.depth).all()
+    # the hole lies in a flat table at 0.6 m: the completion must not leave it empty or
+    # put it metres away
+    hole = out.depth[45:75, 65:95]
+    assert (hole > 0.3).all() and abs(float(np.median(hole)) - 0.6) < 0.15
+
+
+def test_tode_complete_without_checkpoint_uses_the_bundled_model(tmp_path: Path) -> None:
+    rgb, depth_mm, _ = _frame()
+    cv2.imwrite(str(tmp_path / "c_Color.png"), rgb[..., ::-1])
+    cv2.imwrite(str(tmp_path / "c_Depth.png"), depth_mm)
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "tode.cli", "complete", "--rgb",
+                          str(tmp_path / "c_Color.png"), "--depth", str(tmp_path / "c_Depth.png"),
+                          "--out", str(out), "--no-viz"], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert f"using the bundled model {DEFAULT_PRETRAINED}" in run.stderr
+    completed = cv2.imread(str(out / "c_depth.png"), cv2.IMREAD_UNCHANGED)
+    assert completed.dtype == np.uint16 and (completed[45:75, 65:95] > 300).all()
+    # a bundled name given to --checkpoint works the same
+    run = subprocess.run([sys.executable, "-m", "tode.cli", "complete", "--checkpoint",
+                          DEFAULT_PRETRAINED, "--rgb", str(tmp_path / "c_Color.png"), "--depth",
+                          str(tmp_path / "c_Depth.png"), "--out", str(tmp_path / "out2"),
+                          "--no-viz"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
