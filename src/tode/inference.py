@@ -291,11 +291,6 @@ class DepthCompleter:
         self.policy = policy
         self.model_config = dict(model_config or {})
 
-    @property
-    def preprocessing(self) -> Preprocessing:
-        """The network-input preprocessing this completer applies."""
-        return Preprocessing(self.size, self.depth_range, self.rgb_resize)
-
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
                         engine: str = "torch", policy: Policy = DEFAULT_POLICY,
@@ -377,6 +372,11 @@ class DepthCompleter:
 
         return cls.from_checkpoint(pretrained_path(name), device, **options)
 
+    def _has_depth(self, raw: np.ndarray) -> np.ndarray:
+        """Bool (H,W): the raw depths (metres) the network is given, the training
+        loaders' rule (inside the depth range, not missing)."""
+        return in_depth_range(raw, self.depth_range) & (raw > 0)
+
     @staticmethod
     def _check_policy(policy: str) -> None:
         if policy not in POLICIES:
@@ -395,7 +395,7 @@ class DepthCompleter:
             raise InputError(f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is "
                              f"{raw.shape[1]}x{raw.shape[0]} pixels")
         lo, hi = self.depth_range
-        if not (in_depth_range(raw, self.depth_range) & (raw > 0)).any():
+        if not self._has_depth(raw).any():
             raise InputError(f"depth has no value inside {lo:g}-{hi:g} m (all zero, or a wrong "
                              "depth scale?)")
         if mask is not None:
@@ -423,7 +423,7 @@ class DepthCompleter:
         if policy == "fill-mask":
             full = np.where(mask, full, raw)
         elif policy == "fill-missing":
-            full = np.where(in_depth_range(raw, self.depth_range) & (raw > 0), raw, full)
+            full = np.where(self._has_depth(raw), raw, full)
         K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
                           K_net=K_net)

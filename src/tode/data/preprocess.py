@@ -62,16 +62,15 @@ class Preprocessing:
                 "rgb_resize": self.rgb_resize}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any] | None,
-                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> Preprocessing:
-        """From a checkpoint's ``data`` dict; keys it lacks take the defaults
-        (``rgb_resize`` for files that predate the key)."""
+    def from_dict(cls, data: dict[str, Any] | None) -> Preprocessing:
+        """From a checkpoint's ``data`` dict; keys it lacks take the defaults (files that
+        predate ``rgb_resize`` were trained on area-resized colour)."""
         data = data or {}
         size = data.get("size") or DEFAULT_SIZE
         depth_range = data.get("depth_range") or DEFAULT_DEPTH_RANGE
         return cls(size=(int(size[0]), int(size[1])),
                    depth_range=(float(depth_range[0]), float(depth_range[1])),
-                   rgb_resize=check_rgb_resize(data.get("rgb_resize") or rgb_resize))
+                   rgb_resize=check_rgb_resize(data.get("rgb_resize") or DEFAULT_RGB_RESIZE))
 
 
 #: the authors' loaders for TransCG, ClearGrasp and OOD (what their weights expect)

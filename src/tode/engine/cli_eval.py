@@ -81,7 +81,7 @@ def main(argv: list[str]) -> int:
     if args.report_frames < 0 or args.batch_size < 1:
         raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
     from tode.data import open_dataset
-    from tode.data.preprocess import DEFAULT_RGB_RESIZE
+    from tode.data.preprocess import DEFAULT_RGB_RESIZE, Preprocessing
     from tode.engine.evaluate import (
         evaluate,
         fill_method,
@@ -104,7 +104,7 @@ def main(argv: list[str]) -> int:
                 else tuple(data_info.get("size") or protocol.size))
         depth_range = data_info.get("depth_range") or protocol.depth_range
         # the authors' .tar records their bilinear colour, as its converted copy does
-        rgb_resize = data_info.get("rgb_resize") or DEFAULT_RGB_RESIZE
+        rgb_resize = Preprocessing.from_dict(data_info).rgb_resize
         name = Path(args.checkpoint).stem
         method = model_method(model, name, depth_range=depth_range, device=args.device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "

@@ -106,12 +106,17 @@ def load_official_checkpoint(path: str | os.PathLike[str], device: str | torch.d
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
+    return _official_model(path, _torch_load(path)).to(device).eval()
+
+
+def _official_model(path: Path, obj: Any) -> nn.Module:
+    """Our network holding the authors' weights from the loaded ``obj``, with their
+    preprocessing recorded (320x240, [0, 10] m, bilinear colour)."""
     model = build_model(**OFFICIAL_MODEL_CONFIG)
-    state = convert_official_state_dict(official_state_dict(_torch_load(path), path), model, path)
-    model.load_state_dict(state)
+    model.load_state_dict(convert_official_state_dict(official_state_dict(obj, path), model, path))
     model.checkpoint_info = {"format": "official", "path": str(path),
                              "data": AUTHORS_PREPROCESSING.to_dict()}
-    return model.to(device).eval()
+    return model
 
 
 def save_checkpoint(model: nn.Module, path: str | os.PathLike[str],
@@ -191,9 +196,5 @@ def load_checkpoint(path: str | os.PathLike[str], device: str | torch.device = "
         if isinstance(obj, dict) and "state_dict" in obj and "hyper_parameters" in obj:
             model = _load_lightning(path, obj)
         else:
-            model = build_model(**OFFICIAL_MODEL_CONFIG)
-            model.load_state_dict(convert_official_state_dict(official_state_dict(obj, path),
-                                                              model, path))
-            model.checkpoint_info = {"format": "official", "path": str(path),
-                             "data": AUTHORS_PREPROCESSING.to_dict()}
+            model = _official_model(path, obj)
     return model.to(device).eval()
