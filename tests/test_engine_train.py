@@ -186,3 +186,25 @@ def test_training_learns_the_frames_it_sees(tmp_path: Path, fixture_root: Path) 
     losses = [float(r[column]) for r in rows[1:] if len(r) > column and r[column]]
     assert len(losses) >= LEARN_STEPS // 2
     assert np.mean(losses[-4:]) < 0.5 * np.mean(losses[:4])
+
+
+def test_model_init_starts_from_the_given_weights_and_refuses_another_network(
+        tmp_path: Path) -> None:
+    from tode.engine.train import build_module, init_weights
+    from tode.models import build_model, save_checkpoint
+
+    torch.manual_seed(3)
+    source = build_model("tode", fusion=False)
+    save_checkpoint(source, tmp_path / "source.safetensors")
+    raw = tiny_config(tmp_path / "run")
+    raw["model"] = {"name": "tode", "options": {"fusion": False},
+                    "init": str(tmp_path / "source.safetensors")}
+    module = build_module(config_from_dict(raw))
+    assert not torch.equal(module.model.state_dict()["final.3.weight"],
+                           source.state_dict()["final.3.weight"])
+    init_weights(module, raw["model"]["init"])
+    for key, value in source.state_dict().items():
+        assert torch.equal(module.model.state_dict()[key], value), key
+    other = build_module(config_from_dict(tiny_config(tmp_path / "other")))
+    with pytest.raises(InputError, match=r"model\.init holds"):
+        init_weights(other, raw["model"]["init"])

@@ -59,6 +59,9 @@ class ModelConfig:
 
     name: str = "tode"
     options: dict[str, Any] = field(default_factory=dict)
+    #: weights to start from (fine-tuning): a checkpoint path or a bundled model's name
+    #: (``tode-synth-160``); its network must be this one. Not used when resuming.
+    init: str | None = None
 
 
 @dataclass

@@ -33,6 +33,8 @@ from tode.engine.datamodule import TodeDataModule
 from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
 from tode.fileio import atomic_path, write_text_atomic
+from tode.models import load_checkpoint
+from tode.pretrained import BUNDLED, pretrained_path
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last"
@@ -157,6 +159,22 @@ def build_module(config: TrainConfig) -> TodeModule:
         protocol=config.eval.protocol, config=plain)
 
 
+def init_weights(module: TodeModule, init: str) -> None:
+    """Load the weights of checkpoint (or bundled model name) ``init`` into ``module``.
+
+    Raises:
+        InputError: no such file or name, or its network is not the config's.
+    """
+    path = pretrained_path(init) if init in BUNDLED else Path(init)
+    source = load_checkpoint(path)
+    wanted = module.hparams["model"]
+    if source.model_config != wanted:
+        raise InputError(f"{path}: model.init holds {source.model_config}, but the config "
+                         f"trains {wanted}")
+    module.model.load_state_dict(source.state_dict())
+    print_rank_zero(f"starting from the weights of {path}")
+
+
 def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,
                   callbacks: Sequence[Callback] = ()) -> L.Trainer:
     """A Trainer with our checkpoints, loggers and the config's devices and precision."""
@@ -203,6 +221,8 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
     write_text_atomic(run_dir / "config.yaml",
                       yaml.safe_dump(config_to_dict(config), sort_keys=False))
     module = build_module(config)
+    if config.model.init is not None and ckpt_path is None:
+        init_weights(module, config.model.init)
     trainer = build_trainer(config, run_dir, progress=progress, callbacks=callbacks)
     if ckpt_path is not None:
         epoch, step = checkpoint_step(ckpt_path)
