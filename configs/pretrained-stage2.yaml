@@ -28,11 +28,11 @@ optim:
   lr: 5.0e-4
   weight_decay: 0.05
 schedule:
-  milestones: [9, 11]
+  milestones: [5, 7]
   gamma: 0.1
 trainer:
-  epochs: 12
-  max_minutes: 115
+  epochs: 8
+  max_minutes: 110
   val_every_n_epochs: 2
   precision: bf16-mixed
   accelerator: cpu

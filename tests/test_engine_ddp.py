@@ -8,7 +8,8 @@ The runs are subprocesses (Lightning's DDP launcher re-runs the command line, so
 run inside pytest): the fresh and the killed run with Lightning's own launcher
 (`trainer.devices: 2`), the resumed one with torchrun as docs/training.md gives it for
 several nodes, here on one node. The output of every process is checked: the resume line
-and the closing summary are printed once, by rank 0.
+and the closing summary are printed once, by rank 0. `tode eval` under torchrun in two
+processes writes exactly what one process writes.
 """
 
 from __future__ import annotations
@@ -215,6 +216,38 @@ def test_ddp_kill_9_then_resume_auto_continues_at_the_same_global_step(
     assert output.count(resumed) == 1, output[-LOG_TAIL_CHARS:]
     assert output.count(f"global step {step + RESUMED_STEPS}\n") == 1
     assert _ckpt(last)["global_step"] == step + RESUMED_STEPS
+
+
+def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path,
+                                                         fixture_root: Path) -> None:
+    from tode.models import build_model, save_checkpoint
+
+    torch.manual_seed(0)
+    checkpoint = tmp_path / "net.safetensors"
+    save_checkpoint(build_model("tode"), checkpoint)
+    args = ["--checkpoint", str(checkpoint), "--dataset", f"transcg:{fixture_root}:test",
+            "--dataset-option", "camera=d435", "--protocol", "transcg", "--batch-size",
+            str(VAL_BATCH_SIZE), "--no-progress", "--report", "--report-frames",
+            str(len(VAL_SCENES))]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(THREADS_PER_PROCESS)
+    try:
+        assert cli_eval.main([*args, "--out", str(tmp_path / "one")]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    output = run_to_end(torchrun("eval", *args, "--out", str(tmp_path / "two")),
+                        run_env(fixture_root), tmp_path / "eval.log")
+    assert output.count(f"{len(VAL_SCENES)} frames by {WORLD_SIZE} processes") == 1, output
+    one, two = (json.loads((tmp_path / d / "metrics.json").read_text())["methods"]
+                for d in ("one", "two"))
+    assert one == two and one["net"]["frames"] == len(VAL_SCENES)
+    # every frame once, in dataset order, with the same values; the report shows them all
+    assert ((tmp_path / "one" / "frames.csv").read_text()
+            == (tmp_path / "two" / "frames.csv").read_text())
+    report = (tmp_path / "two" / "report.html").read_text()
+    for i in range(len(VAL_SCENES)):
+        frame = open_dataset("transcg", fixture_root, "test", camera="d435")[i]["meta"]["frame"]
+        assert str(frame) in report
 
 
 def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:

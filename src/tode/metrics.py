@@ -142,7 +142,13 @@ def compute_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarr
     delta_125`` (percent), ``frames`` (frames in the means) and ``empty_frames`` (frames
     whose pixel set was empty: left out of the means, or under ``tode`` scored as 0 and
     included). See :func:`frame_metrics` for the arguments."""
-    values, nonempty = frame_metrics(pred, gt, mask, protocol)
+    return summarize(*frame_metrics(pred, gt, mask, protocol), protocol)
+
+
+def summarize(values: torch.Tensor, nonempty: torch.Tensor, protocol: str = "transcg"
+              ) -> dict[str, float | int]:
+    """:func:`compute_metrics`'s dict from :func:`frame_metrics`'s per-frame (N,6) values
+    and (N,) non-empty flags (e.g. gathered from several processes, in frame order)."""
     scored = _scored(nonempty, protocol)
     return _summary(values[scored].sum(dim=0), int(scored.sum()), int((~nonempty).sum()))
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,7 @@ def main(argv: list[str]) -> int:
         raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
     from tode.data import open_dataset
     from tode.data.preprocess import DEFAULT_RGB_RESIZE, Preprocessing
+    from tode.engine.distributed import launched_world
     from tode.engine.evaluate import (
         evaluate,
         fill_method,
@@ -93,12 +95,16 @@ def main(argv: list[str]) -> int:
     from tode.metrics import get_protocol
 
     protocol = get_protocol(args.protocol)
+    world = launched_world()
+    device = args.device
+    if device == "cuda" and world.size > 1:  # one GPU per process under torchrun
+        device = f"cuda:{os.environ.get('LOCAL_RANK', '0')}"
     kind, root, split = parse_dataset(args.dataset)
     rgb_resize = DEFAULT_RGB_RESIZE
     if args.checkpoint:
         from tode.models import load_checkpoint
 
-        model = load_checkpoint(args.checkpoint, args.device)
+        model = load_checkpoint(args.checkpoint, device)
         data_info = model.checkpoint_info.get("data") or {}
         size = (_parse_size(args.size) if args.size
                 else tuple(data_info.get("size") or protocol.size))
@@ -106,7 +112,7 @@ def main(argv: list[str]) -> int:
         # the authors' .tar records their bilinear colour, as its converted copy does
         rgb_resize = Preprocessing.from_dict(data_info).rgb_resize
         name = Path(args.checkpoint).stem
-        method = model_method(model, name, depth_range=depth_range, device=args.device)
+        method = model_method(model, name, depth_range=depth_range, device=device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
                      f"model {model.model_config.get('name')})")
     else:
@@ -120,8 +126,12 @@ def main(argv: list[str]) -> int:
     count = min(args.report_frames, len(dataset)) if args.report else 0
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,
-                      workers=args.workers, keep=keep, progress=not args.no_progress)
-    print(f"{described} on {args.dataset}: {len(dataset)} frames at {size[0]}x{size[1]} "
+                      workers=args.workers, keep=keep, progress=not args.no_progress,
+                      world=world)
+    if not world.is_main:  # the main process prints and writes every frame's result
+        return EXIT_OK
+    processes = f" by {world.size} processes" if world.size > 1 else ""
+    print(f"{described} on {args.dataset}: {len(dataset)} frames{processes} at {size[0]}x{size[1]} "
           f"({rgb_resize} colour), input depth limited to [{depth_range[0]:g}, "
           f"{depth_range[1]:g}] m")
     print(format_table({method.name: result.summary}, protocol.name))

@@ -8,7 +8,10 @@ without padding instead; Lightning keeps it because it is a ``DistributedSampler
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator, Sized
+from dataclasses import dataclass
+from typing import Any
 
 from torch.utils.data import DistributedSampler
 
@@ -38,3 +41,42 @@ class UnpaddedShardSampler(DistributedSampler):
 
     def __iter__(self) -> Iterator[int]:
         return iter(range(self.rank, self.total_size, self.num_replicas))
+
+
+@dataclass(frozen=True)
+class World:
+    """The processes sharing an evaluation: this one's ``rank`` of ``size``."""
+
+    rank: int = 0
+    size: int = 1
+
+    @property
+    def is_main(self) -> bool:
+        """Whether this process prints and writes the outputs (rank 0)."""
+        return self.rank == 0
+
+
+def launched_world() -> World:
+    """The process group this process was started in by ``torchrun`` (its ``RANK`` and
+    ``WORLD_SIZE`` variables), joined with the gloo backend (it only gathers results, so
+    it runs beside any device); ``World()`` when started alone."""
+    size = int(os.environ.get("WORLD_SIZE", "1"))
+    if size <= 1:
+        return World()
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("gloo")
+    return World(dist.get_rank(), dist.get_world_size())
+
+
+def gather_to_main(obj: Any, world: World) -> list[Any] | None:
+    """Every process's ``obj`` (picklable), in rank order, on the main process; None on
+    the others. Alone: ``[obj]``."""
+    if world.size == 1:
+        return [obj]
+    import torch.distributed as dist
+
+    gathered: list[Any] = [None] * world.size if world.is_main else []
+    dist.gather_object(obj, gathered if world.is_main else None, dst=0)
+    return gathered if world.is_main else None

@@ -17,15 +17,16 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
 from tode.data import collate
 from tode.data.preprocess import limit_depth
+from tode.engine.distributed import World, gather_to_main
 from tode.engine.fills import fill_batch, raw_scored_mask
 from tode.fileio import write_text_atomic
 from tode.geometry import resize_nearest
-from tode.metrics import METRIC_KEYS, DepthMetrics, frame_metrics, get_protocol
+from tode.metrics import METRIC_KEYS, frame_metrics, get_protocol, summarize
 
 #: column titles of the paper's table, in METRIC_KEYS order
 TABLE_TITLES = ("RMSE", "REL", "MAE", "d1.05", "d1.10", "d1.25")
@@ -123,8 +124,8 @@ def scored_pixel_counts(gt: torch.Tensor, mask: torch.Tensor, protocol: str) -> 
 
 
 def evaluate(method: Method, dataset: Dataset, protocol: str, *, batch_size: int = 4,
-             workers: int = 0, keep: Collection[int] = (), progress: bool = True
-             ) -> EvalResult:
+             workers: int = 0, keep: Collection[int] = (), progress: bool = True,
+             world: World | None = None) -> EvalResult:
     """Score ``method`` on every frame of ``dataset`` under ``protocol`` (masked metrics).
 
     Args:
@@ -132,31 +133,40 @@ def evaluate(method: Method, dataset: Dataset, protocol: str, *, batch_size: int
         dataset: items as ``tode.data.open_dataset`` gives them.
         protocol: ``transcg``, ``cleargrasp`` or ``tode`` (see tode.metrics.PROTOCOLS).
         keep: dataset indices whose arrays are kept for a report.
+        world: the processes sharing the work (:func:`tode.engine.distributed.launched_world`);
+            process ``rank`` scores frames ``rank, rank + size, ...`` and the main process
+            gets every frame's row once, in dataset order, so its result equals a single
+            process's exactly. The other processes return their own share only.
 
     Returns:
         The summary, per-frame rows and kept samples.
     """
     get_protocol(protocol)
-    loader = DataLoader(dataset, batch_size=batch_size, num_workers=workers,
+    world = world or World()
+    indices = list(range(world.rank, len(dataset), world.size))  # type: ignore[arg-type]
+    loader = DataLoader(Subset(dataset, indices), batch_size=batch_size, num_workers=workers,
                         collate_fn=collate, shuffle=False)
-    metric = DepthMetrics(protocol)
     keep = set(keep)
     rows: list[dict[str, Any]] = []
+    values_all: list[torch.Tensor] = []
+    nonempty_all: list[torch.Tensor] = []
     samples: dict[int, FrameSample] = {}
     masked_total = scored_total = 0
-    bar = tqdm(loader, desc=f"eval {method.name}", unit="batch", disable=not progress)
+    bar = tqdm(loader, desc=f"eval {method.name}", unit="batch",
+               disable=not (progress and world.is_main))
     for batch in bar:
         pred = method.predict(batch)
         gt, mask = batch["depth_gt"], batch["mask"].bool()
         scored = method.scored(batch).bool() & mask
-        metric.update(pred, gt, scored)
         values, nonempty = frame_metrics(pred, gt, scored, protocol)
+        values_all.append(values)
+        nonempty_all.append(nonempty)
         masked = scored_pixel_counts(gt, mask, protocol)
         scored_n = scored_pixel_counts(gt, scored, protocol)
         masked_total += int(masked.sum())
         scored_total += int(scored_n.sum())
         for i, meta in enumerate(batch["meta"]):
-            index = len(rows)
+            index = indices[len(rows)]
             row: dict[str, Any] = {"index": index, "frame": meta.get("frame", ""),
                                    "source": meta.get("source", ""),
                                    "pixels": int(scored_n[i]), "empty": not bool(nonempty[i])}
@@ -173,7 +183,22 @@ def evaluate(method: Method, dataset: Dataset, protocol: str, *, batch_size: int
                     raw=batch["depth"][i, 0].numpy(), gt=gt[i, 0].numpy(),
                     mask=mask[i, 0].numpy(), pred=pred[i, 0].numpy(),
                     K=batch["K"][i].double().numpy())
-    summary = metric.compute()
+    empty_values = torch.zeros(0, len(METRIC_KEYS), dtype=torch.float64)
+    share = (rows, torch.cat(values_all) if values_all else empty_values,
+             torch.cat(nonempty_all) if nonempty_all else torch.zeros(0, dtype=torch.bool),
+             samples, masked_total, scored_total)
+    shares = gather_to_main(share, world)
+    if shares is not None:  # the main process: every frame, in dataset order
+        gathered = [row for s in shares for row in s[0]]
+        order = np.argsort([row["index"] for row in gathered], kind="stable")
+        rows = [gathered[i] for i in order]
+        values_t = torch.cat([s[1] for s in shares])[torch.from_numpy(order)]
+        nonempty_t = torch.cat([s[2] for s in shares])[torch.from_numpy(order)]
+        samples = {k: v for s in shares for k, v in s[3].items()}
+        masked_total, scored_total = sum(s[4] for s in shares), sum(s[5] for s in shares)
+    else:
+        values_t, nonempty_t = share[1], share[2]
+    summary = summarize(values_t, nonempty_t, protocol)
     if method.reports_coverage:
         summary["coverage"] = PERCENT * scored_total / masked_total if masked_total else math.nan
     return EvalResult(method.name, protocol, summary, rows, samples)
