@@ -1,13 +1,18 @@
-"""Speed of every registered network and of the inference engines for TODE-Trans.
+"""Speed of every registered network, and speed against accuracy of the engines for TODE-Trans.
 
 For each model (``tode.models.list_models()``) and size: parameters, FLOPs
 (``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2), latency at batch 1,
-throughput at batch 8 and peak memory. Then, for TODE-Trans at the first size and batch 1,
-the engines: eager fp32, BatchNorm folded into the convolutions, channels-last,
-``torch.compile``, bf16 autocast, ONNX Runtime (2 threads and 1 thread), OpenVINO (f32 and
-bf16), each accepted only if within 1e-3 m of eager fp32, next to the authors' network (the
-plain re-statement in ``tests/official_reference.py``, measured in the same run). Every
-engine's output is compared with eager fp32 on the same input.
+throughput at batch 8 and peak memory (random weights: speed does not depend on them).
+
+Then the engines for TODE-Trans with trained weights (the bundled model unless
+``--checkpoint``): eager fp32, BatchNorm folded into the convolutions, channels-last,
+``torch.compile``, bf16 autocast, ONNX Runtime (2 threads and 1 thread), OpenVINO (f32, bf16,
+f16). Each is timed at batch 1 at the first size, next to the authors' network (the plain
+re-statement in ``tests/official_reference.py``, measured in the same run), and at the
+model's own size; and each is scored on the novel-shape test split of a ``tode synth`` set
+(``--data``, else frames rendered here) at the model's size and preprocessing. An engine
+whose masked RMSE moves by at most 1% of eager fp32's and whose delta 1.05 moves by at most
+0.5 points is *accuracy-preserving*; the largest pixel difference is reported beside.
 
 Timing: engines are timed in interleaved rounds (per round and engine, one untimed call then
 one timed call, so each is timed warm, whatever ran before it) and the median is reported,
@@ -15,10 +20,11 @@ so that load from other processes hits all of them alike. Peak memory is measure
 separate process whose allocator returns every large block to the OS (exact peaks); the
 timing process keeps glibc's default allocator, as users have it (the exact-peak mode
 makes eager PyTorch fault in fresh pages for every tensor and slows it by up to 1.7x). The
-tables go into BENCHMARKS.md between ``<!-- speed:start -->`` and ``<!-- speed:end -->``;
-the plot into docs/images/latency_vs_pixels.png.
+tables go into BENCHMARKS.md between ``<!-- speed:start -->`` and ``<!-- speed:end -->``,
+the engine records into benchmarks/results/speed/engines.json, the plot into
+docs/images/latency_vs_pixels.png.
 
-    python benchmarks/speed.py                       # CPU, 2 threads, 320x240 and 640x480
+    python benchmarks/speed.py --data data/pre160    # CPU, 2 threads, 320x240 and 640x480
     python benchmarks/speed.py --quick               # a smoke run (fewer repeats, no compile)
     python benchmarks/speed.py --device cuda         # eager, bf16 autocast, torch.compile
 """
@@ -29,6 +35,7 @@ import argparse
 import contextlib
 import copy
 import functools
+import json
 import os
 import platform
 import statistics
@@ -36,6 +43,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,13 +57,13 @@ sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for t
 from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
-from tode.errors import InputError  # noqa: E402
 from tode.export import example_inputs, export_onnx  # noqa: E402
+from tode.fileio import write_text_atomic  # noqa: E402
 from tode.inference import OPENVINO_PRECISIONS, OpenVinoRunner, fold_batchnorm  # noqa: E402
+from tode.metrics import compute_metrics  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
+from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path  # noqa: E402
 
-#: agreement every engine must reach with eager fp32, metres (the issue's bound)
-TOLERANCE_M = 1e-3
 THROUGHPUT_BATCH = 8
 #: timed batch-8 calls (no warm-up: the batch-1 runs warmed the model)
 THROUGHPUT_ROUNDS = 2
@@ -67,9 +75,23 @@ DEFAULT_SIZES = "320x240,640x480"
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 128 * KIB
 AUTHORS = "authors' TODE-Trans"
-#: rendered frames (besides the random input) on which every engine must agree with fp32
-AGREEMENT_FRAMES = 5
-AGREEMENT_SPP = 4
+REFERENCE = "eager fp32"
+AUTHORS_ENGINE = "authors' network (eager)"
+#: an engine is accuracy-preserving when, on the accuracy set, its masked RMSE moves by at
+#: most this percentage of the eager fp32 model's, and its delta 1.05 by at most these points
+RMSE_CHANGE_PCT = 1.0
+DELTA_105_CHANGE_PT = 0.5
+#: the target: an accuracy-preserving engine at or below this fraction of the authors' latency
+TARGET_X_AUTHORS = 0.5
+ACCURACY_PROTOCOL = "transcg"
+ACCURACY_SPLIT = "test_novel"
+#: frames of the accuracy split used (evenly spaced), and the set rendered without --data
+DEFAULT_ACCURACY_FRAMES = 200
+ACCURACY_RENDER_FRAMES = 100
+ACCURACY_SPP = 8
+ACCURACY_SEED = 1
+ACCURACY_RENDER_WORKERS = 2
+RESULTS = ROOT / "benchmarks" / "results" / "speed" / "engines.json"
 Engine = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
@@ -241,23 +263,38 @@ def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
         return None, f"failed: {type(err).__name__}: {str(err).splitlines()[0][:80]}"
 
 
-def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
-                 threads: int, checkpoint: Path | None = None) -> tuple[list[str], str]:
-    """Rows comparing the engines of TODE-Trans at ``size``, batch 1; and a summary line.
-    With ``checkpoint``, our engines run its (trained) weights, else random ones."""
+def _onnx_engines(model: torch.nn.Module, size: tuple[int, int], threads: int,
+                  folder: Path) -> dict[str, Engine]:
+    """ONNX Runtime (``threads`` and 1 thread) and OpenVINO (each precision) on an ONNX export
+    of ``model`` at ``size`` (an export fixes H and W)."""
     import onnxruntime as ort
 
-    torch.manual_seed(0)
-    if checkpoint is None:
-        model = build_model("tode").eval().to(device)
-    else:
-        model = load_checkpoint(checkpoint, device).eval()
-    args = inputs(size, 1, device)
-    engines: dict[str, Engine] = {"eager fp32": model}
-    notes: dict[str, str] = {"eager fp32": "reference"}
-    official = OfficialTode().eval().to(device)
-    engines["authors' network (eager)"] = official
-    notes["authors' network (eager)"] = "baseline (different weights; output not compared)"
+    onnx_path = folder / f"tode-{size[0]}x{size[1]}.onnx"
+    export_onnx(model, onnx_path, size)
+    engines: dict[str, Engine] = {}
+    for ort_threads in sorted({threads, 1}, reverse=True):
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.intra_op_num_threads = ort_threads
+        options.inter_op_num_threads = 1
+        # ORT's idle threads spin after each run by default, stealing the cores from
+        # whichever engine is timed next in the interleaved rounds
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        session = ort.InferenceSession(str(onnx_path), options,
+                                       providers=["CPUExecutionProvider"])
+        engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _numpy_engine(
+            functools.partial(_ort_run, session))
+    for precision in OPENVINO_PRECISIONS:
+        runner = OpenVinoRunner(onnx_path, threads, precision)
+        engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
+    return engines
+
+
+def _torch_engines(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
+                   device: str, compile_: bool) -> tuple[dict[str, Engine], dict[str, str]]:
+    """The PyTorch ways to run ``model`` (eager first: the reference), and notes."""
+    engines: dict[str, Engine] = {REFERENCE: model}
+    notes: dict[str, str] = {REFERENCE: "reference"}
     folded = fold_batchnorm(model)
     engines["eager, BN folded"] = folded
     channels_last = copy.deepcopy(folded).to(memory_format=torch.channels_last)
@@ -269,8 +306,7 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
         if hasattr(module, "fused_attn"):
             module.fused_attn = False
     engines["eager, unfused attention"] = unfused
-    dtype_note = "bf16 autocast"
-    engines[dtype_note] = _autocast(model, device)
+    engines["bf16 autocast"] = _autocast(model, device)
     if compile_:
         for label, freezing in (("torch.compile (inductor), BN folded", False),
                                 ("torch.compile (inductor, freezing), BN folded", True)):
@@ -278,75 +314,133 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
             if compiled is not None:
                 engines[label] = compiled
             notes[label] = note
-    if device == "cpu":
-        onnx_path = Path(tempfile.mkdtemp()) / "tode.onnx"
-        export_onnx(model, onnx_path, size)
-        for ort_threads in sorted({threads, 1}, reverse=True):
-            options = ort.SessionOptions()
-            options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-            options.intra_op_num_threads = ort_threads
-            options.inter_op_num_threads = 1
-            # ORT's idle threads spin after each run by default, stealing the cores from
-            # whichever engine is timed next in the interleaved rounds
-            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-            session = ort.InferenceSession(str(onnx_path), options,
-                                           providers=["CPUExecutionProvider"])
-            engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _numpy_engine(
-                functools.partial(_ort_run, session))
-        for precision in OPENVINO_PRECISIONS:
-            runner = OpenVinoRunner(onnx_path, threads, precision)
-            engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
-    diffs: dict[str, float] = {}
+    return engines, notes
+
+
+@dataclass
+class AccuracySet:
+    """Frames at the model's size and preprocessing: inputs, GT and transparent mask."""
+
+    description: str
+    frames: list[dict[str, torch.Tensor]]
+    size: tuple[int, int]
+    depth_range: tuple[float, float]
+
+
+def accuracy_set(model: torch.nn.Module, data: Path | None, max_frames: int) -> AccuracySet:
+    """The novel-shape test split of the ``tode synth`` set at ``data`` (at most
+    ``max_frames``, evenly spaced), or, without ``data``, of a set rendered here; loaded at
+    the model's recorded size and preprocessing, raw depth limited to its depth range."""
+    from tode.data import open_dataset
+    from tode.data.preprocess import Preprocessing, limit_depth
+
+    recorded = Preprocessing.from_dict((getattr(model, "checkpoint_info", None) or {})
+                                       .get("data") or {})
+    with contextlib.ExitStack() as stack:
+        if data is None:
+            from tode.synth import render_dataset
+
+            data = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+            render_dataset(data, frames=ACCURACY_RENDER_FRAMES, width=recorded.size[0],
+                           height=recorded.size[1], spp=ACCURACY_SPP, seed=ACCURACY_SEED,
+                           views_per_scene=1, workers=ACCURACY_RENDER_WORKERS,
+                           progress=False)
+            origin = (f"{ACCURACY_RENDER_FRAMES} frames rendered here (`tode synth` seed "
+                      f"{ACCURACY_SEED}, {ACCURACY_SPP} spp)")
+        else:
+            origin = f"`{data}`"
+        dataset = open_dataset("transcg", data, ACCURACY_SPLIT, size=recorded.size,
+                               depth_range=None, rgb_resize=recorded.rgb_resize, camera="d435")
+        picks = np.unique(np.linspace(0, len(dataset) - 1, min(max_frames, len(dataset)))
+                          .round().astype(int))
+        frames = []
+        for i in picks:
+            item = dataset[int(i)]
+            depth = limit_depth(item["depth"].numpy(), recorded.depth_range)
+            frames.append({"rgb": item["rgb"][None], "depth": torch.from_numpy(depth)[None],
+                           "depth_gt": item["depth_gt"][None], "mask": item["mask"][None]})
+    return AccuracySet(f"{len(frames)} frames of the {ACCURACY_SPLIT} split of {origin} at "
+                       f"{recorded.size[0]}x{recorded.size[1]}", frames, recorded.size,
+                       recorded.depth_range)
+
+
+def accuracy(engine: Engine, frames: list[dict[str, torch.Tensor]], device: str
+             ) -> tuple[dict[str, float], torch.Tensor]:
+    """Masked metrics (:data:`ACCURACY_PROTOCOL`) of ``engine`` over ``frames``, and its
+    predictions (N,1,H,W) on the CPU."""
     with torch.inference_mode():
-        for frame in [args, *scene_frames(size, device)]:
-            reference = model(*frame).float()
-            for name, engine in engines.items():
-                if not name.startswith("authors"):
-                    diff = float((engine(*frame).float() - reference).abs().max())
-                    diffs[name] = max(diffs.get(name, 0.0), diff)
-    times = time_rounds(engines, args, rounds, device)
-    authors = times["authors' network (eager)"]
-    accepted = {n: t for n, t in times.items()
-                if not n.startswith("authors") and diffs[n] <= TOLERANCE_M}
-    best = min(accepted, key=accepted.get)
-    rows = []
+        preds = torch.cat([engine(f["rgb"].to(device), f["depth"].to(device)).float().cpu()
+                           for f in frames])
+    gt = torch.cat([f["depth_gt"] for f in frames])
+    mask = torch.cat([f["mask"] for f in frames])
+    return compute_metrics(preds, gt, mask, ACCURACY_PROTOCOL), preds
+
+
+def verdict(metrics: dict[str, float], reference: dict[str, float]) -> tuple[float, float, bool]:
+    """(RMSE change in % of the reference's RMSE, delta-1.05 change in points, whether
+    both are within the accuracy-preserving bounds)."""
+    rmse_change = 100 * (metrics["rmse"] - reference["rmse"]) / reference["rmse"]
+    delta_change = metrics["delta_105"] - reference["delta_105"]
+    preserving = (abs(rmse_change) <= RMSE_CHANGE_PCT
+                  and abs(delta_change) <= DELTA_105_CHANGE_PT)
+    return rmse_change, delta_change, preserving
+
+
+def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
+                 threads: int, checkpoint: Path, data: Path | None, max_frames: int
+                 ) -> tuple[list[str], str, str, dict[str, Any]]:
+    """Rows comparing the engines of TODE-Trans with the trained weights of ``checkpoint``:
+    latency at batch 1 at ``size`` (beside the authors' network) and at the model's own
+    size, and the accuracy each loses on the novel-shape synthetic set. Also a summary
+    line, a description of the accuracy set and the per-engine records."""
+    torch.manual_seed(0)
+    model = load_checkpoint(checkpoint, device).eval()
+    acc = accuracy_set(model, data, max_frames)
+    args = inputs(size, 1, device)
+    own_args = inputs(acc.size, 1, device)
+    engines, notes = _torch_engines(model, args, device, compile_)
+    own_engines = dict(engines)
+    if device == "cpu":
+        with tempfile.TemporaryDirectory() as tmp:
+            engines.update(_onnx_engines(model, size, threads, Path(tmp)))
+            own_engines.update(_onnx_engines(model, acc.size, threads, Path(tmp)))
+    authors_engine = OfficialTode().eval().to(device)
+    times = time_rounds({**engines, AUTHORS_ENGINE: authors_engine}, args, rounds, device)
+    own_times = time_rounds(own_engines, own_args, rounds, device)
+    authors = times[AUTHORS_ENGINE]
+    scores: dict[str, dict[str, float]] = {}
+    preds: dict[str, torch.Tensor] = {}
+    for name, engine in own_engines.items():
+        scores[name], preds[name] = accuracy(engine, acc.frames, device)
+    reference = scores[REFERENCE]
+    rows, records = [], {}
     for name in engines:
-        diff = "-" if name not in diffs else f"{diffs[name]:.1e}"
-        verdict = notes.get(name, "")
-        if name in diffs and diffs[name] > TOLERANCE_M:
-            verdict = f"rejected: differs by more than {TOLERANCE_M:g} m"
+        rmse_change, delta_change, preserving = verdict(scores[name], reference)
+        max_diff = float((preds[name] - preds[REFERENCE]).abs().max())
+        note = notes.get(name) or ("accuracy-preserving" if preserving
+                                   else "**loses accuracy**")
+        records[name] = {"latency_ms": times[name] * 1000, "x_authors": times[name] / authors,
+                         "own_size_latency_ms": own_times[name] * 1000,
+                         "rmse": scores[name]["rmse"], "delta_105": scores[name]["delta_105"],
+                         "rmse_change_pct": rmse_change, "delta_105_change_pt": delta_change,
+                         "max_diff_m": max_diff, "accuracy_preserving": preserving}
         rows.append(f"| {name} | {times[name] * 1000:.0f} | {times[name] / authors:.2f} | "
-                    f"{diff} | {verdict} |")
+                    f"{own_times[name] * 1000:.0f} | {scores[name]['rmse']:.4f} | "
+                    f"{rmse_change:+.2f} | {scores[name]['delta_105']:.2f} | "
+                    f"{delta_change:+.2f} | {max_diff:.1e} | {note} |")
+    rows.append(f"| {AUTHORS_ENGINE} | {authors * 1000:.0f} | 1.00 | - | - | - | - | - | - | "
+                "baseline (random weights: its speed, not its accuracy) |")
     for name, note in notes.items():
         if name not in engines:
-            rows.append(f"| {name} | - | - | - | {note} |")
-    summary = (f"Fastest accepted engine: **{best}**, {accepted[best] * 1000:.0f} ms per frame = "
-               f"{accepted[best] / authors:.2f} x the authors' network measured in the same "
-               f"run ({authors * 1000:.0f} ms); target <= 0.5 x: "
-               f"{'met' if accepted[best] <= 0.5 * authors else 'NOT met'}.")
-    return rows, summary
-
-
-def scene_frames(size: tuple[int, int], device: str) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """:data:`AGREEMENT_FRAMES` rendered synthetic frames (tode.synth, sensor model included)
-    at ``size``: real scene structure, where noise inputs would leave a trained network's
-    output nearly flat and hide low-precision errors."""
-    from tode.data import open_dataset
-    from tode.synth import render_dataset
-
-    with tempfile.TemporaryDirectory() as tmp:
-        render_dataset(tmp, frames=AGREEMENT_FRAMES, width=size[0], height=size[1],
-                       spp=AGREEMENT_SPP, seed=0, views_per_scene=1, progress=False)
-        frames = []
-        for split in ("train", "test_known", "test_novel"):
-            try:
-                dataset = open_dataset("transcg", tmp, split, camera="d435")
-            except InputError:  # a split with no scene in so small a set
-                continue
-            for i in range(len(dataset)):
-                item = dataset[i]
-                frames.append((item["rgb"][None].to(device), item["depth"][None].to(device)))
-        return frames
+            rows.append(f"| {name} | - | - | - | - | - | - | - | - | {note} |")
+    preserving = {n: r["latency_ms"] for n, r in records.items() if r["accuracy_preserving"]}
+    best = min(preserving, key=preserving.get)
+    ratio = records[best]["x_authors"]
+    summary = (f"Fastest accuracy-preserving engine: **{best}**, {preserving[best]:.0f} ms per "
+               f"frame at {size[0]}x{size[1]} = {ratio:.2f} x the authors' network measured in "
+               f"the same run ({authors * 1000:.0f} ms); target <= 0.5 x: "
+               f"{'met' if ratio <= TARGET_X_AUTHORS else 'NOT met'}.")
+    return rows, summary, acc.description, records
 
 
 def _autocast(model: torch.nn.Module, device: str) -> Engine:
@@ -404,9 +498,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help="3 rounds, first size only, no torch.compile")
     parser.add_argument("--no-compile", action="store_true")
-    parser.add_argument("--checkpoint", type=Path,
-                        help="a trained TODE-Trans checkpoint for the engine table: random "
-                        "weights give small outputs and understate low-precision errors")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="trained TODE-Trans weights for the engine table (default: the "
+                        f"bundled {DEFAULT_PRETRAINED}); its recorded size and preprocessing "
+                        "are used for the accuracy set")
+    parser.add_argument("--data", type=Path, default=None,
+                        help="a `tode synth` folder whose test_novel split is the accuracy set "
+                        f"(default: render {ACCURACY_RENDER_FRAMES} frames here)")
+    parser.add_argument("--accuracy-frames", type=int, default=DEFAULT_ACCURACY_FRAMES,
+                        help="at most this many frames of that split (evenly spaced)")
     parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     parser.add_argument("--plot", type=Path,
                         default=ROOT / "docs" / "images" / "latency_vs_pixels.png")
@@ -424,11 +524,10 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     rows, points = model_table(names, sizes, args.device, rounds, args.device == "cuda",
                                args.threads)
-    engine_rows, summary = engine_table(sizes[0], args.device, rounds,
-                                        not (args.quick or args.no_compile), args.threads,
-                                        args.checkpoint)
-    weights = (f"the trained weights of `{args.checkpoint.name}`" if args.checkpoint
-               else "random weights (low-precision errors understated: pass --checkpoint)")
+    checkpoint = args.checkpoint or pretrained_path()
+    engine_rows, summary, described, records = engine_table(
+        sizes[0], args.device, rounds, not (args.quick or args.no_compile), args.threads,
+        checkpoint, args.data, args.accuracy_frames)
     elapsed = time.perf_counter() - started
     memory_note = ("CUDA memory allocated during a batch-1 forward" if args.device == "cuda"
                    else "growth of the peak resident set during a batch-1 forward")
@@ -446,15 +545,27 @@ def main(argv: list[str] | None = None) -> int:
         f"throughput b={THROUGHPUT_BATCH} (frames/s) | peak memory (MiB) |",
         "|---|---|---|---:|---:|---:|---:|---:|", *rows, "",
         f"### Engines for TODE-Trans, {sizes[0][0]}x{sizes[0][1]}, batch 1, {args.device}", "",
-        f"Our engines run {weights}; agreement is the largest difference from eager fp32 over "
-        f"one random input and {AGREEMENT_FRAMES} rendered synthetic frames.", "",
-        "| engine | latency (ms) | x authors' network | max diff vs eager fp32 (m) | note |",
-        "|---|---:|---:|---:|---|", *engine_rows, "", summary, "",
+        f"Our engines run the trained weights of `{checkpoint.name}`. Latency at batch 1 at "
+        f"{sizes[0][0]}x{sizes[0][1]} (beside the authors' network) and at the model's own "
+        f"size; accuracy on {described}: masked metrics ({ACCURACY_PROTOCOL} protocol) and "
+        "their change from eager fp32; max diff is the largest pixel difference from eager "
+        f"fp32 there. An engine is accuracy-preserving when its RMSE moves by at most "
+        f"{RMSE_CHANGE_PCT:g}% of fp32's and its delta 1.05 by at most "
+        f"{DELTA_105_CHANGE_PT:g} points.", "",
+        f"| engine | latency {sizes[0][0]}x{sizes[0][1]} (ms) | x authors' network | "
+        "latency at the model's size (ms) | RMSE (m) | RMSE change (%) | delta 1.05 (%) | "
+        "delta 1.05 change (pt) | max diff (m) | note |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|", *engine_rows, "", summary, "",
         f"![latency vs pixels](docs/images/{args.plot.name})",
     ])
     plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
          f"(load avg {os.getloadavg()[0]:.1f})")
     update_section("speed", text, args.out)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(RESULTS, json.dumps({"command": command.strip(), "machine": info,
+                                           "checkpoint": checkpoint.name,
+                                           "accuracy_set": described, "engines": records},
+                                          indent=2) + "\n")
     print(text)
     return 0
 

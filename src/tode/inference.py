@@ -66,7 +66,7 @@ ENGINES = ("torch", "onnxruntime", "openvino")
 #: compute precisions of the OpenVINO engine: "f32" (the default, outputs within ~1e-6 m of
 #: PyTorch's) or "bf16" (on CPUs with AMX/AVX512-BF16 several times faster, but a trained
 #: network's output moves by up to centimetres; the speed benchmark measures it)
-OPENVINO_PRECISIONS = ("f32", "bf16")
+OPENVINO_PRECISIONS = ("f32", "bf16", "f16")
 #: metadata keys of our ONNX files (written by tode.export)
 ONNX_META_MODEL = "tode.model"
 ONNX_META_DATA = "tode.data"
