@@ -273,3 +273,18 @@ def test_unpadded_shards_hold_every_index_once() -> None:
     with pytest.raises(InputError, match=r"\(1 frames\) than the number of training "
                                          r"processes \(2\)"):
         UnpaddedShardSampler([0], WORLD_SIZE, 0)
+
+
+def test_a_share_smaller_than_the_batch_is_not_dropped(fixture_root: Path) -> None:
+    from types import SimpleNamespace
+
+    from tode.engine.config import config_from_dict
+    from tode.engine.datamodule import TodeDataModule
+
+    config = config_from_dict(ddp_config(Path("unused")))
+    config.data.batch_size = len(TRAIN_SCENES) // WORLD_SIZE + 1  # > each process's share
+    datamodule = TodeDataModule(config.data, {"fixture": fixture_root})
+    datamodule.setup("fit")
+    for processes, dropped in ((1, True), (WORLD_SIZE, False)):
+        datamodule.trainer = SimpleNamespace(world_size=processes, current_epoch=0)
+        assert datamodule.train_dataloader().drop_last is dropped, processes

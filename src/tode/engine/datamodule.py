@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -99,8 +100,12 @@ class TodeDataModule(L.LightningDataModule):
         else:
             generator = torch.Generator().manual_seed(self.seed * EPOCH_SEED_STRIDE + epoch)
             sampler = RandomSampler(dataset, generator=generator)
+        # a partial last batch is dropped unless it would be every batch of a process:
+        # under DDP each process draws ceil(frames / processes) of the frames
+        processes = self.trainer.world_size if self.trainer is not None else 1
+        share = math.ceil(len(dataset) / processes)  # type: ignore[arg-type]
         return self._loader(dataset, self.data.batch_size, sampler=sampler,
-                            drop_last=len(dataset) >= self.data.batch_size)  # type: ignore[arg-type]
+                            drop_last=share >= self.data.batch_size)
 
     def val_dataloader(self) -> DataLoader:
         assert self.val_set is not None, "setup() was not called"
