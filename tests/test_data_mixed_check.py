@@ -12,8 +12,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 import data_fixtures as fx
 
 from tode.cli import main as tode_main
+from tode.cli_args import parse_dataset_spec
 from tode.data import MixedDataset, open_dataset
-from tode.data.check import parse_spec
 
 
 def test_mixed_sampler_follows_dataset_weights(tmp_path: Path) -> None:
@@ -35,10 +35,10 @@ def test_mixed_sampler_follows_dataset_weights(tmp_path: Path) -> None:
         MixedDataset([a, b], weights=[1])
 
 
-def test_parse_spec(tmp_path: Path) -> None:
-    assert parse_spec("transcg:/data/t:test") == ("transcg", Path("/data/t"), "test")
-    assert parse_spec("folder:/data/caps") == ("folder", Path("/data/caps"), None)
-    assert parse_spec("omniverse:rel/dir") == ("omniverse", Path("rel/dir"), None)
+def test_parse_dataset_spec(tmp_path: Path) -> None:
+    assert parse_dataset_spec("transcg:/data/t:test") == ("transcg", Path("/data/t"), "test")
+    assert parse_dataset_spec("folder:/data/caps") == ("folder", Path("/data/caps"), None)
+    assert parse_dataset_spec("omniverse:rel/dir") == ("omniverse", Path("rel/dir"), None)
 
 
 def test_check_clean_dataset(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -78,3 +78,20 @@ def test_check_bad_spec_and_empty_root(tmp_path: Path, capsys: pytest.CaptureFix
     assert "unknown dataset kind 'kitti'" in capsys.readouterr().err
     assert tode_main(["data", "check", f"folder:{tmp_path}", "--no-progress"]) == 2
     assert "dataset root is missing or empty" in capsys.readouterr().out
+
+
+def test_check_reads_the_splits_the_registry_gives(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    from tode.data import KINDS, TransCG, kinds
+
+    fx.write_transcg(tmp_path)
+    assert KINDS["transcg"] is TransCG
+    monkeypatch.setitem(kinds._REGISTRY, "mine", kinds.DatasetKind(
+        "mine", "tode.data.transcg:TransCG", splits=lambda root: ["test"]))
+    assert tode_main(["data", "check", f"mine:{tmp_path}", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "split test: 4 frames" in out and "split train" not in out
+    assert open_dataset("mine", tmp_path, "test").kind == "transcg"
+    with pytest.raises(ValueError, match="already registered"):
+        kinds.register_kind("transcg", TransCG)

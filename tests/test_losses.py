@@ -3,9 +3,8 @@
 import pytest
 import torch
 
-from tode.engine import config
 from tode.geometry import normals_from_depth
-from tode.losses import DEFAULT_BETA, DEPTH_LOSSES, UNMASKED_WEIGHT, TodeLoss
+from tode.losses import DEFAULT_BETA, UNMASKED_WEIGHT, TodeLoss
 from tode.metrics import frame_metrics
 
 K = torch.tensor([[200.0, 0.0, 31.5], [0.0, 200.0, 23.5], [0.0, 0.0, 1.0]])
@@ -71,10 +70,6 @@ def test_rmse_loss_agrees_with_the_metric_and_has_a_finite_gradient_at_zero() ->
     exact = gt.clone().requires_grad_(True)
     TodeLoss(depth_loss="rmse")(exact, gt, mask, K)["loss"].backward()
     assert exact.grad is not None and torch.isfinite(exact.grad).all()
-
-
-def test_the_config_checker_knows_every_depth_loss() -> None:
-    assert config.DEPTH_LOSSES == DEPTH_LOSSES
 
 
 def test_normal_term_sees_a_tilted_prediction_and_is_weighted_by_beta() -> None:

@@ -214,12 +214,6 @@ def test_paper_configs_are_the_authors(name: str, depth_aug: bool) -> None:
     assert config.model.options == {}
 
 
-def test_config_knows_every_colour_resize() -> None:
-    from tode.data.preprocess import RGB_RESIZES
-
-    assert engine_config.RGB_RESIZES == RGB_RESIZES
-
-
 class _Recorder:
     """A runner that records the network inputs it is given and returns the depth."""
 

@@ -11,11 +11,8 @@ import importlib
 import sys
 import traceback
 
+from tode.cli_args import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
 from tode.errors import InputError
-
-EXIT_OK = 0
-EXIT_INTERNAL = 1
-EXIT_BAD_INPUT = 2
 
 #: subcommand -> (module holding ``main(argv) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
              "evaluate a checkpoint or a non-learned fill; the paper's table"),
     "complete": ("tode.inference_cli", "complete the depth of your own RGB-D captures"),
     "export": ("tode.export", "export a checkpoint to ONNX or TorchScript"),
-    "convert": ("tode.models.convert_cli",
+    "convert": ("tode.models.cli_convert",
                 "convert the authors' weights to our safetensors format"),
 }
 

@@ -16,12 +16,11 @@ GT.
 
 from __future__ import annotations
 
-from typing import Literal, get_args
-
 import torch
 from torch import nn
 
 from tode.geometry import dilate_cross, normals_from_depth
+from tode.names import DEPTH_LOSSES, DepthLoss
 
 #: weight of the all-valid-pixels terms relative to the transparent-mask terms
 UNMASKED_WEIGHT = 0.01
@@ -33,9 +32,6 @@ PAPER_BETA = 0.01
 #: added to each image's mean squared error before its square root (m^2), so the "rmse"
 #: loss has a finite gradient when an image's error is zero
 RMSE_EPS = 1e-8
-
-DepthLoss = Literal["l1", "l2", "rmse"]
-DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
 
 
 def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

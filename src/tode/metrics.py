@@ -16,54 +16,19 @@ and counted in the means, so that protocol reproduces their published numbers.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torchmetrics import Metric
 
 from tode.geometry import resize_nearest
+from tode.protocols import PROTOCOLS, Protocol, get_protocol  # noqa: F401  (public here too)
 
 METRIC_KEYS = ("rmse", "rel", "mae", "delta_105", "delta_110", "delta_125")
 DELTA_THRESHOLDS = (1.05, 1.10, 1.25)
 PERCENT = 100.0
 #: the authors' metric code divides every per-frame sum by (pixel count + this)
 AUTHORS_COUNT_EPS = 1e-8
-
-
-@dataclass(frozen=True)
-class Protocol:
-    """How a published table computes its numbers.
-
-    Attributes:
-        name: protocol name.
-        size: (width, height) in pixels the metrics are computed at.
-        depth_range: GT depths (metres) outside [lo, hi] are excluded; GT must also be > 0.
-        source: whose code defines it.
-        score_empty: frames with an empty pixel set count in the means as error 0 and
-            delta 0% (the authors' code), instead of being left out.
-    """
-
-    name: str
-    size: tuple[int, int]
-    depth_range: tuple[float, float]
-    source: str
-    score_empty: bool = False
-
-
-PROTOCOLS: dict[str, Protocol] = {
-    "transcg": Protocol("transcg", (320, 240), (0.3, 1.5), "TransCG / DFNet paper code"),
-    "cleargrasp": Protocol("cleargrasp", (256, 144), (0.0, math.inf), "ClearGrasp and LIDF"),
-    "tode": Protocol("tode", (256, 144), (0.0, 10.0), "the TODE-Trans authors' code",
-                     score_empty=True),
-}
-
-
-def get_protocol(name: str) -> Protocol:
-    """The :class:`Protocol` called ``name``; ValueError listing the known ones otherwise."""
-    if name not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {name!r}; choose from {', '.join(PROTOCOLS)}")
-    return PROTOCOLS[name]
 
 
 def _as_batch(x: torch.Tensor | np.ndarray, name: str) -> torch.Tensor:

@@ -10,6 +10,7 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
+from tode.data.kinds import ON_ERROR_CHOICES
 from tode.data.preprocess import (
     DEFAULT_DEPTH_RANGE,
     DEFAULT_RGB_RESIZE,
@@ -20,8 +21,6 @@ from tode.data.sample import Item, RawFrame, finalize
 from tode.errors import InputError
 
 log = logging.getLogger("tode.data")
-
-ON_ERROR_CHOICES = ("raise", "skip")
 
 
 @dataclass

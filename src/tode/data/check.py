@@ -9,42 +9,22 @@ from typing import Any
 
 import numpy as np
 
+from tode.cli_args import parse_dataset_spec
+from tode.data.kinds import get_kind
 from tode.errors import InputError
 
+#: how the positional argument is named in errors
+SPEC_ARGUMENT = "dataset"
 #: decimals K is rounded to when grouping frames by intrinsics
 K_DECIMALS = 3
 
 
-def parse_spec(spec: str) -> tuple[str, Path, str | None]:
-    """``KIND:ROOT[:SPLIT]`` -> (kind, root, split or None)."""
-    from tode.data import KINDS
-
-    kind, sep, rest = spec.partition(":")
-    if not sep or not rest:
-        raise InputError(f"dataset spec {spec!r} must be KIND:ROOT[:SPLIT] "
-                         f"(kinds: {', '.join(KINDS)})")
-    if kind not in KINDS:
-        raise InputError(f"unknown dataset kind {kind!r} in {spec!r} "
-                         f"(choose from {', '.join(KINDS)})")
-    root, sep, split = rest.rpartition(":")
-    if not sep or "/" in split or not split:
-        return kind, Path(rest), None
-    return kind, Path(root), split
-
-
 def splits_to_check(kind: str, root: Path, split: str | None) -> list[str | None]:
-    """The given split, else every split the kind has at ``root`` (None: no splits)."""
+    """The given split, else every split the kind has at ``root`` ([None]: no splits)."""
     if split is not None:
         return [split]
-    if kind == "transcg":
-        from tode.data.transcg import available_splits
-
-        return list(available_splits(root))
-    if kind == "omniverse":
-        from tode.data.omniverse import SPLITS
-
-        return list(SPLITS)
-    return [None]
+    splits = get_kind(kind).splits_at(root)
+    return [None] if splits is None else list(splits)
 
 
 @dataclass
@@ -133,7 +113,7 @@ def check_dataset(spec: str, options: dict[str, Any] | None = None, limit: int |
 
     from tode.data import open_dataset
 
-    kind, root, split = parse_spec(spec)
+    kind, root, split = parse_dataset_spec(spec, SPEC_ARGUMENT)
     report = CheckReport(spec)
     if not root.is_dir() or next(root.iterdir(), None) is None:
         report.problems.append(f"{root}: dataset root is missing or empty")

@@ -6,27 +6,11 @@ Imports stay light at module level so ``tode --help`` is fast.
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
-from tode.errors import InputError
+from tode.cli_args import EXIT_BAD_INPUT, EXIT_OK, parse_key_value
+from tode.data.kinds import kind_names
 
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
-
-
-def _parse_option(text: str) -> tuple[str, Any]:
-    import yaml
-
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise InputError(f"option {text!r} must be KEY=VALUE")
-    try:
-        parsed = yaml.safe_load(value)
-    except yaml.YAMLError as err:
-        raise InputError(f"option {text!r}: cannot parse the value ({err})") from err
-    if isinstance(parsed, list):
-        parsed = tuple(parsed)
-    return key, parsed
+OPTION_FLAG = "-o/--option"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,9 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     check = commands.add_parser(
         "check", help="read every frame of a dataset; report counts, problems, statistics",
-        description="Read every frame of KIND:ROOT[:SPLIT] (kinds: cleargrasp-synthetic, "
-                    "cleargrasp-real, omniverse, transcg, folder). Exit 0 when clean, 2 "
-                    "when a file is missing or unreadable or no frame was found.")
+        description=f"Read every frame of KIND:ROOT[:SPLIT] (kinds: {', '.join(kind_names())}"
+                    "); without a split, of every split the kind has there. Exit 0 when "
+                    "clean, 2 when a file is missing or unreadable or no frame was found.")
     check.add_argument("spec", help="KIND:ROOT[:SPLIT], e.g. transcg:/data/transcg:test")
     check.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
                        help="a dataset option (YAML value), e.g. -o camera=d435; repeatable")
@@ -52,7 +36,7 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     from tode.data.check import check_dataset
 
-    options = dict(_parse_option(text) for text in args.option)
+    options = dict(parse_key_value(text, OPTION_FLAG) for text in args.option)
     report = check_dataset(args.spec, options, limit=args.limit, progress=not args.no_progress)
     print(report.format())
     return EXIT_OK if report.clean else EXIT_BAD_INPUT

@@ -33,6 +33,12 @@ MAX_OBJECT_FRACTION = 0.25
 _KEYS = ("rgb_glass", "depth", "semantic_seg")
 
 
+def available_splits(root: str | Path) -> list[str]:
+    """Split names of an Omniverse Object root: always :data:`SPLITS` (the file list is
+    cut by :data:`TRAIN_FRACTION`)."""
+    return list(SPLITS)
+
+
 def disparity_to_depth(disparity: np.ndarray) -> np.ndarray:
     """Metres from OOD disparity: 0.01 / (disparity + 1e-8); NaN/inf -> 0."""
     disparity = np.asarray(disparity, dtype=np.float64)

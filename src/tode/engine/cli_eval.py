@@ -5,40 +5,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
+from tode.cli_args import EXIT_OK, parse_dataset_spec, parse_key_value, parse_size
+from tode.engine.names import FILLS
 from tode.errors import InputError
+from tode.protocols import PROTOCOLS, get_protocol
 
-EXIT_OK = 0
-FILL_CHOICES = ("raw", "nearest", "inpaint")
-PROTOCOL_CHOICES = ("transcg", "cleargrasp", "tode")
 DEFAULT_REPORT_FRAMES = 12
-
-
-def parse_dataset(text: str) -> tuple[str, str, str | None]:
-    """``KIND:ROOT[:SPLIT]`` -> (kind, root, split). The split is the part after the last
-    colon when the rest is an existing folder (so roots may hold colons)."""
-    kind, sep, rest = text.partition(":")
-    if not sep or not kind or not rest:
-        raise InputError(f"--dataset {text!r}: expected KIND:ROOT[:SPLIT], e.g. "
-                         "transcg:/data/transcg:test")
-    root, sep, split = rest.rpartition(":")
-    if sep and root and not Path(rest).is_dir():
-        return kind, root, split or None
-    return kind, rest, None
-
-
-def parse_options(items: list[str]) -> dict[str, Any]:
-    """``["camera=d435"]`` -> {"camera": "d435"} (values parsed as YAML)."""
-    import yaml
-
-    options = {}
-    for text in items:
-        key, sep, value = text.partition("=")
-        if not sep or not key:
-            raise InputError(f"--dataset-option {text!r}: expected KEY=VALUE, e.g. camera=d435")
-        options[key] = yaml.safe_load(value)
-    return options
+DATASET_OPTION_FLAG = "--dataset-option"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,11 +22,11 @@ def build_parser() -> argparse.ArgumentParser:
         "dataset: the paper's masked metrics under a named protocol (docs/evaluation.md).")
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--checkpoint", help="our .ckpt or .safetensors, or the authors' .tar")
-    what.add_argument("--model", choices=FILL_CHOICES, help="a non-learned floor instead")
+    what.add_argument("--model", choices=FILLS, help="a non-learned floor instead")
     parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
-    parser.add_argument("--dataset-option", action="append", default=[], metavar="KEY=VALUE",
+    parser.add_argument(DATASET_OPTION_FLAG, action="append", default=[], metavar="KEY=VALUE",
                         help="reader option, e.g. camera=d435 (see docs/data.md)")
-    parser.add_argument("--protocol", required=True, choices=PROTOCOL_CHOICES)
+    parser.add_argument("--protocol", required=True, choices=tuple(PROTOCOLS))
     parser.add_argument("--size", metavar="WxH", help="input size for the model (default: "
                         "the size it was trained at, else the protocol's)")
     parser.add_argument("--out", help="folder for metrics.json, frames.csv (and the report)")
@@ -64,13 +38,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--no-progress", action="store_true")
     return parser
-
-
-def _parse_size(text: str) -> tuple[int, int]:
-    width, sep, height = text.lower().partition("x")
-    if not sep or not width.isdigit() or not height.isdigit():
-        raise InputError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 320x240")
-    return int(width), int(height)
 
 
 def main(argv: list[str]) -> int:
@@ -90,17 +57,15 @@ def main(argv: list[str]) -> int:
         write_frames_csv,
         write_metrics_json,
     )
-    from tode.metrics import get_protocol
-
     protocol = get_protocol(args.protocol)
-    kind, root, split = parse_dataset(args.dataset)
+    kind, root, split = parse_dataset_spec(args.dataset)
     rgb_resize = DEFAULT_RGB_RESIZE
     if args.checkpoint:
         from tode.models import load_checkpoint
 
         model = load_checkpoint(args.checkpoint, args.device)
         data_info = model.checkpoint_info.get("data") or {}
-        size = (_parse_size(args.size) if args.size
+        size = (parse_size(args.size) if args.size
                 else tuple(data_info.get("size") or protocol.size))
         depth_range = data_info.get("depth_range") or protocol.depth_range
         # the authors' .tar records their bilinear colour, as its converted copy does
@@ -110,13 +75,14 @@ def main(argv: list[str]) -> int:
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
                      f"model {model.model_config.get('name')})")
     else:
-        size = _parse_size(args.size) if args.size else protocol.size
+        size = parse_size(args.size) if args.size else protocol.size
         depth_range = protocol.depth_range
         method = fill_method(args.model, depth_range=depth_range)
         described = f"non-learned fill {args.model!r}"
     # GT is not range-limited here: the protocol decides which GT pixels count
     dataset = open_dataset(kind, root, split, size=size, depth_range=None, rgb_resize=rgb_resize,
-                           **parse_options(args.dataset_option))
+                           **dict(parse_key_value(text, DATASET_OPTION_FLAG)
+                                  for text in args.dataset_option))
     count = min(args.report_frames, len(dataset)) if args.report else 0
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK = 0
-EXIT_FAILED = 1
+from tode.cli_args import EXIT_INTERNAL, EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,7 +43,7 @@ def main(argv: list[str]) -> int:
         result = train(config, roots, resume=args.resume, progress=not args.no_progress)
     except TrainingError as err:
         print(f"tode train: error: {err}", file=sys.stderr)
-        return EXIT_FAILED
+        return EXIT_INTERNAL
     best = (f"{result.best_checkpoint} (val masked RMSE {result.best_rmse:.4f} m, protocol "
             f"{config.eval.protocol})" if result.best_checkpoint else "none")
     print_rank_zero(f"done: epoch {result.epoch}, global step {result.global_step}\n"

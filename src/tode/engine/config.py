@@ -23,19 +23,20 @@ from typing import Any
 
 import yaml
 
+from tode.cli_args import parse_key_value
+from tode.data.kinds import ON_ERROR_CHOICES, kind_names
+from tode.data.preprocess import RGB_RESIZES
 from tode.errors import InputError
+from tode.names import DEPTH_LOSSES
+from tode.protocols import PROTOCOLS
 
 PRECISIONS = ("32", "bf16-mixed", "16-mixed")
-DATASET_KINDS = ("transcg", "cleargrasp-synthetic", "cleargrasp-real", "omniverse", "folder")
-PROTOCOL_NAMES = ("transcg", "cleargrasp", "tode")
-#: tode.losses.DEPTH_LOSSES, repeated so that checking a config does not import torch
-#: (tests/test_losses.py holds the two equal)
-DEPTH_LOSSES = ("l1", "l2", "rmse")
-#: tode.data.preprocess.RGB_RESIZES, repeated for the same reason (tests hold them equal)
-RGB_RESIZES = ("bilinear", "area")
 ROOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 ENV_PREFIX = "TODE_"
 ENV_SUFFIX = "_ROOT"
+#: the command-line flags whose text this module parses (named in its errors)
+OVERRIDE_FLAG = "--set"
+DATA_FLAG = "--data"
 
 
 @dataclass
@@ -252,27 +253,28 @@ def _validate(config: TrainConfig) -> None:
                                       f"{data.depth_range}")
     for group in ("train", "val"):
         for i, ds in enumerate(getattr(data, group)):
-            if ds.kind not in DATASET_KINDS:
+            if ds.kind not in kind_names():
                 raise bad(f"data.{group}[{i}].kind", f"{ds.kind!r} is not one of "
-                                                     f"{', '.join(DATASET_KINDS)}")
+                                                     f"{', '.join(kind_names())}")
             if not ROOT_NAME.match(ds.root):
                 raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
                           "(lower-case letters, digits, '_'), not a path; give the path "
-                          f"with --data NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
+                          f"with {DATA_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
     if trainer.precision not in PRECISIONS:
         raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
                                        f"{', '.join(PRECISIONS)}")
-    if config.eval.protocol not in PROTOCOL_NAMES:
+    if config.eval.protocol not in PROTOCOLS:
         raise bad("eval.protocol", f"{config.eval.protocol!r} is not one of "
-                                   f"{', '.join(PROTOCOL_NAMES)}")
+                                   f"{', '.join(PROTOCOLS)}")
     if config.loss.depth_loss not in DEPTH_LOSSES:
         raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not one of "
                                      f"{', '.join(DEPTH_LOSSES)}")
     if data.rgb_resize not in RGB_RESIZES:
         raise bad("data.rgb_resize", f"{data.rgb_resize!r} is not one of "
                                      f"{', '.join(RGB_RESIZES)}")
-    if data.on_error not in ("raise", "skip"):
-        raise bad("data.on_error", f"{data.on_error!r} is not 'raise' or 'skip'")
+    if data.on_error not in ON_ERROR_CHOICES:
+        raise bad("data.on_error", f"{data.on_error!r} is not one of "
+                                   f"{', '.join(ON_ERROR_CHOICES)}")
     positives = {"data.batch_size": data.batch_size, "trainer.epochs": trainer.epochs,
                  "trainer.nodes": trainer.nodes, "trainer.accumulate": trainer.accumulate,
                  "trainer.log_every_n_steps": trainer.log_every_n_steps,
@@ -294,16 +296,13 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """``"optim.lr=1e-4"`` -> (["optim", "lr"], 0.0001); the value is parsed as YAML."""
-    key, sep, value = text.partition("=")
-    if not sep or not key or any(not part for part in key.split(".")):
-        raise InputError(f"--set {text!r}: expected KEY=VALUE with a dotted key, "
+    """``"optim.lr=0.001"`` -> (["optim", "lr"], 0.001); the value is parsed as YAML (the
+    schema then reads YAML 1.1's string ``1e-4`` as a float)."""
+    key, value = parse_key_value(text, OVERRIDE_FLAG, example="optim.lr=1e-4")
+    if any(not part for part in key.split(".")):
+        raise InputError(f"{OVERRIDE_FLAG} {text!r}: expected KEY=VALUE with a dotted key, "
                          "e.g. optim.lr=1e-4")
-    try:
-        parsed = yaml.safe_load(value) if value else None
-    except yaml.YAMLError as err:
-        raise InputError(f"--set {text!r}: value is not valid YAML ({err})") from err
-    return key.split("."), parsed
+    return key.split("."), value
 
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
@@ -318,7 +317,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
             if child is None:
                 child = node[part] = {}
             if not isinstance(child, dict):
-                raise InputError(f"--set {text!r}: {'.'.join(parts[:i + 1])!r} is not a "
+                raise InputError(f"{OVERRIDE_FLAG} {text!r}: {'.'.join(parts[:i + 1])!r} is not a "
                                  "mapping")
             node = child
         node[parts[-1]] = value
@@ -355,12 +354,14 @@ def env_var(name: str) -> str:
 
 
 def parse_data_args(items: Sequence[str]) -> dict[str, str]:
-    """``["transcg=/data/transcg", ...]`` -> {"transcg": "/data/transcg"}."""
+    """``["transcg=/data/transcg", ...]`` -> {"transcg": "/data/transcg"} (paths as given)."""
     roots = {}
     for text in items:
-        name, sep, path = text.partition("=")
-        if not sep or not ROOT_NAME.match(name) or not path:
-            raise InputError(f"--data {text!r}: expected NAME=PATH, e.g. transcg=/data/transcg")
+        name, path = parse_key_value(text, DATA_FLAG, example="transcg=/data/transcg",
+                                     yaml_value=False)
+        if not ROOT_NAME.match(name) or not path:
+            raise InputError(f"{DATA_FLAG} {text!r}: expected NAME=PATH with a root name "
+                             "(lower-case letters, digits, '_'), e.g. transcg=/data/transcg")
         roots[name] = path
     return roots
 
@@ -375,13 +376,13 @@ def resolve_roots(config: TrainConfig, given: Mapping[str, str] | None = None,
     names = sorted({ds.root for ds in (*config.data.train, *config.data.val)})
     unused = sorted(set(given) - set(names))
     if unused:
-        raise InputError(f"--data {', '.join(unused)}: not a root this config uses "
+        raise InputError(f"{DATA_FLAG} {', '.join(unused)}: not a root this config uses "
                          f"(it uses: {', '.join(names) or 'none'})")
     roots, missing = {}, []
     for name in names:
         value = given.get(name) or environ.get(env_var(name))
         if not value:
-            missing.append(f"{name} (--data {name}=PATH or {env_var(name)})")
+            missing.append(f"{name} ({DATA_FLAG} {name}=PATH or {env_var(name)})")
             continue
         path = Path(value).expanduser()
         if not path.is_dir():

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-EXIT_OK = 0
+from tode.cli_args import EXIT_OK
+
 DEFAULT_OUT = "demo-output"
 CACHE_ENV = "TODE_CACHE_DIR"
 PROTOCOL = "transcg"

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-FILLS = ("raw", "nearest", "inpaint")
+from tode.engine.names import FILLS
+
 #: neighbourhood radius of cv2.inpaint (pixels)
 INPAINT_RADIUS_PX = 5
 #: cv2.inpaint returns garbage for float32 depth, so it inpaints uint16 millimetres

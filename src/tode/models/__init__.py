@@ -1,12 +1,31 @@
 """Networks: TODE-Trans, the baselines, and checkpoint import/export.
 
-Importing this package registers every network (each module decorates its builder with
-:func:`register_model`).
+The registry (:mod:`tode.models.registry`) imports every built-in network the first time a
+model is listed or built; the names below are imported on first use (module
+``__getattr__``), so importing this package (``tode convert --help``) does not import torch.
 """
 
-from tode.models import dfnet, rgbd_fcn, tode_trans  # noqa: F401  (registers the models)
-from tode.models.checkpoint import load_checkpoint, load_official_checkpoint, save_checkpoint
-from tode.models.registry import build_model, list_models, model_options, register_model
+from __future__ import annotations
 
-__all__ = ["build_model", "list_models", "load_checkpoint", "load_official_checkpoint",
-           "model_options", "register_model", "save_checkpoint"]
+import importlib
+from typing import Any
+
+#: public name -> the module defining it, imported when the name is first read
+_LAZY = {
+    "build_model": "tode.models.registry",
+    "list_models": "tode.models.registry",
+    "model_options": "tode.models.registry",
+    "register_model": "tode.models.registry",
+    "load_checkpoint": "tode.models.checkpoint",
+    "load_official_checkpoint": "tode.models.checkpoint",
+    "save_checkpoint": "tode.models.checkpoint",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'tode.models' has no attribute {name!r}")
+
+
+__all__ = sorted(_LAZY)

@@ -11,6 +11,7 @@ so every constructor argument is an option and none is restated; the class's sig
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import typing
 from collections.abc import Callable
@@ -21,6 +22,15 @@ from torch import nn
 ModelBuilder = Callable[..., nn.Module]
 
 _REGISTRY: dict[str, ModelBuilder] = {}
+#: the modules whose builders register the built-in networks (``@register_model``)
+BUILTIN_MODULES = ("tode.models.tode_trans", "tode.models.dfnet", "tode.models.rgbd_fcn")
+
+
+def _registered() -> dict[str, ModelBuilder]:
+    """The registry, once every built-in network's module has been imported."""
+    for module in BUILTIN_MODULES:
+        importlib.import_module(module)
+    return _REGISTRY
 
 
 def register_model(name: str) -> Callable[[ModelBuilder], ModelBuilder]:
@@ -37,15 +47,16 @@ def register_model(name: str) -> Callable[[ModelBuilder], ModelBuilder]:
 
 def list_models() -> list[str]:
     """Names of the registered models, sorted."""
-    return sorted(_REGISTRY)
+    return sorted(_registered())
 
 
 def model_options(name: str) -> inspect.Signature:
     """The options model ``name`` accepts: the signature of the class its builder returns
     when the builder passes ``**kwargs`` on (the timm way), else the builder's own."""
-    if name not in _REGISTRY:
+    registry = _registered()
+    if name not in registry:
         raise ValueError(f"unknown model {name!r}; registered: {', '.join(list_models())}")
-    builder = _REGISTRY[name]
+    builder = registry[name]
     signature = inspect.signature(builder)
     if any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):
         returned = typing.get_type_hints(builder).get("return")

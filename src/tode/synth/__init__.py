@@ -4,11 +4,20 @@
 submodules hold the pieces: ``shapes`` (procedural meshes), ``textures``, ``materials``,
 ``scene`` (random scenes and views from a seed), ``render`` (Mitsuba, imported only when
 rendering), ``sensor`` (raw depth model), ``dataset`` (layout, sharding, resume),
-``preview`` (contact sheet).
+``preview`` (contact sheet). Both names below are imported on first use, so
+``tode synth --help`` stays fast.
 """
 
 from __future__ import annotations
 
-from tode.synth.dataset import index_dataset, render_dataset
+from typing import Any
 
 __all__ = ["index_dataset", "render_dataset"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        from tode.synth import dataset
+
+        return getattr(dataset, name)
+    raise AttributeError(f"module 'tode.synth' has no attribute {name!r}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from tode.cli_args import EXIT_OK
 from tode.errors import InputError
 
 
@@ -65,7 +66,7 @@ def _stats(argv: list[str]) -> int:
         real = f"{lo:g} - {hi:g}" if lo is not None else ""
         flag = "" if lo is None else ("  ok" if lo <= value <= hi else "  OUTSIDE")
         print(f"{key:28s} {value:9.4f}   {real}{flag}")
-    return 0
+    return EXIT_OK
 
 
 def main(argv: list[str]) -> int:
@@ -78,7 +79,7 @@ def main(argv: list[str]) -> int:
 
         path = write_contact_sheet(args.root, args.out, max_frames=args.frames)
         print(f"wrote {path}")
-        return 0
+        return EXIT_OK
     if argv and argv[0] == "stats":
         return _stats(argv[1:])
     args = _render_parser().parse_args(argv)
@@ -92,4 +93,4 @@ def main(argv: list[str]) -> int:
           f"already on disk, in {s['seconds']:.1f} s ({s['seconds_per_frame']:.2f} s/frame "
           f"per worker); dataset now {s['scenes']} scenes, frames per split: {splits} "
           f"-> {s['out_dir']}")
-    return 0
+    return EXIT_OK

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from tode.cli_args import EXIT_OK
+
 
 def main(argv: list[str]) -> int:
     """Convert the authors' ``.tar``/``.pth`` into our safetensors format."""
@@ -27,4 +29,4 @@ def main(argv: list[str]) -> int:
     save_checkpoint(model, args.out, data={**model.checkpoint_info["data"], "source": "official"})
     print(f"wrote {args.out} ({sum(p.numel() for p in model.parameters()):,} parameters, "
           "bn_eps=official)")
-    return 0
+    return EXIT_OK

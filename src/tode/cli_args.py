@@ -1,0 +1,74 @@
+"""What every ``tode`` command line shares: its exit codes and the parsers of its argument
+forms (``WxH``, ``KIND:ROOT[:SPLIT]``, ``KEY=VALUE``).
+
+No torch here (nor YAML until a value is parsed), so ``tode --help`` and each command's
+``--help`` stay fast. Every parser raises :class:`~tode.errors.InputError` with one line
+that names the flag and the text it was given.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from tode.errors import InputError
+
+#: the exit codes of every ``tode`` command (docs: the interface's "Exit codes")
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_BAD_INPUT = 2
+
+SIZE_SEPARATOR = "x"
+SPEC_SEPARATOR = ":"
+KEY_VALUE_SEPARATOR = "="
+
+
+def parse_size(text: str, flag: str = "--size") -> tuple[int, int]:
+    """``"320x240"`` -> (width, height) in pixels, both positive integers."""
+    width, sep, height = text.lower().partition(SIZE_SEPARATOR)
+    if not sep or not width.isdigit() or not height.isdigit() or not int(width) or not int(height):
+        raise InputError(f"{flag} {text!r}: expected WIDTHxHEIGHT in positive pixels, "
+                         "e.g. 320x240")
+    return int(width), int(height)
+
+
+def parse_dataset_spec(text: str, flag: str = "--dataset") -> tuple[str, Path, str | None]:
+    """``"KIND:ROOT[:SPLIT]"`` -> (kind, root, split or None); the kind must be registered
+    (:mod:`tode.data.kinds`).
+
+    The part after the last colon is the split unless it holds a ``/`` or the whole
+    ``ROOT:SPLIT`` is an existing folder, so a root may hold colons (``folder:/a:b/c``); a
+    trailing colon means no split.
+    """
+    from tode.data.kinds import kind_names
+
+    kind, sep, rest = text.partition(SPEC_SEPARATOR)
+    if not sep or not kind or not rest:
+        raise InputError(f"{flag} {text!r}: expected KIND:ROOT[:SPLIT], e.g. "
+                         f"transcg:/data/transcg:test (kinds: {', '.join(kind_names())})")
+    if kind not in kind_names():
+        raise InputError(f"{flag} {text!r}: unknown dataset kind {kind!r} "
+                         f"(choose from {', '.join(kind_names())})")
+    root, sep, split = rest.rpartition(SPEC_SEPARATOR)
+    if sep and root and "/" not in split and not Path(rest).is_dir():
+        return kind, Path(root), split or None
+    return kind, Path(rest), None
+
+
+def parse_key_value(text: str, flag: str, example: str = "camera=d435",
+                    yaml_value: bool = True) -> tuple[str, Any]:
+    """``"KEY=VALUE"`` -> (key, value), the value parsed as YAML (``3`` -> 3, ``[1, 2]``
+    -> [1, 2], nothing -> None), or kept as the text when ``yaml_value`` is
+    False (paths). ``example`` shows the form in the error."""
+    key, sep, value = text.partition(KEY_VALUE_SEPARATOR)
+    if not sep or not key:
+        raise InputError(f"{flag} {text!r}: expected KEY=VALUE, e.g. {example}")
+    if not yaml_value:
+        return key, value
+    import yaml
+
+    try:
+        return key, yaml.safe_load(value)
+    except yaml.YAMLError as err:
+        first = str(err).strip().splitlines()[0]
+        raise InputError(f"{flag} {text!r}: the value is not valid YAML ({first})") from err

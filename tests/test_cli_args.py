@@ -1,0 +1,81 @@
+"""The shared command-line parsers and exit codes (tode.cli_args), and the name lists
+that configs and command lines check without importing torch."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tode.cli_args import parse_dataset_spec, parse_key_value, parse_size
+from tode.data.kinds import kind_names
+from tode.engine.config import config_from_dict
+from tode.errors import InputError
+from tode.names import DEPTH_LOSSES
+from tode.protocols import PROTOCOLS
+
+#: modules that name what configs and command lines accept: none may import torch
+TORCH_FREE = ("tode.cli", "tode.cli_args", "tode.engine.config", "tode.engine.cli_eval",
+              "tode.engine.cli_train", "tode.data", "tode.data.cli", "tode.models",
+              "tode.models.cli_convert", "tode.synth", "tode.synth.cli")
+
+
+def test_parse_size_reads_width_by_height_and_names_the_flag() -> None:
+    assert parse_size("320x240") == (320, 240)
+    assert parse_size("64X48") == (64, 48)
+    for bad in ("320", "320x", "x240", "0x240", "-3x4", "320by240"):
+        with pytest.raises(InputError, match=r"^--out-size '.*': expected WIDTHxHEIGHT"):
+            parse_size(bad, "--out-size")
+
+
+def test_dataset_spec_roots_may_hold_colons(tmp_path: Path) -> None:
+    assert parse_dataset_spec("transcg:/data/t:") == ("transcg", Path("/data/t"), None)
+    assert parse_dataset_spec("folder:/a:b/c") == ("folder", Path("/a:b/c"), None)
+    with_colon = tmp_path / "caps:1"
+    with_colon.mkdir()
+    assert parse_dataset_spec(f"folder:{with_colon}") == ("folder", with_colon, None)
+    assert parse_dataset_spec(f"transcg:{with_colon}:test") == ("transcg", with_colon, "test")
+
+
+@pytest.mark.parametrize(("text", "needle"), [
+    ("transcg", "expected KIND:ROOT"), (":/data", "expected KIND:ROOT"),
+    ("transcg:", "expected KIND:ROOT"), ("kitti:/data", "unknown dataset kind 'kitti'")])
+def test_bad_dataset_spec_is_named(text: str, needle: str) -> None:
+    with pytest.raises(InputError, match=rf"^--dataset {text!r}: {needle}"):
+        parse_dataset_spec(text)
+
+
+def test_key_value_parses_yaml_unless_told_not_to() -> None:
+    assert parse_key_value("depth_range=[0.3, 1.5]", "-o") == ("depth_range", [0.3, 1.5])
+    assert parse_key_value("epochs=3", "--set") == ("epochs", 3)
+    assert parse_key_value("camera=", "-o") == ("camera", None)
+    assert parse_key_value("t=/data/yes", "--data", yaml_value=False) == ("t", "/data/yes")
+    with pytest.raises(InputError, match=r"^-o 'camera': expected KEY=VALUE, e\.g\. a=1$"):
+        parse_key_value("camera", "-o", example="a=1")
+    with pytest.raises(InputError, match=r"^-o 'a=\[1': the value is not valid YAML"):
+        parse_key_value("a=[1", "-o")
+
+
+MINIMAL = {"kind": "transcg", "root": "transcg"}
+
+
+@pytest.mark.parametrize(("data", "key", "known"), [
+    ({"data": {"train": [{**MINIMAL, "kind": "kitti"}]}}, r"data\.train\[0\]\.kind",
+     kind_names()),
+    ({"eval": {"protocol": "nyu"}}, r"eval\.protocol", tuple(PROTOCOLS)),
+    ({"loss": {"depth_loss": "huber"}}, r"loss\.depth_loss", DEPTH_LOSSES),
+    ({"data": {"rgb_resize": "lanczos"}}, r"data\.rgb_resize", ("bilinear", "area")),
+    ({"data": {"on_error": "ignore"}}, r"data\.on_error", ("raise", "skip")),
+])
+def test_config_refuses_an_unknown_name(data: dict, key: str, known: tuple[str, ...]) -> None:
+    with pytest.raises(InputError, match=rf"config key '{key}': .* is not one of "
+                                         rf"{', '.join(known)}$"):
+        config_from_dict(data)
+
+
+def test_configs_and_command_lines_do_not_import_torch() -> None:
+    code = (f"import importlib, sys\nfor m in {TORCH_FREE!r}:\n    importlib.import_module(m)\n"
+            "assert 'torch' not in sys.modules, [m for m in sys.modules if 'torch' in m][:3]")
+    subprocess.run([sys.executable, "-c", code], check=True)
