@@ -29,12 +29,14 @@ from typing import Any
 import numpy as np
 from bench_report import ROOT, command_line, machine_line, update_section
 
+from tode.cli_args import parse_size
+from tode.engine.names import FILLS
+
 PROTOCOL = "transcg"
 DEPTH_RANGE = (0.3, 1.5)
 #: the benchmark's own dataset seed: the same scenes for every model and every run
 DATA_SEED = 2024
 TEST_SPLITS = ("test_known", "test_novel")
-FLOORS = ("raw", "nearest", "inpaint")
 MODELS = ("tode", "dfnet", "rgbd-fcn")
 #: our faster-converging variant (raw depth added to the head's output), always run beside
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -96,8 +98,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def budget_from(args: argparse.Namespace) -> Budget:
     base = QUICK if args.quick else DEFAULT
-    width, height = (int(v) for v in args.size.lower().split("x")) if args.size else (
-        base.width, base.height)
+    width, height = parse_size(args.size) if args.size else (base.width, base.height)
     return Budget(frames=args.frames or base.frames, width=width, height=height,
                   spp=args.spp or base.spp, epochs=args.epochs or base.epochs,
                   batch_size=args.batch_size or base.batch_size, lr=base.lr,
@@ -274,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         jobs += [(label, "tode", options) for label, options in ABLATIONS.items()]
     for label, model, options in jobs:
         results[label] = run_model(label, model, options, budget, root, sets, args)
-    for fill in FLOORS:
+    for fill in FILLS:
         results[fill] = run_floor(fill, sets)
     minutes = (time.perf_counter() - start) / 60
     (args.out / "results.json").write_text(json.dumps(
