@@ -2,23 +2,32 @@
 
 A pattern is a path relative to the root whose file name holds ``{id}`` (the frame id,
 shared by the partners), e.g. ``color/{id}.png`` and ``depth/{id}.png``. Depth files are
-uint16 PNGs divided by ``depth_scale`` (units per metre; 1000 = millimetres, RealSense
-L515 exports use 4000), or EXR/.npy in metres.
+uint16 PNG/TIFF divided by ``depth_scale`` (units per metre; 1000 = millimetres, RealSense
+L515 exports use 4000), or float TIFF/EXR/.npy in metres
+(:func:`tode.data.io.read_depth_file`).
+
+The pairing (:func:`find_pairs`), the reading of one capture (:func:`read_capture`) and the
+fitting of intrinsics to the images (:func:`fit_intrinsics`) serve both the ``folder``
+dataset kind (:class:`Folder`) and ``tode complete``.
 """
 
 from __future__ import annotations
 
+import logging
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tode.data.base import FrameDataset, FrameRef
-from tode.data.io import read_depth_any, read_intrinsics, read_mask, read_rgb
+from tode.data.io import NONFINITE, NonFinite, read_depth_file, read_intrinsics, read_mask, read_rgb
 from tode.data.sample import RawFrame
 from tode.errors import InputError
 from tode.geometry import scale_intrinsics
+
+log = logging.getLogger("tode.data")
 
 ID = "{id}"
 #: (colour, depth) patterns tried in order when none is given: the first with a match wins
@@ -38,14 +47,19 @@ DEFAULT_PATTERNS = (
 #: intrinsics files looked for in the root when ``intrinsics`` is not given
 INTRINSICS_NAMES = ("intrinsics", "camera_intrinsics", "camera", "K", "cam_K")
 INTRINSICS_EXTENSIONS = (".json", ".yaml", ".yml", ".npy", ".txt")
-DEFAULT_DEPTH_SCALE = 1000.0
+#: relative aspect-ratio difference up to which intrinsics stated for another image size are
+#: rescaled rather than refused
+ASPECT_TOLERANCE = 0.01
+#: (K (3,3) pixels, the (width, height) the file states or None), as read_intrinsics gives
+Intrinsics = tuple[np.ndarray, tuple[int, int] | None]
 
 
 def _natural_key(text: str) -> list[Any]:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
 
 
-def _fill(pattern: str, frame_id: str) -> str:
+def fill_pattern(pattern: str, frame_id: str) -> str:
+    """``pattern`` with ``{id}`` replaced by ``frame_id``."""
     return pattern.replace(ID, frame_id)
 
 
@@ -76,16 +90,105 @@ def find_intrinsics(root: Path) -> Path | None:
     return None
 
 
+@dataclass
+class Pairs:
+    """Frames of a folder paired by id: the colour and depth patterns used, the paired ids
+    (natural order) and the ids of colour files without a depth partner (left out)."""
+
+    rgb_pattern: str
+    depth_pattern: str
+    ids: list[str]
+    unpaired: list[str]
+
+
+def find_pairs(root: Path, rgb: str | None = None, depth: str | None = None) -> Pairs:
+    """Pair the colour and depth files of ``root`` by frame id with the ``rgb`` and
+    ``depth`` patterns (give both or neither), or else the first of
+    :data:`DEFAULT_PATTERNS` that pairs at least one frame. InputError when the folder is
+    missing or nothing pairs."""
+    if not root.is_dir():
+        raise InputError(f"{root}: folder not found")
+    if (rgb is None) != (depth is None):
+        raise InputError("give both the colour and the depth pattern, or neither")
+    candidates = [(rgb, depth)] if rgb is not None and depth is not None else DEFAULT_PATTERNS
+    for rgb_pattern, depth_pattern in candidates:
+        rgb_ids = match_ids(root, rgb_pattern)
+        depth_ids = set(match_ids(root, depth_pattern))
+        paired = [i for i in rgb_ids if i in depth_ids]
+        if paired:
+            unpaired = [i for i in rgb_ids if i not in depth_ids]
+            return Pairs(rgb_pattern, depth_pattern, paired, unpaired)
+    tried = "; ".join(f"{r} + {d}" for r, d in candidates)
+    raise InputError(f"{root}: no colour/depth pairs found (tried {tried})")
+
+
+def fit_intrinsics(intrinsics: Intrinsics, size: tuple[int, int],
+                   source: Path | str) -> np.ndarray:
+    """K (3,3, pixels) for images of ``size`` (width, height): as read when the file states
+    no size or this one, rescaled (:func:`tode.geometry.scale_intrinsics`) when it states
+    another size of the same aspect ratio (within :data:`ASPECT_TOLERANCE`), InputError
+    naming ``source`` (the intrinsics file) for another aspect ratio."""
+    K, stated = intrinsics
+    if stated is None or tuple(stated) == tuple(size):
+        return K
+    if abs(stated[0] * size[1] - stated[1] * size[0]) > ASPECT_TOLERANCE * stated[0] * size[1]:
+        raise InputError(f"{source}: intrinsics are for {stated[0]}x{stated[1]}, the images are "
+                         f"{size[0]}x{size[1]} (another aspect ratio)")
+    return scale_intrinsics(K, stated, size)
+
+
+@dataclass
+class Capture:
+    """One capture as arrays at its stored size: ``rgb`` (H,W,3) uint8 RGB, ``depth``
+    (H,W) float32 metres (0 = missing), ``depth_scale`` (units per metre to write depth
+    back as uint16), ``mask`` (H,W) bool or None, ``K`` (3,3) float64 pixels or None."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    depth_scale: float
+    mask: np.ndarray | None
+    K: np.ndarray | None
+
+
+def read_capture(rgb: Path, depth: Path, mask: Path | None = None,
+                 intrinsics: Intrinsics | None = None, intrinsics_file: Path | str = "",
+                 depth_scale: float | None = None, nonfinite: NonFinite = "error") -> Capture:
+    """Read one colour/depth pair (and its mask) and check that the sizes agree.
+
+    Depth is decoded by :func:`tode.data.io.read_depth_file` with ``depth_scale`` and
+    ``nonfinite``; masks may be 0/1 or 0/255; ``intrinsics`` (as
+    :func:`tode.data.io.read_intrinsics` returns them, from ``intrinsics_file``) are fitted
+    to the image size by :func:`fit_intrinsics`. Errors name the file.
+    """
+    colour = read_rgb(rgb)
+    metres, scale = read_depth_file(depth, depth_scale, nonfinite)
+    height, width = colour.shape[:2]
+    if metres.shape != (height, width):
+        raise InputError(f"{depth}: depth is {metres.shape[1]}x{metres.shape[0]} but colour "
+                         f"{rgb.name} is {width}x{height} pixels")
+    bits = None if mask is None else read_mask(mask, "auto")
+    if bits is not None and bits.shape != metres.shape:
+        raise InputError(f"{mask}: mask is {bits.shape[1]}x{bits.shape[0]} but the images are "
+                         f"{width}x{height} pixels")
+    K = None if intrinsics is None else fit_intrinsics(intrinsics, (width, height),
+                                                        intrinsics_file)
+    return Capture(colour, metres, scale, bits, K)
+
+
 class Folder(FrameDataset):
     """Pairs of colour and depth files in a folder.
 
     Options: ``rgb`` and ``depth`` patterns (default: the first of
-    :data:`DEFAULT_PATTERNS` that matches); ``depth_scale`` (PNG units per metre, 1000);
+    :data:`DEFAULT_PATTERNS` that pairs a frame; colour files without a depth partner are
+    left out, logged and listed in :attr:`unpaired`); ``depth_scale`` (integer depth units
+    per metre; default 1000 for uint16, 8-bit depth needs it); ``nonfinite``: NaN/inf in
+    the raw depth are holes (``"missing"``, the default) or refused (``"error"``);
     ``intrinsics``: a file (yaml/json/npy/txt) or a per-frame pattern with ``{id}``,
     relative to the root or absolute (default: an ``intrinsics.*``/``camera_intrinsics.*``
-    in the root; required); optional ``depth_gt`` and ``mask`` patterns (without them GT is
-    all 0 = invalid and the mask all False; masks may be 0/1 or 0/255); ``camera`` (a name
-    for ``meta``, default ``"folder"``).
+    in the root; required; a stated size of another aspect ratio than the images' is
+    refused); optional ``depth_gt`` and ``mask`` patterns (without them GT is all 0 =
+    invalid and the mask all False; masks may be 0/1 or 0/255; NaN GT is invalid);
+    ``camera`` (a name for ``meta``, default ``"folder"``).
     """
 
     kind = "folder"
@@ -93,35 +196,35 @@ class Folder(FrameDataset):
     def __init__(self, root: str | Path, split: str | None = None, *, rgb: str | None = None,
                  depth: str | None = None, depth_gt: str | None = None,
                  mask: str | None = None, intrinsics: str | Path | None = None,
-                 depth_scale: float = DEFAULT_DEPTH_SCALE, camera: str = "folder",
-                 **common: Any) -> None:
+                 depth_scale: float | None = None, nonfinite: NonFinite = "missing",
+                 camera: str = "folder", **common: Any) -> None:
         root = Path(root)
         if split is not None:
             raise InputError(f"folder datasets have no splits (got {split!r})")
-        if depth_scale <= 0:
+        if depth_scale is not None and not depth_scale > 0:
             raise InputError(f"depth_scale must be positive (units per metre), "
                              f"got {depth_scale!r}")
-        if (rgb is None) != (depth is None):
-            raise InputError("give both the rgb and the depth pattern, or neither")
-        candidates = [(rgb, depth)] if rgb is not None else list(DEFAULT_PATTERNS)
-        found = next(((c, d, ids) for c, d in candidates if (ids := match_ids(root, c))), None)
-        if found is None:
-            tried = ", ".join(c for c, _ in candidates)
-            raise InputError(f"{root}: no colour files match {tried}; pass rgb= and depth= "
-                             f"patterns")
-        rgb_pattern, depth_pattern, ids = found
-        self.depth_scale = float(depth_scale)
-        self.patterns = {"rgb": rgb_pattern, "depth": depth_pattern, "depth_gt": depth_gt,
-                         "mask": mask}
+        if nonfinite not in NONFINITE:
+            raise InputError(f"nonfinite must be one of {', '.join(NONFINITE)}, "
+                             f"got {nonfinite!r}")
+        pairs = find_pairs(root, rgb, depth)
+        if pairs.unpaired:
+            log.warning("%s: %d colour file(s) without a depth partner (%s + %s) left out",
+                        root, len(pairs.unpaired), pairs.rgb_pattern, pairs.depth_pattern)
+        self.unpaired = pairs.unpaired
+        self.depth_scale = depth_scale
+        self.nonfinite = nonfinite
+        self.patterns = {"rgb": pairs.rgb_pattern, "depth": pairs.depth_pattern,
+                         "depth_gt": depth_gt, "mask": mask}
         intrinsics_pattern = self._intrinsics_pattern(root, intrinsics)
-        self._shared_K: tuple[np.ndarray, tuple[int, int] | None] | None = None
+        self._shared_K: Intrinsics | None = None
         if ID not in intrinsics_pattern:
             self._shared_K = read_intrinsics(intrinsics_pattern)
         frames = []
-        for frame_id in ids:
-            files = {name: root / _fill(pattern, frame_id)
+        for frame_id in pairs.ids:
+            files = {name: root / fill_pattern(pattern, frame_id)
                      for name, pattern in self.patterns.items() if pattern is not None}
-            files["intrinsics"] = Path(_fill(intrinsics_pattern, frame_id))
+            files["intrinsics"] = Path(fill_pattern(intrinsics_pattern, frame_id))
             frames.append(FrameRef(frame=frame_id, camera=camera, files=files))
         super().__init__(root, frames, **common)
 
@@ -139,15 +242,13 @@ class Folder(FrameDataset):
         return str(path if path.is_absolute() else root / path)
 
     def read_frame(self, ref: FrameRef) -> RawFrame:
-        rgb = read_rgb(ref.files["rgb"])
-        depth = read_depth_any(ref.files["depth"], self.depth_scale)
-        shape = depth.shape
-        gt = (read_depth_any(ref.files["depth_gt"], self.depth_scale)
-              if "depth_gt" in ref.files else np.zeros(shape, dtype=np.float32))
-        mask = (read_mask(ref.files["mask"], "auto") if "mask" in ref.files
-                else np.zeros(shape, dtype=bool))
-        K, stated = self._shared_K or read_intrinsics(ref.files["intrinsics"])
-        size = (rgb.shape[1], rgb.shape[0])
-        if stated is not None and stated != size:
-            K = scale_intrinsics(K, stated, size)
-        return RawFrame(rgb, depth, gt, mask, K, {})
+        files = ref.files
+        capture = read_capture(files["rgb"], files["depth"], files.get("mask"),
+                               self._shared_K or read_intrinsics(files["intrinsics"]),
+                               files["intrinsics"], self.depth_scale, self.nonfinite)
+        shape = capture.depth.shape
+        gt = (read_depth_file(files["depth_gt"], self.depth_scale, "missing")[0]
+              if "depth_gt" in files else np.zeros(shape, dtype=np.float32))
+        mask = capture.mask if capture.mask is not None else np.zeros(shape, dtype=bool)
+        return RawFrame(capture.rgb, capture.depth, gt, mask, capture.K, {},
+                        files={name: str(path) for name, path in files.items()})

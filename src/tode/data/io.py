@@ -3,7 +3,8 @@
 Every reader returns numpy arrays and raises :class:`tode.errors.InputError` with a one-line
 message naming the file and the problem (missing, unreadable, wrong dtype, no depth channel,
 unparsable intrinsics). Depth is returned in metres as float32 with NaN and infinities
-already turned into 0 (invalid).
+already turned into 0 (invalid), except by :func:`read_depth_file` (users' captures), which
+refuses them unless told to treat them as missing.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import threading
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -25,6 +26,13 @@ from tode.errors import InputError
 
 #: EXR channels that may hold depth, in order of preference ("RGB"/"RGBA" layers use channel 0)
 EXR_DEPTH_CHANNELS = ("RGB", "RGBA", "R", "Y", "Z", "depth", "D")
+#: what to do with NaN/inf in float depth: refuse ("error") or treat as missing ("missing")
+NonFinite = Literal["error", "missing"]
+NONFINITE: tuple[NonFinite, ...] = ("error", "missing")
+#: units per metre of integer depth files when no scale is given (millimetres)
+DEFAULT_DEPTH_SCALE = 1000.0
+#: the depth file formats :func:`read_depth_file` decodes
+DEPTH_FILE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
 #: value above which a 0/255 mask pixel counts as set
 MASK_0255_THRESHOLD = 127
 #: keys that name the principal point in intrinsics dictionaries (ours, RealSense's)
@@ -141,16 +149,10 @@ def read_depth_png(path: str | os.PathLike[str], scale: float) -> np.ndarray:
     return units_to_metres(read_depth_png_units(path), scale)
 
 
-def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read planar depth in metres from an OpenEXR file (half or float).
-
-    Supports one ``"RGB"`` layer of shape (H,W,3) (the ClearGrasp files; channel 0 is used)
-    and separately named channels (R, or a single Y/Z/depth channel, or the only channel).
-    Returns (H,W) float32, NaN/inf -> 0.
-    """
+def _read_exr_channel(path: Path) -> np.ndarray:
+    """The depth channel of an OpenEXR file as stored, (H,W) half or float (NaN/inf kept)."""
     import OpenEXR
 
-    path = Path(path)
     _require_file(path)
     try:
         with OpenEXR.File(str(path)) as exr:
@@ -168,28 +170,94 @@ def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:
         data = next(iter(channels.values()))
     if data is None or data.ndim not in (2, 3):
         raise InputError(f"{path}: EXR depth channel has an unexpected layout")
-    if data.ndim == 3:
-        data = data[..., 0]
-    return clean_depth(data)
+    return data[..., 0] if data.ndim == 3 else data
 
 
-def read_depth_any(path: str | os.PathLike[str], png_scale: float) -> np.ndarray:
-    """Depth from a uint16 PNG (divided by ``png_scale``), an EXR or a .npy (metres)."""
+def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read planar depth in metres from an OpenEXR file (half or float).
+
+    Supports one ``"RGB"`` layer of shape (H,W,3) (the ClearGrasp files; channel 0 is used)
+    and separately named channels (R, or a single Y/Z/depth channel, or the only channel).
+    Returns (H,W) float32, NaN/inf -> 0.
+    """
+    return clean_depth(_read_exr_channel(Path(path)))
+
+
+def depth_to_metres(depth: np.ndarray, depth_scale: float | None,
+                    nonfinite: NonFinite = "error", name: str = "depth") -> np.ndarray:
+    """(H,W) depth as float32 metres: integer images are divided by ``depth_scale`` (units
+    per metre, required for them), float images are metres (divided by ``depth_scale`` when
+    given). Negative values become 0; NaN/inf raise :class:`InputError` unless
+    ``nonfinite="missing"`` (then 0). ``name`` starts the error messages (a file, or
+    "depth")."""
+    depth = np.asarray(depth)
+    if depth.ndim == 3 and depth.shape[2] == 1:
+        depth = depth[..., 0]
+    if depth.ndim != 2:
+        raise InputError(f"{name}: depth must be (H,W), got shape {depth.shape}")
+    if depth_scale is not None and not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise InputError(f"{name}: depth scale must be a positive number, got {depth_scale}")
+    if nonfinite not in NONFINITE:
+        raise InputError(f"nonfinite must be one of {', '.join(NONFINITE)}, got {nonfinite!r}")
+    if np.issubdtype(depth.dtype, np.integer):
+        if depth_scale is None:
+            raise InputError(f"{name}: {depth.dtype} depth needs a depth scale (units per metre, "
+                             "e.g. 1000 for millimetres)")
+        metres = units_to_metres(depth, depth_scale)
+    elif np.issubdtype(depth.dtype, np.floating):
+        metres = depth.astype(np.float32)
+        if depth_scale is not None:
+            metres = metres / np.float32(depth_scale)
+    else:
+        raise InputError(f"{name}: unsupported depth dtype {depth.dtype}")
+    bad = ~np.isfinite(metres)
+    if bad.any():
+        if nonfinite != "missing":
+            raise InputError(f"{name}: {int(bad.sum())} NaN/inf depth values (mark missing "
+                             "depth with 0, or allow treating them as missing)")
+        metres = np.where(bad, np.float32(0), metres)
+    return np.maximum(metres, np.float32(0))
+
+
+def read_depth_file(path: str | os.PathLike[str], depth_scale: float | None = None,
+                    nonfinite: NonFinite = "error") -> tuple[np.ndarray, float]:
+    """Depth of a user's capture in metres, the one decoder of ``tode complete`` and the
+    ``folder`` dataset kind.
+
+    Integer PNG/TIFF: units of 1/``depth_scale`` metre (default
+    :data:`DEFAULT_DEPTH_SCALE`, millimetres); 8-bit depth (usually a preview image, not
+    depth) only with an explicit ``depth_scale``. Float TIFF/EXR/.npy:
+    metres (``depth_scale`` does not apply). NaN/inf raise :class:`InputError` unless
+    ``nonfinite="missing"``; negative values become 0 (missing).
+
+    Returns ((H,W) float32 metres, the scale in units per metre to write it back as uint16).
+    """
     path = Path(path)
+    _require_file(path)
     suffix = path.suffix.lower()
+    if suffix not in DEPTH_FILE_SUFFIXES:
+        raise InputError(f"{path}: unknown depth format (use {', '.join(DEPTH_FILE_SUFFIXES)})")
     if suffix == ".exr":
-        return read_exr_depth(path)
-    if suffix == ".npy":
-        _require_file(path)
+        data = _read_exr_channel(path)
+    elif suffix == ".npy":
         try:
-            data = np.load(path, allow_pickle=False)
+            data = np.squeeze(np.load(path, allow_pickle=False))
         except (OSError, ValueError) as err:
             raise InputError(f"{path}: cannot read the .npy depth ({err})") from err
-        data = np.squeeze(data)
-        if data.ndim != 2:
-            raise InputError(f"{path}: .npy depth has shape {data.shape}, expected (H,W)")
-        return clean_depth(data)
-    return read_depth_png(path, png_scale)
+    else:
+        data = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
+    if data.ndim != 2:
+        raise InputError(f"{path}: depth has shape {data.shape}; expected one channel")
+    if data.dtype == np.uint8 and depth_scale is None:
+        raise InputError(f"{path}: 8-bit depth needs an explicit depth scale (units per "
+                         "metre); 8 bits usually means a preview image, not depth")
+    scale = DEFAULT_DEPTH_SCALE if depth_scale is None else float(depth_scale)
+    if not (np.isfinite(scale) and scale > 0):
+        raise InputError(f"{path}: depth scale must be a positive number (units per metre), "
+                         f"got {depth_scale}")
+    integer = np.issubdtype(data.dtype, np.integer)
+    metres = depth_to_metres(data, scale if integer else None, nonfinite, str(path))
+    return metres, scale
 
 
 def read_mask(path: str | os.PathLike[str], convention: str) -> np.ndarray:
