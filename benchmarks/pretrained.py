@@ -32,9 +32,9 @@ from bench_report import ROOT, command_line, machine_line, update_section
 
 from tode.data import open_dataset
 from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
+from tode.deploy import DepthCompleter
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
-from tode.inference import DepthCompleter
 from tode.metrics import compute_metrics
 from tode.models import load_checkpoint
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path

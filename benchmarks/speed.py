@@ -49,9 +49,9 @@ sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for t
 from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
+from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm  # noqa: E402
+from tode.deploy.runners import OPENVINO_PRECISIONS, OpenVinoRunner  # noqa: E402
 from tode.errors import InputError  # noqa: E402
-from tode.export import example_inputs, export_onnx  # noqa: E402
-from tode.inference import OPENVINO_PRECISIONS, OpenVinoRunner, fold_batchnorm  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
 
 #: agreement every engine must reach with eager fp32, metres (the issue's bound)

@@ -1,4 +1,4 @@
-"""tode.export: ONNX and TorchScript files agree with PyTorch; the ONNX engine of
+"""tode.deploy.export: ONNX and TorchScript files agree with PyTorch; the ONNX engine of
 DepthCompleter and ``tode complete --engine onnxruntime``."""
 
 import json
@@ -11,8 +11,10 @@ import pytest
 import torch
 
 from tode.cli import main as tode_main
-from tode.export import example_inputs, parse_size
-from tode.inference import DepthCompleter
+from tode.deploy import DepthCompleter
+from tode.deploy.cli_export import parse_size
+from tode.deploy.export import example_inputs
+from tode.errors import InputError
 from tode.models import build_model, load_checkpoint, save_checkpoint
 
 NET_W, NET_H = 64, 48
@@ -76,8 +78,8 @@ def test_onnx_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     from_onnx = DepthCompleter.from_checkpoint(onnx_path)
     assert from_onnx.size == (NET_W, NET_H) and from_onnx.depth_range == (0.1, 5.0)
     assert np.abs(from_onnx(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
-    paired = DepthCompleter.from_checkpoint(checkpoint, engine=str(onnx_path), threads=1)
-    assert np.abs(paired(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
+    with pytest.raises(InputError, match="engine must be one of torch, onnxruntime, openvino"):
+        DepthCompleter.from_checkpoint(checkpoint, engine=str(onnx_path))  # no path-as-engine
     by_name = DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime", onnx=onnx_path)
     assert np.abs(by_name(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
 
@@ -109,8 +111,9 @@ def test_openvino_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     for (rgb, depth), result in zip(frames, batch, strict=True):
         expected = reference(rgb, depth, depth_scale=1000.0)
         assert np.abs(result.depth - expected).max() < 1e-5
-    with pytest.raises(ValueError, match="precision"):
-        DepthCompleter.from_checkpoint(checkpoint, precision="bf16")
+    with pytest.raises(InputError, match="precision 'bf16' is not supported by the "
+                       "onnxruntime engine"):
+        DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime", precision="bf16")
     rgb, depth = frames[0]
     cv2.imwrite(str(tmp_path / "f_Color.png"), rgb[..., ::-1])
     cv2.imwrite(str(tmp_path / "f_Depth.png"), depth)
@@ -122,11 +125,12 @@ def test_openvino_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     assert code == 0, capsys.readouterr().err
     expected = reference(rgb, depth, depth_scale=1000.0)
     assert np.abs(np.load(out / "f_depth.npy") - expected).max() < 1e-5
-    code = tode_main(["complete", "--checkpoint", str(checkpoint), "--precision", "bf16",
+    code = tode_main(["complete", "--checkpoint", str(checkpoint), "--precision", "f16",
                       "--rgb", str(tmp_path / "f_Color.png"), "--depth",
                       str(tmp_path / "f_Depth.png"), "--out", str(tmp_path / "o2")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and "--precision needs" in err[0]
+    assert code == 2 and len(err) == 1 and "needs a CUDA device" in err[0]
+    assert not (tmp_path / "o2").exists()
 
 
 def test_export_bad_usage(exported, tmp_path, capsys) -> None:
@@ -143,15 +147,11 @@ def test_export_bad_usage(exported, tmp_path, capsys) -> None:
     code = tode_main(["export", "--checkpoint", str(tmp_path / "none.safetensors"), "--format",
                       "onnx", "--out", str(tmp_path / "m.onnx")])
     assert code == 2
-    with pytest.raises(Exception, match=r"openvino engine runs an \.onnx"):
-        DepthCompleter.from_checkpoint(checkpoint, engine="openvino")
-    with pytest.raises(Exception, match=r"onnxruntime engine runs an \.onnx"):
-        DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime")
 
 
 def test_filled_residual_network_exports_to_onnx(tmp_path: Path) -> None:
     """The hole filling inside ``residual="filled"`` (pooling pyramid) survives the export."""
-    from tode.export import export_onnx
+    from tode.deploy.export import export_onnx
 
     torch.manual_seed(0)
     model = build_model("tode", residual="filled").eval()

@@ -1,4 +1,4 @@
-"""tode.inference (DepthCompleter) and ``tode complete``."""
+"""tode.deploy (DepthCompleter) and ``tode complete``."""
 
 import json
 import os
@@ -13,9 +13,9 @@ import torch
 
 import tode
 from tode.cli import main as tode_main
+from tode.deploy import DepthCompleter
 from tode.errors import InputError
 from tode.geometry import read_ply
-from tode.inference import DepthCompleter
 from tode.models import build_model, save_checkpoint
 
 NET_W, NET_H = 64, 48

@@ -235,8 +235,8 @@ class _Recorder:
 def test_readers_eval_and_completer_feed_the_network_the_same_inputs(
         transcg_full: Path, rgb_resize: str) -> None:
     from tode.data.io import read_depth_png_units, read_rgb
+    from tode.deploy import DepthCompleter
     from tode.engine.evaluate import _limit
-    from tode.inference import DepthCompleter
 
     size, depth_range = (320, 240), (0.55, 1.2)  # a range that cuts both ends
     dataset = open_dataset("transcg", transcg_full, "train", size=size, camera="d435",

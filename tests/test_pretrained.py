@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import tode
+from tode.deploy import DepthCompleter
 from tode.errors import InputError
-from tode.inference import DepthCompleter
 from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
 
 ROOT = Path(__file__).resolve().parents[1]

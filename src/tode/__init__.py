@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from tode.inference import DepthCompleter
+    from tode.deploy import DepthCompleter
 
 from tode.pretrained import list_pretrained
 
@@ -17,7 +17,7 @@ __all__ = ["DepthCompleter", "__version__", "list_pretrained"]
 def __getattr__(name: str) -> Any:
     # Lazy so that `import tode` (and `tode --help`) does not pull in torch.
     if name == "DepthCompleter":
-        from tode.inference import DepthCompleter
+        from tode.deploy import DepthCompleter
 
         return DepthCompleter
     raise AttributeError(f"module 'tode' has no attribute {name!r}")

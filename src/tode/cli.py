@@ -27,8 +27,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tode.engine.cli_train", "train a model from a YAML config on Lightning"),
     "eval": ("tode.engine.cli_eval",
              "evaluate a checkpoint or a non-learned fill; the paper's table"),
-    "complete": ("tode.inference_cli", "complete the depth of your own RGB-D captures"),
-    "export": ("tode.export", "export a checkpoint to ONNX or TorchScript"),
+    "complete": ("tode.deploy.cli_complete", "complete the depth of your own RGB-D captures"),
+    "export": ("tode.deploy.cli_export", "export a checkpoint to ONNX or TorchScript"),
     "convert": ("tode.models.convert_cli",
                 "convert the authors' weights to our safetensors format"),
 }

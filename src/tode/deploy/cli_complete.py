@@ -8,10 +8,12 @@ One pair::
 Without ``--checkpoint`` the bundled pretrained model completes the frames
 (``tode.pretrained``; ``--checkpoint NAME`` picks a bundled model by name).
 
-or a folder of pairs (``--folder DIR``), paired by the first of the data readers' default
-patterns that matches (``color/{id}.png`` + ``depth/{id}.png``, RealSense Viewer snapshots
-``{id}_Color.png`` + ``{id}_Depth.png``, ...; see ``tode.data.folder.DEFAULT_PATTERNS``) or
-by ``--pattern-rgb/--pattern-depth``. Outputs per frame, in ``--out``:
+or a folder of pairs (``--folder DIR``), read like the ``folder`` dataset kind reads them
+(:mod:`tode.data.folder`: :func:`~tode.data.folder.find_pairs` pairs the files by the first
+of its default patterns that pairs a frame, ``color/{id}.png`` + ``depth/{id}.png``,
+RealSense Viewer snapshots ``{id}_Color.png`` + ``{id}_Depth.png``, ..., or by
+``--pattern-rgb/--pattern-depth``; :func:`~tode.data.folder.read_capture` decodes each
+pair). Outputs per frame, in ``--out``:
 
 - ``<name>_depth.png``: uint16 completed depth in the input's scale (``--depth-scale``),
 - ``<name>_depth.exr`` / ``<name>_depth.npy`` (with ``--exr`` / ``--npy``): float32 metres,
@@ -29,14 +31,16 @@ import contextlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tode.errors import InputError
 
-#: units per metre of uint16 depth PNGs when --depth-scale is not given (millimetres)
-DEFAULT_DEPTH_SCALE = 1000.0
+if TYPE_CHECKING:
+    from tode.data.folder import Capture, Intrinsics
+    from tode.data.io import NonFinite
+
 UINT16_MAX = np.iinfo(np.uint16).max
 #: suffixes stripped from a colour file's stem to name a single pair's outputs
 RGB_NAME_SUFFIXES = ("_Color", "_color", "-color", "_rgb", "_RGB", "_colour")
@@ -45,10 +49,6 @@ CHANGE_PERCENTILE = 99.0
 CHANGE_FLOOR_M = 0.01
 #: tiles of the visualisation are enlarged (nearest, integer factor) to at least this height
 VIZ_MIN_TILE_HEIGHT = 240
-DEPTH_FILE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
-#: relative aspect-ratio difference up to which intrinsics stated for another image size are
-#: rescaled rather than refused
-ASPECT_TOLERANCE = 0.01
 
 
 @dataclass
@@ -62,106 +62,22 @@ class Frame:
 
 
 @dataclass
-class LoadedFrame:
-    """One pair as arrays: rgb (H,W,3) uint8, depth (H,W) float32 metres, the depth's scale
-    (units per metre, for writing the uint16 output), mask (H,W) bool or None."""
+class Reader:
+    """How every frame is read: the intrinsics (as read from ``intrinsics_file``, or None),
+    the depth scale (units per metre of integer depth, None = 1000 for uint16) and the
+    NaN/inf rule."""
 
-    frame: Frame
-    rgb: np.ndarray
-    depth: np.ndarray
-    scale: float
-    mask: np.ndarray | None
+    intrinsics: Intrinsics | None
+    intrinsics_file: Path | None
+    depth_scale: float | None
+    nonfinite: NonFinite
 
+    def read(self, frame: Frame) -> Capture:
+        """The frame's arrays (:func:`tode.data.folder.read_capture`)."""
+        from tode.data.folder import read_capture
 
-def _read_exr_raw(path: Path) -> np.ndarray:
-    """An EXR's depth channel as stored (NaN/inf kept, for the checks)."""
-    import OpenEXR
-
-    from tode.data.io import EXR_DEPTH_CHANNELS
-
-    try:
-        with OpenEXR.File(str(path)) as exr:
-            channels = {name: ch.pixels for name, ch in exr.channels().items()}
-    except Exception as err:  # the bindings raise plain RuntimeError/OSError on bad files
-        raise InputError(f"{path}: cannot read the OpenEXR file ({err})") from err
-    name = next((n for n in EXR_DEPTH_CHANNELS if n in channels), None)
-    if name is None and len(channels) == 1:
-        name = next(iter(channels))
-    if name is None:
-        raise InputError(f"{path}: no depth channel in the EXR ({', '.join(sorted(channels))})")
-    data = channels[name]
-    return data[..., 0] if data.ndim == 3 else data
-
-
-def read_depth_file(path: Path, depth_scale: float | None, nan_as_missing: bool
-                    ) -> tuple[np.ndarray, float]:
-    """Depth in metres from a uint16 (or, with an explicit scale, uint8) PNG/TIFF, a float
-    TIFF/EXR/.npy in metres. Returns ((H,W) float32 metres, the scale to write it back
-    with). Unlike the dataset readers it refuses NaN/inf unless ``nan_as_missing``."""
-    import cv2
-
-    from tode.data.io import _read_image
-    from tode.inference import depth_to_metres
-
-    if not path.is_file():
-        raise InputError(f"{path}: file is missing")
-    suffix = path.suffix.lower()
-    if suffix not in DEPTH_FILE_SUFFIXES:
-        raise InputError(f"{path}: unknown depth format (use {', '.join(DEPTH_FILE_SUFFIXES)})")
-    if suffix == ".exr":
-        data = _read_exr_raw(path)
-    elif suffix == ".npy":
-        try:
-            data = np.squeeze(np.load(path, allow_pickle=False))
-        except (OSError, ValueError) as err:
-            raise InputError(f"{path}: cannot read the .npy depth ({err})") from err
-    else:  # the dataset readers' decoder: OpenCV's pixels, PNGs about twice as fast
-        data = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
-    if data.ndim != 2:
-        raise InputError(f"{path}: depth has shape {data.shape}; expected one channel")
-    if data.dtype == np.uint8 and depth_scale is None:
-        raise InputError(f"{path}: 8-bit depth needs an explicit --depth-scale (units per "
-                         "metre); 8 bits usually means a preview image, not depth")
-    scale = depth_scale or DEFAULT_DEPTH_SCALE
-    integer = np.issubdtype(data.dtype, np.integer)
-    try:
-        metres = depth_to_metres(data, scale if integer else depth_scale,
-                                 "missing" if nan_as_missing else "error")
-    except InputError as err:
-        raise InputError(f"{path}: {str(err).removeprefix('depth: ')}") from None
-    return metres, scale
-
-
-def _read_frame(frame: Frame, depth_scale: float | None, nan_as_missing: bool) -> LoadedFrame:
-    from tode.data.io import read_mask, read_rgb
-
-    rgb = read_rgb(frame.rgb)
-    depth, scale = read_depth_file(frame.depth, depth_scale, nan_as_missing)
-    if depth.shape != rgb.shape[:2]:
-        raise InputError(f"{frame.depth}: depth is {depth.shape[1]}x{depth.shape[0]} but "
-                         f"colour {frame.rgb.name} is {rgb.shape[1]}x{rgb.shape[0]} pixels")
-    mask = None if frame.mask is None else read_mask(frame.mask, "auto")
-    if mask is not None and mask.shape != depth.shape:
-        raise InputError(f"{frame.mask}: mask is {mask.shape[1]}x{mask.shape[0]} but the "
-                         f"images are {depth.shape[1]}x{depth.shape[0]} pixels")
-    return LoadedFrame(frame, rgb, depth, scale, mask)
-
-
-def _intrinsics_for(intrinsics: tuple[np.ndarray, tuple[int, int] | None] | None,
-                    path: Path | None, size: tuple[int, int]) -> np.ndarray | None:
-    """K for an image of ``size`` (width, height) from ``read_intrinsics``'s (K, stated size),
-    scaled when the file states another size of the same aspect ratio."""
-    from tode.geometry import scale_intrinsics
-
-    if intrinsics is None:
-        return None
-    K, stated = intrinsics
-    if stated is None or tuple(stated) == size:
-        return K
-    if abs(stated[0] * size[1] - stated[1] * size[0]) > ASPECT_TOLERANCE * stated[0] * size[1]:
-        raise InputError(f"{path}: intrinsics are for {stated[0]}x{stated[1]}, the images are "
-                         f"{size[0]}x{size[1]} (another aspect ratio)")
-    return scale_intrinsics(K, stated, size)
+        return read_capture(frame.rgb, frame.depth, frame.mask, self.intrinsics,
+                            self.intrinsics_file or "", self.depth_scale, self.nonfinite)
 
 
 def _single_name(rgb: Path) -> str:
@@ -170,37 +86,6 @@ def _single_name(rgb: Path) -> str:
         if stem.endswith(suffix) and len(stem) > len(suffix):
             return stem[: -len(suffix)]
     return stem
-
-
-def find_pairs(root: Path, pattern_rgb: str | None, pattern_depth: str | None,
-               pattern_mask: str | None) -> tuple[list[Frame], str, str, list[str]]:
-    """Frames of ``root`` paired by id; returns (frames, the patterns used, ids with a
-    colour file but no depth partner)."""
-    from tode.data.folder import DEFAULT_PATTERNS, match_ids
-
-    if not root.is_dir():
-        raise InputError(f"{root}: folder not found")
-    if (pattern_rgb is None) != (pattern_depth is None):
-        raise InputError("give both --pattern-rgb and --pattern-depth, or neither")
-    candidates = [(pattern_rgb, pattern_depth)] if pattern_rgb else list(DEFAULT_PATTERNS)
-    for rgb_pattern, depth_pattern in candidates:
-        rgb_ids = match_ids(root, rgb_pattern)
-        depth_ids = set(match_ids(root, depth_pattern))
-        paired = [i for i in rgb_ids if i in depth_ids]
-        if paired:
-            break
-    else:
-        tried = "; ".join(f"{r} + {d}" for r, d in candidates)
-        raise InputError(f"{root}: no colour/depth pairs found (tried {tried})")
-    frames = []
-    for frame_id in paired:
-        mask = None
-        if pattern_mask:
-            mask = root / pattern_mask.replace("{id}", frame_id)
-        frames.append(Frame(frame_id, root / rgb_pattern.replace("{id}", frame_id),
-                            root / depth_pattern.replace("{id}", frame_id), mask))
-    unpaired = [i for i in rgb_ids if i not in depth_ids]
-    return frames, rgb_pattern, depth_pattern, unpaired
 
 
 def _output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: bool
@@ -246,7 +131,7 @@ def _write_exr(path: Path, depth: np.ndarray) -> None:
         exr.write(str(tmp))
 
 
-def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
+def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
                   depth_range: tuple[float, float]) -> None:
     """Write one frame's outputs atomically; if any fails, remove the ones already written."""
     import cv2
@@ -258,7 +143,7 @@ def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
     depth = completion.depth
     written: list[Path] = []
     try:
-        units = np.clip(np.round(depth * loaded.scale), 0, UINT16_MAX).astype(np.uint16)
+        units = np.clip(np.round(depth * capture.depth_scale), 0, UINT16_MAX).astype(np.uint16)
         with atomic_path(paths["png"]) as tmp:
             if not cv2.imwrite(str(tmp), units):
                 raise OSError(f"{paths['png']}: cannot write the PNG")
@@ -271,10 +156,10 @@ def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
                 np.save(fh, depth.astype(np.float32))
             written.append(paths["npy"])
         if "viz" in paths:
-            save_png(paths["viz"], visualisation(loaded.rgb, completion.raw, depth, depth_range))
+            save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range))
             written.append(paths["viz"])
         if "ply" in paths:
-            points, colors = completion.pointcloud(loaded.rgb)
+            points, colors = completion.pointcloud(capture.rgb)
             write_ply(paths["ply"], points, colors)
             written.append(paths["ply"])
     except BaseException:
@@ -284,7 +169,9 @@ def write_outputs(paths: dict[str, Path], loaded: LoadedFrame, completion: Any,
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    from tode.inference import ENGINES, OPENVINO_PRECISIONS
+    from tode.data.io import DEFAULT_DEPTH_SCALE
+    from tode.deploy.policies import DEFAULT_POLICY, POLICIES
+    from tode.deploy.runners import DEFAULT_ENGINE, DEFAULT_PRECISION, ENGINES, PRECISIONS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
     bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
@@ -295,7 +182,8 @@ def _build_parser() -> argparse.ArgumentParser:
                         f"the name of a bundled model (default: the bundled "
                         f"{DEFAULT_PRETRAINED}). Bundled: {bundled}")
     parser.add_argument("--rgb", type=Path, help="colour image (one pair)")
-    parser.add_argument("--depth", type=Path, help="depth image: uint16 PNG, EXR or .npy (metres)")
+    parser.add_argument("--depth", type=Path,
+                        help="depth image: uint16 PNG/TIFF, float TIFF/EXR or .npy (metres)")
     parser.add_argument("--mask", type=Path,
                         help="mask image (0/1 or 0/255) for --policy fill-mask")
     parser.add_argument("--folder", type=Path, help="a folder of pairs instead of --rgb/--depth")
@@ -310,16 +198,19 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="intrinsics file (json/yaml/npy/txt); in folder mode default: an "
                              "intrinsics.* / camera_intrinsics.* in the folder")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--policy", choices=("replace", "fill-mask", "fill-missing"),
-                        default="replace", help="what to keep from the raw depth "
-                        "(default replace: the network everywhere)")
-    parser.add_argument("--engine", choices=ENGINES, default="torch",
-                        help="torch (default), or onnxruntime / openvino on an .onnx export")
+    parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
+                        help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
+                        "the network everywhere)")
+    parser.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+                        help=f"{DEFAULT_ENGINE} (default), or onnxruntime / openvino on an "
+                        ".onnx (--checkpoint or --onnx; else the checkpoint is exported to a "
+                        "temporary ONNX file)")
     parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
                         "engines when --checkpoint is not one")
-    parser.add_argument("--precision", choices=OPENVINO_PRECISIONS, default="f32",
-                        help="openvino compute precision (bf16: faster on CPUs with AMX, but "
-                        "moves a trained network's output by up to centimetres)")
+    parser.add_argument("--precision", choices=PRECISIONS, default=DEFAULT_PRECISION,
+                        help="compute precision: torch f32|bf16|f16 (f16 on CUDA only), "
+                        "onnxruntime f32, openvino f32|bf16|f16 (bf16: faster on CPUs with "
+                        "AMX, but moves a trained network's output by up to centimetres)")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
     parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")
@@ -334,20 +225,23 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _frames_from_args(args: argparse.Namespace) -> tuple[list[Frame], Path | None]:
+    """The frames to complete and the intrinsics file (None: none known)."""
     if args.folder is not None:
+        from tode.data.folder import fill_pattern, find_intrinsics, find_pairs
+
         if args.rgb or args.depth or args.mask:
             raise InputError("give either --folder or --rgb/--depth/--mask, not both")
-        frames, rgb_pattern, depth_pattern, unpaired = find_pairs(
-            args.folder, args.pattern_rgb, args.pattern_depth, args.pattern_mask)
-        if unpaired:
-            print(f"tode complete: {len(unpaired)} colour file(s) without a depth partner "
-                  f"({rgb_pattern} + {depth_pattern}) ignored", file=sys.stderr)
-        intrinsics = args.intrinsics
-        if intrinsics is None:
-            from tode.data.folder import find_intrinsics
-
-            intrinsics = find_intrinsics(args.folder)
-        return frames, intrinsics
+        pairs = find_pairs(args.folder, args.pattern_rgb, args.pattern_depth)
+        if pairs.unpaired:
+            print(f"tode complete: {len(pairs.unpaired)} colour file(s) without a depth "
+                  f"partner ({pairs.rgb_pattern} + {pairs.depth_pattern}) ignored",
+                  file=sys.stderr)
+        frames = [Frame(i, args.folder / fill_pattern(pairs.rgb_pattern, i),
+                        args.folder / fill_pattern(pairs.depth_pattern, i),
+                        None if args.pattern_mask is None
+                        else args.folder / fill_pattern(args.pattern_mask, i))
+                  for i in pairs.ids]
+        return frames, args.intrinsics or find_intrinsics(args.folder)
     if args.rgb is None or args.depth is None:
         raise InputError("give --rgb and --depth (one pair) or --folder DIR")
     return [Frame(_single_name(args.rgb), args.rgb, args.depth, args.mask)], args.intrinsics
@@ -365,10 +259,6 @@ def main(argv: list[str]) -> int:
     """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
     args = _build_parser().parse_args(argv)
     _check_out(args.out)
-    if args.threads is not None and args.threads < 1:
-        raise InputError(f"--threads must be >= 1, got {args.threads}")
-    if args.batch_size < 1:
-        raise InputError(f"--batch-size must be >= 1, got {args.batch_size}")
     frames, intrinsics_path = _frames_from_args(args)
     if args.policy == "fill-mask" and any(f.mask is None for f in frames):
         raise InputError("--policy fill-mask needs --mask (or --pattern-mask)")
@@ -376,14 +266,8 @@ def main(argv: list[str]) -> int:
     import torch
     from tqdm import tqdm
 
-    from tode.inference import DepthCompleter
-
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    if args.onnx is not None and args.engine == "torch":
-        raise InputError("--onnx needs --engine onnxruntime or openvino")
-    if args.precision != "f32" and args.engine != "openvino":
-        raise InputError("--precision needs --engine openvino")
+    from tode.data.io import read_intrinsics
+    from tode.deploy.completer import DepthCompleter
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
 
     checkpoint = args.checkpoint
@@ -393,22 +277,23 @@ def main(argv: list[str]) -> int:
         print(f"tode complete: using the bundled model {name} ({checkpoint.name}; "
               "--checkpoint to choose another)", file=sys.stderr)
     completer = DepthCompleter.from_checkpoint(
-        checkpoint, args.device, engine=args.engine, policy=args.policy,
-        threads=args.threads, onnx=args.onnx, precision=args.precision)
-    nonfinite = "missing" if args.nan_as_missing else "error"
-    from tode.data.io import read_intrinsics
-
-    intrinsics = None if intrinsics_path is None else read_intrinsics(intrinsics_path)
+        checkpoint, args.device, engine=args.engine, precision=args.precision,
+        policy=args.policy, threads=args.threads, onnx=args.onnx, batch_size=args.batch_size)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
+    reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
+                    intrinsics_path, args.depth_scale, nonfinite)
     # Pass 1: read and check every frame before anything is written.
-    good: list[tuple[Frame, np.ndarray | None]] = []
+    good: list[Frame] = []
     skipped = 0
     names: set[str] = set()
     for frame in frames:  # no progress bar: reading is fast and errors must stay one line
         try:
-            loaded = _read_frame(frame, args.depth_scale, args.nan_as_missing)
-            K = _intrinsics_for(intrinsics, intrinsics_path, loaded.rgb.shape[1::-1])
+            capture = reader.read(frame)
             try:
-                completer.check(loaded.rgb, loaded.depth, K, loaded.mask, nonfinite=nonfinite)
+                completer.check(capture.rgb, capture.depth, capture.K, capture.mask,
+                                nonfinite=nonfinite)
             except InputError as err:
                 raise InputError(f"{frame.depth}: {err}") from None
         except InputError as err:
@@ -420,7 +305,7 @@ def main(argv: list[str]) -> int:
         if frame.name in names:
             raise InputError(f"{frame.rgb}: two frames are named {frame.name!r}")
         names.add(frame.name)
-        good.append((frame, K))
+        good.append(frame)
     if not good:
         raise InputError(f"no usable frame ({skipped} skipped)")
     # Pass 2: complete and write, a batch at a time.
@@ -428,19 +313,18 @@ def main(argv: list[str]) -> int:
     bar = tqdm(total=len(good), desc="completing", unit="frame", disable=len(good) < 2,
                file=sys.stderr)
     with contextlib.closing(bar):
-        for start in range(0, len(good), args.batch_size):
-            chunk = good[start:start + args.batch_size]
-            loaded_frames = [_read_frame(f, args.depth_scale, args.nan_as_missing)
-                             for f, _ in chunk]
+        for start in range(0, len(good), completer.batch_size):
+            chunk = good[start:start + completer.batch_size]
+            captures = [reader.read(frame) for frame in chunk]
             completions = completer.complete_batch(
-                [lf.rgb for lf in loaded_frames], [lf.depth for lf in loaded_frames],
-                [K for _, K in chunk] if intrinsics_path else None,
-                None if loaded_frames[0].mask is None else [lf.mask for lf in loaded_frames],
-                nonfinite=nonfinite, batch_size=args.batch_size)
-            for lf, completion in zip(loaded_frames, completions, strict=True):
-                paths = _output_paths(args.out, lf.frame.name, args.exr, args.npy,
+                [c.rgb for c in captures], [c.depth for c in captures],
+                None if intrinsics_path is None else [c.K for c in captures],
+                None if captures[0].mask is None else [c.mask for c in captures],
+                nonfinite=nonfinite)
+            for frame, capture, completion in zip(chunk, captures, completions, strict=True):
+                paths = _output_paths(args.out, frame.name, args.exr, args.npy,
                                       not args.no_viz, completion.K is not None)
-                write_outputs(paths, lf, completion, completer.depth_range)
+                write_outputs(paths, capture, completion, completer.depth_range)
                 bar.update(1)
     summary = f"completed {len(good)} frame(s) into {args.out}"
     if skipped:

@@ -1,0 +1,33 @@
+"""Deployment: complete users' captures and export networks (docs/inference.md).
+
+Modules:
+
+- :mod:`tode.deploy.completer`: :class:`DepthCompleter` and :class:`Completion`;
+- :mod:`tode.deploy.runners`: the engines (torch, onnxruntime, openvino) behind one
+  interface, their registry and precisions;
+- :mod:`tode.deploy.policies`: what a completion keeps from the raw depth;
+- :mod:`tode.deploy.export`: ONNX / TorchScript export, ``fold_batchnorm``;
+- :mod:`tode.deploy.onnx_format`: our ONNX files' input names and metadata keys;
+- :mod:`tode.deploy.cli_complete`, :mod:`tode.deploy.cli_export`: ``tode complete`` and
+  ``tode export``.
+
+Names are loaded lazily so that importing this package does not import torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from tode.deploy.completer import Completion, DepthCompleter
+
+__all__ = ["Completion", "DepthCompleter"]
+#: public name -> the module that defines it
+_LAZY = {"Completion": "tode.deploy.completer", "DepthCompleter": "tode.deploy.completer"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'tode.deploy' has no attribute {name!r}")

@@ -1,0 +1,58 @@
+"""``tode export --checkpoint C --format onnx|torchscript [--size WxH] --out F``: a
+checkpoint as a deployable file (:mod:`tode.deploy.export`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tode.errors import InputError
+
+#: the separator of a size's width and height on the command line ("320x240")
+SIZE_SEPARATOR = "x"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'320x240' -> (320, 240) (width, height) pixels; InputError when malformed."""
+    try:
+        width, height = (int(v) for v in text.lower().split(SIZE_SEPARATOR))
+    except ValueError:
+        raise InputError(f"size must look like 320x240 (width x height), got {text!r}") from None
+    if width < 1 or height < 1:
+        raise InputError(f"size must be positive, got {text!r}")
+    return width, height
+
+
+def main(argv: list[str]) -> int:
+    """Run ``tode export``; returns the exit code (bad input raises InputError -> 2)."""
+    from tode.deploy.export import FORMATS, SUFFIXES
+
+    parser = argparse.ArgumentParser(
+        prog="tode export", description="Export a checkpoint as an ONNX or TorchScript file "
+        "for deployment: inputs rgb (N,3,H,W) and depth (N,1,H,W) metres, batch dynamic, "
+        "H and W fixed.")
+    parser.add_argument("--checkpoint", required=True, type=Path,
+                        help="any checkpoint 'tode eval' takes")
+    parser.add_argument("--format", required=True, choices=FORMATS)
+    parser.add_argument("--size", default=None,
+                        help="input width x height, e.g. 320x240 (default: the checkpoint's)")
+    parser.add_argument("--out", required=True, type=Path, help="output file")
+    args = parser.parse_args(argv)
+    if args.out.is_dir():
+        raise InputError(f"{args.out}: is a folder; give a file name "
+                         f"(e.g. model{SUFFIXES[args.format]})")
+    if args.out.parent.exists() and not args.out.parent.is_dir():
+        raise InputError(f"{args.out.parent}: is a file, not a folder")
+    from tode.data.preprocess import Preprocessing
+    from tode.deploy.export import export_onnx, export_torchscript
+    from tode.models import load_checkpoint
+
+    size = parse_size(args.size) if args.size else None
+    model = load_checkpoint(args.checkpoint, "cpu")
+    size = size or Preprocessing.from_dict(model.checkpoint_info.get("data")).size
+    if args.format == "onnx":
+        export_onnx(model, args.out, size)
+    else:
+        export_torchscript(model, args.out, size)
+    print(f"wrote {args.out} ({args.format}, {size[0]}x{size[1]}, dynamic batch)")
+    return 0

@@ -1,0 +1,159 @@
+"""tode.deploy's engine registry and runners, precisions, the export an ONNX engine makes
+of a checkpoint, fold_batchnorm, and the torch-free import of the deployment names."""
+
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from tode.deploy import DepthCompleter
+from tode.deploy.export import example_inputs, fold_batchnorm
+from tode.deploy.runners import (
+    ENGINE_REGISTRY,
+    ENGINES,
+    PRECISIONS,
+    TorchRunner,
+    check_engine,
+)
+from tode.errors import InputError
+from tode.models import build_model, save_checkpoint
+
+NET_W, NET_H = 64, 48
+DEPTH_RANGE = (0.1, 5.0)
+#: the issue's agreement bound between engines, metres
+TOLERANCE_M = 1e-3
+#: what bf16 may move a random network's output by, metres (8 mantissa bits)
+BF16_TOLERANCE_M = 0.1
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("deploy") / "tiny.safetensors"
+    save_checkpoint(build_model("tode").eval(), path,
+                    {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    return path
+
+
+def _frame(seed: int = 0, w: int = 70, h: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return (rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+            rng.integers(300, 1400, (h, w)).astype(np.uint16))
+
+
+def test_registry_declares_engines_and_precisions() -> None:
+    assert ENGINES == ("torch", "onnxruntime", "openvino")
+    assert ENGINE_REGISTRY["torch"].precisions == ("f32", "bf16", "f16")
+    assert ENGINE_REGISTRY["onnxruntime"].precisions == ("f32",)
+    assert ENGINE_REGISTRY["openvino"].precisions == ("f32", "bf16", "f16")
+    assert PRECISIONS == ("f32", "bf16", "f16")
+    assert not ENGINE_REGISTRY["torch"].runs_onnx and ENGINE_REGISTRY["openvino"].runs_onnx
+    assert check_engine("torch", "f16", "cuda:0").name == "torch"
+    cases = [(("tensorrt",), "engine must be one of torch, onnxruntime, openvino"),
+             (("onnxruntime", "bf16"), "choose from f32"),
+             (("openvino", "int8"), "choose from f32, bf16, f16"),
+             (("torch", "f16", "cpu"), "needs a CUDA device")]
+    for args, message in cases:
+        with pytest.raises(InputError, match=message):
+            check_engine(*args)
+
+
+def test_bad_arguments_of_from_checkpoint_are_input_errors(checkpoint, tmp_path) -> None:
+    cases = [(dict(engine="torch", onnx=tmp_path / "x.onnx"), "onnx=<file.onnx> goes with"),
+             (dict(threads=0), "threads must be a whole number >= 1"),
+             (dict(batch_size=0), "batch_size must be a whole number >= 1"),
+             (dict(policy="keep"), "policy must be one of replace, fill-mask, fill-missing"),
+             (dict(precision="f16"), "needs a CUDA device"),
+             (dict(engine="onnxruntime", onnx=tmp_path / "none.onnx"), "ONNX file not found")]
+    for options, message in cases:
+        with pytest.raises(InputError, match=message):
+            DepthCompleter.from_checkpoint(checkpoint, **options)
+
+
+def test_torch_runner_follows_the_interface_and_bf16_returns_float32(checkpoint) -> None:
+    reference = DepthCompleter.from_checkpoint(checkpoint)
+    bf16 = DepthCompleter.from_checkpoint(checkpoint, precision="bf16")
+    runner = bf16.runner
+    assert isinstance(runner, TorchRunner) and runner.model_config["name"] == "tode"
+    assert runner.data["size"] == [NET_W, NET_H]
+    rgb, depth = example_inputs((NET_W, NET_H), batch=2)
+    out = runner(rgb.numpy(), depth.numpy())
+    assert out.shape == (2, 1, NET_H, NET_W) and out.dtype == np.float32
+    frame = _frame(1)
+    expected = reference(*frame, depth_scale=1000.0)
+    got = bf16(*frame, depth_scale=1000.0)
+    assert got.dtype == np.float32
+    assert np.abs(got - expected).max() < BF16_TOLERANCE_M
+
+
+@pytest.mark.parametrize("engine,tolerance", [("onnxruntime", TOLERANCE_M),
+                                              ("openvino", 1e-5)])
+def test_onnx_engine_exports_a_checkpoint_itself(checkpoint, tmp_path, monkeypatch, engine,
+                                                 tolerance) -> None:
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    completer = DepthCompleter.from_checkpoint(checkpoint, engine=engine, threads=1)
+    assert list(scratch.iterdir()) == []  # the temporary export is gone once loaded
+    assert completer.size == (NET_W, NET_H) and completer.depth_range == DEPTH_RANGE
+    assert completer.model_config["name"] == "tode"
+    assert completer.runner.data["size"] == [NET_W, NET_H]
+    reference = DepthCompleter.from_checkpoint(checkpoint)
+    for seed in (2, 3):
+        frame = _frame(seed)
+        expected = reference(*frame, depth_scale=1000.0)
+        assert np.abs(completer(*frame, depth_scale=1000.0) - expected).max() < tolerance
+
+
+@pytest.mark.parametrize("precision", ["bf16", "f16"])
+def test_openvino_low_precisions_run(checkpoint, precision) -> None:
+    # f16 runs the bundled model at its 160x120: at 64x48 OpenVINO 2026.4's CPU f16
+    # compile_model dies with SIGFPE (seen on a Sapphire Rapids Xeon)
+    options = dict(engine="openvino", precision=precision, threads=1)
+    if precision == "f16":
+        completer = DepthCompleter.from_pretrained(**options)
+        reference = DepthCompleter.from_pretrained()
+    else:
+        completer = DepthCompleter.from_checkpoint(checkpoint, **options)
+        reference = DepthCompleter.from_checkpoint(checkpoint)
+    assert completer.runner.config["INFERENCE_PRECISION_HINT"] == precision
+    frame = _frame(4)
+    got = completer(*frame, depth_scale=1000.0)
+    assert got.dtype == np.float32
+    assert np.abs(got - reference(*frame, depth_scale=1000.0)).max() < BF16_TOLERANCE_M
+
+
+def test_fold_batchnorm_removes_every_bn_after_a_conv_and_keeps_outputs() -> None:
+    torch.manual_seed(0)
+    model = build_model("tode").eval()
+    for module in model.modules():  # non-trivial statistics, so that folding shows
+        if isinstance(module, nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.1, 0.1)
+            module.running_var.uniform_(0.5, 1.5)
+    folded = fold_batchnorm(model)
+
+    def conv_bn_pairs(net: nn.Module) -> int:
+        return sum(isinstance(a, nn.Conv2d | nn.ConvTranspose2d) and isinstance(b, nn.BatchNorm2d)
+                   for m in net.modules() if isinstance(m, nn.Sequential)
+                   for a, b in zip(list(m), list(m)[1:], strict=False))
+
+    assert conv_bn_pairs(model) > 0 and conv_bn_pairs(folded) == 0
+    assert model is not folded and conv_bn_pairs(model) > 0  # the original is untouched
+    rgb, depth = example_inputs((NET_W, NET_H), batch=2, seed=5)
+    with torch.no_grad():
+        assert (folded(rgb, depth) - model(rgb, depth)).abs().max() < 1e-5
+
+
+def test_deployment_names_do_not_import_torch() -> None:
+    code = ("import sys, tode.deploy, tode.deploy.runners, tode.deploy.policies, "
+            "tode.deploy.onnx_format, tode.deploy.cli_export, tode.deploy.cli_complete; "
+            "assert 'torch' not in sys.modules, 'torch imported'")
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": src, "PATH": ""}, timeout=120)
+    assert run.returncode == 0, run.stderr
