@@ -57,9 +57,11 @@ sys.path.insert(0, str(ROOT / "tests"))  # the authors' network, re-stated for t
 from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
-from tode.export import example_inputs, export_onnx  # noqa: E402
+from tode.cli_args import parse_size  # noqa: E402
+from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm  # noqa: E402
+from tode.deploy.modes import MODES_FILE  # noqa: E402
+from tode.deploy.runners import OPENVINO_PRECISIONS, OpenVinoRunner  # noqa: E402
 from tode.fileio import write_text_atomic  # noqa: E402
-from tode.inference import OPENVINO_PRECISIONS, OpenVinoRunner, fold_batchnorm  # noqa: E402
 from tode.metrics import compute_metrics  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path  # noqa: E402
@@ -485,7 +487,22 @@ def plot(points: dict[str, list[tuple[int, float]]], path: Path, title: str) -> 
 
 
 def parse_sizes(text: str) -> list[tuple[int, int]]:
-    return [tuple(int(v) for v in item.lower().split("x")) for item in text.split(",")]
+    """``"320x240,640x480"`` -> [(320, 240), (640, 480)]."""
+    return [parse_size(item, "--sizes") for item in text.split(",")]
+
+
+def write_modes(records: dict[str, dict[str, Any]], command: str, machine_short: str,
+                checkpoint: str, threads: int) -> None:
+    """The records of the engines ``tode complete`` offers, by mode name, into
+    ``tode.deploy.modes.MODES_FILE`` (its ``--help`` prints them)."""
+    labels = {"torch-f32": REFERENCE, "torch-bf16": "bf16 autocast",
+              "onnxruntime-f32": f"ONNX Runtime, {threads} thread(s)",
+              **{f"openvino-{p}": f"OpenVINO {p}, {threads} thread(s)"
+                 for p in OPENVINO_PRECISIONS}}
+    modes = {name: records[label] for name, label in labels.items() if label in records}
+    write_text_atomic(MODES_FILE, json.dumps(
+        {"command": command, "machine_short": machine_short, "checkpoint": checkpoint,
+         "modes": modes}, indent=2) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -561,6 +578,9 @@ def main(argv: list[str] | None = None) -> int:
     plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
          f"(load avg {os.getloadavg()[0]:.1f})")
     update_section("speed", text, args.out)
+    if args.device == "cpu":
+        write_modes(records, command.strip(), f"{cpu_name()}, {args.threads} threads",
+                    checkpoint.name, args.threads)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(RESULTS, json.dumps({"command": command.strip(), "machine": info,
                                            "checkpoint": checkpoint.name,

@@ -11,7 +11,7 @@ import importlib
 import sys
 import traceback
 
-from tode.cli_args import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK
+from tode.cli_args import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK
 from tode.errors import InputError
 
 #: subcommand -> (module holding ``main(argv) -> int``, one-line help)
@@ -24,8 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tode.engine.cli_train", "train a model from a YAML config on Lightning"),
     "eval": ("tode.engine.cli_eval",
              "evaluate a checkpoint or a non-learned fill; the paper's table"),
-    "complete": ("tode.inference_cli", "complete the depth of your own RGB-D captures"),
-    "export": ("tode.export", "export a checkpoint to ONNX or TorchScript"),
+    "complete": ("tode.deploy.cli_complete", "complete the depth of your own RGB-D captures"),
+    "export": ("tode.deploy.cli_export", "export a checkpoint to ONNX or TorchScript"),
     "convert": ("tode.models.cli_convert",
                 "convert the authors' weights to our safetensors format"),
 }
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"tode {name}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except SystemExit as err:  # argparse exits 2 on usage errors; keep its code
         return int(err.code or 0) if isinstance(err.code, int) else EXIT_BAD_INPUT
     except Exception:

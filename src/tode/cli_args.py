@@ -17,6 +17,8 @@ from tode.errors import InputError
 EXIT_OK = 0
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
+#: interrupted by Ctrl-C (128 + SIGINT, the shell's convention)
+EXIT_INTERRUPTED = 130
 
 SIZE_SEPARATOR = "x"
 SPEC_SEPARATOR = ":"
