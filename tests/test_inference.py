@@ -1,4 +1,4 @@
-"""tode.inference (DepthCompleter) and ``tode complete``."""
+"""tode.deploy (DepthCompleter) and ``tode complete``."""
 
 import json
 import os
@@ -13,9 +13,10 @@ import torch
 
 import tode
 from tode.cli import main as tode_main
+from tode.deploy import DepthCompleter
+from tode.deploy.modes import DEFAULT_MODE
 from tode.errors import InputError
 from tode.geometry import read_ply
-from tode.inference import DepthCompleter
 from tode.models import build_model, save_checkpoint
 
 NET_W, NET_H = 64, 48
@@ -194,7 +195,7 @@ def _complete(args: list[str], capsys) -> tuple[int, str]:
     return code, capsys.readouterr().err
 
 
-def test_cli_single_pair_outputs(tmp_path, checkpoint, completer, capsys) -> None:
+def test_cli_single_pair_outputs(tmp_path, checkpoint, capsys) -> None:
     rgb_path, depth_path, rgb, depth_mm = _write_pair(tmp_path / "in", "cap")
     K = _intrinsics(tmp_path / "in" / "K.json")
     out = tmp_path / "out"
@@ -204,7 +205,10 @@ def test_cli_single_pair_outputs(tmp_path, checkpoint, completer, capsys) -> Non
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == [
         "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png"]
-    expected = completer(rgb, depth_mm, depth_scale=1000.0)
+    # the command's default mode, through the API
+    default = DepthCompleter.from_checkpoint(checkpoint, engine=DEFAULT_MODE.engine,
+                                             precision=DEFAULT_MODE.precision)
+    expected = default(rgb, depth_mm, depth_scale=1000.0)
     np.testing.assert_array_equal(np.load(out / "cap_depth.npy"), expected)
     png = cv2.imread(str(out / "cap_depth.png"), cv2.IMREAD_UNCHANGED)
     assert png.dtype == np.uint16

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tode.cli_args import EXIT_OK
 from tode.errors import InputError
 
 if TYPE_CHECKING:
@@ -170,13 +171,16 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 
 def _build_parser() -> argparse.ArgumentParser:
     from tode.data.io import DEFAULT_DEPTH_SCALE
+    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE, modes_help
     from tode.deploy.policies import DEFAULT_POLICY, POLICIES
-    from tode.deploy.runners import DEFAULT_ENGINE, DEFAULT_PRECISION, ENGINES, PRECISIONS
+    from tode.deploy.runners import ENGINES, PRECISIONS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
     bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
     parser = argparse.ArgumentParser(prog="tode complete",
-                                     description="Complete the depth of your own RGB-D captures.")
+                                     description="Complete the depth of your own RGB-D captures.",
+                                     epilog=modes_help(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=str, default=None, metavar="C|NAME",
                         help="a checkpoint 'tode eval' takes, an .onnx from 'tode export', or "
                         f"the name of a bundled model (default: the bundled "
@@ -201,16 +205,18 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
                         help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
                         "the network everywhere)")
-    parser.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
-                        help=f"{DEFAULT_ENGINE} (default), or onnxruntime / openvino on an "
-                        ".onnx (--checkpoint or --onnx; else the checkpoint is exported to a "
-                        "temporary ONNX file)")
+    parser.add_argument("--engine", choices=ENGINES, default=None,
+                        help=f"default {DEFAULT_MODE.engine} on the CPU "
+                        f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "
+                        "openvino run an .onnx (--checkpoint or --onnx; else the checkpoint is "
+                        "exported once and cached)")
     parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
                         "engines when --checkpoint is not one")
-    parser.add_argument("--precision", choices=PRECISIONS, default=DEFAULT_PRECISION,
-                        help="compute precision: torch f32|bf16|f16 (f16 on CUDA only), "
-                        "onnxruntime f32, openvino f32|bf16|f16 (bf16: faster on CPUs with "
-                        "AMX, but moves a trained network's output by up to centimetres)")
+    parser.add_argument("--precision", choices=PRECISIONS, default=None,
+                        help=f"compute precision (default: {DEFAULT_MODE.precision} with the "
+                        "default engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
+                        "onnxruntime f32, openvino f32|bf16|f16; the measured cost of each "
+                        "is below")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
     parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")
@@ -255,6 +261,19 @@ def _check_out(out: Path) -> None:
             return
 
 
+def resolve_mode(engine: str | None, precision: str | None, device: str) -> tuple[str, str]:
+    """(engine, precision) from the flags: unset ones from the default mode
+    (:data:`tode.deploy.modes.DEFAULT_MODE`, or ``DEFAULT_CUDA_MODE`` on a CUDA device),
+    a precision the user did not give is f32 with an engine they chose."""
+    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE
+    from tode.deploy.runners import DEFAULT_PRECISION
+
+    default = DEFAULT_CUDA_MODE if str(device).startswith("cuda") else DEFAULT_MODE
+    if engine is None or engine == default.engine:
+        return default.engine, precision or default.precision
+    return engine, precision or DEFAULT_PRECISION
+
+
 def main(argv: list[str]) -> int:
     """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
     args = _build_parser().parse_args(argv)
@@ -276,8 +295,9 @@ def main(argv: list[str]) -> int:
         checkpoint = pretrained_path(name)
         print(f"tode complete: using the bundled model {name} ({checkpoint.name}; "
               "--checkpoint to choose another)", file=sys.stderr)
+    engine, precision = resolve_mode(args.engine, args.precision, args.device)
     completer = DepthCompleter.from_checkpoint(
-        checkpoint, args.device, engine=args.engine, precision=args.precision,
+        checkpoint, args.device, engine=engine, precision=precision,
         policy=args.policy, threads=args.threads, onnx=args.onnx, batch_size=args.batch_size)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -330,4 +350,4 @@ def main(argv: list[str]) -> int:
     if skipped:
         summary += f"; skipped {skipped} bad frame(s)"
     print(summary)
-    return 0
+    return EXIT_OK

@@ -46,6 +46,7 @@ from tode.data.preprocess import (
     in_depth_range,
     network_inputs,
 )
+from tode.deploy.cache import cache_dir, export_name
 from tode.deploy.policies import DEFAULT_POLICY, Policy, apply_policy, check_policy
 from tode.deploy.runners import (
     DEFAULT_ENGINE,
@@ -104,10 +105,13 @@ def _check_count(name: str, value: int | None) -> None:
         raise InputError(f"{name} must be a whole number >= 1, got {value!r}")
 
 
-def _onnx_runner(engine: Engine, model: Any, onnx: str | os.PathLike[str] | None,
-                 size: tuple[int, int], threads: int | None, precision: str) -> Runner:
-    """``engine`` on the ``onnx`` file, or, without one, on an export of ``model`` at
-    ``size`` (width, height) pixels made in a temporary folder (removed once loaded)."""
+def _onnx_runner(engine: Engine, model: Any, checkpoint: Path,
+                 onnx: str | os.PathLike[str] | None, size: tuple[int, int],
+                 threads: int | None, precision: str) -> Runner:
+    """``engine`` on the ``onnx`` file, or, without one, on an export of ``model`` (read
+    from ``checkpoint``) at ``size`` (width, height) pixels, made once and kept in
+    :func:`cache_dir` (written atomically; a temporary folder when the cache is not
+    writable)."""
     if onnx is not None:
         path = Path(onnx)
         if not path.is_file():
@@ -115,10 +119,18 @@ def _onnx_runner(engine: Engine, model: Any, onnx: str | os.PathLike[str] | None
         return engine.open_onnx(path, threads, precision)
     from tode.deploy.export import export_onnx
 
-    with tempfile.TemporaryDirectory(prefix="tode-export-") as folder:
-        path = Path(folder) / _EXPORT_NAME
+    path = cache_dir() / "onnx" / export_name(checkpoint, size)
+    if path.is_file():
+        return engine.open_onnx(path, threads, precision)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         export_onnx(model, path, size)
         return engine.open_onnx(path, threads, precision)
+    except OSError:  # a read-only or full cache: export for this run only
+        with tempfile.TemporaryDirectory(prefix="tode-export-") as folder:
+            path = Path(folder) / _EXPORT_NAME
+            export_onnx(model, path, size)
+            return engine.open_onnx(path, threads, precision)
 
 
 class DepthCompleter:
@@ -176,7 +188,8 @@ class DepthCompleter:
             engine: "torch", "onnxruntime" or "openvino" (see
                 :data:`tode.deploy.runners.ENGINES`). The last two run an ONNX file:
                 ``path`` itself, ``onnx``, or else the checkpoint exported at the network
-                size into a temporary folder (no separate ``tode export`` step).
+                size once and kept in :func:`cache_dir` (no separate ``tode export``
+                step; later calls on the same file and size reuse it).
             precision: compute precision, one the engine supports (see
                 :mod:`tode.deploy.runners`; default "f32").
             policy: the default policy (see :data:`tode.deploy.policies.POLICIES`).
@@ -214,7 +227,7 @@ class DepthCompleter:
             config = model.model_config
             if spec.runs_onnx:
                 net_size = tuple(size or Preprocessing.from_dict(data).size)
-                runner = _onnx_runner(spec, model, onnx, net_size, threads, precision)
+                runner = _onnx_runner(spec, model, path, onnx, net_size, threads, precision)
                 data = {**data, **runner.data}
             else:
                 runner = TorchRunner(model, device, precision)

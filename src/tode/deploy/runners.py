@@ -13,8 +13,12 @@ Engines and their precisions:
 - ``onnxruntime``: an exported ONNX file in ONNX Runtime on the CPU; "f32".
 - ``openvino``: an exported ONNX file in OpenVINO on the CPU; "f32", "bf16", "f16" (its
   ``INFERENCE_PRECISION_HINT``). bf16 is several times faster on CPUs with AMX/AVX512-BF16
-  but moves a trained network's output by up to centimetres (the speed benchmark
-  measures it), so f32 is the default everywhere.
+  and moves a trained network's output by up to about a centimetre at single pixels while
+  keeping its masked metrics (``benchmarks/speed.py`` measures it; ``tode.deploy.modes``
+  holds what it measured and ``tode complete``'s default mode).
+
+The Python API defaults to torch f32 (exact); ``tode complete`` to the fastest
+accuracy-preserving mode (``tode.deploy.modes.DEFAULT_MODE``).
 
 This module imports neither torch nor the engines at import time: each runner imports its
 engine when it is built.
