@@ -59,7 +59,8 @@ def test_unset_flags_resolve_to_the_default_mode() -> None:
     assert resolve_mode(None, None, "cuda:0") == (DEFAULT_CUDA_MODE.engine,
                                                   DEFAULT_CUDA_MODE.precision)
     assert resolve_mode("onnxruntime", None, "cpu") == ("onnxruntime", "f32")
-    assert resolve_mode(DEFAULT_MODE.engine, "f32", "cpu") == (DEFAULT_MODE.engine, "f32")
+    assert resolve_mode(DEFAULT_MODE.engine, None, "cpu") == (DEFAULT_MODE.engine, "f32")
+    assert resolve_mode(None, "f32", "cpu") == (DEFAULT_MODE.engine, "f32")
     assert resolve_mode("torch", "bf16", "cpu") == ("torch", "bf16")
 
 

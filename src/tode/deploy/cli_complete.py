@@ -213,8 +213,8 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
                         "engines when --checkpoint is not one")
     parser.add_argument("--precision", choices=PRECISIONS, default=None,
-                        help=f"compute precision (default: {DEFAULT_MODE.precision} with the "
-                        "default engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
+                        help=f"compute precision (default: {DEFAULT_MODE.precision} without "
+                        "--engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
                         "onnxruntime f32, openvino f32|bf16|f16; the measured cost of each "
                         "is below")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
@@ -269,7 +269,7 @@ def resolve_mode(engine: str | None, precision: str | None, device: str) -> tupl
     from tode.deploy.runners import DEFAULT_PRECISION
 
     default = DEFAULT_CUDA_MODE if str(device).startswith("cuda") else DEFAULT_MODE
-    if engine is None or engine == default.engine:
+    if engine is None:
         return default.engine, precision or default.precision
     return engine, precision or DEFAULT_PRECISION
 
