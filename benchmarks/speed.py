@@ -59,8 +59,18 @@ from official_reference import OfficialTode  # noqa: E402
 
 from tode.cli_args import parse_size  # noqa: E402
 from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm  # noqa: E402
-from tode.deploy.modes import MODES_FILE  # noqa: E402
-from tode.deploy.runners import OPENVINO_PRECISIONS, OpenVinoRunner  # noqa: E402
+from tode.deploy.modes import (  # noqa: E402
+    DELTA_105_CHANGE_PT,
+    MODES_FILE,
+    RMSE_CHANGE_PCT,
+    Mode,
+    is_accuracy_preserving,
+)
+from tode.deploy.runners import (  # noqa: E402
+    ENGINE_REGISTRY,
+    OPENVINO_PRECISIONS,
+    OpenVinoRunner,
+)
 from tode.fileio import write_text_atomic  # noqa: E402
 from tode.metrics import compute_metrics  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
@@ -78,11 +88,8 @@ M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 128 * KIB
 AUTHORS = "authors' TODE-Trans"
 REFERENCE = "eager fp32"
+TORCH_BF16 = "bf16 autocast"
 AUTHORS_ENGINE = "authors' network (eager)"
-#: an engine is accuracy-preserving when, on the accuracy set, its masked RMSE moves by at
-#: most this percentage of the eager fp32 model's, and its delta 1.05 by at most these points
-RMSE_CHANGE_PCT = 1.0
-DELTA_105_CHANGE_PT = 0.5
 #: the target: an accuracy-preserving engine at or below this fraction of the authors' latency
 TARGET_X_AUTHORS = 0.5
 ACCURACY_PROTOCOL = "transcg"
@@ -195,7 +202,7 @@ def _peak_mib(name: str, size: tuple[int, int], device: str, mode: str, threads:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = _build(name, device)
-    ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == "bf16 autocast"
+    ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == TORCH_BF16
            else contextlib.nullcontext())
     with ctx, torch.inference_mode(), peak_memory(device) as mem:
         model(*inputs(size, 1, device))
@@ -226,7 +233,7 @@ def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rou
     rows, points = [], {name: [] for name in [*names, AUTHORS]}
     torch.manual_seed(0)
     models = {name: _build(name, device) for name in [*names, AUTHORS]}
-    modes = ["eager"] + (["bf16 autocast"] if autocast else [])
+    modes = ["eager"] + ([TORCH_BF16] if autocast else [])
     jobs = [(s, n, m) for s in sizes for n in models for m in modes]
     peaks = memory_table(jobs, device, threads)
     for (size, name, mode), peak in zip(tqdm(jobs, desc="models", unit="run", file=sys.stderr),
@@ -234,7 +241,7 @@ def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rou
         model = models[name]
         params = sum(p.numel() for p in model.parameters())
         gflops = flops(model, size, device) / GIGA
-        ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == "bf16 autocast"
+        ctx = (torch.autocast(device, dtype=torch.bfloat16) if mode == TORCH_BF16
                else contextlib.nullcontext())
         with ctx:
             latency = time_rounds({name: model}, inputs(size, 1, device), rounds, device)[name]
@@ -284,11 +291,11 @@ def _onnx_engines(model: torch.nn.Module, size: tuple[int, int], threads: int,
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         session = ort.InferenceSession(str(onnx_path), options,
                                        providers=["CPUExecutionProvider"])
-        engines[f"ONNX Runtime, {ort_threads} thread(s)"] = _numpy_engine(
+        engines[engine_label(Mode("onnxruntime", "f32"), ort_threads)] = _numpy_engine(
             functools.partial(_ort_run, session))
     for precision in OPENVINO_PRECISIONS:
         runner = OpenVinoRunner(onnx_path, threads, precision)
-        engines[f"OpenVINO {precision}, {threads} thread(s)"] = _numpy_engine(runner)
+        engines[engine_label(Mode("openvino", precision), threads)] = _numpy_engine(runner)
     return engines
 
 
@@ -308,7 +315,7 @@ def _torch_engines(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tenso
         if hasattr(module, "fused_attn"):
             module.fused_attn = False
     engines["eager, unfused attention"] = unfused
-    engines["bf16 autocast"] = _autocast(model, device)
+    engines[TORCH_BF16] = _autocast(model, device)
     if compile_:
         for label, freezing in (("torch.compile (inductor), BN folded", False),
                                 ("torch.compile (inductor, freezing), BN folded", True)):
@@ -383,9 +390,7 @@ def verdict(metrics: dict[str, float], reference: dict[str, float]) -> tuple[flo
     both are within the accuracy-preserving bounds)."""
     rmse_change = 100 * (metrics["rmse"] - reference["rmse"]) / reference["rmse"]
     delta_change = metrics["delta_105"] - reference["delta_105"]
-    preserving = (abs(rmse_change) <= RMSE_CHANGE_PCT
-                  and abs(delta_change) <= DELTA_105_CHANGE_PT)
-    return rmse_change, delta_change, preserving
+    return rmse_change, delta_change, is_accuracy_preserving(rmse_change, delta_change)
 
 
 def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
@@ -491,14 +496,27 @@ def parse_sizes(text: str) -> list[tuple[int, int]]:
     return [parse_size(item, "--sizes") for item in text.split(",")]
 
 
+def registered_modes() -> list[Mode]:
+    """Every mode of ``tode complete``: each registered engine at each of its precisions."""
+    return [Mode(name, precision) for name, engine in ENGINE_REGISTRY.items()
+            for precision in engine.precisions]
+
+
+def engine_label(mode: Mode, threads: int) -> str | None:
+    """The engine table's row label of ``mode`` (the torch precisions without a row here,
+    CUDA-only, give None)."""
+    if mode.engine == "torch":
+        return {"f32": REFERENCE, "bf16": TORCH_BF16}.get(mode.precision)
+    if mode.engine == "onnxruntime":
+        return f"ONNX Runtime, {threads} thread(s)"
+    return f"OpenVINO {mode.precision}, {threads} thread(s)"
+
+
 def write_modes(records: dict[str, dict[str, Any]], command: str, machine_short: str,
                 checkpoint: str, threads: int) -> None:
     """The records of the engines ``tode complete`` offers, by mode name, into
     ``tode.deploy.modes.MODES_FILE`` (its ``--help`` prints them)."""
-    labels = {"torch-f32": REFERENCE, "torch-bf16": "bf16 autocast",
-              "onnxruntime-f32": f"ONNX Runtime, {threads} thread(s)",
-              **{f"openvino-{p}": f"OpenVINO {p}, {threads} thread(s)"
-                 for p in OPENVINO_PRECISIONS}}
+    labels = {mode.name: engine_label(mode, threads) for mode in registered_modes()}
     modes = {name: records[label] for name, label in labels.items() if label in records}
     write_text_atomic(MODES_FILE, json.dumps(
         {"command": command, "machine_short": machine_short, "checkpoint": checkpoint,

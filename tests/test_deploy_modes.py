@@ -17,6 +17,7 @@ from tode.deploy.modes import (
     DEFAULT_CUDA_MODE,
     DEFAULT_MODE,
     fastest_preserving,
+    is_accuracy_preserving,
     measured_modes,
     modes_help,
 )
@@ -30,8 +31,13 @@ def test_the_default_is_the_fastest_accuracy_preserving_measured_mode() -> None:
     assert measured, "src/tode/deploy/modes.json is missing: run benchmarks/speed.py"
     assert fastest_preserving(measured) == DEFAULT_MODE.name
     record = measured["modes"][DEFAULT_MODE.name]
-    assert abs(record["rmse_change_pct"]) <= 1.0
-    assert abs(record["delta_105_change_pt"]) <= 0.5
+    assert is_accuracy_preserving(record["rmse_change_pct"], record["delta_105_change_pt"])
+
+
+def test_accuracy_preserving_means_rmse_within_1pct_and_delta_within_half_a_point() -> None:
+    assert is_accuracy_preserving(1.0, -0.5) and is_accuracy_preserving(-0.2, 0.0)
+    assert not is_accuracy_preserving(1.01, 0.0)
+    assert not is_accuracy_preserving(0.0, -0.51)
 
 
 def test_fastest_preserving_skips_modes_that_lose_accuracy() -> None:

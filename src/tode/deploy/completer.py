@@ -119,18 +119,19 @@ def _onnx_runner(engine: Engine, model: Any, checkpoint: Path,
         return engine.open_onnx(path, threads, precision)
     from tode.deploy.export import export_onnx
 
+    def export_then_open(path: Path) -> Runner:
+        export_onnx(model, path, size)
+        return engine.open_onnx(path, threads, precision)
+
     path = cache_dir() / "onnx" / export_name(checkpoint, size)
     if path.is_file():
         return engine.open_onnx(path, threads, precision)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        export_onnx(model, path, size)
-        return engine.open_onnx(path, threads, precision)
+        return export_then_open(path)
     except OSError:  # a read-only or full cache: export for this run only
         with tempfile.TemporaryDirectory(prefix="tode-export-") as folder:
-            path = Path(folder) / _EXPORT_NAME
-            export_onnx(model, path, size)
-            return engine.open_onnx(path, threads, precision)
+            return export_then_open(Path(folder) / _EXPORT_NAME)
 
 
 class DepthCompleter:

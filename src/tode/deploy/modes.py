@@ -32,10 +32,21 @@ class Mode:
         return f"{self.engine}-{self.precision}"
 
 
+#: a mode is accuracy-preserving when, on the accuracy set, its masked RMSE moves by at most
+#: this percentage of float32's, and its delta 1.05 by at most these points
+RMSE_CHANGE_PCT = 1.0
+DELTA_105_CHANGE_PT = 0.5
 #: what ``tode complete`` runs on the CPU unless told otherwise
 DEFAULT_MODE = Mode("openvino", "bf16")
 #: ... and on a CUDA device (no CUDA mode measured yet: the exact one)
 DEFAULT_CUDA_MODE = Mode("torch", "f32")
+
+
+def is_accuracy_preserving(rmse_change_pct: float, delta_105_change_pt: float) -> bool:
+    """Whether a mode whose masked RMSE moved by ``rmse_change_pct`` (% of float32's) and
+    whose delta 1.05 moved by ``delta_105_change_pt`` (points) preserves accuracy."""
+    return (abs(rmse_change_pct) <= RMSE_CHANGE_PCT
+            and abs(delta_105_change_pt) <= DELTA_105_CHANGE_PT)
 
 
 def measured_modes() -> dict[str, Any]:
