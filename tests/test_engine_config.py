@@ -111,8 +111,7 @@ def test_roots_from_cli_then_environment(tmp_path: Path) -> None:
         resolve_roots(config, {"transcg": str(full), "other": str(full)}, {})
 
 
-@pytest.mark.parametrize("name", ["transcg", "cleargrasp_ood_to_cleargrasp",
-                                  "cleargrasp_ood_to_transcg", "synthetic", "cpu_small"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIGS.glob("*.yaml")))
 def test_shipped_configs_load(name: str) -> None:
     config = load_config(CONFIGS / f"{name}.yaml")
     assert config.data.train and config.data.val
