@@ -8,7 +8,8 @@
    nearest fill and inpainting.
 2. The real captures of ``../shared/real`` (its README): the D435 frame, which has ground
    truth, is scored on the mask where GT differs from the raw depth (closed 5x5), against
-   the same floors. One frame is an anecdote, not a benchmark. Both frames get a picture:
+   the same floors and beside the model under ``--policy fill-missing`` (the raw depth
+   kept wherever it is valid). One frame is an anecdote, not a benchmark. Both frames get a picture:
    RGB | raw | completed (| GT | completed - GT).
 3. Latency per frame of ``DepthCompleter`` on the CPU (a 1280x720 frame in, resized to the
    model's size and back), median of warm calls.
@@ -49,6 +50,8 @@ D435, D415 = "transcg-collector-d435", "d415-xiaomeng"
 MM_PER_M = 1000.0
 #: the real D435 frame's transparent mask: where GT differs from the raw depth, closed by this
 MASK_CLOSE_PX = 5
+#: the policy scored beside the default on the real frame (raw depth kept where valid)
+FILL_MISSING = "fill-missing"
 #: warm calls timed for the latency, after this many untimed ones
 LATENCY_CALLS, LATENCY_WARMUP = 20, 3
 #: colour range of the real-frame pictures (metres) and of their error maps
@@ -88,6 +91,7 @@ def _d435_mask(raw_mm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
 def real(checkpoint: Path, out: Path) -> dict[str, Any]:
     """Complete both real captures, score the D435 frame, draw the pictures."""
     completer = DepthCompleter.from_checkpoint(checkpoint)
+    keep_raw = DepthCompleter.from_checkpoint(checkpoint, policy=FILL_MISSING)
     results: dict[str, Any] = {}
     for name in (D435, D415):
         folder = REAL / name
@@ -104,7 +108,10 @@ def real(checkpoint: Path, out: Path) -> dict[str, Any]:
             gt_mm = read_depth_png_units(folder / "depth-gt.png")
             gt = gt_mm.astype(np.float32) / MM_PER_M
             mask = _d435_mask(raw_mm, gt_mm)
-            scored = {"tode": compute_metrics(completion.depth, gt, mask, PROTOCOL)}
+            kept = keep_raw.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M).depth
+            scored = {"tode": compute_metrics(completion.depth, gt, mask, PROTOCOL),
+                      f"tode, --policy {FILL_MISSING}": compute_metrics(kept, gt, mask,
+                                                                         PROTOCOL)}
             raw_t = torch.from_numpy(raw)[None, None]
             mask_t = torch.from_numpy(mask)[None, None]
             scored["raw"] = compute_metrics(raw, gt, mask & (raw > 0), PROTOCOL)
