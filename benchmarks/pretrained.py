@@ -91,7 +91,6 @@ def _d435_mask(raw_mm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
 def real(checkpoint: Path, out: Path) -> dict[str, Any]:
     """Complete both real captures, score the D435 frame, draw the pictures."""
     completer = DepthCompleter.from_checkpoint(checkpoint)
-    keep_raw = DepthCompleter.from_checkpoint(checkpoint, policy=FILL_MISSING)
     results: dict[str, Any] = {}
     for name in (D435, D415):
         folder = REAL / name
@@ -108,7 +107,8 @@ def real(checkpoint: Path, out: Path) -> dict[str, Any]:
             gt_mm = read_depth_png_units(folder / "depth-gt.png")
             gt = gt_mm.astype(np.float32) / MM_PER_M
             mask = _d435_mask(raw_mm, gt_mm)
-            kept = keep_raw.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M).depth
+            kept = completer.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M,
+                                      policy=FILL_MISSING).depth
             scored = {"tode": compute_metrics(completion.depth, gt, mask, PROTOCOL),
                       f"tode, --policy {FILL_MISSING}": compute_metrics(kept, gt, mask,
                                                                          PROTOCOL)}
