@@ -19,6 +19,7 @@ _LAZY = {
     "load_checkpoint": "tode.models.checkpoint",
     "load_official_checkpoint": "tode.models.checkpoint",
     "save_checkpoint": "tode.models.checkpoint",
+    "split_output": "tode.models.common",
 }
 
 

@@ -91,7 +91,11 @@ def float32_layer(layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
     The last layer of every depth head goes through this: under bf16 autocast its output
     would be rounded to bf16, whose steps are 7.8 mm between 1 and 2 m (as large as the
     paper's MAE). Only the output layer and what follows it stay in float32.
+    Outside autocast the layer runs in the input's own dtype, so a model moved to float64
+    (gradient checks, parity tests) stays float64.
     """
+    if not torch.is_autocast_enabled(x.device.type):
+        return layer(x)
     with torch.autocast(x.device.type, enabled=False):
         return layer(x.float())
 
@@ -139,3 +143,17 @@ def fill_missing_depth(depth: torch.Tensor, levels: int = FILL_LEVELS,
         coarse = F.interpolate(filled, size=total.shape[-2:], mode="nearest")
         filled = share * (total / weight.clamp_min(tiny)) + (1 - share) * coarse
     return torch.where(valid > 0, depth, filled)
+
+
+def split_output(output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A network's output (N,1,H,W) depth, or (N,2,H,W) depth + transparency logit (a
+    model with a mask head), -> (depth (N,1,H,W) metres, logit (N,1,H,W) or None).
+
+    The logit is that of the probability that a pixel belongs to a transparent object
+    (``torch.sigmoid`` gives the probability)."""
+    if output.dim() != 4 or output.shape[1] not in (1, 2):
+        raise ValueError(f"a depth network's output is (N,1,H,W) or (N,2,H,W), got "
+                         f"{tuple(output.shape)}")
+    if output.shape[1] == 1:
+        return output, None
+    return output[:, :1], output[:, 1:]

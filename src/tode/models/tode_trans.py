@@ -33,6 +33,8 @@ HEAD_INIT_SCALE = 1e-2
 #: output channels of the four decoder blocks, deepest first
 DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
+#: hidden channels of the transparency (mask) head
+MASK_HEAD_CHANNELS = 32
 
 #: ``bn_eps``: as every model's (:data:`tode.models.common.BnEps`), or "official": the
 #: authors' ``BatchNorm2d(C, C)`` slip, where the second argument (eps) is the channel count
@@ -145,6 +147,11 @@ class TodeTrans(nn.Module):
             (:func:`~tode.models.common.fill_missing_depth`), so the correction is small
             everywhere. Not in the paper (default off); both converge several times faster
             on small CPU budgets such as ``tode demo``. Needs the depth input.
+        mask_head: add a transparency head beside the depth head (not in the paper; off,
+            so the network and its parameters are the authors'): conv3x3-BN-ReLU-conv1x1
+            on the decoder's last features, giving the logit of the probability that each
+            pixel belongs to a transparent object. The output is then (N,2,H,W): depth
+            in metres and that logit (:func:`~tode.models.common.split_output`).
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -152,7 +159,8 @@ class TodeTrans(nn.Module):
 
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
                  drop_path_rate: float = 0.1, pad_mode: str = "replicate",
-                 init_depth: float | None = 1.0, residual: Residual = False) -> None:
+                 init_depth: float | None = 1.0, residual: Residual = False,
+                 mask_head: bool = False) -> None:
         super().__init__()
         if residual not in RESIDUAL_MODES:
             raise ValueError(f"residual must be one of {RESIDUAL_MODES}, got {residual!r}")
@@ -176,6 +184,14 @@ class TodeTrans(nn.Module):
             nn.Conv2d(HEAD_CHANNELS, 1, 3, padding=1),
             nn.ReLU(),
         )
+        self.mask_head = bool(mask_head)
+        if self.mask_head:
+            self.mask_final = nn.Sequential(
+                nn.Conv2d(DECODER_CHANNELS[-1], MASK_HEAD_CHANNELS, 3, padding=1),
+                nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+                nn.ReLU(),
+                nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
+            )
         self.apply(_init_weights)
         if init_depth is not None:
             head = self.final[3]
@@ -192,7 +208,8 @@ class TodeTrans(nn.Module):
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """rgb (N,3,H,W) in [0,1], depth (N,1,H,W) metres (0 = missing) -> (N,1,H,W)
-        metres, for any H, W >= 32."""
+        metres, for any H, W >= 32; with ``mask_head`` (N,2,H,W): depth metres and the
+        transparency logit."""
         check_inputs(rgb, depth)
         x, size = pad_to_multiple(self._network_input(rgb, depth), self.SIZE_MULTIPLE,
                                   self.pad_mode)
@@ -201,13 +218,18 @@ class TodeTrans(nn.Module):
             f2 = self.fuse(f1, f2)
             f3 = self.fuse(f2, f3)
             f4 = self.fuse(f3, f4)
-        hidden = self.final[:3](self.decoder(f1, f2, f3, f4))
+        features = self.decoder(f1, f2, f3, f4)
+        hidden = self.final[:3](features)
         # the output conv, the residual add and the ReLU run in float32 under autocast
         correction = crop_to(float32_layer(self.final[3], hidden), size)
         if self.residual:
             base = fill_missing_depth(depth) if self.residual == "filled" else depth
-            correction = correction + base.float()
-        return self.final[4](correction)
+            correction = correction + base.to(correction.dtype)
+        out = self.final[4](correction)
+        if not self.mask_head:
+            return out
+        logit = crop_to(float32_layer(self.mask_final[3], self.mask_final[:3](features)), size)
+        return torch.cat([out, logit], dim=1)
 
 
 def _init_weights(module: nn.Module) -> None:
