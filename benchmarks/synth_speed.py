@@ -10,7 +10,11 @@ wall seconds (inflated on a busy shared machine), with the load average. Prints 
 writes it into BENCHMARKS.md between the ``<!-- synth_speed:start -->`` /
 ``<!-- synth_speed:end -->`` markers (``bench_report.update_section``).
 
-Run: ``.venv/bin/python benchmarks/synth_speed.py [--frames 8]``
+With ``--profiles`` it measures instead the whole frame of each sensor profile
+(``tode synth --sensor``) at the bundled model's training size (160x120, 16 spp) and writes
+it between the ``<!-- synth_profiles:start -->`` / ``<!-- synth_profiles:end -->`` markers.
+
+Run: ``.venv/bin/python benchmarks/synth_speed.py [--frames 8] [--profiles]``
 """
 
 from __future__ import annotations
@@ -27,11 +31,14 @@ from typing import Any
 import numpy as np
 from bench_report import command_line, machine_line, update_section
 
-from tode.synth import dataset, render, scene, sensor
+from tode.synth import dataset, profiles, render, scene, sensor
 
 WIDTH, HEIGHT, SPP = 320, 240, 16
 TARGET_S = 1.5
 SECTION = "synth_speed"
+PROFILE_SECTION = "synth_profiles"
+#: the bundled model's training size and sample count (docs/pretrained.md)
+PROFILE_WIDTH, PROFILE_HEIGHT, PROFILE_VIEWS = 160, 120, 2
 STAGES = ("scene load", "colour", "ground truth", "background AOV", "sensor model")
 #: not a stage: the ground truth as Mitsuba's aov integrator renders it (what the emitter
 #: renders replaced), timed on the same views so that the saving is measured in this run
@@ -77,14 +84,43 @@ def measure(frames: int, seed: int) -> dict[str, tuple[float, float]]:
     return {k: tuple(float(x) for x in np.sum(v, axis=0) / frames) for k, v in times.items()}
 
 
-def end_to_end(frames: int, seed: int) -> tuple[float, float]:
+def end_to_end(frames: int, seed: int, width: int = WIDTH, height: int = HEIGHT,
+               sensor_name: str = "heuristic",
+               views: int = dataset.DEFAULT_VIEWS_PER_SCENE) -> tuple[float, float]:
     """(CPU, wall) seconds per frame of ``render_dataset`` with one worker (everything, PNGs
     included)."""
     with tempfile.TemporaryDirectory() as tmp:
         cpu, wall = time.process_time(), time.perf_counter()
-        dataset.render_dataset(Path(tmp) / "ds", frames=frames, width=WIDTH, height=HEIGHT,
-                               spp=SPP, seed=seed, workers=1, progress=False)
+        dataset.render_dataset(Path(tmp) / "ds", frames=frames, width=width, height=height,
+                               spp=SPP, seed=seed, workers=1, views_per_scene=views,
+                               sensor=sensor_name, progress=False)
         return (time.process_time() - cpu) / frames, (time.perf_counter() - wall) / frames
+
+
+def profile_table(frames: int, seed: int) -> str:
+    """The BENCHMARKS section of the per-profile costs (``frames`` frames each)."""
+    load_before = os.getloadavg()[0]
+    costs = {name: end_to_end(frames, seed, PROFILE_WIDTH, PROFILE_HEIGHT, name, PROFILE_VIEWS)
+             for name in profiles.PROFILES}
+    load_after = os.getloadavg()[0]
+    heuristic_cpu = costs["heuristic"][0]
+    rows = [f"| {name} | {cpu:.2f} | {cpu / heuristic_cpu:.2f}x | {wall:.2f} |"
+            for name, (cpu, wall) in costs.items()]
+    mix_cpu = sum(profiles.MIX_WEIGHTS[n] * costs[n][0] for n in profiles.MIX_WEIGHTS)
+    rows.append(f"| mix (weighted by `MIX_WEIGHTS`) | {mix_cpu:.2f} | "
+                f"{mix_cpu / heuristic_cpu:.2f}x | |")
+    return "\n".join([
+        "## Sensor profiles: render cost (`benchmarks/synth_speed.py --profiles`)", "",
+        f"{PROFILE_WIDTH}x{PROFILE_HEIGHT}, {SPP} spp, {PROFILE_VIEWS} views a scene, one "
+        f"core, mean of the whole frame of `render_dataset` (PNGs written) over {frames} "
+        f"frames per profile (seed {seed}; the same scenes and views for every profile). "
+        "The stereo profiles render the infrared pair at twice the frame's size, the "
+        "projector's shadow maps and two ambient views; the time-of-flight profile one beam "
+        "render at twice the size. 1-minute load average "
+        f"{load_before:.1f} before, {load_after:.1f} after (wall seconds grow with it).", "",
+        f"{machine_line()}. Command: `{command_line()}`", "",
+        "| profile | CPU s per frame | vs heuristic | wall s per frame |", "|---|---|---|---|",
+        *rows])
 
 
 def main() -> None:
@@ -92,7 +128,17 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-write", action="store_true", help="leave BENCHMARKS.md alone")
+    ap.add_argument("--profiles", action="store_true",
+                    help="measure each sensor profile at 160x120 instead")
     args = ap.parse_args()
+    if args.profiles:
+        render.ensure_variant()
+        render.set_single_thread()
+        body = profile_table(args.frames, args.seed)
+        print(body)
+        if not args.no_write:
+            update_section(PROFILE_SECTION, body)
+        return
     load_before = os.getloadavg()[0]
     stages = measure(args.frames, args.seed)
     total_cpu, total_wall = end_to_end(args.frames, args.seed)

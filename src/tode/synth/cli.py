@@ -20,12 +20,18 @@ def _shard(text: str) -> tuple[int, int]:
     return i, n
 
 
+#: the profile names (as tode.synth.profiles.SENSOR_CHOICES, which a test holds equal),
+#: listed here so that ``tode synth --help`` does not import the renderer
+SENSOR_CHOICES = ("d435", "d415", "l515", "heuristic", "mix")
+
+
 def _render_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tode synth",
-        description="Render synthetic RGB-D frames of transparent objects (Mitsuba 3) with a "
-                    "D435-like raw depth, in the TransCG layout. 'tode synth preview DIR "
-                    "--out sheet.png' draws a contact sheet.")
+        description="Render synthetic RGB-D frames of transparent objects (Mitsuba 3) with the "
+                    "raw depth of a simulated camera (--sensor), in the TransCG layout. "
+                    "'tode synth preview DIR --out sheet.png' draws a contact sheet; 'tode "
+                    "synth stats DIR' prints the raw depth's statistics per sensor profile.")
     p.add_argument("--out", required=True, help="dataset folder (new, empty, or a dataset "
                    "made with the same settings, which is then completed)")
     p.add_argument("--frames", type=int, required=True, help="frames in the whole dataset")
@@ -37,6 +43,11 @@ def _render_parser() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=4, help="camera views per scene")
     p.add_argument("--shard", type=_shard, default=(0, 1), metavar="i/N",
                    help="render only share i (0-based) of N, e.g. a job-array task")
+    p.add_argument("--sensor", default="heuristic", choices=SENSOR_CHOICES,
+                   help="depth-sensor profile: d435 / d415 (active stereo simulated "
+                   "physically), l515 (time of flight), heuristic (the statistical D435-like "
+                   "model), mix (one drawn per scene; what the bundled model trains on). "
+                   "Default: heuristic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -55,17 +66,21 @@ def _stats(argv: list[str]) -> int:
                                 description="Raw-vs-GT depth statistics of a dataset next to "
                                             "the ranges of a real D435 on transparent objects.")
     p.add_argument("root", help="dataset folder (TransCG layout)")
+    p.add_argument("--max-frames", type=int, default=1000,
+                   help="frames read at most per profile (default 1000)")
     args = p.parse_args(argv)
-    from tode.synth.sensor import REAL_D435_RANGES, dataset_statistics
+    from tode.synth.sensor import REAL_RANGES, dataset_statistics
 
-    stats = dataset_statistics(args.root)
-    print(f"{int(stats.pop('frames'))} frames of {args.root}")
-    print(f"{'statistic':28s} {'measured':>9s}   real D435")
-    for key, value in stats.items():
-        lo, hi = REAL_D435_RANGES.get(key, (None, None))
-        real = f"{lo:g} - {hi:g}" if lo is not None else ""
-        flag = "" if lo is None else ("  ok" if lo <= value <= hi else "  OUTSIDE")
-        print(f"{key:28s} {value:9.4f}   {real}{flag}")
+    for profile, stats in dataset_statistics(args.root, args.max_frames).items():
+        real_name, ranges = REAL_RANGES[profile]
+        print(f"{int(stats.pop('frames'))} frames of {args.root}, sensor profile {profile}")
+        print(f"{'statistic':28s} {'measured':>9s}   {real_name}")
+        for key, value in stats.items():
+            lo, hi = ranges.get(key, (None, None))
+            real = f"{lo:g} - {hi:g}" if lo is not None else ""
+            flag = "" if lo is None else ("  ok" if lo <= value <= hi else "  OUTSIDE")
+            print(f"{key:28s} {value:9.4f}   {real}{flag}")
+        print()
     return EXIT_OK
 
 
@@ -87,7 +102,8 @@ def main(argv: list[str]) -> int:
 
     s = render_dataset(args.out, frames=args.frames, width=args.width, height=args.height,
                        spp=args.spp, seed=args.seed, workers=args.workers, shard=args.shard,
-                       views_per_scene=args.views, progress=not args.quiet)
+                       views_per_scene=args.views, sensor=args.sensor,
+                       progress=not args.quiet)
     splits = ", ".join(f"{k} {v}" for k, v in s["samples"].items())
     print(f"synth: rendered {s['frames_rendered']} frames, skipped {s['frames_skipped']} "
           f"already on disk, in {s['seconds']:.1f} s ({s['seconds_per_frame']:.2f} s/frame "

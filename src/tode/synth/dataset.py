@@ -36,8 +36,8 @@ import numpy as np
 
 from tode.errors import InputError
 from tode.fileio import atomic_path, write_text_atomic
+from tode.synth import profiles
 from tode.synth import scene as scenes
-from tode.synth import sensor as sensor_model
 from tode.synth.shapes import ALL_FAMILIES
 
 #: smallest and largest image side accepted, pixels
@@ -73,13 +73,20 @@ def frames_of_scene(scene_index: int, frames: int, views: int) -> range:
     return range(scene_index * views, min((scene_index + 1) * views, frames))
 
 
+#: validation scenes (split ``val``): train scenes whose index is VAL_PHASE modulo
+#: VAL_PERIOD (one in 15 train scenes); ``fit`` is the train scenes without them
+VAL_PERIOD = 25
+VAL_PHASE = 4
+DEFAULT_SENSOR = "heuristic"
+
+
 def _settings(width: int, height: int, spp: int, seed: int, views: int,
-              params: sensor_model.SensorParams) -> dict[str, Any]:
+              sensor: str) -> dict[str, Any]:
     from tode import __version__
 
     settings = {"generator": GENERATOR_NAME, "tode_version": __version__, "seed": seed,
                 "width": width, "height": height, "spp": spp, "views_per_scene": views,
-                "fov_x_deg": scenes.FOV_X_DEG, "sensor": params.to_dict()}
+                "fov_x_deg": scenes.FOV_X_DEG, "sensor": profiles.describe(sensor)}
     return json.loads(json.dumps(settings))  # tuples -> lists, as read back from disk
 
 
@@ -167,9 +174,11 @@ def _raise_disk_error(path: Path, err: OSError) -> None:
                          "intact, free space and rerun to continue") from None
 
 
-def _scene_metadata(spec: scenes.SceneSpec, views_done: list[int], seed: int) -> dict:
+def _scene_metadata(spec: scenes.SceneSpec, views_done: list[int], seed: int,
+                    profile: str) -> dict:
     glass = [o for o in spec.objects if o.transparent]
     return {"type": spec.kind, "split": "train" if spec.split == "train" else "test",
+            "sensor": profile,
             "D435_valid_perspective_list": sorted(views_done), "L515_valid_perspective_list": [],
             "model_list": [ALL_FAMILIES.index(o.family) for o in glass],
             "tode_split": spec.split, "scene_index": spec.index, "seed": seed,
@@ -182,10 +191,11 @@ def _views_on_disk(scene_dir: Path) -> list[int]:
     return sorted(int(p.name) for p in scene_dir.iterdir() if p.is_dir() and p.name.isdigit())
 
 
-def _write_scene_metadata(scene_dir: Path, spec: scenes.SceneSpec, seed: int) -> None:
+def _write_scene_metadata(scene_dir: Path, spec: scenes.SceneSpec, seed: int,
+                          profile: str) -> None:
     try:
         write_text_atomic(scene_dir / "metadata.json", json.dumps(
-            _scene_metadata(spec, _views_on_disk(scene_dir), seed), indent=2))
+            _scene_metadata(spec, _views_on_disk(scene_dir), seed, profile), indent=2))
     except OSError as err:
         _raise_disk_error(scene_dir / "metadata.json", err)
         raise
@@ -207,34 +217,35 @@ def _render_scene(task: tuple[Path, int, list[int], dict[str, Any]],
 
     w, h, spp, seed = settings["width"], settings["height"], settings["spp"], settings["seed"]
     views = settings["views_per_scene"]
-    params = sensor_model.SensorParams()
+    sensor = settings["sensor"].get("profile", DEFAULT_SENSOR)
+    profile = profiles.profile_of_scene(sensor, seed, scene_index)
     spec = scenes.sample_scene(seed, scene_index)
     scene_dir = out / f"scene{scene_index + 1}"
     if scene_dir.is_dir():
         for stale in scene_dir.glob(f".*{TMP_MARK}*"):
             shutil.rmtree(stale, ignore_errors=True)
     if not todo:  # frames all on disk, only the scene metadata is stale (a crashed run)
-        _write_scene_metadata(scene_dir, spec, seed)
+        _write_scene_metadata(scene_dir, spec, seed, profile)
         return []
     K = scenes.intrinsics(w, h)
-    renderer = render.SceneRenderer(spec, w, h)
+    renderer = render.SceneRenderer(spec, w, h, specular=profiles.needs_specular(profile))
     times = []
     for frame in todo:
         t0 = time.perf_counter()
         view = scenes.sample_view(seed, spec, frame)
-        res = renderer.render(view, spp, scenes.render_seed(seed, frame))
-        raw = sensor_model.simulate(res.depth, res.depth_behind, res.instance, res.normals,
-                                    res.rgb, res.shiny, K[0, 0],
-                                    scenes.sensor_rng(seed, frame), params)
+        render_seed = scenes.render_seed(seed, frame)
+        res = renderer.render(view, spp, render_seed)
+        raw = profiles.simulate(profile, renderer, view, res, K, render_seed,
+                                scenes.sensor_rng(seed, frame))
         meta = {"frame": frame, "scene": scene_index + 1, "perspective": frame % views,
-                "seed": seed, "camera_origin_m": view.origin.tolist(),
+                "seed": seed, "sensor": profile, "camera_origin_m": view.origin.tolist(),
                 "camera_target_m": view.target.tolist(),
                 "world_to_camera": view.world_to_camera().tolist(),
                 "transparent_objects": [o.name for o in spec.objects if o.transparent]}
         _write_frame(out, frame, views, {"rgb": res.rgb, "raw": raw, "gt": res.depth,
                                          "mask": res.instance > 0, "normals": res.normals,
                                          "meta": meta})
-        _write_scene_metadata(scene_dir, spec, seed)
+        _write_scene_metadata(scene_dir, spec, seed, profile)
         times.append(time.perf_counter() - t0)
         if on_frame is not None:
             on_frame()
@@ -278,6 +289,7 @@ def index_dataset(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         try:
             splits: dict[str, list[int]] = {s: [] for s in scenes.SPLITS}
             samples = {s: 0 for s in scenes.SPLITS}
+            extra: dict[str, list[int]] = {"fit": [], "val": []}
             for scene_dir in out.glob("scene*"):
                 meta_path = scene_dir / "metadata.json"
                 if not scene_dir.name[5:].isdigit() or not meta_path.is_file():
@@ -287,9 +299,17 @@ def index_dataset(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
                 if not done:
                     continue
                 split = meta["tode_split"]
-                splits[split].append(int(scene_dir.name[5:]))
+                scene_id = int(scene_dir.name[5:])
+                splits[split].append(scene_id)
                 samples[split] += len(done)
-            for ids in splits.values():
+                own = split
+                if split == "train":
+                    own = "val" if (scene_id - 1) % VAL_PERIOD == VAL_PHASE else "fit"
+                    extra[own].append(scene_id)
+                # per-profile splits (test_novel_l515, ...) where the sensor was drawn
+                if settings["sensor"].get("profile") == profiles.MIX:
+                    extra.setdefault(f"{own}_{meta['sensor']}", []).append(scene_id)
+            for ids in (*splits.values(), *extra.values()):
                 ids.sort()
             test = sorted(splits["test_known"] + splits["test_novel"])
             metadata = {
@@ -298,7 +318,7 @@ def index_dataset(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
                 "train_samples": samples["train"],
                 "test_samples": samples["test_known"] + samples["test_novel"],
                 "test_known": splits["test_known"], "test_novel": splits["test_novel"],
-                "samples": samples, "generator": settings}
+                "samples": samples, **dict(sorted(extra.items())), "generator": settings}
             write_text_atomic(out / "metadata.json", json.dumps(metadata, indent=2))
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
@@ -309,7 +329,7 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
                    height: int = 240, spp: int = 16, seed: int = 0, workers: int = 1,
                    shard: tuple[int, int] = (0, 1),
                    views_per_scene: int = DEFAULT_VIEWS_PER_SCENE,
-                   progress: bool = True) -> dict[str, Any]:
+                   sensor: str = DEFAULT_SENSOR, progress: bool = True) -> dict[str, Any]:
     """Render ``frames`` frames (or this shard's share of them) into ``out_dir``.
 
     Args:
@@ -319,6 +339,8 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
         seed: dataset seed. workers: processes rendering in parallel (one core each).
         shard: (i, n): render only scenes whose index s has s % n == i (0 <= i < n).
         views_per_scene: camera views per scene.
+        sensor: the depth-sensor profile (:data:`tode.synth.profiles.SENSOR_CHOICES`;
+            ``mix`` draws one per scene).
         progress: show a tqdm progress bar.
 
     Returns:
@@ -342,7 +364,11 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
     count = _check_int("shard count", shard[1], 1, 10 ** 6)
     index = _check_int("shard index", shard[0], 0, count - 1)
     out = Path(out_dir)
-    settings = _settings(width, height, spp, seed, views, sensor_model.SensorParams())
+    try:
+        profiles.check_sensor(sensor)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    settings = _settings(width, height, spp, seed, views, sensor)
     _prepare_folder(out, settings)
     K = scenes.intrinsics(width, height)
     if not (out / INTRINSICS_FILE).is_file():

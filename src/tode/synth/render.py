@@ -71,6 +71,25 @@ GT_POSITION_OFFSET_M = 100.0
 #: ground-truth code of an object, added to its emitted (normal + 1) / 2 in [0, 1]: the
 #: red channel carries 2 x (transparent instance, 1-based; 0 for none), the green 2 x shiny
 GT_CODE_STEP = 2.0
+#: the specular-path renders (``SceneRenderer.specular_hits``): path length through glass
+#: (2 interfaces per wall, several walls), and no Russian roulette (it would rescale the
+#: emitted codes)
+SPECULAR_MAX_DEPTH = 12
+NO_RUSSIAN_ROULETTE = 1000
+#: the specular-path scenes add a copy of the table this far below it: objects stand on
+#: the table (their bottoms at z = 0), and a ray that meets a glass bottom there before the
+#: coincident table passes the table and would find nothing below it
+TABLE_UNDERSIDE_M = 1e-4
+#: infrared albedo of an opaque surface is coded in steps of 1 / ALBEDO_LEVELS
+ALBEDO_LEVELS = 64
+#: a coded unit-vector component c in [-1, 1] is emitted as (c + 1) / 4 + 1/4, i.e. in
+#: [1/4, 3/4], so that a throughput a hair below 1 never moves an integer code
+CODE_FRACTION_OFFSET = 0.25
+#: infrared albedo of the room and of each opaque kind (diffuse: the colour's luma; plastic:
+#: its diffuse part; metal: a mirror sends the dots away, little comes back diffusely)
+ROOM_IR_ALBEDO = {"table": 0.55, "wall": 0.6}
+PLASTIC_DIFFUSE_SHARE = 0.8
+METAL_IR_ALBEDO = 0.03
 #: Rec. 709 luminance weights of linear RGB
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -97,6 +116,7 @@ class RenderResult:
     frame (x right, y down, z forward); all arrays (H,W[,3])."""
 
     rgb: np.ndarray            #: uint8 sRGB (H,W,3)
+    radiance: np.ndarray       #: float32 linear RGB radiance (H,W,3) before exposure
     depth: np.ndarray          #: float32 first-surface depth, glass included
     depth_behind: np.ndarray   #: float32 depth with the transparent objects removed
     normals: np.ndarray        #: float32 (H,W,3) normals of the first surface
@@ -193,6 +213,70 @@ def _gt_scene(mi: Any, meshes: dict[str, tuple[Any, np.ndarray]], folder: Path,
     return mi.load_dict(d, parallel=False, optimize=False)
 
 
+def ir_albedo(material: dict[str, Any]) -> float:
+    """The diffuse infrared albedo (0-1) of an opaque material spec: what a dot projected
+    on it sends back (diffuse: the luma of its colour; plastic: most of that; metal: a
+    mirror sends the dots away)."""
+    kind = material["type"]
+    if kind == "metal":
+        return METAL_IR_ALBEDO
+    luma = float(np.asarray(material["colour"]) @ LUMA)
+    return luma * (PLASTIC_DIFFUSE_SHARE if kind == "plastic" else 1.0)
+
+
+def _encode_unit(v: np.ndarray) -> np.ndarray:
+    return (np.clip(v, -1.0, 1.0) + 1.0) / 4.0 + CODE_FRACTION_OFFSET
+
+
+def _decode_coded(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(integer code, unit-vector component) of emitted values ``_encode_unit(v) + 2k``."""
+    code = np.floor(c / GT_CODE_STEP)
+    frac = c - GT_CODE_STEP * code
+    return code, (frac - CODE_FRACTION_OFFSET) * 4.0 - 1.0
+
+
+def _specular_scene(mi: Any, meshes: dict[str, tuple[Any, np.ndarray | None]],
+                    glass_bsdfs: dict[str, dict[str, Any]], folder: Path, tag: str) -> Any:
+    """A scene in which every opaque mesh emits a per-vertex value (``meshes`` name ->
+    (mesh, radiance (V,3))) and reflects nothing, and every transparent mesh keeps a
+    smooth dielectric (``glass_bsdfs``), so that no path samples a light: the ``path``
+    integrator then returns, per camera
+    ray, the value of the first opaque surface it reaches after its specular bounces."""
+    d: dict[str, Any] = {"type": "scene"}
+    # a black mirror ends the path without the light sampling a smooth BSDF would do (which
+    # would evaluate the vertex-attribute emitters away from any triangle hit)
+    black = {"type": "conductor", "specular_reflectance": {"type": "rgb",
+                                                           "value": [0.0, 0.0, 0.0]}}
+    for name, (mesh, colour) in meshes.items():
+        if name in glass_bsdfs:
+            d[name] = {"type": "ply", "filename": _ply(f"sp_{tag}_{name}", mesh, folder),
+                       "face_normals": False, "bsdf": glass_bsdfs[name]}
+            continue
+        d[name] = {"type": "ply", "filename": _ply(f"sp_{tag}_{name}", mesh, folder, colour),
+                   "face_normals": False, "bsdf": black,
+                   "emitter": {"type": "area", "radiance": {"type": "mesh_attribute",
+                                                            "name": "vertex_color"}}}
+    return mi.load_dict(d, parallel=False, optimize=False)
+
+
+def _ir_glass_bsdf(material: dict[str, Any]) -> dict[str, Any]:
+    """The glass of the specular-path scenes: smooth (rough glass's microfacets would need
+    light sampling, which reads every emitter), untinted (a tint would scale the codes)."""
+    kind = "thindielectric" if material["type"] == "thindielectric" else "dielectric"
+    return {"type": kind, "int_ior": material["ior"], "ext_ior": materials.AIR_IOR}
+
+
+@dataclass
+class SpecularHits:
+    """Per pixel of a view, the first opaque surface a camera ray reaches after its
+    specular bounces through (and off) the glass. Arrays (H,W[,3]), world frame."""
+
+    position: np.ndarray  #: float64 (H,W,3) world metres (0 where ``hit`` is False)
+    normal: np.ndarray    #: float64 (H,W,3) unit world normal of that surface
+    albedo: np.ndarray    #: float64 (H,W) its diffuse infrared albedo
+    hit: np.ndarray       #: bool (H,W): the ray reached an opaque surface
+
+
 def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
     """The Mitsuba scene dict of ``spec`` with every object (mesh files go to ``folder``)."""
     T = mi.ScalarTransform4f
@@ -231,15 +315,15 @@ def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
 
 
 def _sensor(mi: Any, view: View, width: int, height: int, gt: bool, spp: int, seed: int,
-            crop: tuple[int, int, int, int] | None = None) -> Any:
+            crop: tuple[int, int, int, int] | None = None, rfilter: str | None = None) -> Any:
     """The camera of ``view``: ``gt`` selects one un-jittered sample at each pixel centre
-    with a box filter, else ``spp`` independent samples with the Gaussian filter. ``crop``
-    (left, top, width, height) in pixels renders only that window of the image."""
+    with a box filter, else ``spp`` independent samples with the Gaussian filter (or
+    ``rfilter``). ``crop`` (left, top, width, height) in pixels renders only that window."""
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if gt
                else {"type": "independent", "sample_count": spp, "seed": seed})
     film: dict[str, Any] = {"type": "hdrfilm", "width": width, "height": height,
                             "pixel_format": "rgb",
-                            "rfilter": {"type": "box" if gt else "gaussian"}}
+                            "rfilter": {"type": rfilter or ("box" if gt else "gaussian")}}
     if crop is not None:
         film.update(crop_offset_x=crop[0], crop_offset_y=crop[1], crop_width=crop[2],
                     crop_height=crop[3])
@@ -295,9 +379,13 @@ def to_srgb8(linear: np.ndarray) -> np.ndarray:
 
 
 class SceneRenderer:
-    """Loads a scene once (with and without its glass) and renders views of it."""
+    """Loads a scene once (with and without its glass) and renders views of it.
 
-    def __init__(self, spec: SceneSpec, width: int, height: int) -> None:
+    ``specular``: also load the scenes of :meth:`specular_hits` and :meth:`surface` (the
+    physically simulated depth sensors need them)."""
+
+    def __init__(self, spec: SceneSpec, width: int, height: int, specular: bool = False
+                 ) -> None:
         self.mi = ensure_variant()
         self.spec = spec
         self.width, self.height = width, height
@@ -324,6 +412,9 @@ class SceneRenderer:
             self.gt_normal = _gt_scene(self.mi, {
                 k: (m, (m.normals + 1.0) / 2.0 + codes[k]) for k, m in meshes.items()},
                 Path(folder), "normal")
+            self.specular = specular
+            if specular:
+                self._load_specular(spec, meshes, glass, Path(folder))
         self.path = self.mi.load_dict({"type": "path", "max_depth": MAX_DEPTH,
                                        "rr_depth": RR_DEPTH})
         self.first_hit = self.mi.load_dict({"type": "path", "max_depth": 1})
@@ -336,9 +427,78 @@ class SceneRenderer:
                                              for i in ids], np.int16)
         self._shiny_lut = np.array([False] + [i in shiny for i in ids])
 
-    def colour(self, view: View, spp: int, seed: int) -> np.ndarray:
-        """Linear RGB radiance (H,W,3) float32 of ``view``, ``spp`` samples per pixel."""
-        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=spp, seed=seed)
+    def _load_specular(self, spec: SceneSpec, meshes: dict[str, Any], glass: list[str],
+                       folder: Path) -> None:
+        opaque_albedo = {o.name: ir_albedo(o.material) for o in spec.objects
+                         if not o.transparent}
+        for name in meshes:
+            if name not in opaque_albedo and name not in glass:
+                opaque_albedo[name] = ROOM_IR_ALBEDO["table" if name == "table" else "wall"]
+        glass_bsdfs = {o.name: _ir_glass_bsdf(o.material) for o in spec.objects
+                       if o.transparent}
+        table = meshes["table"]
+        meshes = {**meshes, "table_under": shapes.Mesh(
+            table.vertices - np.array([0.0, 0.0, TABLE_UNDERSIDE_M], np.float32),
+            table.normals, table.faces)}
+        opaque_albedo["table_under"] = opaque_albedo["table"]
+        self.specular_position = _specular_scene(self.mi, {
+            k: (m, m.vertices + GT_POSITION_OFFSET_M) for k, m in meshes.items()},
+            glass_bsdfs, folder, "position")
+
+        def coded(name: str, mesh: Any) -> np.ndarray:
+            level = np.round(opaque_albedo.get(name, 0.0) * ALBEDO_LEVELS)
+            return _encode_unit(mesh.normals) + np.array([level, 0.0, 1.0]) * GT_CODE_STEP
+
+        self.specular_surface = _specular_scene(self.mi, {
+            k: (m, coded(k, m)) for k, m in meshes.items()}, glass_bsdfs, folder, "surface")
+        self.opaque_position = _gt_scene(self.mi, {
+            k: (m, m.vertices + GT_POSITION_OFFSET_M) for k, m in meshes.items()
+            if k not in glass}, folder, "opaque")
+        self.specular_path = self.mi.load_dict({"type": "path",
+                                                "max_depth": SPECULAR_MAX_DEPTH,
+                                                "rr_depth": NO_RUSSIAN_ROULETTE})
+
+    def specular_hits(self, view: View, width: int, height: int, seed: int) -> SpecularHits:
+        """Follow one camera ray per pixel (jittered in the pixel by ``seed``) of ``view``
+        at ``width`` x ``height`` through the glass, choosing reflection or refraction at
+        each interface by its Fresnel weight, to the first opaque surface. Needs
+        ``specular=True``."""
+        if not self.specular:
+            raise RuntimeError("SceneRenderer(specular=True) is needed for specular_hits")
+        sensor = _sensor(self.mi, view, width, height, gt=False, spp=1, seed=seed,
+                         rfilter="box")
+        position = np.array(self.mi.render(self.specular_position, sensor=sensor,
+                                           integrator=self.specular_path, spp=1,
+                                           seed=seed), dtype=np.float64)[..., :3]
+        surface = np.array(self.mi.render(self.specular_surface, sensor=sensor,
+                                          integrator=self.specular_path, spp=1, seed=seed),
+                           dtype=np.float64)[..., :3]
+        code, unit = _decode_coded(surface)
+        hit = (code[..., 2] >= 1) & position.any(axis=-1)
+        normal = unit / np.maximum(np.linalg.norm(unit, axis=-1, keepdims=True), 1e-12)
+        world = np.where(hit[..., None], position - GT_POSITION_OFFSET_M, 0.0)
+        return SpecularHits(position=world, normal=np.where(hit[..., None], normal, 0.0),
+                            albedo=np.where(hit, code[..., 0] / ALBEDO_LEVELS, 0.0), hit=hit)
+
+    def surface(self, view: View, width: int, height: int, glass: bool) -> np.ndarray:
+        """World position (H,W,3) float64 of the first surface at each pixel centre of
+        ``view`` at ``width`` x ``height``, with the glass (``glass``) or without it; NaN
+        where the ray leaves the room. Needs ``specular=True`` (a projector's shadow map)."""
+        if not self.specular:
+            raise RuntimeError("SceneRenderer(specular=True) is needed for surface")
+        sensor = _sensor(self.mi, view, width, height, gt=True, spp=1, seed=0)
+        scene = self.gt_position if glass else self.opaque_position
+        position = np.array(self.mi.render(scene, sensor=sensor, integrator=self.first_hit,
+                                           spp=1), dtype=np.float64)[..., :3]
+        hit = position.any(axis=-1)
+        return np.where(hit[..., None], position - GT_POSITION_OFFSET_M, np.nan)
+
+    def colour(self, view: View, spp: int, seed: int,
+               size: tuple[int, int] | None = None) -> np.ndarray:
+        """Linear RGB radiance (H,W,3) float32 of ``view``, ``spp`` samples per pixel, at
+        the renderer's size or ``size`` (width, height)."""
+        width, height = size or (self.width, self.height)
+        sensor = _sensor(self.mi, view, width, height, gt=False, spp=spp, seed=seed)
         out = self.mi.render(self.scene, sensor=sensor, integrator=self.path, spp=spp,
                              seed=seed)
         return np.nan_to_num(np.array(out)[..., :3])
@@ -403,6 +563,6 @@ class SceneRenderer:
         """Render ``view`` with ``spp`` samples per pixel and sampler ``seed``."""
         linear = self.colour(view, spp, seed)
         depth, normals, instance, shiny = self.ground_truth(view)
-        return RenderResult(rgb=to_srgb8(linear), depth=depth,
+        return RenderResult(rgb=to_srgb8(linear), radiance=linear, depth=depth,
                             depth_behind=self.behind(view, depth, instance), normals=normals,
                             instance=instance, shiny=shiny)

@@ -28,7 +28,9 @@ and facing surfaces preferring holes and silhouettes preferring glass readings.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -43,6 +45,18 @@ REAL_D435_RANGES: dict[str, tuple[float, float]] = {
     "outside_median_abs_err_m": (0.001, 0.002),
     "outside_p95_abs_err_m": (0.004, 0.011),
     "outside_holes": (0.07, 0.45),
+}
+#: measured on three public ClearPose L515 frames (sensors.md): raw valid on 88-100% of the
+#: transparent pixels (reading the table behind them), raw equal to GT outside the glass
+REAL_L515_RANGES: dict[str, tuple[float, float]] = {
+    "mask_missing": (0.0, 0.12),
+}
+#: per sensor profile: the real camera compared with and its ranges
+REAL_RANGES: dict[str, tuple[str, dict[str, tuple[float, float]]]] = {
+    "heuristic": ("real D435", REAL_D435_RANGES),
+    "d435": ("real D435", REAL_D435_RANGES),
+    "d415": ("real D435 (no D415 ranges measured)", REAL_D435_RANGES),
+    "l515": ("real L515", REAL_L515_RANGES),
 }
 #: "behind" = at least this much deeper than the truth; "close" = within it (metres)
 CLOSE_TOLERANCE_M = 0.01
@@ -281,17 +295,37 @@ def depth_statistics(raw: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[
     }
 
 
-def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, float]:
-    """``depth_statistics`` pooled over the frames of a TransCG-layout folder (D435 files:
-    ``depth1.png`` raw, ``depth1-gt.png`` GT, ``depth1-gt-mask.png``; millimetres)."""
-    from pathlib import Path
+def _profile_of(scene_dir: Path) -> str:
+    """The sensor profile a scene's metadata names (``heuristic`` before profiles)."""
+    try:
+        return str(json.loads((scene_dir / "metadata.json").read_text()).get("sensor",
+                                                                             "heuristic"))
+    except (OSError, ValueError):
+        return "heuristic"
 
+
+def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, dict[str, float]]:
+    """``depth_statistics`` pooled over the frames of a TransCG-layout folder (D435 files:
+    ``depth1.png`` raw, ``depth1-gt.png`` GT, ``depth1-gt-mask.png``; millimetres), per
+    sensor profile (the scenes' ``sensor`` metadata; ``heuristic`` where none), at most
+    ``max_frames`` frames each."""
+    from tode.errors import InputError
+
+    paths = sorted(Path(root).glob("scene*/*/depth1.png"))
+    if not paths:
+        raise InputError(f"{root}: no frames found (expected sceneN/P/depth1.png)")
+    groups: dict[str, list[Path]] = {}
+    for p in paths:
+        group = groups.setdefault(_profile_of(p.parent.parent), [])
+        if len(group) < max_frames:
+            group.append(p)
+    return {name: _pooled_statistics(group) for name, group in sorted(groups.items())}
+
+
+def _pooled_statistics(paths: list[Path]) -> dict[str, float]:
     from tode.data.io import _imread
     from tode.errors import InputError
 
-    paths = sorted(Path(root).glob("scene*/*/depth1.png"))[:max_frames]
-    if not paths:
-        raise InputError(f"{root}: no frames found (expected sceneN/P/depth1.png)")
     raws, gts, masks = [], [], []
     for p in paths:
         imgs = [_imread(p.with_name(n), cv2.IMREAD_UNCHANGED)
