@@ -127,3 +127,17 @@ def test_paper_configs_are_the_papers_setting(name: str) -> None:
     assert (config.trainer.epochs, config.data.batch_size) == (40, 16)
     assert config.data.size == [320, 240] and config.data.augment
     assert config.model.name == "tode"
+
+
+def test_mask_weight_needs_the_transparency_head() -> None:
+    assert config_from_dict(MINIMAL).loss.mask_weight == 0.0
+    head = {"model": {"options": {"mask_head": True}}}
+    assert config_from_dict({**MINIMAL, **head}).loss.mask_weight == 0.0  # allowed
+    config = config_from_dict({**MINIMAL, **head, "loss": {"mask_weight": 0.5}})
+    assert config.loss.mask_weight == 0.5
+    with pytest.raises(InputError, match=r"config key 'loss\.mask_weight'.*mask_head: true"):
+        config_from_dict({**MINIMAL, "loss": {"mask_weight": 0.5}})
+    with pytest.raises(InputError, match=r"config key 'loss\.mask_weight': must be >= 0"):
+        config_from_dict({**MINIMAL, **head, "loss": {"mask_weight": -0.1}})
+    with pytest.raises(InputError, match=r"config key 'model\.options\.mask_head': expected bool"):
+        config_from_dict({**MINIMAL, "model": {"options": {"mask_head": "yes"}}})

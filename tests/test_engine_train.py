@@ -83,8 +83,8 @@ def test_nan_loss_stops_with_message_and_keeps_last_good_checkpoint(
     calls = {"train": 0}
     original = TodeLoss.forward
 
-    def poisoned(self: TodeLoss, pred, gt, mask, K):
-        out = original(self, pred, gt, mask, K)
+    def poisoned(self: TodeLoss, pred, gt, mask, K, logit=None):
+        out = original(self, pred, gt, mask, K, logit)
         if pred.requires_grad:
             calls["train"] += 1
             if calls["train"] == 3:  # the first step of epoch 2
@@ -208,3 +208,98 @@ def test_model_init_starts_from_the_given_weights_and_refuses_another_network(
     other = build_module(config_from_dict(tiny_config(tmp_path / "other")))
     with pytest.raises(InputError, match=r"model\.init holds"):
         init_weights(other, raw["model"]["init"])
+
+
+def _head_config(run_dir: Path) -> dict:
+    raw = tiny_config(run_dir, epochs=1)
+    raw["model"] = {"name": "tode", "options": {"residual": "filled", "mask_head": True}}
+    raw["loss"] = {"mask_weight": 1.0}
+    return raw
+
+
+def test_training_with_the_mask_head_logs_it_and_saves_a_head_checkpoint(
+        tmp_path: Path, fixture_root: Path) -> None:
+    from tode.models import save_checkpoint, split_output
+
+    config = config_from_dict(_head_config(tmp_path / "run"))
+    result = train(config, {"fixture": fixture_root}, progress=False)
+    assert result.global_step == 2
+    csv_text = (tmp_path / "run" / "csv" / "version_0" / "metrics.csv").read_text()
+    rows = [line.split(",") for line in csv_text.strip().splitlines()]
+    header = rows[0]
+    assert "train/mask_step" in header and "val/mask_iou" in header
+
+    def column(name: str) -> list[float]:
+        i = header.index(name)
+        return [float(r[i]) for r in rows[1:] if len(r) > i and r[i]]
+
+    assert len(column("train/mask_step")) == 2
+    assert all(np.isfinite(column("train/mask_step") + column("train/loss_step")))
+    (iou,) = column("val/mask_iou")
+    assert 0.0 <= iou <= 1.0
+    model = load_checkpoint(result.last_checkpoint)
+    assert model.model_config == {"name": "tode", "residual": "filled", "mask_head": True}
+    rgb, depth = torch.rand(1, 3, 48, 64), torch.rand(1, 1, 48, 64)
+    with torch.no_grad():
+        out = model(rgb, depth)
+    assert out.shape == (1, 2, 48, 64) and torch.isfinite(out).all()
+    # the safetensors export round-trips the head as well
+    save_checkpoint(model, tmp_path / "head.safetensors", data=model.checkpoint_info["data"])
+    exported = load_checkpoint(tmp_path / "head.safetensors")
+    assert exported.model_config == model.model_config
+    with torch.no_grad():
+        torch.testing.assert_close(exported(rgb, depth), out)
+    assert split_output(out)[1] is not None
+
+
+def test_model_init_from_a_checkpoint_without_the_head_keeps_its_depth_weights(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from tode.engine.train import build_module, init_weights
+    from tode.models import build_model, save_checkpoint
+
+    torch.manual_seed(4)
+    source = build_model("tode", residual="filled")
+    save_checkpoint(source, tmp_path / "source.safetensors")
+    raw = _head_config(tmp_path / "run")
+    raw["model"]["init"] = str(tmp_path / "source.safetensors")
+    module = build_module(config_from_dict(raw))
+    fresh = {k: v.clone() for k, v in module.model.state_dict().items()}
+    init_weights(module, raw["model"]["init"])
+    loaded = module.model.state_dict()
+    for key, value in source.state_dict().items():
+        assert torch.equal(loaded[key], value), key
+    head = sorted(k for k in loaded if k.startswith("mask_final."))
+    assert head and sorted(set(loaded) - set(source.state_dict())) == head
+    for key in head:
+        assert torch.equal(loaded[key], fresh[key]), key
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert len(printed) == 1 and "newly initialised: " in printed[0]
+    assert sorted(printed[0].split("newly initialised: ")[1].split(", ")) == head
+    # any other difference is still refused
+    raw["model"]["options"]["fusion"] = False
+    with pytest.raises(InputError, match=r"model\.init holds"):
+        init_weights(build_module(config_from_dict(raw)), raw["model"]["init"])
+
+
+def test_a_head_trained_with_mask_weight_0_is_frozen(tmp_path: Path) -> None:
+    from tode.engine.train import build_module
+
+    raw = _head_config(tmp_path / "run")
+    raw["loss"] = {"mask_weight": 0.0}
+    model = build_module(config_from_dict(raw)).model
+    assert not any(p.requires_grad for p in model.mask_final.parameters())
+    assert all(p.requires_grad for n, p in model.named_parameters()
+               if not n.startswith("mask_final."))
+
+
+def test_model_init_from_the_bundled_model_into_a_head(tmp_path: Path) -> None:
+    from tode.engine.train import build_module, init_weights
+    from tode.pretrained import pretrained_path
+
+    raw = _head_config(tmp_path / "run")
+    raw["model"]["init"] = "tode-synth-160"
+    module = build_module(config_from_dict(raw))
+    init_weights(module, "tode-synth-160")
+    bundled = load_checkpoint(pretrained_path("tode-synth-160")).state_dict()
+    loaded = module.model.state_dict()
+    assert all(torch.equal(loaded[k], v) for k, v in bundled.items())

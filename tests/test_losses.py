@@ -106,3 +106,37 @@ def test_gradient_flows_to_the_prediction() -> None:
     assert pred.grad is not None and pred.grad[mask].abs().sum() > 0
     with pytest.raises(ValueError, match="depth_loss"):
         TodeLoss(depth_loss="huber")
+
+
+def test_mask_term_is_an_independent_bce_over_valid_gt_and_off_by_default() -> None:
+    gt, mask = _scene()
+    gt[:, :, :4] = 0.0  # invalid GT rows: left out of the segmentation term
+    pred = gt * 1.05
+    logit = torch.randn(gt.shape, generator=torch.Generator().manual_seed(1))
+    off = TodeLoss()(pred, gt, mask, K)
+    assert off["mask"].item() == 0.0
+    # a logit given with mask_weight 0 changes nothing, bit for bit
+    with_logit = TodeLoss()(pred, gt, mask, K, logit=logit)
+    assert all(torch.equal(off[k], with_logit[k]) for k in ("loss", "depth", "normal", "mask"))
+    weight = 0.3
+    on = TodeLoss(mask_weight=weight)(pred, gt, mask, K, logit=logit)
+    valid = gt >= 0.01
+    p = torch.sigmoid(logit[valid].double())
+    y = mask[valid].double()
+    bce = -(y * p.log() + (1 - y) * (1 - p).log()).mean()
+    assert on["mask"].item() == pytest.approx(bce.item(), rel=1e-5)
+    assert torch.equal(on["depth"], off["depth"]) and torch.equal(on["normal"], off["normal"])
+    assert on["loss"].item() == pytest.approx(off["loss"].item() + weight * bce.item(), rel=1e-5)
+
+
+def test_mask_term_gradient_reaches_the_logit_and_needs_one() -> None:
+    gt, mask = _scene()
+    logit = torch.zeros(gt.shape, requires_grad=True)
+    loss = TodeLoss(mask_weight=1.0)
+    loss(gt, gt, mask, K, logit=logit)["loss"].backward()
+    assert logit.grad is not None
+    assert (logit.grad[mask] < 0).all() and (logit.grad[~mask] > 0).all()
+    with pytest.raises(ValueError, match="logit"):
+        loss(gt, gt, mask, K)
+    with pytest.raises(ValueError, match="mask_weight"):
+        TodeLoss(mask_weight=-1.0)

@@ -111,3 +111,38 @@ def test_streaming_metric_equals_one_shot() -> None:
     assert streamed.keys() == once.keys()
     for key in once:
         assert streamed[key] == pytest.approx(once[key], rel=1e-12)
+
+
+def test_mask_scores_on_a_hand_made_example() -> None:
+    from tode.metrics import MASK_KEYS, MaskMetrics, mask_counts, mask_scores, pooled_mask_scores
+
+    h, w = 144, 256  # the cleargrasp protocol's size: nothing is resized
+    gt = torch.ones(3, 1, h, w)
+    target = torch.zeros(3, 1, h, w, dtype=torch.bool)
+    logit = torch.full((3, 1, h, w), -5.0)
+    # frame 0: 10 masked pixels in row 0, cols 0-9; predicted cols 4-11 (logit 0 is
+    # sigmoid 0.5, which counts as transparent; -0.01 does not): tp 6, fp 2, fn 4
+    target[0, 0, 0, :10] = True
+    logit[0, 0, 0, 4:12] = 0.0
+    logit[0, 0, 0, 12] = -0.01
+    # a masked, predicted pixel without valid GT is not scored
+    gt[0, 0, 5, 5] = 0.0
+    target[0, 0, 5, 5] = True
+    logit[0, 0, 5, 5] = 3.0
+    # frame 1: nothing masked, 3 predicted: tp 0, fp 3, fn 0; frame 2: nothing at all
+    logit[1, 0, 1, :3] = 2.0
+    counts = mask_counts(logit, target, gt, "cleargrasp")
+    assert counts.tolist() == [[6, 2, 4], [0, 3, 0], [0, 0, 0]]
+    per_frame = mask_scores(counts)
+    expected0 = [6 / 12, 12 / 18, 6 / 8, 6 / 10]
+    assert per_frame[0].tolist() == pytest.approx(expected0)
+    assert per_frame[1, :3].tolist() == [0.0, 0.0, 0.0] and math.isnan(per_frame[1, 3])
+    assert all(math.isnan(v) for v in per_frame[2].tolist())
+    # pooled over pixels: tp 6, fp 5, fn 4
+    pooled = [6 / 15, 12 / 21, 6 / 11, 6 / 10]
+    assert list(pooled_mask_scores(counts).values()) == pytest.approx(pooled)
+    assert tuple(pooled_mask_scores(counts)) == MASK_KEYS
+    streaming = MaskMetrics("cleargrasp")
+    streaming.update(logit[:1], target[:1], gt[:1])
+    streaming.update(logit[1:], target[1:], gt[1:])
+    assert list(streaming.compute().values()) == pytest.approx(pooled)

@@ -211,3 +211,46 @@ def test_filled_residual_starts_as_the_hole_filled_raw_depth() -> None:
     filled = fill_missing_depth(depth)
     assert (filled > 0).all()
     assert (out - filled).abs().max() < 0.1
+
+
+@pytest.mark.parametrize("hw", [(32, 32), (37, 53)])
+def test_mask_head_adds_a_logit_channel_and_leaves_the_depth_network_alone(
+        hw: tuple[int, int]) -> None:
+    from tode.models import split_output
+
+    plain = build_model("tode", residual="filled").eval()
+    head = build_model("tode", residual="filled", mask_head=True).eval()
+    missing, unexpected = head.load_state_dict(plain.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("mask_final.") for k in missing)
+    rgb, depth = _inputs(2, *hw)
+    with torch.no_grad():
+        out = head(rgb, depth)
+        ref = plain(rgb, depth)
+    assert out.shape == (2, 2, *hw)
+    depth_out, logit = split_output(out)
+    assert logit is not None and logit.shape == (2, 1, *hw)
+    torch.testing.assert_close(depth_out, ref)
+    assert sum(p.numel() for p in plain.parameters()) == EXPECTED_PARAMS
+
+
+def test_split_output_takes_one_or_two_channels_only() -> None:
+    from tode.models import split_output
+
+    one = torch.rand(2, 1, 8, 8)
+    depth, logit = split_output(one)
+    assert depth is one and logit is None
+    two = torch.rand(2, 2, 8, 8)
+    depth, logit = split_output(two)
+    assert torch.equal(depth, two[:, :1]) and torch.equal(logit, two[:, 1:])
+    with pytest.raises(ValueError, match=r"\(N,1,H,W\) or \(N,2,H,W\), got \(2, 3, 8, 8\)"):
+        split_output(torch.rand(2, 3, 8, 8))
+
+
+def test_a_float64_model_runs_in_float64() -> None:
+    """float32_layer keeps the input's dtype outside autocast (it cast to float32 before,
+    which a float64 layer refuses)."""
+    model = build_model("tode", mask_head=True).double().eval()
+    rgb, depth = (x.double() for x in _inputs(1, 32, 32))
+    with torch.no_grad():
+        out = model(rgb, depth)
+    assert out.dtype == torch.float64 and out.shape == (1, 2, 32, 32)

@@ -1,6 +1,8 @@
-"""The TODE-Trans training loss: a masked depth term plus a surface-normal term.
+"""The TODE-Trans training loss: a masked depth term plus a surface-normal term, and for a
+network with a transparency head (``mask_head``) an optional segmentation term.
 
     loss = D(mask & valid) + w * D(valid) + beta * (Nrm(mask & valid') + w * Nrm(valid'))
+           [+ mask_weight * BCE(logit, mask; valid)]
 
 with D the mean L1 (the authors' configs) or L2 (the paper) depth error in metres, or
 (``"rmse"``) each image's root mean squared error averaged over the batch, which is what
@@ -11,12 +13,15 @@ inside the image (pixels beyond the border do not count as invalid). These are t
 authors' pixel sets exactly (``NOT cv2.dilate(gt < 0.01, cross)``; the transparent mask
 itself is not dilated), so ``TodeLoss("l1", beta=0.1)`` is their objective. Means over an
 empty set are 0, so the loss stays finite on frames with no transparent pixel or no valid
-GT.
+GT. BCE is the mean binary cross-entropy of the transparency logit against the mask over
+the valid pixels (not in the paper; off with ``mask_weight`` 0, the default, which leaves
+the other terms exactly as they are).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from tode.geometry import dilate_cross, normals_from_depth
@@ -58,22 +63,31 @@ class TodeLoss(nn.Module):
             the metric itself; the demo's choice).
         beta: weight of the normal term (0.1 authors' code, 0.01 the paper; 0 disables).
         unmasked_weight: weight of the terms over all valid pixels.
+        mask_weight: weight of the segmentation term, the mean binary cross-entropy of the
+            transparency logit against the mask over the pixels with valid GT (0 = off;
+            > 0 needs the logit of a network with ``mask_head``).
     """
 
     def __init__(self, depth_loss: DepthLoss = "l1", beta: float = DEFAULT_BETA,
-                 unmasked_weight: float = UNMASKED_WEIGHT) -> None:
+                 unmasked_weight: float = UNMASKED_WEIGHT, mask_weight: float = 0.0) -> None:
         super().__init__()
         if depth_loss not in DEPTH_LOSSES:
             raise ValueError(f"depth_loss must be one of {DEPTH_LOSSES}, got {depth_loss!r}")
+        if not mask_weight >= 0:
+            raise ValueError(f"mask_weight must be >= 0, got {mask_weight!r}")
         self.depth_loss = depth_loss
         self.beta = beta
         self.unmasked_weight = unmasked_weight
+        self.mask_weight = mask_weight
 
     def forward(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor,
-                K: torch.Tensor) -> dict[str, torch.Tensor]:
+                K: torch.Tensor, logit: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
         """pred, gt (N,1,H,W) metres; mask (N,1,H,W) bool, True = transparent; K (N,3,3)
-        pixels, for the given resolution. Returns {"loss", "depth", "normal"} (scalars);
-        inputs are not modified."""
+        pixels, for the given resolution; logit (N,1,H,W) the transparency logit of a
+        network with a mask head (needed when ``mask_weight`` > 0, else unused). Returns
+        {"loss", "depth", "normal", "mask"} (scalars; "mask" the unweighted segmentation
+        term, 0 when off); inputs are not modified."""
         gt = torch.nan_to_num(gt, nan=0.0, posinf=0.0, neginf=0.0)
         valid = gt >= MIN_GT_DEPTH
         masked = mask.bool() & valid
@@ -98,4 +112,14 @@ class TodeLoss(nn.Module):
             normal = (masked_mean(cos_err, masked_n)
                       + self.unmasked_weight * masked_mean(cos_err, valid_n))
             loss = depth + self.beta * normal
-        return {"loss": loss, "depth": depth.detach(), "normal": normal.detach()}
+        seg = torch.zeros((), device=pred.device, dtype=pred.dtype)
+        if self.mask_weight:
+            if logit is None:
+                raise ValueError("mask_weight > 0 needs the transparency logit (a network "
+                                 "with mask_head)")
+            bce = F.binary_cross_entropy_with_logits(logit, mask.to(logit.dtype),
+                                                     reduction="none")
+            seg = masked_mean(bce, valid)
+            loss = loss + self.mask_weight * seg
+        return {"loss": loss, "depth": depth.detach(), "normal": normal.detach(),
+                "mask": seg.detach()}

@@ -25,6 +25,10 @@ from tode.geometry import resize_nearest
 from tode.protocols import PROTOCOLS, Protocol, get_protocol  # noqa: F401  (public here too)
 
 METRIC_KEYS = ("rmse", "rel", "mae", "delta_105", "delta_110", "delta_125")
+#: scores of a predicted transparency mask (fractions in [0, 1]), in :func:`mask_scores` order
+MASK_KEYS = ("mask_iou", "mask_f1", "mask_precision", "mask_recall")
+#: a pixel is predicted transparent where sigmoid(logit) >= this
+MASK_THRESHOLD = 0.5
 DELTA_THRESHOLDS = (1.05, 1.10, 1.25)
 PERCENT = 100.0
 #: the authors' metric code divides every per-frame sum by (pixel count + this)
@@ -42,6 +46,16 @@ def _as_batch(x: torch.Tensor | np.ndarray, name: str) -> torch.Tensor:
     if t.dim() != 3:
         raise ValueError(f"{name} must be (N,1,H,W) or (N,H,W), got {tuple(t.shape)}")
     return t
+
+
+def valid_gt(gt: torch.Tensor, protocol: Protocol | str) -> torch.Tensor:
+    """Bool, ``gt``'s shape: the GT depths (metres) ``protocol`` scores, finite, > 0 and
+    inside its depth range."""
+    proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
+    lo, hi = proto.depth_range
+    finite = torch.isfinite(gt)
+    safe = torch.where(finite, gt, torch.zeros_like(gt))
+    return finite & (safe > 0) & (safe >= lo) & (safe <= hi)
 
 
 def frame_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray,
@@ -68,10 +82,8 @@ def frame_metrics(pred: torch.Tensor | np.ndarray, gt: torch.Tensor | np.ndarray
     pred_t, gt_t, mask_t = (resize_nearest(x, proto.size) for x in (pred_t, gt_t, mask_t))
     pred64 = pred_t.detach().to(torch.float64)
     gt64 = gt_t.detach().to(torch.float64)
-    lo, hi = proto.depth_range
-    finite = torch.isfinite(gt64)
-    gt_safe = torch.where(finite, gt64, torch.zeros_like(gt64))
-    pixels = mask_t.bool() & finite & (gt_safe > 0) & (gt_safe >= lo) & (gt_safe <= hi)
+    gt_safe = torch.where(torch.isfinite(gt64), gt64, torch.zeros_like(gt64))
+    pixels = mask_t.bool() & valid_gt(gt64, proto)
     count = pixels.sum(dim=(1, 2)).to(torch.float64)
     nonempty = count > 0
     denom = count + AUTHORS_COUNT_EPS if proto.score_empty else count.clamp_min(1.0)
@@ -151,3 +163,72 @@ class DepthMetrics(Metric):
     def compute(self) -> dict[str, float | int]:
         """The frame-averaged metrics so far (see :func:`compute_metrics`)."""
         return _summary(self.sums.cpu(), int(self.frames), int(self.empty_frames))
+
+
+def mask_counts(logit: torch.Tensor, target: torch.Tensor | np.ndarray,
+                gt: torch.Tensor | np.ndarray, protocol: str = "transcg") -> torch.Tensor:
+    """Per-frame confusion counts of a predicted transparency mask.
+
+    Args:
+        logit: (N,1,H,W) or (N,H,W) transparency logits; a pixel is predicted transparent
+            where sigmoid(logit) >= :data:`MASK_THRESHOLD`.
+        target: same shape, bool (or 0/1): the dataset's transparent mask.
+        gt: same shape, GT depth in metres: only the pixels whose GT ``protocol`` scores
+            (:func:`valid_gt`) count, at the protocol's resolution (nearest), as for the
+            depth metrics.
+
+    Returns:
+        (N,3) int64: true positives, false positives, false negatives (pixels).
+    """
+    proto = get_protocol(protocol)
+    pred_t = _as_batch(torch.sigmoid(logit.detach().float()) >= MASK_THRESHOLD, "logit")
+    target_t, gt_t = _as_batch(target, "target"), _as_batch(gt, "gt")
+    if not (pred_t.shape == target_t.shape == gt_t.shape):
+        raise ValueError(f"logit {tuple(pred_t.shape)}, target {tuple(target_t.shape)} and gt "
+                         f"{tuple(gt_t.shape)} must have the same shape")
+    pred_t, target_t, gt_t = (resize_nearest(x, proto.size) for x in (pred_t, target_t, gt_t))
+    pixels = valid_gt(gt_t.detach().to(torch.float64), proto)
+    pred_b, target_b = pred_t & pixels, target_t.bool() & pixels
+    counts = [(pred_b & target_b), (pred_b & ~target_b), (~pred_b & target_b)]
+    return torch.stack([c.sum(dim=(1, 2)) for c in counts], dim=1).to(torch.int64)
+
+
+def mask_scores(counts: torch.Tensor) -> torch.Tensor:
+    """(..., 3) true/false positive/false negative counts -> (..., 4) float64 IoU, F1,
+    precision, recall (:data:`MASK_KEYS` order): tp / (tp + fp + fn), 2 tp / (2 tp + fp
+    + fn), tp / (tp + fp), tp / (tp + fn); NaN where a denominator is 0."""
+    tp, fp, fn = counts.to(torch.float64).unbind(dim=-1)
+    pairs = ((tp, tp + fp + fn), (2 * tp, 2 * tp + fp + fn), (tp, tp + fp), (tp, tp + fn))
+    return torch.stack([torch.where(d > 0, n / d.clamp_min(1.0), math.nan) for n, d in pairs],
+                       dim=-1)
+
+
+def pooled_mask_scores(counts: torch.Tensor) -> dict[str, float]:
+    """The :data:`MASK_KEYS` scores of (N,3) per-frame counts pooled over every pixel of
+    every frame (the counts summed first), NaN where undefined."""
+    scores = mask_scores(counts.reshape(-1, 3).sum(dim=0))
+    return {key: float(scores[k]) for k, key in enumerate(MASK_KEYS)}
+
+
+class MaskMetrics(Metric):
+    """Streaming :func:`pooled_mask_scores` of :func:`mask_counts` (summed across
+    processes under DDP). ``compute()`` returns {"mask_iou", "mask_f1", "mask_precision",
+    "mask_recall"}."""
+
+    full_state_update = False
+    higher_is_better = True
+
+    def __init__(self, protocol: str = "transcg", **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self.protocol = get_protocol(protocol).name
+        self.add_state("counts", default=torch.zeros(3, dtype=torch.int64),
+                       dist_reduce_fx="sum")
+
+    def update(self, logit: torch.Tensor, target: torch.Tensor, gt: torch.Tensor) -> None:
+        """Add a batch: (N,1,H,W) logits, target mask (bool) and GT depth (metres)."""
+        self.counts += mask_counts(logit, target, gt, self.protocol).sum(dim=0).to(
+            self.counts.device)
+
+    def compute(self) -> dict[str, float]:
+        """The pooled scores so far."""
+        return pooled_mask_scores(self.counts.cpu())

@@ -10,3 +10,6 @@ from typing import Literal, get_args
 #: (the paper) or each image's RMSE averaged over the batch
 DepthLoss = Literal["l1", "l2", "rmse"]
 DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
+
+#: the model option that adds TODE-Trans's transparency head (:class:`tode.models.TodeTrans`)
+MASK_HEAD_OPTION = "mask_head"

@@ -27,7 +27,7 @@ from tode.cli_args import parse_key_value
 from tode.data.kinds import ON_ERROR_CHOICES, kind_names
 from tode.data.preprocess import RGB_RESIZES
 from tode.errors import InputError
-from tode.names import DEPTH_LOSSES
+from tode.names import DEPTH_LOSSES, MASK_HEAD_OPTION
 from tode.protocols import PROTOCOLS
 
 PRECISIONS = ("32", "bf16-mixed", "16-mixed")
@@ -61,7 +61,8 @@ class ModelConfig:
     name: str = "tode"
     options: dict[str, Any] = field(default_factory=dict)
     #: weights to start from (fine-tuning): a checkpoint path or a bundled model's name
-    #: (``tode-synth-160``); its network must be this one. Not used when resuming.
+    #: (``tode-synth-160``); its network must be this one, or this one without the
+    #: transparency head (``mask_head``, then freshly initialised). Not used when resuming.
     init: str | None = None
 
 
@@ -72,6 +73,9 @@ class LossConfig:
     #: "l1" (the authors' configs), "l2" (the paper) or "rmse" (per-image RMSE)
     depth_loss: str = "l1"
     beta: float = 0.1
+    #: weight of the segmentation term (BCE of the transparency logit against the mask);
+    #: > 0 needs ``model.options.mask_head: true``; 0 = off
+    mask_weight: float = 0.0
 
 
 @dataclass
@@ -286,6 +290,14 @@ def _validate(config: TrainConfig) -> None:
         raise bad("data.workers", f"must be >= 0, got {data.workers}")
     if config.optim.lr <= 0:
         raise bad("optim.lr", f"must be > 0, got {config.optim.lr}")
+    mask_head = config.model.options.get(MASK_HEAD_OPTION, False)
+    if not isinstance(mask_head, bool):
+        raise bad(f"model.options.{MASK_HEAD_OPTION}", f"expected bool, got {mask_head!r}")
+    if not config.loss.mask_weight >= 0:
+        raise bad("loss.mask_weight", f"must be >= 0, got {config.loss.mask_weight}")
+    if config.loss.mask_weight > 0 and not mask_head:
+        raise bad("loss.mask_weight", f"{config.loss.mask_weight} trains a transparency head, "
+                  f"but the model has none (set model.options.{MASK_HEAD_OPTION}: true)")
 
 
 def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:

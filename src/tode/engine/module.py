@@ -18,8 +18,9 @@ import lightning as L
 import torch
 
 from tode.losses import TodeLoss
-from tode.metrics import METRIC_KEYS, DepthMetrics
-from tode.models import build_model
+from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics
+from tode.models import build_model, split_output
+from tode.models.tode_trans import MASK_HEAD_MODULE
 
 
 class NonFiniteLossError(RuntimeError):
@@ -28,13 +29,14 @@ class NonFiniteLossError(RuntimeError):
 
 class TodeModule(L.LightningModule):
     """Step logic only: forward, :class:`~tode.losses.TodeLoss`, AdamW + MultiStepLR
-    (stepped once per epoch) and the masked validation metrics of ``protocol``.
+    (stepped once per epoch) and the masked validation metrics of ``protocol``; for a
+    network with a transparency head (``mask_head``) also the pooled mask IoU.
 
     Args:
         model: model config, ``{"name": "tode", **options}`` (see ``build_model``).
         data_info: {"size": [w, h], "depth_range": [lo, hi], "rgb_resize": ...}: the
             preprocessing trained with.
-        loss: TodeLoss options (``depth_loss``, ``beta``).
+        loss: TodeLoss options (``depth_loss``, ``beta``, ``mask_weight``).
         optim: {"lr", "weight_decay"}.
         schedule: {"milestones", "gamma"}.
         protocol: validation metrics protocol (``transcg``, ``cleargrasp``, ``tode``).
@@ -49,17 +51,30 @@ class TodeModule(L.LightningModule):
         self.model = build_model(**model)
         self.loss_fn = TodeLoss(**loss)
         self.val_metrics = DepthMetrics(protocol)
+        self.has_mask_head = bool(getattr(self.model, "mask_head", False))
+        self.val_mask_metrics = MaskMetrics(protocol) if self.has_mask_head else None
+        if self.has_mask_head and not self.loss_fn.mask_weight:
+            # no loss term reaches the head: freeze it, so that DDP (every trainable
+            # parameter must get a gradient) runs and AdamW's weight decay leaves it as it is
+            self.model.get_submodule(MASK_HEAD_MODULE).requires_grad_(False)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """rgb (N,3,H,W) [0,1], depth (N,1,H,W) metres -> (N,1,H,W) metres."""
+        """rgb (N,3,H,W) [0,1], depth (N,1,H,W) metres -> (N,1,H,W) metres, or (N,2,H,W)
+        depth + transparency logit for a network with a mask head."""
         return self.model(rgb, depth)
 
-    def _losses(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        pred = self.model(batch["rgb"], batch["depth"])
-        return pred, self.loss_fn(pred.float(), batch["depth_gt"], batch["mask"], batch["K"])
+    def _losses(self, batch: dict[str, Any]
+                ) -> tuple[torch.Tensor, torch.Tensor | None, dict[str, torch.Tensor]]:
+        """The batch's depth (N,1,H,W) metres, transparency logit (N,1,H,W) or None, and
+        the loss dict, both in float32."""
+        depth, logit = split_output(self.model(batch["rgb"], batch["depth"]))
+        depth = depth.float()
+        logit = None if logit is None else logit.float()
+        losses = self.loss_fn(depth, batch["depth_gt"], batch["mask"], batch["K"], logit=logit)
+        return depth, logit, losses
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        _, losses = self._losses(batch)
+        _, _, losses = self._losses(batch)
         loss = losses["loss"]
         if not torch.isfinite(loss):
             raise NonFiniteLossError(
@@ -69,15 +84,19 @@ class TodeModule(L.LightningModule):
         size = batch["rgb"].shape[0]
         self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True,
                  batch_size=size, sync_dist=True)
-        self.log_dict({"train/depth": losses["depth"], "train/normal": losses["normal"]},
-                      on_step=True, on_epoch=True, batch_size=size, sync_dist=True)
+        logged = {"train/depth": losses["depth"], "train/normal": losses["normal"]}
+        if self.has_mask_head:
+            logged["train/mask"] = losses["mask"]
+        self.log_dict(logged, on_step=True, on_epoch=True, batch_size=size, sync_dist=True)
         return loss
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        pred, losses = self._losses(batch)
+        depth, logit, losses = self._losses(batch)
         self.log("val/loss", losses["loss"], on_epoch=True, batch_size=batch["rgb"].shape[0],
                  sync_dist=True)
-        self.val_metrics.update(pred.float(), batch["depth_gt"], batch["mask"])
+        self.val_metrics.update(depth, batch["depth_gt"], batch["mask"])
+        if self.val_mask_metrics is not None and logit is not None:
+            self.val_mask_metrics.update(logit, batch["mask"], batch["depth_gt"])
 
     def on_validation_epoch_end(self) -> None:
         values = self.val_metrics.compute()
@@ -86,6 +105,10 @@ class TodeModule(L.LightningModule):
                   for key in METRIC_KEYS}
         logged["val/frames"] = float(values["frames"])
         logged["val/empty_frames"] = float(values["empty_frames"])
+        if self.val_mask_metrics is not None:
+            # pooled over the epoch's scored pixels; NaN when none is masked or predicted
+            logged["val/mask_iou"] = self.val_mask_metrics.compute()["mask_iou"]
+            self.val_mask_metrics.reset()
         self.log("val/rmse", logged.pop("val/rmse"), prog_bar=True)
         self.log_dict(logged)
 

@@ -34,6 +34,7 @@ from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
 from tode.fileio import atomic_path, write_text_atomic
 from tode.models import load_checkpoint
+from tode.names import MASK_HEAD_OPTION
 from tode.pretrained import BUNDLED, pretrained_path
 
 CHECKPOINT_DIR = "checkpoints"
@@ -159,8 +160,23 @@ def build_module(config: TrainConfig) -> TodeModule:
         protocol=config.eval.protocol, config=plain)
 
 
+def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
+    """Whether model config ``wanted`` is ``source`` plus the transparency head: the same
+    name and other options, ``mask_head`` true in ``wanted`` and absent or false in
+    ``source``."""
+    def others(config: Mapping[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in config.items() if k != MASK_HEAD_OPTION}
+
+    return (wanted.get(MASK_HEAD_OPTION) is True and not source.get(MASK_HEAD_OPTION, False)
+            and others(source) == others(wanted))
+
+
 def init_weights(module: TodeModule, init: str) -> None:
     """Load the weights of checkpoint (or bundled model name) ``init`` into ``module``.
+
+    The checkpoint's network must be the config's, or the config's without the
+    transparency head (fine-tuning into a head): then every depth weight is loaded, the
+    head's (``mask_final.*``) keep their fresh initialisation and one line names them.
 
     Raises:
         InputError: no such file or name, or its network is not the config's.
@@ -168,11 +184,19 @@ def init_weights(module: TodeModule, init: str) -> None:
     path = pretrained_path(init) if init in BUNDLED else Path(init)
     source = load_checkpoint(path)
     wanted = module.hparams["model"]
-    if source.model_config != wanted:
+    if source.model_config == wanted:
+        module.model.load_state_dict(source.state_dict())
+        print_rank_zero(f"starting from the weights of {path}")
+        return
+    if not adds_mask_head(source.model_config, wanted):
         raise InputError(f"{path}: model.init holds {source.model_config}, but the config "
                          f"trains {wanted}")
-    module.model.load_state_dict(source.state_dict())
-    print_rank_zero(f"starting from the weights of {path}")
+    # the same network but for the head, so the keys it lacks are the head's (mask_final.*)
+    state = source.state_dict()
+    new = sorted(set(module.model.state_dict()) - set(state))
+    module.model.load_state_dict(state, strict=False)
+    print_rank_zero(f"starting from the weights of {path} (model without the transparency "
+                    f"head); newly initialised: {', '.join(new)}")
 
 
 def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,

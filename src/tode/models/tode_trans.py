@@ -35,6 +35,8 @@ DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
 #: hidden channels of the transparency (mask) head
 MASK_HEAD_CHANNELS = 32
+#: the submodule holding the transparency head (its weights are the keys ``mask_final.*``)
+MASK_HEAD_MODULE = "mask_final"
 
 #: ``bn_eps``: as every model's (:data:`tode.models.common.BnEps`), or "official": the
 #: authors' ``BatchNorm2d(C, C)`` slip, where the second argument (eps) is the channel count
