@@ -1,0 +1,54 @@
+# Stage 4 of the bundled model (docs/pretrained.md): tode-synth-160 (stage 3) fine-tuned
+# with the transparency head (model.options.mask_head, loss.mask_weight) on renders of every
+# sensor profile (tode synth --sensor mix). The head's weights start fresh, the rest from
+# the bundled weights. The checkpoint is chosen on the `val` split (train scenes held out,
+# never a test split). model.init is stage 3's file, the bundled weights before this
+# stage (commit a629ceb):
+#   mkdir -p runs/pretrained-stage3 && git show a629ceb:src/tode/pretrained/tode-synth-160.safetensors \
+#       > runs/pretrained-stage3/tode-synth-160-stage3.safetensors
+#   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
+#       --seed 0 --sensor mix --workers 2
+#   tode train --config configs/pretrained-mix.yaml --data synthetic=data/mix160
+# (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
+run_dir: runs/pretrained-mix
+seed: 4
+deterministic: false
+model:
+  name: tode
+  options: {residual: filled, mask_head: true}
+  init: runs/pretrained-stage3/tode-synth-160-stage3.safetensors
+loss:
+  depth_loss: rmse
+  beta: 0.1
+  mask_weight: 0.03
+data:
+  train:
+    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435}}
+  val:
+    - {kind: transcg, root: synthetic, split: val, options: {camera: d435}}
+  size: [160, 120]
+  depth_range: [0.3, 1.5]
+  rgb_resize: area
+  augment: true
+  batch_size: 8
+  workers: 1
+optim:
+  lr: 5.0e-4
+  weight_decay: 0.05
+schedule:
+  milestones: [2]
+  gamma: 0.1
+trainer:
+  # three epochs of the 1,120 fit frames (420 steps at about 6 s a step): what one hour
+  # of this session's 2-core CPU allowed (no bf16 units on it: float32 ran twice as fast
+  # as bf16-mixed)
+  epochs: 3
+  max_minutes: 55
+  val_every_n_epochs: 1
+  precision: "32"
+  accelerator: cpu
+  devices: 1
+  log_every_n_steps: 20
+  checkpoint_every_n_steps: 100
+eval:
+  protocol: transcg
