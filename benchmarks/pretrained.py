@@ -21,7 +21,9 @@ Writes ``OUT/results.json`` and the pictures under ``OUT``, and its section of B
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,7 @@ from tode.deploy import DepthCompleter
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
 from tode.engine.names import FILLS
-from tode.metrics import compute_metrics
+from tode.metrics import compute_metrics, valid_gt
 from tode.models import load_checkpoint
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path
 from tode.viz import colorize, depth_range, error_colorize, panel, save_png
@@ -57,6 +59,150 @@ LATENCY_CALLS, LATENCY_WARMUP = 20, 3
 #: colour range of the real-frame pictures (metres) and of their error maps
 ERROR_SCALE_M = 0.05
 SHOWN = ("rmse", "rel", "mae", "delta_105", "delta_110", "delta_125")
+#: the committed fixture the tests recompute a model-card figure on (test_pretrained.py):
+#: view 0 of the first test_novel scene of each sensor profile of the benchmark's set
+FIXTURE = ROOT / "tests" / "fixtures" / "pretrained-card"
+FIXTURE_SPLIT = "test_novel"
+PROFILES = ("d435", "d415", "l515", "heuristic")
+
+
+#: the completers scored: the bundled model under its default policy, and the one before it
+NEW, OLD = "tode (default policy)", "before: stage 3, no head (default policy)"
+#: the previous bundled weights (configs/pretrained-mix.yaml says how to extract them)
+BEFORE = ROOT / "runs" / "pretrained-stage3" / "tode-synth-160-stage3.safetensors"
+
+
+def _shown(path: Path) -> str:
+    return str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path)
+
+
+def sha256(path: Path) -> str:
+    """Hex SHA-256 of a file (the shipped weights are tied to their figures by it)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def write_fixture(data: Path, out: Path = FIXTURE) -> Path:
+    """Copy view 0 of the first ``test_novel`` scene of each profile of ``data`` (a
+    ``tode synth --sensor mix`` set) into ``out``, a TransCG-layout set of its own."""
+    meta = json.loads((data / "metadata.json").read_text())
+    scenes = [meta[f"{FIXTURE_SPLIT}_{p}"][0] for p in PROFILES
+              if meta.get(f"{FIXTURE_SPLIT}_{p}")]
+    if out.exists():
+        shutil.rmtree(out)
+    (out / "camera_intrinsics").mkdir(parents=True)
+    shutil.copy(data / "camera_intrinsics" / "1-camIntrinsics-D435.npy",
+                out / "camera_intrinsics")
+    for scene_id in scenes:
+        src = data / f"scene{scene_id}"
+        (out / src.name).mkdir()
+        scene_meta = json.loads((src / "metadata.json").read_text())
+        scene_meta["D435_valid_perspective_list"] = [0]
+        (out / src.name / "metadata.json").write_text(json.dumps(scene_meta, indent=1))
+        shutil.copytree(src / "0", out / src.name / "0")
+    root = {"total_scenes": len(scenes), "perspective_num": 1, "train": [], "test": scenes,
+            FIXTURE_SPLIT: scenes, "source": _shown(data.resolve()),
+            "generator": meta["generator"]}
+    (out / "metadata.json").write_text(json.dumps(root, indent=1))
+    return out
+
+
+def fixture_figures(checkpoint: Path, fixture: Path = FIXTURE) -> dict[str, float]:
+    """The model's masked metrics on the committed fixture (what test_pretrained.py
+    recomputes)."""
+    model = load_checkpoint(checkpoint)
+    info = model.checkpoint_info["data"]
+    dataset = open_dataset("transcg", fixture, FIXTURE_SPLIT, size=tuple(info["size"]),
+                           depth_range=None, rgb_resize=info.get("rgb_resize", "area"),
+                           camera="d435")
+    method = model_method(model, "tode", depth_range=tuple(info["depth_range"]))
+    summary = evaluate(method, dataset, PROTOCOL, batch_size=len(dataset),
+                       progress=False).summary
+    return {"frames": len(dataset), **{k: float(summary[k]) for k in SHOWN}}
+
+
+#: targets of issue #20 (model card): mask IoU, RMSE outside the mask against the raw
+#: depth's, and the L515 split's masked RMSE against the raw depth's
+IOU_TARGET = 0.8
+OUTSIDE_RATIO_TARGET = 1.1
+L515_BELOW_RAW_TARGET = 0.4
+#: the transparency threshold of the scored mask (the policy's too)
+MASK_THRESHOLD = 0.5
+
+
+def _read_frame(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """rgb (H,W,3) uint8, raw (uint16 mm), GT (metres) and mask (bool) of a synth frame."""
+    rgb = read_rgb(folder / "rgb1.png")
+    raw_mm = read_depth_png_units(folder / "depth1.png")
+    gt = read_depth_png_units(folder / "depth1-gt.png").astype(np.float32) / MM_PER_M
+    mask = cv2.imread(str(folder / "depth1-gt-mask.png"), cv2.IMREAD_UNCHANGED) > 0
+    return rgb, raw_mm, gt, mask
+
+
+def _pooled_rmse(pred: np.ndarray, gt: np.ndarray, pixels: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((pred[pixels].astype(np.float64) - gt[pixels]) ** 2))) \
+        if pixels.any() else float("nan")
+
+
+def _mask_scores(prob: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+    """Pooled mask IoU, F1, precision and recall of ``prob >= MASK_THRESHOLD``."""
+    pred = prob >= MASK_THRESHOLD
+    tp = float((pred & mask).sum())
+    fp, fn = float((pred & ~mask).sum()), float((~pred & mask).sum())
+    return {"mask_iou": tp / max(tp + fp + fn, 1.0),
+            "mask_f1": 2 * tp / max(2 * tp + fp + fn, 1.0),
+            "mask_precision": tp / max(tp + fp, 1.0), "mask_recall": tp / max(tp + fn, 1.0)}
+
+
+def profile_split(completers: dict[str, DepthCompleter], data: Path, split: str
+                  ) -> dict[str, Any]:
+    """Every completer's default output on ``split`` of ``data`` (a mix set) against the
+    raw depth: masked metrics, mask IoU / F1 (a completer with the head), and the pooled
+    RMSE outside the mask where the raw depth is valid (in the model's range) and GT is
+    scored by the protocol."""
+    meta = json.loads((data / "metadata.json").read_text())
+    K = np.load(data / "camera_intrinsics" / "1-camIntrinsics-D435.npy")
+    folders = [f for sid in meta[split] for f in sorted((data / f"scene{sid}").iterdir())
+               if f.is_dir() and f.name.isdigit()]
+    frames = [_read_frame(f) for f in folders]
+    gts = np.stack([f[2] for f in frames])
+    masks = np.stack([f[3] for f in frames])
+    raws = np.stack([f[1] for f in frames]).astype(np.float32) / MM_PER_M
+    lo, hi = next(iter(completers.values())).depth_range
+    scored_gt = valid_gt(torch.from_numpy(gts), PROTOCOL).numpy()
+    outside = ~masks & scored_gt & (raws >= lo) & (raws <= hi) & (raws > 0)
+    raw_outside = _pooled_rmse(raws, gts, outside)
+    rows: dict[str, Any] = {}
+    raw_row = compute_metrics(raws, gts, masks & (raws > 0), PROTOCOL)
+    raw_row["coverage"] = float(100 * (masks & (raws > 0) & scored_gt).sum()
+                                / max((masks & scored_gt).sum(), 1))
+    raw_row["outside_rmse"] = raw_outside
+    rows["raw"] = raw_row
+    for name, completer in completers.items():
+        done = completer.complete_batch([f[0] for f in frames], [f[1] for f in frames],
+                                        [K] * len(frames), depth_scale=MM_PER_M)
+        depth = np.stack([c.depth for c in done])
+        row: dict[str, Any] = compute_metrics(depth, gts, masks, PROTOCOL)
+        row["outside_rmse"] = _pooled_rmse(depth, gts, outside)
+        row["outside_vs_raw"] = row["outside_rmse"] / raw_outside
+        if done[0].mask is not None:
+            row.update(_mask_scores(np.stack([c.mask for c in done]), masks))
+        rows[name] = row
+    return {"frames": len(frames), "outside_pixels": int(outside.sum()), "methods": rows}
+
+
+def synthetic_profiles(completers: dict[str, DepthCompleter], data: Path) -> dict[str, Any]:
+    """:func:`profile_split` on each profile's novel-shape test split (``test_novel_P``)."""
+    out = {}
+    for profile in PROFILES:
+        split = f"{FIXTURE_SPLIT}_{profile}"
+        out[profile] = profile_split(completers, data, split)
+        print(f"{split}: {out[profile]['frames']} frames")
+        for name, row in out[profile]["methods"].items():
+            extra = (f", mask IoU {row['mask_iou']:.3f} F1 {row['mask_f1']:.3f}"
+                     if "mask_iou" in row else "")
+            print(f"  {name}: masked RMSE {row['rmse']:.4f}, outside RMSE "
+                  f"{row['outside_rmse']:.4f}{extra}")
+    return out
 
 
 def synthetic(checkpoint: Path, data: Path, batch_size: int) -> dict[str, Any]:
@@ -88,30 +234,55 @@ def _d435_mask(raw_mm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
     return (cv2.morphologyEx(differs, cv2.MORPH_CLOSE, kernel) > 0) & (gt_mm > 0)
 
 
-def real(checkpoint: Path, out: Path) -> dict[str, Any]:
-    """Complete both real captures, score the D435 frame, draw the pictures."""
-    completer = DepthCompleter.from_checkpoint(checkpoint)
+def _kept(completion: Any, depth_range: tuple[float, float]) -> dict[str, float]:
+    """Where the raw depth is valid and in range: the share the completion keeps bit for
+    bit, and how many pixels it changes outside the predicted mask (probability below the
+    threshold; the policy's grown, feathered border lies there)."""
+    raw, depth = completion.raw, completion.depth
+    valid = (raw > 0) & (raw >= depth_range[0]) & (raw <= depth_range[1])
+    changed = valid & (depth != raw)
+    entry = {"raw_valid_pixels": int(valid.sum()),
+             "kept_exactly_share": float(1 - changed.sum() / max(valid.sum(), 1))}
+    if completion.mask is not None:
+        outside = completion.mask < MASK_THRESHOLD
+        entry["changed_outside_predicted_mask"] = int((changed & outside).sum())
+        entry["raw_valid_outside_predicted_mask"] = int((valid & outside).sum())
+    return entry
+
+
+def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
+    """Complete both real captures with every completer, score the D435 frame, draw the
+    pictures (the bundled model's)."""
+    new = completers[NEW]
     results: dict[str, Any] = {}
     for name in (D435, D415):
         folder = REAL / name
         rgb = read_rgb(folder / "rgb.png")
         raw_mm = read_depth_png_units(folder / "depth.png")
         K, _ = read_intrinsics(folder / "intrinsics.json")
-        completion = completer.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M)
-        raw = raw_mm.astype(np.float32) / MM_PER_M
+        done = {m: c.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M)
+                for m, c in completers.items()}
+        completion = done[NEW]
+        raw = completion.raw
         vmin, vmax = depth_range([raw, completion.depth])
         tiles = [rgb, colorize(raw, vmin, vmax), colorize(completion.depth, vmin, vmax)]
         titles = ["RGB", "raw depth (black: missing)", "completed (bundled model)"]
-        entry: dict[str, Any] = {"size": list(rgb.shape[1::-1])}
+        if completion.mask is not None:
+            tiles.append(colorize(completion.mask.astype(np.float32), 0.0, 1.0))
+            titles.append("transparency probability (0-1)")
+        entry: dict[str, Any] = {"size": list(rgb.shape[1::-1]),
+                                 "kept": {m: _kept(c, new.depth_range)
+                                          for m, c in done.items()}}
         if (folder / "depth-gt.png").is_file():
             gt_mm = read_depth_png_units(folder / "depth-gt.png")
             gt = gt_mm.astype(np.float32) / MM_PER_M
             mask = _d435_mask(raw_mm, gt_mm)
-            kept = completer.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M,
-                                      policy=FILL_MISSING).depth
-            scored = {"tode": compute_metrics(completion.depth, gt, mask, PROTOCOL),
-                      f"tode, --policy {FILL_MISSING}": compute_metrics(kept, gt, mask,
-                                                                         PROTOCOL)}
+            scored = {m: compute_metrics(c.depth, gt, mask, PROTOCOL) for m, c in done.items()}
+            for m, c in completers.items():
+                kept = c.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M,
+                                  policy=FILL_MISSING).depth
+                scored[f"{m}, --policy {FILL_MISSING}"] = compute_metrics(kept, gt, mask,
+                                                                          PROTOCOL)
             raw_t = torch.from_numpy(raw)[None, None]
             mask_t = torch.from_numpy(mask)[None, None]
             scored["raw"] = compute_metrics(raw, gt, mask & (raw > 0), PROTOCOL)
@@ -120,14 +291,22 @@ def real(checkpoint: Path, out: Path) -> dict[str, Any]:
             for fill in ("nearest", "inpaint"):
                 filled = fill_batch(fill, raw_t, mask_t)[0, 0].numpy()
                 scored[fill] = compute_metrics(filled, gt, mask, PROTOCOL)
-            scored["tode@raw-pixels"] = compute_metrics(completion.depth, gt, mask & (raw > 0),
-                                                        PROTOCOL)
+            scored[f"{NEW} @raw-pixels"] = compute_metrics(completion.depth, gt,
+                                                           mask & (raw > 0), PROTOCOL)
+            # outside the mask the GT is the raw depth itself (TransCG merges them)
+            outside = ~mask & (gt > 0) & (raw > 0)
+            entry["outside_rmse"] = {m: _pooled_rmse(c.depth, gt, outside)
+                                     for m, c in done.items()}
+            if completion.mask is not None:
+                entry["mask_scores"] = _mask_scores(completion.mask, mask)
             entry.update({"mask_pixels": int(mask.sum()), "methods": scored})
             err = np.where(mask, completion.depth - gt, np.nan)
             tiles += [colorize(gt, vmin, vmax), error_colorize(err, ERROR_SCALE_M)]
             titles += ["ground truth", f"completed - GT on the mask (+-{ERROR_SCALE_M:g} m)"]
-            print(f"{name}: {int(mask.sum())} mask pixels")
+            print(f"{name}: {int(mask.sum())} mask pixels; outside-mask RMSE "
+                  + ", ".join(f"{m} {v:.4f}" for m, v in entry["outside_rmse"].items()))
             print(format_table(scored, PROTOCOL))
+        print(f"{name}: kept {entry['kept']}")
         image = panel(tiles, titles, colorbar=(vmin, vmax, "depth (m)"))
         path = out / f"real_{name}.png"
         save_png(path, image)
@@ -148,6 +327,7 @@ def latency(checkpoint: Path) -> dict[str, float]:
         if i >= LATENCY_WARMUP:
             times.append(time.perf_counter() - start)
     return {"median_s": float(np.median(times)), "p90_s": float(np.percentile(times, 90)),
+            "min_s": float(np.min(times)), "max_s": float(np.max(times)),
             "threads": torch.get_num_threads(), "size": list(completer.size)}
 
 
@@ -158,43 +338,121 @@ def _row(name: str, m: dict[str, Any]) -> str:
     return f"| {name}{note} | {values} |"
 
 
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+def profile_markdown(profiles: dict[str, Any]) -> list[str]:
+    """The per-profile table with the issue's targets."""
+    lines = ["Per sensor profile, novel-shape test splits (`test_novel_<profile>`), each "
+             "completer's default output (policy `auto` for the model with the head) at "
+             "160x120: masked RMSE (m), mask IoU / F1 (threshold 0.5, pooled over pixels), "
+             "and the pooled RMSE outside the mask where the raw depth is valid (in "
+             "0.3-1.5 m) against the raw depth's there:", "",
+             "| profile (frames) | method | masked RMSE | mask IoU | mask F1 | outside RMSE "
+             "| outside / raw |", "|---|---|---|---|---|---|---|"]
+    for profile, entry in profiles.items():
+        for name, row in entry["methods"].items():
+            iou = f"{row['mask_iou']:.3f}" if "mask_iou" in row else ""
+            f1 = f"{row['mask_f1']:.3f}" if "mask_f1" in row else ""
+            ratio = f"{row['outside_vs_raw']:.2f}x" if "outside_vs_raw" in row else "1x"
+            shown = name if name != "raw" else f"raw ({row['coverage']:.0f}% of the mask)"
+            lines.append(f"| {profile} ({entry['frames']}) | {shown} | {row['rmse']:.4f} | "
+                         f"{iou} | {f1} | {row['outside_rmse']:.4f} | {ratio} |")
+    lines.append("")
+    new = {p: e["methods"][NEW] for p, e in profiles.items()}
+    iou_ok = all(r.get("mask_iou", 0) >= IOU_TARGET for r in new.values())
+    out_ok = all(r["outside_vs_raw"] <= OUTSIDE_RATIO_TARGET for r in new.values())
+    l515 = profiles["l515"]["methods"]
+    below = 1 - l515[NEW]["rmse"] / l515["raw"]["rmse"]
+    lines += [f"Targets: mask IoU >= {IOU_TARGET} on every profile: "
+              f"**{_verdict(iou_ok)}** (" + ", ".join(
+                  f"{p} {r.get('mask_iou', float('nan')):.3f}" for p, r in new.items())
+              + f"); outside RMSE within {OUTSIDE_RATIO_TARGET}x the raw depth's: "
+              f"**{_verdict(out_ok)}** (" + ", ".join(
+                  f"{p} {r['outside_vs_raw']:.2f}x" for p, r in new.items())
+              + f"); l515 masked RMSE at least {L515_BELOW_RAW_TARGET:.0%} below the raw "
+              f"depth's: **{_verdict(below >= L515_BELOW_RAW_TARGET)}** ({below:.0%} below).",
+              ""]
+    return lines
+
+
 def markdown(results: dict[str, Any]) -> str:
     """The BENCHMARKS.md section."""
     lines = ["## Bundled pretrained model", "", f"`{command_line()}`", "",
-             f"{machine_line()}.", "", f"Checkpoint: `{results['checkpoint']}`.", ""]
+             f"{machine_line()}. All through `DepthCompleter` with its defaults: torch, "
+             "float32 (not `tode complete`'s default engine mode; BENCHMARKS' Speed section "
+             "has what the other modes change).", "",
+             f"Checkpoint: `{results['checkpoint']}` (SHA-256 "
+             f"`{results['weights_sha256'][:16]}...`); before: `{results['before']}`.", ""]
+    lines += profile_markdown(results["profiles"])
     header = "| method | RMSE | REL | MAE | d1.05 | d1.10 | d1.25 |\n|---|---|---|---|---|---|---|"
     for split, entry in results["synthetic"].items():
-        lines += [f"`tode synth` {split} ({entry['frames']} frames), masked, protocol "
-                  f"`{PROTOCOL}`:", "", header]
+        lines += [f"`tode synth` {split}, every profile ({entry['frames']} frames), the "
+                  f"network's output (no policy), masked, protocol `{PROTOCOL}`:", "", header]
         lines += [_row(name, m) for name, m in entry["methods"].items()]
         lines.append("")
     d435 = results["real"][D435]
     lines += [f"Real D435 frame ({d435['mask_pixels']} mask pixels; one frame, an anecdote, "
               "not a benchmark):", "", header]
     lines += [_row(name, m) for name, m in d435["methods"].items()]
+    lines += ["", "Outside the mask (GT = the raw depth there), RMSE against it: " + ", ".join(
+        f"{m} {1000 * v:.1f} mm" for m, v in d435["outside_rmse"].items()) + "."]
+    if "mask_scores" in d435:
+        ms = d435["mask_scores"]
+        lines.append(f"Predicted mask on it: IoU {ms['mask_iou']:.3f}, F1 {ms['mask_f1']:.3f} "
+                     f"(precision {ms['mask_precision']:.3f}, recall {ms['mask_recall']:.3f}).")
+    for name in (D435, D415):
+        kept = results["real"][name]["kept"][NEW]
+        extra = (f"; {kept['changed_outside_predicted_mask']} of the "
+                 f"{kept['raw_valid_outside_predicted_mask']} such pixels outside the "
+                 "predicted mask changed" if "changed_outside_predicted_mask" in kept else "")
+        lines.append(f"{name}: the default completion keeps "
+                     f"{100 * kept['kept_exactly_share']:.1f}% of the "
+                     f"{kept['raw_valid_pixels']} valid raw pixels bit for bit{extra}.")
+    fx = results["fixture"]
+    lines += ["", f"Committed fixture `{fx['dir']}` ({fx['frames']} frames, "
+              f"`tests/test_pretrained.py` recomputes it): masked RMSE {fx['rmse']:.4f} m "
+              "(the network's output, no policy)."]
     lat = results["latency"]
     lines += ["", f"Latency (`DepthCompleter`, torch, CPU, {lat['threads']} threads, a "
-              f"1280x720 frame at {lat['size'][0]}x{lat['size'][1]}): median "
-              f"{1000 * lat['median_s']:.0f} ms, p90 {1000 * lat['p90_s']:.0f} ms per frame."]
+              f"1280x720 frame at {lat['size'][0]}x{lat['size'][1]}, {LATENCY_CALLS} warm "
+              f"calls): min {1000 * lat['min_s']:.0f} ms, median {1000 * lat['median_s']:.0f} "
+              f"ms, max {1000 * lat['max_s']:.0f} ms per frame."]
     return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", type=Path, required=True, help="a `tode synth` set")
+    parser.add_argument("--data", type=Path, required=True,
+                        help="a `tode synth --sensor mix` set")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help=f"default: the bundled {DEFAULT_PRETRAINED}")
+    parser.add_argument("--before", type=Path, default=BEFORE,
+                        help="the previous bundled weights, scored beside it where the file "
+                        "exists (default: stage 3's, see configs/pretrained-mix.yaml)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/pretrained")
     parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--write-fixture", action="store_true",
+                        help=f"(re)write the committed fixture {FIXTURE.relative_to(ROOT)}")
     parser.add_argument("--no-write", action="store_true", help="leave BENCHMARKS.md alone")
     args = parser.parse_args()
     checkpoint = args.checkpoint or pretrained_path()
     args.out.mkdir(parents=True, exist_ok=True)
-    results = {"checkpoint": str(checkpoint.relative_to(ROOT) if checkpoint.is_relative_to(ROOT)
-                                 else checkpoint),
-               "data": str(args.data), "synthetic": synthetic(checkpoint, args.data,
-                                                              args.batch_size),
-               "real": real(checkpoint, args.out), "latency": latency(checkpoint)}
+    if args.write_fixture:
+        write_fixture(args.data)
+    completers = {NEW: DepthCompleter.from_checkpoint(checkpoint)}
+    before = args.before if args.before is not None and args.before.is_file() else None
+    if before is not None:
+        completers[OLD] = DepthCompleter.from_checkpoint(before)
+    results = {"checkpoint": _shown(checkpoint), "weights_sha256": sha256(checkpoint),
+               "before": None if before is None else _shown(before),
+               "data": str(args.data),
+               "profiles": synthetic_profiles(completers, args.data),
+               "synthetic": synthetic(checkpoint, args.data, args.batch_size),
+               "real": real(completers, args.out), "latency": latency(checkpoint),
+               "fixture": {"dir": str(FIXTURE.relative_to(ROOT)), "split": FIXTURE_SPLIT,
+                           **fixture_figures(checkpoint)}}
     (args.out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     print(markdown(results))
     if not args.no_write:

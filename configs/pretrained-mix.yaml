@@ -1,4 +1,4 @@
-# Stage 4 of the bundled model (docs/pretrained.md): tode-synth-160 (stage 3) fine-tuned
+# Stage 4a of the bundled model (docs/pretrained.md): tode-synth-160 (stage 3) fine-tuned
 # with the transparency head (model.options.mask_head, loss.mask_weight) on renders of every
 # sensor profile (tode synth --sensor mix). The head's weights start fresh, the rest from
 # the bundled weights. The checkpoint is chosen on the `val` split (train scenes held out,
@@ -39,11 +39,12 @@ schedule:
   milestones: [2]
   gamma: 0.1
 trainer:
-  # three epochs of the 1,120 fit frames (420 steps at about 6 s a step): what one hour
-  # of this session's 2-core CPU allowed (no bf16 units on it: float32 ran twice as fast
-  # as bf16-mixed)
+  # two epochs of the 1,120 fit frames (280 steps at about 7 s a step on this session's
+  # 2-core CPU, which has no bf16 units: float32 ran twice as fast as bf16-mixed); the
+  # head learned too little at this mask_weight (validation mask IoU 0.11), so stage 4b
+  # (configs/pretrained-mix-b.yaml) continues from here with a larger one
   epochs: 3
-  max_minutes: 55
+  max_steps: 280
   val_every_n_epochs: 1
   precision: "32"
   accelerator: cpu

@@ -79,3 +79,45 @@ def test_tode_complete_without_checkpoint_uses_the_bundled_model(tmp_path: Path)
                           str(tmp_path / "c_Depth.png"), "--out", str(tmp_path / "out2"),
                           "--no-viz"], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
+
+
+# ---------------------------------------------------------------- weights tied to the card
+RESULTS = ROOT / "benchmarks" / "results" / "pretrained" / "results.json"
+CARD = ROOT / "docs" / "pretrained.md"
+
+
+def _results() -> dict:
+    import json
+
+    return json.loads(RESULTS.read_text())
+
+
+def test_the_shipped_weights_are_the_ones_the_model_card_measured() -> None:
+    """benchmarks/pretrained.py records the file's SHA-256 with its figures: new weights
+    without a new benchmark run (and model card) fail here."""
+    import hashlib
+
+    digest = hashlib.sha256(pretrained_path().read_bytes()).hexdigest()
+    assert digest == _results()["weights_sha256"]
+
+
+def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
+    """The model card's fixture row, recomputed from the shipped weights on the four
+    committed frames (tests/fixtures/pretrained-card, one novel-shape frame per sensor
+    profile): masked RMSE and mask IoU as benchmarks/pretrained.py computes them, through
+    the evaluation code (not the benchmark)."""
+    from tode.data import open_dataset
+    from tode.engine.evaluate import evaluate, model_method
+    from tode.models import load_checkpoint
+
+    fixture = _results()["fixture"]
+    model = load_checkpoint(pretrained_path())
+    info = model.checkpoint_info["data"]
+    dataset = open_dataset("transcg", ROOT / fixture["dir"], fixture["split"],
+                           size=tuple(info["size"]), depth_range=None,
+                           rgb_resize=info["rgb_resize"], camera="d435")
+    assert len(dataset) == fixture["frames"] == 4
+    method = model_method(model, "tode", depth_range=tuple(info["depth_range"]))
+    summary = evaluate(method, dataset, "transcg", batch_size=4, progress=False).summary
+    assert summary["rmse"] == pytest.approx(fixture["rmse"], rel=1e-3)
+    assert f"{fixture['rmse']:.4f}" in CARD.read_text()
