@@ -6,7 +6,9 @@
     python3 dev.py tode <command> ...      # any other tode command
 
 Creates ``.venv/`` from the pinned ``requirements.txt`` when it is missing (or when the
-pins changed since it was made) and reuses it otherwise.
+pins changed since it was made) and reuses it otherwise, and installs the system libraries
+that pinned wheels load (libusb-1.0 for pyrealsense2) with apt-get when they are missing
+and this is root on Debian.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 STAMP = VENV / ".tode-requirements.sha256"
 PINNED = [ROOT / "requirements.txt", ROOT / "pyproject.toml"]
+#: system libraries that pinned wheels need -> the Debian package that brings each
+#: (pyrealsense2 loads libusb-1.0)
+SYSTEM_LIBRARIES = {"usb-1.0": "libusb-1.0-0"}
 
 
 def _fingerprint() -> str:
@@ -54,11 +59,35 @@ def ensure_venv() -> None:
     STAMP.write_text(_fingerprint() + "\n")
 
 
+def ensure_system_libraries() -> None:
+    """Install the system libraries that pinned wheels load (Debian names), when missing,
+    with apt-get if this is root on Debian; otherwise say what is missing (the tests that
+    need it then skip)."""
+    import ctypes.util
+    import shutil
+
+    missing = [package for library, package in SYSTEM_LIBRARIES.items()
+               if ctypes.util.find_library(library) is None]
+    if not missing:
+        return
+    if os.name == "posix" and os.geteuid() == 0 and shutil.which("apt-get"):
+        print(f"dev.py: installing {' '.join(missing)} with apt-get ...", flush=True)
+        env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+        quiet = {"stdout": subprocess.DEVNULL, "env": env}
+        if subprocess.run(["apt-get", "update", "-q"], check=False, **quiet).returncode == 0 \
+                and subprocess.run(["apt-get", "install", "-y", "-q", *missing], check=False,
+                                   **quiet).returncode == 0:
+            return
+    print(f"dev.py: the system lacks {' '.join(missing)} (Debian packages); pyrealsense2 "
+          "cannot load without it, so the tests that need it skip", flush=True)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0
     ensure_venv()
+    ensure_system_libraries()
     what, rest = argv[0], argv[1:]
     if what == "test":
         lint = subprocess.run([str(BIN / "ruff"), "check", "."], cwd=ROOT)

@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("tode.engine.cli_eval",
              "evaluate a checkpoint or a non-learned fill; the paper's table"),
     "complete": ("tode.deploy.cli_complete", "complete the depth of your own RGB-D captures"),
+    "live": ("tode.robots.cli_live",
+             "complete a RealSense camera's stream (or recording) live; show, record, log"),
     "export": ("tode.deploy.cli_export", "export a checkpoint to ONNX or TorchScript"),
     "convert": ("tode.models.cli_convert",
                 "convert the authors' weights to our safetensors format"),

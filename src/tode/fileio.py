@@ -18,6 +18,14 @@ def _current_umask() -> int:
     return mask
 
 
+def publish(tmp: str | os.PathLike[str], path: str | os.PathLike[str]) -> None:
+    """Rename the finished temporary file ``tmp`` onto ``path`` (atomic on one file
+    system), with the mode a plain ``open()`` would have given it (mkstemp makes files
+    private, 0600)."""
+    os.chmod(tmp, _DEFAULT_MODE & ~_current_umask())
+    os.replace(tmp, path)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -34,9 +42,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        # mkstemp makes the file private (0600); give it the mode a plain open() would
-        os.chmod(tmp_path, _DEFAULT_MODE & ~_current_umask())
-        os.replace(tmp_path, path)
+        publish(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()

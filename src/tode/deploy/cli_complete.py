@@ -171,20 +171,14 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 
 def _build_parser() -> argparse.ArgumentParser:
     from tode.data.io import DEFAULT_DEPTH_SCALE
-    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE, modes_help
-    from tode.deploy.policies import DEFAULT_POLICY, POLICIES
-    from tode.deploy.runners import ENGINES, PRECISIONS
-    from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
+    from tode.deploy.modes import modes_help
+    from tode.robots import cli_bag
 
-    bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
     parser = argparse.ArgumentParser(prog="tode complete",
                                      description="Complete the depth of your own RGB-D captures.",
                                      epilog=modes_help(),
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", type=str, default=None, metavar="C|NAME",
-                        help="a checkpoint 'tode eval' takes, an .onnx from 'tode export', or "
-                        f"the name of a bundled model (default: the bundled "
-                        f"{DEFAULT_PRETRAINED}). Bundled: {bundled}")
+    add_model_arguments(parser)
     parser.add_argument("--rgb", type=Path, help="colour image (one pair)")
     parser.add_argument("--depth", type=Path,
                         help="depth image: uint16 PNG/TIFF, float TIFF/EXR or .npy (metres)")
@@ -202,23 +196,6 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="intrinsics file (json/yaml/npy/txt); in folder mode default: an "
                              "intrinsics.* / camera_intrinsics.* in the folder")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
-                        help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
-                        "the network everywhere)")
-    parser.add_argument("--engine", choices=ENGINES, default=None,
-                        help=f"default {DEFAULT_MODE.engine} on the CPU "
-                        f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "
-                        "openvino run an .onnx (--checkpoint or --onnx; else the checkpoint is "
-                        "exported once and cached)")
-    parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
-                        "engines when --checkpoint is not one")
-    parser.add_argument("--precision", choices=PRECISIONS, default=None,
-                        help=f"compute precision (default: {DEFAULT_MODE.precision} without "
-                        "--engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
-                        "onnxruntime f32, openvino f32|bf16|f16; the measured cost of each "
-                        "is below")
-    parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads")
     parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")
     parser.add_argument("--exr", action="store_true", help="also write <name>_depth.exr (metres)")
     parser.add_argument("--npy", action="store_true", help="also write <name>_depth.npy (metres)")
@@ -227,6 +204,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="treat NaN/inf depth as missing instead of refusing the file")
     parser.add_argument("--on-error", choices=("fail", "skip"), default="fail",
                         help="folder mode: stop at a bad frame (default) or skip and count it")
+    cli_bag.add_arguments(parser)
     return parser
 
 
@@ -274,18 +252,45 @@ def resolve_mode(engine: str | None, precision: str | None, device: str) -> tupl
     return engine, precision or DEFAULT_PRECISION
 
 
-def main(argv: list[str]) -> int:
-    """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
-    args = _build_parser().parse_args(argv)
-    _check_out(args.out)
-    frames, intrinsics_path = _frames_from_args(args)
-    if args.policy == "fill-mask" and any(f.mask is None for f in frames):
-        raise InputError("--policy fill-mask needs --mask (or --pattern-mask)")
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that choose and run the model (``--checkpoint``, ``--policy``,
+    ``--engine``, ``--onnx``, ``--precision``, ``--device``, ``--threads``), shared by
+    ``tode complete`` and ``tode live``; :func:`load_completer` reads them."""
+    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE
+    from tode.deploy.policies import DEFAULT_POLICY, POLICIES
+    from tode.deploy.runners import ENGINES, PRECISIONS
+    from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
+    bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
+    parser.add_argument("--checkpoint", type=str, default=None, metavar="C|NAME",
+                        help="a checkpoint 'tode eval' takes, an .onnx from 'tode export', or "
+                        f"the name of a bundled model (default: the bundled "
+                        f"{DEFAULT_PRETRAINED}). Bundled: {bundled}")
+    parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
+                        help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
+                        "the network everywhere)")
+    parser.add_argument("--engine", choices=ENGINES, default=None,
+                        help=f"default {DEFAULT_MODE.engine} on the CPU "
+                        f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "
+                        "openvino run an .onnx (--checkpoint or --onnx; else the checkpoint is "
+                        "exported once and cached)")
+    parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
+                        "engines when --checkpoint is not one")
+    parser.add_argument("--precision", choices=PRECISIONS, default=None,
+                        help=f"compute precision (default: {DEFAULT_MODE.precision} without "
+                        "--engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
+                        "onnxruntime f32, openvino f32|bf16|f16; the measured cost of each "
+                        "is below")
+    parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads")
+
+
+def load_completer(args: argparse.Namespace, prog: str, batch_size: int = 1) -> Any:
+    """The :class:`~tode.deploy.completer.DepthCompleter` that the options of
+    :func:`add_model_arguments` ask for: without ``--checkpoint`` (or with a bundled
+    model's name) the bundled model, named on stderr after ``prog``."""
     import torch
-    from tqdm import tqdm
 
-    from tode.data.io import read_intrinsics
     from tode.deploy.completer import DepthCompleter
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
 
@@ -293,14 +298,35 @@ def main(argv: list[str]) -> int:
     if checkpoint is None or (checkpoint in BUNDLED and not Path(checkpoint).exists()):
         name = checkpoint or DEFAULT_PRETRAINED
         checkpoint = pretrained_path(name)
-        print(f"tode complete: using the bundled model {name} ({checkpoint.name}; "
+        print(f"{prog}: using the bundled model {name} ({checkpoint.name}; "
               "--checkpoint to choose another)", file=sys.stderr)
     engine, precision = resolve_mode(args.engine, args.precision, args.device)
     completer = DepthCompleter.from_checkpoint(
         checkpoint, args.device, engine=engine, precision=precision,
-        policy=args.policy, threads=args.threads, onnx=args.onnx, batch_size=args.batch_size)
+        policy=args.policy, threads=args.threads, onnx=args.onnx, batch_size=batch_size)
     if args.threads:
         torch.set_num_threads(args.threads)
+    return completer
+
+
+def main(argv: list[str]) -> int:
+    """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
+    args = _build_parser().parse_args(argv)
+    _check_out(args.out)
+    if args.bag is not None:
+        from tode.robots import cli_bag
+
+        return cli_bag.run(args)
+    frames, intrinsics_path = _frames_from_args(args)
+    if args.policy == "fill-mask" and any(f.mask is None for f in frames):
+        raise InputError("--policy fill-mask needs --mask (or --pattern-mask)")
+
+    from tqdm import tqdm
+
+    from tode.data.io import read_intrinsics
+    from tode.robots.rerun_log import open_log
+
+    completer = load_completer(args, "tode complete", args.batch_size)
     nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
     reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
                     intrinsics_path, args.depth_scale, nonfinite)
@@ -332,7 +358,7 @@ def main(argv: list[str]) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(good), desc="completing", unit="frame", disable=len(good) < 2,
                file=sys.stderr)
-    with contextlib.closing(bar):
+    with contextlib.closing(bar), open_log(args.rerun) as log:
         for start in range(0, len(good), completer.batch_size):
             chunk = good[start:start + completer.batch_size]
             captures = [reader.read(frame) for frame in chunk]
@@ -345,6 +371,7 @@ def main(argv: list[str]) -> int:
                 paths = _output_paths(args.out, frame.name, args.exr, args.npy,
                                       not args.no_viz, completion.K is not None)
                 write_outputs(paths, capture, completion, completer.depth_range)
+                log.log(frame.name, capture.rgb, completion)
                 bar.update(1)
     summary = f"completed {len(good)} frame(s) into {args.out}"
     if skipped:

@@ -1,0 +1,207 @@
+"""``tode live``: complete a RealSense stream as it comes.
+
+    tode live [--serial S | --from-file REC.db3 [--real-time]] [--size 640x480] [--fps 30] \
+        [--record OUT.mcap] [--out DIR] [--rerun FILE.rrd] [--no-window] [--max-frames N] \
+        [model options of tode complete]
+
+Opens the first RealSense camera (or ``--serial``), or plays a recording
+(``--from-file``, :class:`tode.robots.realsense.RealSenseSource`), completes each frame
+with the bundled model or ``--checkpoint``, and shows it (:mod:`tode.robots.window`)
+and/or writes it: ``--record`` a ROS 2 bag (:class:`tode.robots.bags.BagSink`), ``--out``
+the files ``tode complete`` writes, ``--rerun`` the 3D log. A camera, or ``--real-time``,
+drops frames when the model is slower than the camera; a recording is otherwise completed
+frame by frame. Prints the frames per second it kept up and where the time went. Ctrl-C
+(or closing the window) ends the run cleanly, every output finished with what was written
+so far; a second Ctrl-C stops at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from tode.cli_args import EXIT_OK, parse_size
+from tode.errors import InputError
+from tode.robots.frames import RgbdFrame, Sink
+
+#: frame names of ``--out``: the index in the stream, zero-padded
+OUT_NAME_DIGITS = 6
+
+
+class FolderSink:
+    """``--out DIR``: per frame the files ``tode complete`` writes (depth PNG, picture,
+    PLY), named by the frame's index."""
+
+    stage = "files"
+
+    def __init__(self, out: Path, depth_range: tuple[float, float], viz: bool = True
+                 ) -> None:
+        if out.exists() and not out.is_dir():
+            raise InputError(f"{out}: output folder is a file")
+        out.mkdir(parents=True, exist_ok=True)
+        self.out, self.depth_range, self.viz = out, depth_range, viz
+
+    def write(self, frame: RgbdFrame, completion: Any) -> None:
+        """Write the frame's files (each atomically; none if one fails)."""
+        from tode.data.folder import Capture
+        from tode.deploy.cli_complete import _output_paths, write_outputs
+
+        name = f"{frame.index:0{OUT_NAME_DIGITS}d}"
+        scale = frame.depth_scale or 1000.0
+        paths = _output_paths(self.out, name, False, False, self.viz, frame.K is not None)
+        write_outputs(paths, Capture(frame.rgb, completion.raw, scale, None, frame.K),
+                      completion, self.depth_range)
+
+    def close(self) -> None:
+        """Nothing to finish: each frame's files are complete when written."""
+
+    def discard(self) -> None:
+        """Frames written stay (each is complete)."""
+
+
+class StopFlag:
+    """Ctrl-C sets :attr:`stop` instead of raising, so the frame in hand is finished and
+    every output closed; a second Ctrl-C raises KeyboardInterrupt as usual."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._previous = signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        if self.stop:
+            raise KeyboardInterrupt
+        self.stop = True
+        print("\ntode live: stopping (Ctrl-C again to stop at once)", file=sys.stderr)
+
+    def restore(self) -> None:
+        """Put back the previous handler."""
+        signal.signal(signal.SIGINT, self._previous)
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    from tode.deploy.cli_complete import add_model_arguments
+    from tode.deploy.modes import modes_help
+    from tode.robots.realsense import DEFAULT_FPS, DEFAULT_SIZE
+
+    parser = argparse.ArgumentParser(
+        prog="tode live", description="Complete a RealSense stream (or recording) live.",
+        epilog=modes_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    source = parser.add_argument_group("source")
+    source.add_argument("--serial", help="the camera's serial number (default: the first)")
+    source.add_argument("--from-file", type=Path, metavar="REC",
+                        help="play a RealSense recording (.db3, or an older .bag) instead")
+    source.add_argument("--real-time", action="store_true",
+                        help="play --from-file in real time, dropping frames the model cannot "
+                        "keep up with (default: complete every recorded frame)")
+    source.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}",
+                        help="camera stream size WxH (default %(default)s)")
+    source.add_argument("--fps", type=int, default=DEFAULT_FPS,
+                        help="camera frame rate (default %(default)s)")
+    source.add_argument("--max-frames", type=int, default=None,
+                        help="stop after completing this many frames")
+    outputs = parser.add_argument_group("outputs")
+    outputs.add_argument("--no-window", action="store_true", help="run without the window")
+    outputs.add_argument("--record", type=Path, metavar="OUT.mcap",
+                         help="write a ROS 2 bag (.mcap / .db3 file, or a folder): input "
+                         "colour, depth and camera info on the RealSense wrapper's topics, "
+                         "the completion on /tode/...")
+    outputs.add_argument("--out", type=Path, metavar="DIR",
+                         help="write the files tode complete writes, per frame")
+    outputs.add_argument("--no-viz", action="store_true",
+                         help="with --out: skip <name>_viz.png")
+    outputs.add_argument("--rerun", type=Path, metavar="FILE.rrd",
+                         help="log every frame in 3D for the Rerun viewer")
+    model = parser.add_argument_group("model")
+    add_model_arguments(model)
+    return parser
+
+
+def _sinks(args: argparse.Namespace, depth_range: tuple[float, float]) -> list[Sink]:
+    """The outputs asked for, opened (each removed again if a later one fails)."""
+    from tode.robots.bags import BagSink
+    from tode.robots.rerun_log import RerunLog
+    from tode.robots.window import LiveWindow
+
+    makers = []
+    if args.record is not None:
+        makers.append(lambda: BagSink(args.record))
+    if args.out is not None:
+        makers.append(lambda: FolderSink(args.out, depth_range, not args.no_viz))
+    if args.rerun is not None:
+        makers.append(lambda: RerunLog(args.rerun))
+    if not args.no_window:
+        makers.append(LiveWindow)
+    sinks: list[Sink] = []
+    try:
+        for make in makers:
+            sinks.append(make())
+    except BaseException:
+        for sink in sinks:
+            sink.discard()
+        raise
+    return sinks
+
+
+def main(argv: list[str]) -> int:
+    """Run ``tode live``; returns the exit code (bad input raises InputError -> 2)."""
+    args = _build_parser().parse_args(argv)
+    size = parse_size(args.size)
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames must be >= 1, got {args.max_frames}")
+    if args.no_window and not (args.record or args.out or args.rerun):
+        print("tode live: no window and no output: only the frame rate is shown",
+              file=sys.stderr)
+    if args.real_time and args.from_file is None:
+        raise InputError("--real-time goes with --from-file (a camera is always real time)")
+
+    from tqdm import tqdm
+
+    from tode.deploy.cli_complete import load_completer
+    from tode.robots.frames import Sinks, StageTimer, TimedRunner, complete_frame, warm_up
+    from tode.robots.realsense import RealSenseSource
+    from tode.robots.window import LiveWindow
+
+    source = RealSenseSource(args.serial, args.from_file,
+                             True if args.real_time else None, size, args.fps)
+    completer = load_completer(args, "tode live")
+    warm_up(completer)
+    timer = StageTimer()
+    completer.runner = TimedRunner(completer.runner, timer)
+    window: LiveWindow | None = None
+    failed = 0
+    stop = StopFlag()
+    try:
+        with source, Sinks(_sinks(args, completer.depth_range), timer) as outputs:
+            window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
+            bar = tqdm(desc="live", unit="frame", file=sys.stderr)
+            start = time.perf_counter()
+            for frame in source:
+                if stop.stop:
+                    break
+                try:
+                    completion = complete_frame(completer, frame, timer)
+                except InputError as err:
+                    failed += 1
+                    bar.write(f"tode live: frame {frame.index} failed: {err}", file=sys.stderr)
+                    continue
+                outputs.write(frame, completion)
+                timer.frames += 1
+                bar.update(1)
+                bar.set_postfix(dropped=source.dropped, refresh=False)
+                if (window is not None and window.closed) or (
+                        args.max_frames is not None and timer.frames >= args.max_frames):
+                    break
+            elapsed = time.perf_counter() - start
+            bar.close()
+    finally:
+        stop.restore()
+    fps = timer.frames / elapsed if elapsed > 0 else 0.0
+    print(f"completed {timer.frames} frame(s) in {elapsed:.1f} s: {fps:.1f} frames per "
+          f"second kept up; {source.dropped} dropped, {failed} failed")
+    print(f"tode live: {timer.summary()}", file=sys.stderr)
+    return EXIT_OK

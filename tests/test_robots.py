@@ -1,0 +1,399 @@
+"""tode on a robot (tode.robots): ROS bags in and out (tode complete --bag), the RealSense
+stream (tode live --from-file on a recording the test writes with pyrealsense2's software
+device), the .rrd 3D log read back with rerun's own reader, and bad bags refused.
+
+The frames are the real captures of ../shared/real (640x360 D415, 1280x720 D435), shifted
+a pixel per frame; bags are written with rosbags itself. The model is the bundled one with
+the exact torch f32 engine, so the bag's and the files' depths can be compared exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from robots_fixtures import (
+    D435,
+    DEPTH_TOPIC,
+    FRAME_ID,
+    INFO_TOPIC,
+    RGB_TOPIC,
+    frames,
+    read_topics,
+    write_bag,
+    write_ros1_bag,
+)
+
+from tode.cli import main as tode_main
+from tode.cli_args import EXIT_BAD_INPUT, EXIT_OK
+
+pytest.importorskip("rosbags", reason="rosbags (the 'ros' extra) is not installed")
+
+#: the exact engine, so bag and file outputs are comparable value for value
+ENGINE = ["--engine", "torch", "--precision", "f32"]
+OUT_DEPTH = "/tode/depth/image_raw"
+OUT_INFO = "/tode/depth/camera_info"
+COUNT = 3
+#: 32FC1 input is metres computed by the test in float64: within a millimetre of the
+#: uint16 run (the network sees depths that differ in the last float32 bit)
+FLOAT_TOLERANCE_M = 1e-3
+
+
+def _run(capsys, *argv: object) -> tuple[int, str, str]:
+    code = tode_main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _pixels(msg) -> np.ndarray:
+    dtype = {"16UC1": np.uint16, "32FC1": np.float32, "rgb8": np.uint8, "bgr8": np.uint8,
+             "mono8": np.uint8}[msg.encoding]
+    return np.asarray(msg.data).view(dtype).reshape(msg.height, msg.width, -1).squeeze()
+
+
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def _complete_folder(tmp: Path, items) -> list[np.ndarray]:
+    """What ``tode complete --folder`` writes for ``items``: uint16 mm per frame."""
+    folder, out = tmp / "in", tmp / "out"
+    (folder / "color").mkdir(parents=True)
+    (folder / "depth").mkdir()
+    for i, (rgb, depth, _) in enumerate(items):
+        cv2.imwrite(str(folder / "color" / f"{i}.png"), rgb[..., ::-1])
+        cv2.imwrite(str(folder / "depth" / f"{i}.png"), depth)
+    K = items[0][2]
+    (folder / "intrinsics.json").write_text(
+        f'{{"fx": {K[0, 0]}, "fy": {K[1, 1]}, "cx": {K[0, 2]}, "cy": {K[1, 2]}}}')
+    assert tode_main(["complete", "--folder", str(folder), "--out", str(out), "--no-viz",
+                      *ENGINE]) == EXIT_OK
+    return [cv2.imread(str(out / f"{i}_depth.png"), cv2.IMREAD_UNCHANGED)
+            for i in range(len(items))]
+
+
+@pytest.fixture(scope="module")
+def d415(tmp_path_factory) -> tuple[list, list[np.ndarray]]:
+    """The 640x360 test frames and tode complete's completed depth of each."""
+    items = frames(COUNT)
+    return items, _complete_folder(tmp_path_factory.mktemp("d415"), items)
+
+
+def test_pairing_takes_the_nearest_stamps_once_within_the_bound() -> None:
+    from tode.robots.bags import MAX_PAIR_DT_NS, pair_stamps
+
+    ms = 1_000_000
+    rgb = [0, 33 * ms, 66 * ms, 200 * ms]
+    depth = [1 * ms, 34 * ms, 35 * ms, 66 * ms + MAX_PAIR_DT_NS + 1]
+    # depth 2 loses colour 1 to the nearer depth 1; depth 3 is too far from colour 2
+    assert pair_stamps(rgb, depth) == [(0, 0), (1, 1)]
+    assert pair_stamps([5, 0], [0, 5]) == [(1, 0), (0, 1)]
+
+
+def test_wrapper_encodings_and_compressed_images_decode() -> None:
+    from rosbags.typesys import Stores, get_typestore
+
+    from tode.robots.bags import COMPRESSED_IMAGE, IMAGE, colour_array, depth_array, image_message
+
+    store = get_typestore(Stores.LATEST)
+    rgb = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    depth = np.arange(24, dtype=np.uint16).reshape(4, 6) * 100
+    for encoding, pixels in [("rgb8", rgb), ("bgr8", rgb[..., ::-1])]:
+        msg = image_message(store, pixels, encoding, 0, FRAME_ID)
+        assert np.array_equal(colour_array(msg, IMAGE, "t"), rgb)
+    msg = image_message(store, depth, "16UC1", 0, FRAME_ID)
+    assert np.array_equal(depth_array(msg, IMAGE, "t")[0], depth)
+    big = image_message(store, depth.astype(">u2"), "16UC1", 0, FRAME_ID)
+    big.is_bigendian = 1
+    big.data = np.frombuffer(depth.astype(">u2").tobytes(), np.uint8)
+    assert np.array_equal(depth_array(big, IMAGE, "t")[0], depth)
+    compressed = store.types[COMPRESSED_IMAGE]
+    header = msg.header
+    png = cv2.imencode(".png", rgb[..., ::-1])[1]
+    assert np.array_equal(colour_array(compressed(header=header, format="png", data=png),
+                                       COMPRESSED_IMAGE, "t"), rgb)
+    # image_transport's compressedDepth: a 12-byte header, then a 16-bit PNG
+    data = np.concatenate([np.zeros(12, np.uint8), cv2.imencode(".png", depth)[1]])
+    got, encoding = depth_array(compressed(header=header, format="16UC1; compressedDepth png",
+                                           data=data), COMPRESSED_IMAGE, "t")
+    assert encoding == "16UC1" and np.array_equal(got, depth)
+
+
+@pytest.mark.parametrize("storage,depth_encoding,rgb_encoding,out_name", [
+    ("mcap", "16UC1", "rgb8", "out.mcap"),
+    ("sqlite3", "32FC1", "bgr8", "out_folder"),
+])
+def test_bag_round_trip(d415, tmp_path, capsys, storage, depth_encoding, rgb_encoding,
+                        out_name) -> None:
+    items, reference = d415
+    bag = tmp_path / "in"
+    stamps = write_bag(bag, storage, items, depth_encoding, rgb_encoding)
+    out = tmp_path / out_name
+    code, stdout, err = _run(capsys, "complete", "--bag", bag, "--out", out, *ENGINE)
+    assert code == EXIT_OK, err
+    assert f"completed {COUNT} frame(s)" in stdout
+    assert "ms per frame: decode" in err
+    assert out.is_file() == out_name.endswith(".mcap")
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
+    got, given = read_topics(out), read_topics(bag)
+    # the input topics are copied as they were, beside the completion's two
+    assert set(got) == set(given) | {OUT_DEPTH, OUT_INFO}
+    for topic, messages in given.items():
+        assert [t for t, _ in got[topic]] == [t for t, _ in messages]
+    depth_log_times = [t for t, _ in given[DEPTH_TOPIC]]
+    assert [t for t, _ in got[OUT_DEPTH]] == depth_log_times
+    assert len(got[OUT_INFO]) == COUNT
+    for n, ((_, msg), (_, info)) in enumerate(zip(got[OUT_DEPTH], got[OUT_INFO], strict=True)):
+        assert _stamp(msg) == _stamp(info) == stamps[n]
+        assert msg.header.frame_id == info.header.frame_id == FRAME_ID
+        assert msg.encoding == depth_encoding
+        assert np.allclose(info.k.reshape(3, 3), items[n][2])
+        depth = _pixels(msg)
+        if depth_encoding == "16UC1":
+            assert np.array_equal(depth, reference[n])
+        else:
+            assert np.nanmax(np.abs(depth - reference[n] / 1000.0)) <= FLOAT_TOLERANCE_M
+
+
+def test_no_copy_and_the_rerun_log_read_back_with_rerun(d415, tmp_path, capsys) -> None:
+    pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
+    from rerun.chunk import RrdReader
+
+    items, reference = d415
+    bag = tmp_path / "in.mcap"
+    write_bag(tmp_path / "bagdir", "mcap", items[:2])
+    (tmp_path / "bagdir" / "bagdir.mcap").rename(bag)  # a bare .mcap file reads too
+    out, rrd = tmp_path / "out.db3", tmp_path / "scene.rrd"
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, "--no-copy",
+                        "--rerun", rrd, *ENGINE)
+    assert code == EXIT_OK, err
+    assert set(read_topics(out)) == {OUT_DEPTH, OUT_INFO}
+    rows: dict[str, int] = {}
+    completed = None
+    for chunk in RrdReader(rrd).store().stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+        if chunk.entity_path == "/world/camera/completed" and completed is None:
+            batch = chunk.to_record_batch()
+            # a list (one per row) of lists of buffers: the first frame's one buffer
+            completed = batch.column("DepthImage:buffer")[0].values.flatten().to_numpy()
+    for entity in ("/world/camera", "/world/camera/rgb", "/world/camera/raw",
+                   "/world/camera/completed", "/world/points", "/frames"):
+        assert rows.get(entity) == 2, (entity, rows)
+    metres = completed.view(np.float32).reshape(reference[0].shape)
+    assert np.abs(np.round(metres * 1000) - reference[0]).max() <= 1
+
+
+class _ConstantRunner:
+    """A stand-in network for tests about reading and writing (1 m everywhere, after
+    ``seconds``)."""
+
+    def __init__(self, seconds: float = 0.0) -> None:
+        self.seconds = seconds
+        self.model_config: dict = {}
+        self.data: dict = {}
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        time.sleep(self.seconds)
+        return np.ones_like(depth)
+
+
+def _stand_in_model(monkeypatch, seconds: float = 0.0) -> None:
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_args, **_kw: DepthCompleter(
+        _ConstantRunner(seconds), (64, 48)))
+
+
+def test_ros1_bags_are_read_and_copied_as_ros2(tmp_path, capsys, monkeypatch) -> None:
+    _stand_in_model(monkeypatch)
+    items = frames(2)
+    bag, out = tmp_path / "in.bag", tmp_path / "out.mcap"
+    stamps = write_ros1_bag(bag, items)
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out)
+    assert code == EXIT_OK, err
+    got = read_topics(out)
+    assert {t: len(m) for t, m in got.items()} == {
+        RGB_TOPIC: 2, DEPTH_TOPIC: 2, INFO_TOPIC: 2, "/chatter": 2, OUT_DEPTH: 2, OUT_INFO: 2}
+    for n, (_, msg) in enumerate(got[OUT_DEPTH]):
+        assert _stamp(msg) == stamps[n] and msg.encoding == "16UC1"
+        assert np.all(_pixels(msg) == 1000)  # the stand-in's 1 m, in millimetres
+    assert np.array_equal(_pixels(got[RGB_TOPIC][1][1]), items[1][0])
+    assert np.allclose(got[INFO_TOPIC][0][1].k.reshape(3, 3), items[0][2])
+
+
+def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
+                                                             monkeypatch) -> None:
+    pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
+    from rerun.chunk import RrdReader
+
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+    from tode.robots.window import live_panel
+
+    class MaskingCompleter(DepthCompleter):
+        """Gives a mask of probability 0.5 at the network size, as a mask head would."""
+
+        def complete(self, *args, **kwargs):
+            completion = super().complete(*args, **kwargs)
+            completion.mask = np.full(completion.network_depth.shape, 0.5, np.float32)
+            return completion
+
+    completer = MaskingCompleter(_ConstantRunner(), (64, 48))
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: completer)
+    bag, out, rrd = tmp_path / "in", tmp_path / "out.mcap", tmp_path / "m.rrd"
+    items = frames(1)
+    write_bag(bag, "mcap", items, extra_topic=False)
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, "--no-copy",
+                        "--rerun", rrd)
+    assert code == EXIT_OK, err
+    (_, mask), = read_topics(out)["/tode/mask/image_raw"]
+    assert mask.encoding == "mono8" and (mask.width, mask.height) == (640, 360)
+    assert np.all(_pixels(mask) == 128)
+    entities = {chunk.entity_path for chunk in RrdReader(rrd).store().stream()}
+    assert "/world/camera/mask" in entities
+    rgb, depth, K = items[0]
+    panel = live_panel(rgb, completer.complete(rgb, depth, K, depth_scale=1000.0))
+    assert panel.shape == (225, 1600, 3)  # four 640x360 tiles shrunk to 1600 pixels wide
+
+
+def test_1280x720_frames_complete_from_a_bag(tmp_path, capsys) -> None:
+    items = frames(1, D435)
+    reference = _complete_folder(tmp_path / "files", items)
+    bag, out = tmp_path / "in", tmp_path / "out.mcap"
+    write_bag(bag, "mcap", items, extra_topic=False)
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, *ENGINE)
+    assert code == EXIT_OK, err
+    (_, msg), = read_topics(out)[OUT_DEPTH]
+    assert (msg.width, msg.height) == (1280, 720)
+    assert np.array_equal(_pixels(msg), reference[0])
+
+
+def _bad_bags(tmp: Path) -> dict[str, tuple[Path, list[str], str]]:
+    """name -> (bag, extra options, what the error says)."""
+    items = frames(2)
+    good = tmp / "good"
+    write_bag(good, "mcap", items)
+    unknown = tmp / "unknown"
+    write_bag(unknown, "sqlite3", items, rgb_encoding="yuv422")
+    sizes = tmp / "sizes"
+    small = [(rgb, cv2.resize(depth, (320, 180), interpolation=cv2.INTER_NEAREST), K)
+             for rgb, depth, K in items]
+    write_bag(sizes, "mcap", small)
+    truncated = tmp / "truncated.mcap"
+    data = (good / "good.mcap").read_bytes()
+    truncated.write_bytes(data[:len(data) // 2])
+    return {
+        "missing topic": (good, ["--depth-topic", "/camera/depth"], "no topic /camera/depth"),
+        "unknown encoding": (unknown, [], "unknown encoding 'yuv422'"),
+        "mismatched sizes": (sizes, [], "colour is 640x360 but depth is 320x180"),
+        "truncated": (truncated, [], "cannot read the bag"),
+    }
+
+
+def test_bad_bags_give_one_line_exit_2_and_no_output(tmp_path, capsys, monkeypatch) -> None:
+    _stand_in_model(monkeypatch)
+    for name, (bag, options, message) in _bad_bags(tmp_path / "bags").items():
+        out = tmp_path / f"{name.replace(' ', '_')}.mcap"
+        code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, *options, *ENGINE)
+        assert code == EXIT_BAD_INPUT, (name, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and str(bag) in lines[0], (name, err)
+        assert not out.exists()
+        assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], name
+
+
+def _recording(path: Path, items) -> Path:
+    pytest.importorskip("pyrealsense2", reason="pyrealsense2 (the 'realsense' extra) cannot "
+                        "be imported: is the system's libusb-1.0 (Debian libusb-1.0-0) there?")
+    from robots_fixtures import PERIOD_NS
+
+    from tode.robots.frames import RgbdFrame
+    from tode.robots.realsense import write_recording
+
+    write_recording(path, [RgbdFrame(rgb, depth, 1000.0, K, n * PERIOD_NS, n)
+                           for n, (rgb, depth, K) in enumerate(items)])
+    return path
+
+
+def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tmp_path,
+                                                                          capsys) -> None:
+    items, reference = d415
+    recording = _recording(tmp_path / "rec.db3", items)
+    record, files = tmp_path / "live.mcap", tmp_path / "files"
+    code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",
+                             "--record", record, "--out", files, "--no-viz", *ENGINE)
+    assert code == EXIT_OK, err
+    assert f"completed {COUNT} frame(s)" in stdout and "0 dropped" in stdout
+    topics = read_topics(record)
+    assert set(topics) == {RGB_TOPIC, DEPTH_TOPIC, INFO_TOPIC, OUT_DEPTH, OUT_INFO}
+    for n, (rgb, depth, _) in enumerate(items):
+        # the recording played back bit for bit, and completed as tode complete does
+        assert np.array_equal(_pixels(topics[RGB_TOPIC][n][1]), rgb)
+        assert np.array_equal(_pixels(topics[DEPTH_TOPIC][n][1]), depth)
+        assert np.array_equal(_pixels(topics[OUT_DEPTH][n][1]), reference[n])
+        written = cv2.imread(str(files / f"{n:06d}_depth.png"), cv2.IMREAD_UNCHANGED)
+        assert np.array_equal(written, reference[n])
+    # a live recording is a bag that tode complete --bag reads with its default topics
+    again = tmp_path / "again.mcap"
+    code, _, err = _run(capsys, "complete", "--bag", record, "--out", again, "--no-copy",
+                        *ENGINE)
+    assert code == EXIT_OK, err
+    for n in range(COUNT):
+        assert np.array_equal(_pixels(read_topics(again)[OUT_DEPTH][n][1]), reference[n])
+
+
+def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
+                                                               monkeypatch) -> None:
+    count = 12
+    recording = _recording(tmp_path / "rec.db3", frames(count))
+    _stand_in_model(monkeypatch, seconds=0.1)  # slower than the recording's 30 fps
+    code, stdout, err = _run(capsys, "live", "--from-file", recording, "--real-time",
+                             "--no-window", "--record", tmp_path / "rt.mcap")
+    assert code == EXIT_OK, err
+    done = int(stdout.split("completed ")[1].split(" ")[0])
+    dropped = int(stdout.split("; ")[1].split(" dropped")[0])
+    assert 1 <= done < count and dropped >= 1 and done + dropped <= count, stdout
+    assert len(read_topics(tmp_path / "rt.mcap")[OUT_DEPTH]) == done
+
+
+def test_live_refuses_a_missing_recording_in_one_line(tmp_path, capsys) -> None:
+    pytest.importorskip("pyrealsense2", reason="pyrealsense2 cannot be imported")
+    code, _, err = _run(capsys, "live", "--from-file", tmp_path / "none.db3", "--no-window")
+    assert code == EXIT_BAD_INPUT
+    assert err.strip() == f"tode live: error: {tmp_path / 'none.db3'}: recording not found"
+
+
+def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkeypatch) -> None:
+    import os
+    import signal
+
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+
+    class InterruptingRunner(_ConstantRunner):
+        """Presses Ctrl-C during the third frame (the first call is the warm-up)."""
+
+        calls = 0
+
+        def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+            self.calls += 1
+            if self.calls == 4:
+                os.kill(os.getpid(), signal.SIGINT)
+            return super().__call__(rgb, depth)
+
+    pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
+    recording = _recording(tmp_path / "rec.db3", frames(6))
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+        InterruptingRunner(), (64, 48)))
+    record, rrd = tmp_path / "out.mcap", tmp_path / "out.rrd"
+    code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",
+                             "--record", record, "--rerun", rrd)
+    assert code == EXIT_OK, err
+    assert "stopping" in err and "completed 3 frame(s)" in stdout
+    assert len(read_topics(record)[OUT_DEPTH]) == 3  # the bag is whole and readable
+    assert rrd.is_file()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
