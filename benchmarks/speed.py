@@ -73,7 +73,7 @@ from tode.deploy.runners import (  # noqa: E402
 )
 from tode.fileio import write_text_atomic  # noqa: E402
 from tode.metrics import compute_metrics  # noqa: E402
-from tode.models import build_model, list_models, load_checkpoint  # noqa: E402
+from tode.models import build_model, list_models, load_checkpoint, split_output  # noqa: E402
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path  # noqa: E402
 
 THROUGHPUT_BATCH = 8
@@ -376,10 +376,10 @@ def accuracy_set(model: torch.nn.Module, data: Path | None, max_frames: int) -> 
 def accuracy(engine: Engine, frames: list[dict[str, torch.Tensor]], device: str
              ) -> tuple[dict[str, float], torch.Tensor]:
     """Masked metrics (:data:`ACCURACY_PROTOCOL`) of ``engine`` over ``frames``, and its
-    predictions (N,1,H,W) on the CPU."""
+    depth predictions (N,1,H,W) on the CPU (a mask head's logit left out)."""
     with torch.inference_mode():
-        preds = torch.cat([engine(f["rgb"].to(device), f["depth"].to(device)).float().cpu()
-                           for f in frames])
+        preds = torch.cat([split_output(engine(f["rgb"].to(device), f["depth"].to(device)))[0]
+                           .float().cpu() for f in frames])
     gt = torch.cat([f["depth_gt"] for f in frames])
     mask = torch.cat([f["mask"] for f in frames])
     return compute_metrics(preds, gt, mask, ACCURACY_PROTOCOL), preds

@@ -12,7 +12,8 @@ import torch
 from torch import nn
 
 from tode.deploy import DepthCompleter
-from tode.deploy.export import example_inputs, fold_batchnorm
+from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm
+from tode.deploy.onnx_format import ONNX_MASK_OUTPUTS, ONNX_OUTPUTS, read_onnx_info
 from tode.deploy.runners import (
     ENGINE_REGISTRY,
     ENGINES,
@@ -21,7 +22,7 @@ from tode.deploy.runners import (
     check_engine,
 )
 from tode.errors import InputError
-from tode.models import build_model, save_checkpoint
+from tode.models import build_model, load_checkpoint, save_checkpoint
 
 NET_W, NET_H = 64, 48
 DEPTH_RANGE = (0.1, 5.0)
@@ -36,6 +37,16 @@ def checkpoint(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("deploy") / "tiny.safetensors"
     save_checkpoint(build_model("tode").eval(), path,
+                    {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def head_checkpoint(tmp_path_factory) -> Path:
+    """A random TODE-Trans with the transparency head (output (N,2,H,W))."""
+    torch.manual_seed(1)
+    path = tmp_path_factory.mktemp("deploy-head") / "head.safetensors"
+    save_checkpoint(build_model("tode", residual="filled", mask_head=True).eval(), path,
                     {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
     return path
 
@@ -108,6 +119,52 @@ def test_onnx_engine_exports_a_checkpoint_itself(checkpoint, tmp_path, monkeypat
         frame = _frame(seed)
         expected = reference(*frame, depth_scale=1000.0)
         assert np.abs(completer(*frame, depth_scale=1000.0) - expected).max() < tolerance
+
+
+def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_path) -> None:
+    import onnx
+
+    onnx_path = tmp_path / "head.onnx"
+    export_onnx(load_checkpoint(head_checkpoint), onnx_path, (NET_W, NET_H))
+    assert tuple(o.name for o in onnx.load(str(onnx_path)).graph.output) == ONNX_MASK_OUTPUTS
+    rgb, depth = _frame(5)
+    reference = DepthCompleter.from_checkpoint(head_checkpoint).complete(rgb, depth,
+                                                                         depth_scale=1000.0)
+    completers = {"torch bf16": DepthCompleter.from_checkpoint(head_checkpoint,
+                                                                precision="bf16")}
+    for engine in ("onnxruntime", "openvino"):
+        completers[engine] = DepthCompleter.from_checkpoint(head_checkpoint, engine=engine,
+                                                            onnx=onnx_path, threads=1)
+    tolerances = {"torch bf16": BF16_TOLERANCE_M, "onnxruntime": TOLERANCE_M,
+                  "openvino": TOLERANCE_M}
+    for name, completer in completers.items():
+        assert completer.mask_head and completer.runner.mask_head, name
+        got = completer.complete(rgb, depth, depth_scale=1000.0)
+        for result in (reference, got):
+            assert result.mask.shape == depth.shape and result.mask.dtype == np.float32
+            assert result.mask.min() >= 0 and result.mask.max() <= 1
+        assert np.abs(got.depth - reference.depth).max() < tolerances[name], name
+        assert np.abs(got.mask - reference.mask).max() < tolerances[name], name
+    # at the network size nothing is resampled: the model's own depth and sigmoid(logit)
+    small_rgb, small_depth = _frame(6, NET_W, NET_H)
+    with torch.no_grad():
+        out = load_checkpoint(head_checkpoint)(
+            torch.from_numpy(small_rgb.astype(np.float32) / 255).permute(2, 0, 1)[None],
+            torch.from_numpy(small_depth.astype(np.float32) / 1000)[None, None])
+    small = DepthCompleter.from_checkpoint(head_checkpoint).complete(small_rgb, small_depth,
+                                                                     depth_scale=1000.0)
+    np.testing.assert_allclose(small.depth, out[0, 0].clamp(*DEPTH_RANGE).numpy(), atol=1e-6)
+    np.testing.assert_allclose(small.mask, torch.sigmoid(out[0, 1]).numpy(), atol=1e-6)
+    no_head = DepthCompleter.from_checkpoint(checkpoint)
+    assert not no_head.mask_head and no_head.complete(rgb, depth, depth_scale=1000.0).mask is None
+
+
+def test_onnx_outputs_must_be_ours(tmp_path) -> None:
+    inputs = ("rgb", "depth")
+    assert not read_onnx_info(tmp_path, inputs, ONNX_OUTPUTS, {}).mask_head
+    assert read_onnx_info(tmp_path, inputs, ONNX_MASK_OUTPUTS, {}).mask_head
+    with pytest.raises(InputError, match="ONNX outputs are"):
+        read_onnx_info(tmp_path, inputs, ("out", "mask"), {})
 
 
 @pytest.mark.parametrize("precision", ["bf16", "f16"])

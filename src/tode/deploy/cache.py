@@ -12,6 +12,8 @@ import hashlib
 import os
 from pathlib import Path
 
+from tode.deploy.onnx_format import ONNX_FORMAT_VERSION
+
 #: the environment variable naming the cache folder (see :func:`cache_dir`)
 CACHE_ENV = "TODE_CACHE_DIR"
 #: hex digits of a checkpoint's SHA-256 in its export's cache name, and the read block
@@ -29,13 +31,16 @@ def cache_dir() -> Path:
 
 
 def export_name(checkpoint: Path, size: tuple[int, int]) -> str:
-    """The cache name of ``checkpoint``'s export at ``size``: its content hash, the size
-    and the tode version (a new version may export differently)."""
+    """The cache name of ``checkpoint``'s export at ``size``: its content hash, the size,
+    the tode version (a new version may export differently) and the ONNX interface's
+    version (:data:`~tode.deploy.onnx_format.ONNX_FORMAT_VERSION`: an export made before
+    the mask output existed is not reused)."""
     from tode import __version__
 
     digest = hashlib.sha256()
     with checkpoint.open("rb") as f:
         for block in iter(lambda: f.read(HASH_BLOCK_BYTES), b""):
             digest.update(block)
-    return f"{digest.hexdigest()[:HASH_CHARS]}-{size[0]}x{size[1]}-{__version__}.onnx"
+    return (f"{digest.hexdigest()[:HASH_CHARS]}-{size[0]}x{size[1]}-{__version__}"
+            f"-onnx{ONNX_FORMAT_VERSION}.onnx")
 

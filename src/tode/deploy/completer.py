@@ -19,7 +19,9 @@ What happens to a frame (``DepthCompleter.complete``):
 3. The network runs on an engine (:mod:`tode.deploy.runners`: PyTorch, or ONNX Runtime or
    OpenVINO on an exported file), its output is clipped to the depth range and resized
    back to H x W bilinearly (it is dense and smooth; nearest would show blocks). At the
-   network size nothing is resampled.
+   network size nothing is resampled. A network with a mask head also gives the
+   transparency logit, resized the same way and turned into the probability
+   ``Completion.mask``.
 4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`).
 """
 
@@ -55,6 +57,7 @@ from tode.deploy.runners import (
     Runner,
     TorchRunner,
     check_engine,
+    output_channels,
 )
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
@@ -75,6 +78,10 @@ class Completion:
         raw: (H,W) float32 metres, the input depth as read (NaN/inf -> 0 if allowed).
         K: the input's 3x3 intrinsics (float64, pixels) or None.
         K_net: K scaled to the network size, or None.
+        mask: (H,W) float32 in [0, 1] at the input size, the probability that each pixel
+            belongs to a transparent object as the network's mask head predicts it; None
+            for a network without the head. (Not the ``mask`` argument of
+            :meth:`DepthCompleter.complete`, which the caller gives.)
     """
 
     depth: np.ndarray
@@ -82,6 +89,7 @@ class Completion:
     raw: np.ndarray
     K: np.ndarray | None
     K_net: np.ndarray | None
+    mask: np.ndarray | None = None
 
     def pointcloud(self, rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(M,3) float32 camera-frame points in metres of the completed depth's valid pixels
@@ -97,6 +105,11 @@ def _check_K(K: Any) -> np.ndarray:
         raise InputError(f"intrinsics must be a finite 3x3 matrix with positive focal lengths, "
                          f"got shape {K.shape}")
     return K
+
+
+def _sigmoid(logit: np.ndarray) -> np.ndarray:
+    """The probability of a logit, float32, without overflow for large negative logits."""
+    return np.exp(-np.logaddexp(np.float32(0), -logit)).astype(np.float32)
 
 
 def _check_count(name: str, value: int | None) -> None:
@@ -142,7 +155,9 @@ class DepthCompleter:
     many frames (any sizes; each batch runs as one forward pass).
 
     Args:
-        runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32.
+        runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32
+            metres, or (N,2,h,w) depth and transparency logit when its ``mask_head`` is
+            true (:mod:`tode.deploy.runners`).
         size: the network input size (width, height) in pixels.
         depth_range: valid depth (lo, hi) in metres: raw depth outside is missing and the
             output is clipped to it.
@@ -167,6 +182,8 @@ class DepthCompleter:
         except ValueError as err:
             raise InputError(str(err)) from None
         self.runner = runner
+        #: whether the network predicts the transparency mask (``Completion.mask``)
+        self.mask_head = bool(getattr(runner, "mask_head", False))
         self.size = (int(size[0]), int(size[1]))
         self.depth_range = (lo, hi)
         self.policy = policy
@@ -287,15 +304,23 @@ class DepthCompleter:
 
     def _finish(self, out_net: np.ndarray, raw: np.ndarray, mask: np.ndarray | None,
                 K: np.ndarray | None, policy: str) -> Completion:
+        """One frame's :class:`Completion` from the runner's (C,h,w) output ``out_net``."""
         lo, hi = self.depth_range
-        net = np.clip(out_net, lo, hi).astype(np.float32)
+        net = np.clip(out_net[0], lo, hi).astype(np.float32)
         height, width = raw.shape
-        full = net if net.shape == raw.shape else cv2.resize(net, (width, height),
-                                                             interpolation=cv2.INTER_LINEAR)
-        full = apply_policy(policy, full, raw, mask, self._has_depth(raw))
+
+        def resize(values: np.ndarray) -> np.ndarray:
+            if values.shape == raw.shape:
+                return values
+            return cv2.resize(values, (width, height), interpolation=cv2.INTER_LINEAR)
+
+        full = apply_policy(policy, resize(net), raw, mask, self._has_depth(raw))
+        probability = None
+        if self.mask_head:
+            probability = _sigmoid(resize(out_net[1].astype(np.float32)))
         K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
-                          K_net=K_net)
+                          K_net=K_net, mask=probability)
 
     def check(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
               depth_scale: float | None = None, policy: Policy | None = None,
@@ -308,7 +333,9 @@ class DepthCompleter:
     def complete(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
                  depth_scale: float | None = None, policy: Policy | None = None,
                  nonfinite: NonFinite = "error") -> Completion:
-        """Complete one frame and return the :class:`Completion` (depth, raw, K, K_net).
+        """Complete one frame and return the :class:`Completion` (depth, network_depth,
+        raw, K, K_net, and for a network with a mask head the transparency probability
+        ``mask`` (H,W) float32 in [0, 1]).
 
         Args:
             rgb: (H,W,3) uint8 RGB.
@@ -328,7 +355,8 @@ class DepthCompleter:
     def __call__(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
                  depth_scale: float | None = None, policy: Policy | None = None,
                  nonfinite: NonFinite = "error") -> np.ndarray:
-        """Completed (H,W) float32 depth in metres; arguments as :meth:`complete`."""
+        """Completed (H,W) float32 depth in metres; arguments as :meth:`complete` (which
+        also returns the predicted transparency mask of a network with a mask head)."""
         return self.complete(rgb, depth, K, mask, depth_scale, policy, nonfinite).depth
 
     def complete_batch(self, rgbs: Sequence[np.ndarray], depths: Sequence[np.ndarray],
@@ -338,7 +366,9 @@ class DepthCompleter:
                        ) -> list[Completion]:
         """Complete many frames (each may have its own size), ``batch_size`` per forward
         pass (default the completer's :attr:`batch_size`). Every frame is checked before
-        the first forward pass. Returns one :class:`Completion` per frame, in order."""
+        the first forward pass. Returns one :class:`Completion` per frame, in order, each
+        with its (H,W) transparency probability ``mask`` when the network has a mask head
+        (else None)."""
         policy = check_policy(policy or self.policy)
         _check_count("batch_size", batch_size)
         batch_size = batch_size or self.batch_size
@@ -353,6 +383,10 @@ class DepthCompleter:
         for start in range(0, n, batch_size):
             chunk = prepared[start:start + batch_size]
             out = self.runner(np.stack([p[0] for p in chunk]), np.stack([p[1] for p in chunk]))
+            if out.shape[1] != output_channels(self.mask_head):
+                raise InputError(f"the network gave {out.shape[1]} output channels, expected "
+                                 f"{output_channels(self.mask_head)} (an ONNX file exported "
+                                 "by an older tode? export it again)")
             for (_, _, raw, mask, K), pred in zip(chunk, out, strict=True):
-                results.append(self._finish(pred[0], raw, mask, K, policy))
+                results.append(self._finish(pred, raw, mask, K, policy))
         return results

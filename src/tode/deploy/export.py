@@ -1,9 +1,11 @@
 """A network as an ONNX or TorchScript file for deployment, and deployment copies of it.
 
 Both formats take ``rgb`` (N,3,H,W) float32 in [0, 1] and ``depth`` (N,1,H,W) float32
-metres (0 = missing) and return (N,1,H,W) metres (names and metadata:
-:mod:`tode.deploy.onnx_format`). The batch is dynamic; H and W are fixed at export time,
-because the shifted-window attention masks are built for one padded size. The ONNX file
+metres (0 = missing) and return (N,1,H,W) metres; for a network with a mask head the ONNX
+file has a second output, the (N,1,H,W) transparency logit, and the TorchScript module
+returns the network's (N,2,H,W) (names and metadata: :mod:`tode.deploy.onnx_format`).
+The batch is dynamic; H and W are fixed at export time, because the shifted-window
+attention masks are built for one padded size. The ONNX file
 carries the model config and the preprocessing (size, depth range) in its metadata, so
 ``tode complete --checkpoint model.onnx`` needs nothing else.
 
@@ -22,11 +24,15 @@ import warnings
 from collections.abc import Iterator
 from typing import Any
 
+import torch
+from torch import nn
+
 from tode.data.preprocess import DEFAULT_SIZE
-from tode.deploy.onnx_format import ONNX_INPUTS, ONNX_OUTPUT, onnx_metadata
+from tode.deploy.onnx_format import ONNX_INPUTS, onnx_metadata, onnx_outputs
+from tode.deploy.runners import has_mask_head
 from tode.errors import InputError
 from tode.fileio import atomic_path
-from tode.models.common import MIN_SIZE
+from tode.models.common import MIN_SIZE, split_output
 
 #: the ONNX operator set we export to
 ONNX_OPSET = 17
@@ -66,7 +72,6 @@ def fold_batchnorm(model: Any) -> Any:
     Conv2d / ConvTranspose2d inside an ``nn.Sequential`` folded into that convolution's
     weight and bias (the BN becomes Identity). Same outputs up to float rounding (about
     1e-6 m); fewer passes over the feature maps. Uses torch's ``fuse_conv_bn_eval``."""
-    from torch import nn
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
     model = copy.deepcopy(model).eval()
@@ -88,8 +93,6 @@ def example_inputs(size: tuple[int, int], batch: int = TRACE_BATCH, seed: int = 
                    ) -> tuple[Any, Any]:
     """Random (rgb (N,3,H,W) in [0,1], depth (N,1,H,W) in 0.3-1.5 m with some holes) of
     ``size`` (width, height) pixels, for tracing and checks."""
-    import torch
-
     generator = torch.Generator().manual_seed(seed)
     width, height = size
     rgb = torch.rand(batch, 3, height, width, generator=generator)
@@ -103,12 +106,24 @@ def example_inputs(size: tuple[int, int], batch: int = TRACE_BATCH, seed: int = 
 def _quiet_tracing() -> Iterator[None]:
     """Silence the tracer's notes on Python-level branches (our padding decisions are fixed
     once H and W are) and torch.jit's deprecation notices, so the command prints one line."""
-    import torch
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         warnings.simplefilter("ignore", FutureWarning)
         yield
+
+
+class SplitOutputs(nn.Module):
+    """A network with a mask head, its (N,2,H,W) output split into the two ONNX outputs
+    (depth (N,1,H,W) metres, transparency logit (N,1,H,W)) by
+    :func:`tode.models.split_output`."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        return split_output(self.net(rgb, depth))
 
 
 def _metadata(model: Any, size: tuple[int, int]) -> dict[str, str]:
@@ -121,24 +136,26 @@ def export_onnx(model: Any, path: str | os.PathLike[str], size: tuple[int, int] 
     """Export ``model`` (a tode network) to ONNX at ``size`` (width, height) pixels, batch
     dynamic.
 
-    Inputs ``rgb`` (N,3,H,W) and ``depth`` (N,1,H,W), output ``depth_completed`` (N,1,H,W);
-    the metadata holds the config and the preprocessing (see
-    :mod:`tode.deploy.onnx_format`). Written atomically; InputError for a size below the
-    networks' minimum.
+    Inputs ``rgb`` (N,3,H,W) and ``depth`` (N,1,H,W), output ``depth_completed`` (N,1,H,W)
+    metres, and for a network with a mask head (:func:`has_mask_head`) a second output
+    ``transparency_logit`` (N,1,H,W); the metadata holds the config and the preprocessing
+    (see :mod:`tode.deploy.onnx_format`). Written atomically; InputError for a size below
+    the networks' minimum.
     """
     import onnx
-    import torch
 
     size = check_size(size)
     net = inference_copy(model)
+    outputs = onnx_outputs(has_mask_head(model))
+    if has_mask_head(model):
+        net = SplitOutputs(net).eval()
     inputs = example_inputs(size)
     with atomic_path(path) as tmp:
         with torch.no_grad(), _quiet_tracing():
             torch.onnx.export(net, inputs, str(tmp), input_names=list(ONNX_INPUTS),
-                              output_names=[ONNX_OUTPUT], opset_version=opset,
-                              dynamo=False, dynamic_axes={**{name: {0: "batch"}
-                                                             for name in ONNX_INPUTS},
-                                                          ONNX_OUTPUT: {0: "batch"}})
+                              output_names=list(outputs), opset_version=opset,
+                              dynamo=False, dynamic_axes={name: {0: "batch"}
+                                                          for name in (*ONNX_INPUTS, *outputs)})
         proto = onnx.load(str(tmp))
         for key, value in _metadata(model, size).items():
             entry = proto.metadata_props.add()
@@ -153,8 +170,6 @@ def export_torchscript(model: Any, path: str | os.PathLike[str],
     atomically; the batch size may vary, H and W may not. The metadata is stored as the
     extra file ``tode.json``
     (``torch.jit.load(path, _extra_files={"tode.json": ""})``)."""
-    import torch
-
     size = check_size(size)
     net = inference_copy(model)
     inputs = example_inputs(size)

@@ -3,8 +3,11 @@ their registry (:data:`ENGINE_REGISTRY`).
 
 A runner is called on a batch: ``rgb`` (N,3,h,w) float32 in [0, 1] and ``depth``
 (N,1,h,w) float32 metres (0 = missing) -> (N,1,h,w) float32 metres, at the network size
-h x w pixels; it carries the network's ``model_config`` and its preprocessing ``data``
-(size, depth range, colour resizing) as the checkpoint or ONNX file recorded them.
+h x w pixels, or, for a network with a mask head (``mask_head``), (N,2,h,w): channel 0
+depth in metres, channel 1 the logit of the probability that the pixel belongs to a
+transparent object (the network's own layout, :func:`tode.models.split_output`). It
+carries the network's ``model_config``, its preprocessing ``data`` (size, depth range,
+colour resizing) as the checkpoint or ONNX file recorded them, and ``mask_head``.
 
 Engines and their precisions:
 
@@ -34,7 +37,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from tode.deploy.onnx_format import ONNX_INPUTS, read_onnx_info
+from tode.deploy.onnx_format import ONNX_INPUTS, onnx_outputs, read_onnx_info
 from tode.errors import InputError
 
 TORCH_PRECISIONS = ("f32", "bf16", "f16")
@@ -46,14 +49,32 @@ DEFAULT_PRECISION = "f32"
 DEFAULT_ENGINE = "torch"
 
 
+#: output channels of a runner: depth, and the transparency logit of a mask head
+DEPTH_CHANNELS = 1
+MASK_HEAD_CHANNELS = 2
+
+
 class Runner(Protocol):
     """The interface of every engine: ``runner(rgb (N,3,h,w), depth (N,1,h,w))`` float32
-    (colour in [0, 1], depth in metres) -> (N,1,h,w) float32 metres."""
+    (colour in [0, 1], depth in metres) -> (N,1,h,w) float32 metres, or (N,2,h,w) depth and
+    transparency logit when ``mask_head`` (a runner without the attribute has no head)."""
 
     model_config: dict[str, Any]
     data: dict[str, Any]
+    mask_head: bool
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray: ...
+
+
+def has_mask_head(model: Any) -> bool:
+    """Whether the network ``model`` outputs (N,2,H,W), depth and the transparency logit
+    (TODE-Trans built with ``mask_head=True``), rather than (N,1,H,W) depth."""
+    return bool(getattr(model, "mask_head", False))
+
+
+def output_channels(mask_head: bool) -> int:
+    """Channels of a runner's output: 2 with a mask head (depth, logit), else 1."""
+    return MASK_HEAD_CHANNELS if mask_head else DEPTH_CHANNELS
 
 
 class TorchRunner:
@@ -69,6 +90,7 @@ class TorchRunner:
         self.model_config: dict[str, Any] = dict(getattr(model, "model_config", {}) or {})
         info = getattr(model, "checkpoint_info", None) or {}
         self.data: dict[str, Any] = dict(info.get("data") or {})
+        self.mask_head = has_mask_head(model)
 
     def _autocast(self) -> contextlib.AbstractContextManager[Any]:
         import torch
@@ -110,12 +132,14 @@ class OnnxRuntimeRunner:
                                                 providers=["CPUExecutionProvider"])
         except Exception as err:  # ORT raises its own Fail/InvalidGraph types
             raise _onnx_error(path, err) from err
-        self.model_config, self.data = read_onnx_info(
-            path, [i.name for i in self.session.get_inputs()],
-            self.session.get_modelmeta().custom_metadata_map)
+        info = read_onnx_info(path, [i.name for i in self.session.get_inputs()],
+                              [o.name for o in self.session.get_outputs()],
+                              self.session.get_modelmeta().custom_metadata_map)
+        self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        return self.session.run(None, dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))[0]
+        outputs = self.session.run(None, dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
+        return np.concatenate(outputs, axis=1) if len(outputs) > 1 else outputs[0]
 
 
 class OpenVinoRunner:
@@ -138,9 +162,10 @@ class OpenVinoRunner:
             proto = onnx.load(str(path), load_external_data=False)
         except Exception as err:  # OpenVINO and onnx raise error types of their own
             raise _onnx_error(path, err) from err
-        self.model_config, self.data = read_onnx_info(
-            path, [i.name for i in proto.graph.input],
-            {prop.key: prop.value for prop in proto.metadata_props})
+        info = read_onnx_info(path, [i.name for i in proto.graph.input],
+                              [o.name for o in proto.graph.output],
+                              {prop.key: prop.value for prop in proto.metadata_props})
+        self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
         self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": precision,
                                        "PERFORMANCE_HINT": "LATENCY"}
         if threads:
@@ -157,7 +182,8 @@ class OpenVinoRunner:
             self._requests[key] = compiled.create_infer_request()
         request = self._requests[key]
         request.infer(dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
-        return np.array(request.get_output_tensor(0).data, dtype=np.float32)
+        return np.concatenate([np.array(request.get_output_tensor(i).data, dtype=np.float32)
+                               for i in range(len(onnx_outputs(self.mask_head)))], axis=1)
 
 
 @dataclass(frozen=True)
