@@ -15,6 +15,7 @@ import tode
 from tode.cli import main as tode_main
 from tode.deploy import DepthCompleter
 from tode.deploy.modes import DEFAULT_MODE
+from tode.deploy.policies import auto_weight
 from tode.errors import InputError
 from tode.geometry import read_ply
 from tode.models import build_model, save_checkpoint
@@ -28,6 +29,22 @@ def checkpoint(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     model = build_model("tode").eval()
     path = tmp_path_factory.mktemp("ckpt") / "tiny.safetensors"
+    save_checkpoint(model, path, {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def head_checkpoint(tmp_path_factory) -> Path:
+    """A random TODE-Trans with the transparency head, its logit's bias set so that about
+    half of a random frame's pixels are predicted transparent."""
+    torch.manual_seed(0)
+    model = build_model("tode", residual="filled", mask_head=True).eval()
+    rgb, depth_mm = _frame(NET_W, NET_H, seed=20)
+    with torch.no_grad():
+        logit = model(torch.from_numpy(rgb.astype(np.float32) / 255).permute(2, 0, 1)[None],
+                      torch.from_numpy(depth_mm.astype(np.float32) / 1000)[None, None])[0, 1]
+        model.mask_final[3].bias -= logit.median()
+    path = tmp_path_factory.mktemp("ckpt-head") / "head.safetensors"
     save_checkpoint(model, path, {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
     return path
 
@@ -126,6 +143,39 @@ def test_policies(completer) -> None:
         completer(rgb, raw, policy="fill-mask")
     with pytest.raises(ValueError, match="policy"):
         completer(rgb, raw, policy="keep")
+
+
+def test_auto_is_the_default_of_a_mask_head_and_keeps_the_raw_depth_exactly(
+        head_checkpoint) -> None:
+    completer = DepthCompleter.from_checkpoint(head_checkpoint)
+    assert completer.mask_head and completer.policy == "auto"
+    rgb, depth_mm = _frame(90, 70, seed=21)
+    depth_mm[:6, -6:] = 7000  # beyond the 5 m range
+    auto = completer.complete(rgb, depth_mm, depth_scale=1000.0)
+    replaced = completer(rgb, depth_mm, depth_scale=1000.0, policy="replace")
+    raw = depth_mm.astype(np.float32) / np.float32(1000.0)  # what the reader decodes
+    weight = auto_weight(auto.mask)
+    valid = (depth_mm > 0) & (depth_mm <= 5000)
+    keep, network = (weight == 0) & valid, (weight == 1) | ~valid
+    assert keep.sum() > 100 and (network & valid).sum() > 100
+    assert np.array_equal(auto.depth[keep].view(np.uint32), raw[keep].view(np.uint32))
+    assert np.array_equal(auto.depth[network], replaced[network])
+    assert (~valid).sum() > 100 and np.array_equal(auto.depth[~valid], replaced[~valid])
+
+
+def test_auto_needs_a_mask_head(completer, checkpoint, tmp_path, capsys) -> None:
+    rgb, depth_mm = _frame(40, 30, seed=22)
+    with pytest.raises(InputError, match="policy 'auto' needs a network with a mask head"):
+        completer(rgb, depth_mm, depth_scale=1000.0, policy="auto")
+    with pytest.raises(InputError, match="policy 'auto' needs a network with a mask head"):
+        DepthCompleter.from_checkpoint(checkpoint, policy="auto")
+    rgb_path, depth_path, _, _ = _write_pair(tmp_path, "a")
+    code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path),
+                           "--depth", str(depth_path), "--policy", "auto", "--out",
+                           str(tmp_path / "o")], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "needs a network with a mask head" in lines[0]
+    assert not (tmp_path / "o").exists()
 
 
 def test_intrinsics_are_scaled_to_the_network_size(completer) -> None:

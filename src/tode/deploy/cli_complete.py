@@ -172,7 +172,7 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 def _build_parser() -> argparse.ArgumentParser:
     from tode.data.io import DEFAULT_DEPTH_SCALE
     from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE, modes_help
-    from tode.deploy.policies import DEFAULT_POLICY, POLICIES
+    from tode.deploy.policies import DEFAULT_MASK_HEAD_POLICY, DEFAULT_POLICY, POLICIES
     from tode.deploy.runners import ENGINES, PRECISIONS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
@@ -202,9 +202,13 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="intrinsics file (json/yaml/npy/txt); in folder mode default: an "
                              "intrinsics.* / camera_intrinsics.* in the folder")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
-                        help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
-                        "the network everywhere)")
+    parser.add_argument("--policy", choices=POLICIES, default=None,
+                        help="what to keep from the raw depth (default: "
+                        f"{DEFAULT_MASK_HEAD_POLICY} for a model with a mask head: the network "
+                        "on the transparent objects it finds and where the raw depth is "
+                        f"missing, the raw depth exactly elsewhere; {DEFAULT_POLICY} for a "
+                        "model without one: the network everywhere). auto needs a mask head; "
+                        "fill-mask needs --mask")
     parser.add_argument("--engine", choices=ENGINES, default=None,
                         help=f"default {DEFAULT_MODE.engine} on the CPU "
                         f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "

@@ -22,7 +22,10 @@ What happens to a frame (``DepthCompleter.complete``):
    network size nothing is resampled. A network with a mask head also gives the
    transparency logit, resized the same way and turned into the probability
    ``Completion.mask``.
-4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`).
+4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`): by
+   default ``auto`` for a network with a mask head (the network on the transparent objects
+   it finds and where the raw depth is missing, the raw depth exactly elsewhere),
+   ``replace`` (the network everywhere) for one without.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from tode.data.preprocess import (
     network_inputs,
 )
 from tode.deploy.cache import cache_dir, export_name
-from tode.deploy.policies import DEFAULT_POLICY, Policy, apply_policy, check_policy
+from tode.deploy.policies import Policy, apply_policy, check_policy, default_policy
 from tode.deploy.runners import (
     DEFAULT_ENGINE,
     DEFAULT_PRECISION,
@@ -57,6 +60,7 @@ from tode.deploy.runners import (
     Runner,
     TorchRunner,
     check_engine,
+    has_mask_head,
     output_channels,
 )
 from tode.errors import InputError
@@ -161,7 +165,9 @@ class DepthCompleter:
         size: the network input size (width, height) in pixels.
         depth_range: valid depth (lo, hi) in metres: raw depth outside is missing and the
             output is clipped to it.
-        policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`).
+        policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`);
+            None: "auto" when the runner has a mask head, else "replace"
+            (:func:`~tode.deploy.policies.default_policy`).
         model_config: the network's config, for information.
         rgb_resize: colour resizing, as the network was trained ("bilinear" or "area").
         batch_size: frames per forward pass of :meth:`complete_batch`.
@@ -169,10 +175,12 @@ class DepthCompleter:
 
     def __init__(self, runner: Runner, size: tuple[int, int] = DEFAULT_SIZE,
                  depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE,
-                 policy: Policy = DEFAULT_POLICY, model_config: dict[str, Any] | None = None,
+                 policy: Policy | None = None, model_config: dict[str, Any] | None = None,
                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
                  batch_size: int = DEFAULT_BATCH_SIZE) -> None:
-        check_policy(policy)
+        #: whether the network predicts the transparency mask (``Completion.mask``)
+        self.mask_head = bool(getattr(runner, "mask_head", False))
+        policy = check_policy(policy or default_policy(self.mask_head), mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
         lo, hi = (float(v) for v in depth_range)
         if not (0 <= lo < hi):
@@ -182,8 +190,6 @@ class DepthCompleter:
         except ValueError as err:
             raise InputError(str(err)) from None
         self.runner = runner
-        #: whether the network predicts the transparency mask (``Completion.mask``)
-        self.mask_head = bool(getattr(runner, "mask_head", False))
         self.size = (int(size[0]), int(size[1]))
         self.depth_range = (lo, hi)
         self.policy = policy
@@ -193,7 +199,7 @@ class DepthCompleter:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
                         engine: str = DEFAULT_ENGINE, precision: str = DEFAULT_PRECISION,
-                        policy: Policy = DEFAULT_POLICY, size: tuple[int, int] | None = None,
+                        policy: Policy | None = None, size: tuple[int, int] | None = None,
                         threads: int | None = None, onnx: str | os.PathLike[str] | None = None,
                         batch_size: int = DEFAULT_BATCH_SIZE) -> DepthCompleter:
         """A completer from any checkpoint ``tode eval`` takes, or from an exported ONNX file.
@@ -210,7 +216,9 @@ class DepthCompleter:
                 step; later calls on the same file and size reuse it).
             precision: compute precision, one the engine supports (see
                 :mod:`tode.deploy.runners`; default "f32").
-            policy: the default policy (see :data:`tode.deploy.policies.POLICIES`).
+            policy: the default policy (see :data:`tode.deploy.policies.POLICIES`); None:
+                "auto" for a network with a mask head, else "replace". "auto" for a
+                network without the head raises InputError.
             size: network input size (width, height) in pixels; default the checkpoint's
                 ``data["size"]``, else 320x240. An ONNX file fixes its own size.
             threads: CPU threads of ONNX Runtime / OpenVINO (default: their own choice).
@@ -228,7 +236,8 @@ class DepthCompleter:
         if is_onnx and engine == "torch":
             engine = "onnxruntime"
         spec = check_engine(engine, precision, device)
-        check_policy(policy)
+        if policy is not None:
+            check_policy(policy)
         _check_count("threads", threads)
         _check_count("batch_size", batch_size)
         if onnx is not None and (is_onnx or not spec.runs_onnx):
@@ -241,6 +250,8 @@ class DepthCompleter:
             from tode.models import load_checkpoint
 
             model = load_checkpoint(path, "cpu" if spec.runs_onnx else device)
+            if policy is not None:  # before an export, which takes seconds
+                check_policy(policy, mask_head=has_mask_head(model))
             data = dict(model.checkpoint_info.get("data") or {})
             config = model.model_config
             if spec.runs_onnx:
@@ -296,7 +307,7 @@ class DepthCompleter:
                 raise InputError(f"mask is {mask.shape[::-1]} (WxH) but depth is "
                                  f"{raw.shape[::-1]}")
             mask = mask.astype(bool)
-        check_policy(policy, mask is not None)
+        check_policy(policy, mask is not None, self.mask_head)
         K_checked = None if K is None else _check_K(K)
         rgb_net, depth_net = network_inputs(rgb, raw, self.size, self.depth_range,
                                             self.rgb_resize)
@@ -314,10 +325,10 @@ class DepthCompleter:
                 return values
             return cv2.resize(values, (width, height), interpolation=cv2.INTER_LINEAR)
 
-        full = apply_policy(policy, resize(net), raw, mask, self._has_depth(raw))
         probability = None
         if self.mask_head:
             probability = _sigmoid(resize(out_net[1].astype(np.float32)))
+        full = apply_policy(policy, resize(net), raw, mask, self._has_depth(raw), probability)
         K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
                           K_net=K_net, mask=probability)
@@ -327,7 +338,7 @@ class DepthCompleter:
               nonfinite: NonFinite = "error") -> None:
         """Run every check of :meth:`complete` without the network; raises
         :class:`InputError` on the first problem."""
-        policy = check_policy(policy or self.policy)
+        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
         self._prepare(rgb, depth, K, mask, depth_scale, policy, nonfinite)
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
@@ -343,7 +354,8 @@ class DepthCompleter:
             K: (3,3) intrinsics of the input in pixels, optional (for ``K_net`` and point
                 clouds).
             mask: (H,W) bool / 0-1 / 0-255, e.g. the transparent objects; needed by
-                "fill-mask".
+                "fill-mask" (the other policies do not use it; "auto" uses the network's
+                own mask).
             depth_scale: units per metre of integer depth (1000 = millimetres).
             policy: overrides the completer's policy for this call.
             nonfinite: "error" (NaN/inf raise InputError) or "missing" (treated as 0).
@@ -369,7 +381,7 @@ class DepthCompleter:
         the first forward pass. Returns one :class:`Completion` per frame, in order, each
         with its (H,W) transparency probability ``mask`` when the network has a mask head
         (else None)."""
-        policy = check_policy(policy or self.policy)
+        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
         batch_size = batch_size or self.batch_size
         n = len(rgbs)

@@ -1,6 +1,14 @@
 """What a completion keeps from the raw depth (the policy). No torch import.
 
-- ``replace``: the network's output everywhere (what the paper evaluates; the default);
+- ``auto`` (the default for a network with a mask head; it needs one): the network's depth
+  where the network's own transparency mask says transparent (probability >=
+  :data:`AUTO_THRESHOLD`, the region grown by :data:`AUTO_GROW_PX` pixels and feathered
+  over :data:`AUTO_FEATHER_PX` more, both at a capture of :data:`AUTO_REFERENCE_SIDE_PX`
+  pixels on its shorter side and in proportion at other sizes) and wherever the raw depth
+  is missing or outside the depth range; elsewhere the raw depth exactly, the very float
+  that was read;
+- ``replace``: the network's output everywhere (what the paper evaluates; the default for
+  a network without a mask head);
 - ``fill-mask``: the network inside ``mask`` (e.g. the transparent objects), the raw depth
   exactly, holes included, outside it;
 - ``fill-missing``: the raw depth where it is valid (inside the depth range), the network
@@ -11,33 +19,91 @@ from __future__ import annotations
 
 from typing import Literal, get_args
 
+import cv2
 import numpy as np
 
 from tode.errors import InputError
 
-Policy = Literal["replace", "fill-mask", "fill-missing"]
+Policy = Literal["auto", "replace", "fill-mask", "fill-missing"]
 POLICIES: tuple[Policy, ...] = get_args(Policy)
+#: the default policy of a network without a mask head ...
 DEFAULT_POLICY: Policy = "replace"
+#: ... and of a network with one
+DEFAULT_MASK_HEAD_POLICY: Policy = "auto"
+#: ``auto``: a pixel is transparent where the predicted probability is at least this
+AUTO_THRESHOLD = 0.5
+#: ``auto``: the transparent region is grown by AUTO_GROW_PX pixels (the network's weight
+#: stays 1 there), then the weight ramps linearly down to 0 over AUTO_FEATHER_PX more
+#: pixels, at a capture whose shorter side is AUTO_REFERENCE_SIDE_PX pixels (640x480: one
+#: pixel of a 160x120 network is 4 pixels there, so the region is grown by about the mask's
+#: own resolution and the sensor's artefacts at object borders are covered); at other sizes
+#: both are scaled with the shorter side, and are at least AUTO_MIN_BAND_PX
+AUTO_GROW_PX = 4.0
+AUTO_FEATHER_PX = 4.0
+AUTO_REFERENCE_SIDE_PX = 480
+AUTO_MIN_BAND_PX = 1.0
 
 
-def check_policy(policy: str, has_mask: bool = True) -> Policy:
-    """``policy`` if it is one of :data:`POLICIES` (and, for "fill-mask", ``has_mask``),
-    else InputError."""
+def default_policy(mask_head: bool) -> Policy:
+    """The default policy of a network with (``mask_head``) or without a mask head."""
+    return DEFAULT_MASK_HEAD_POLICY if mask_head else DEFAULT_POLICY
+
+
+def check_policy(policy: str, has_mask: bool = True, mask_head: bool = True) -> Policy:
+    """``policy`` if it is one of :data:`POLICIES` (and, for "fill-mask", ``has_mask``: a
+    mask is given; for "auto", ``mask_head``: the network predicts the mask), else
+    InputError."""
     if policy not in POLICIES:
         raise InputError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
     if policy == "fill-mask" and not has_mask:
         raise InputError("policy 'fill-mask' needs a mask")
+    if policy == "auto" and not mask_head:
+        others = ", ".join(p for p in POLICIES if p != "auto")
+        raise InputError(f"policy 'auto' needs a network with a mask head, and this one has "
+                         f"none (choose {others})")
     return policy  # type: ignore[return-value]
 
 
+def auto_band_px(shape: tuple[int, ...]) -> tuple[float, float]:
+    """(grow, feather) in pixels of ``auto`` for a capture of ``shape`` (H, W, ...):
+    :data:`AUTO_GROW_PX` and :data:`AUTO_FEATHER_PX` scaled with the shorter side."""
+    scale = min(shape[0], shape[1]) / AUTO_REFERENCE_SIDE_PX
+    return (max(AUTO_MIN_BAND_PX, AUTO_GROW_PX * scale),
+            max(AUTO_MIN_BAND_PX, AUTO_FEATHER_PX * scale))
+
+
+def auto_weight(probability: np.ndarray) -> np.ndarray:
+    """(H,W) float32 in [0, 1]: the weight ``auto`` gives the network from the (H,W)
+    transparency ``probability`` alone. 1 where the probability is >= AUTO_THRESHOLD and
+    within the grow distance of such a pixel (Euclidean distance, :func:`auto_band_px`),
+    ramping linearly to 0 over the feather band beyond, 0 farther away."""
+    region = np.asarray(probability) >= AUTO_THRESHOLD
+    if not region.any():
+        return np.zeros(region.shape, np.float32)
+    # distance of every pixel to the nearest transparent one (0 inside)
+    distance = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2,
+                                     cv2.DIST_MASK_PRECISE)
+    grow, feather = auto_band_px(region.shape)
+    return np.clip((grow + feather - distance) / feather, 0.0, 1.0).astype(np.float32)
+
+
 def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
-                 mask: np.ndarray | None, raw_valid: np.ndarray) -> np.ndarray:
+                 mask: np.ndarray | None, raw_valid: np.ndarray,
+                 probability: np.ndarray | None = None) -> np.ndarray:
     """(H,W) metres: the network's ``network`` (H,W) metres combined with the ``raw``
     (H,W) metres by ``policy``; ``mask`` (H,W) bool is needed by "fill-mask",
-    ``raw_valid`` (H,W) bool marks the raw depths "fill-missing" keeps (checked
-    beforehand by :func:`check_policy`)."""
+    ``raw_valid`` (H,W) bool marks the raw depths "fill-missing" and "auto" may keep, and
+    ``probability`` (H,W) in [0, 1], the network's transparency mask, is needed by "auto"
+    (checked beforehand by :func:`check_policy`). Where a policy keeps the raw depth the
+    output is ``raw``'s value exactly."""
     if policy == "fill-mask":
         return np.where(mask, network, raw)
     if policy == "fill-missing":
         return np.where(raw_valid, raw, network)
+    if policy == "auto":
+        if probability is None:
+            raise ValueError("policy 'auto' needs the network's transparency probability")
+        weight = np.where(raw_valid, auto_weight(probability), np.float32(1))
+        blend = weight * network + (1 - weight) * raw
+        return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
     return network
