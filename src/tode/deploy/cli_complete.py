@@ -257,7 +257,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     ``--engine``, ``--onnx``, ``--precision``, ``--device``, ``--threads``), shared by
     ``tode complete`` and ``tode live``; :func:`load_completer` reads them."""
     from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE
-    from tode.deploy.policies import DEFAULT_POLICY, POLICIES
+    from tode.deploy.policies import DEFAULT_MASK_HEAD_POLICY, DEFAULT_POLICY, POLICIES
     from tode.deploy.runners import ENGINES, PRECISIONS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
@@ -266,9 +266,13 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a checkpoint 'tode eval' takes, an .onnx from 'tode export', or "
                         f"the name of a bundled model (default: the bundled "
                         f"{DEFAULT_PRETRAINED}). Bundled: {bundled}")
-    parser.add_argument("--policy", choices=POLICIES, default=DEFAULT_POLICY,
-                        help=f"what to keep from the raw depth (default {DEFAULT_POLICY}: "
-                        "the network everywhere)")
+    parser.add_argument("--policy", choices=POLICIES, default=None,
+                        help="what to keep from the raw depth (default: "
+                        f"{DEFAULT_MASK_HEAD_POLICY} for a model with a mask head: the network "
+                        "on the transparent objects it finds and where the raw depth is "
+                        f"missing, the raw depth exactly elsewhere; {DEFAULT_POLICY} for a "
+                        "model without one: the network everywhere). auto needs a mask head; "
+                        "fill-mask needs --mask")
     parser.add_argument("--engine", choices=ENGINES, default=None,
                         help=f"default {DEFAULT_MODE.engine} on the CPU "
                         f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "

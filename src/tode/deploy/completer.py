@@ -19,8 +19,13 @@ What happens to a frame (``DepthCompleter.complete``):
 3. The network runs on an engine (:mod:`tode.deploy.runners`: PyTorch, or ONNX Runtime or
    OpenVINO on an exported file), its output is clipped to the depth range and resized
    back to H x W bilinearly (it is dense and smooth; nearest would show blocks). At the
-   network size nothing is resampled.
-4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`).
+   network size nothing is resampled. A network with a mask head also gives the
+   transparency logit, resized the same way and turned into the probability
+   ``Completion.mask``.
+4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`): by
+   default ``auto`` for a network with a mask head (the network on the transparent objects
+   it finds and where the raw depth is missing, the raw depth exactly elsewhere),
+   ``replace`` (the network everywhere) for one without.
 """
 
 from __future__ import annotations
@@ -47,7 +52,7 @@ from tode.data.preprocess import (
     network_inputs,
 )
 from tode.deploy.cache import cache_dir, export_name
-from tode.deploy.policies import DEFAULT_POLICY, Policy, apply_policy, check_policy
+from tode.deploy.policies import Policy, apply_policy, check_policy, default_policy
 from tode.deploy.runners import (
     DEFAULT_ENGINE,
     DEFAULT_PRECISION,
@@ -55,6 +60,8 @@ from tode.deploy.runners import (
     Runner,
     TorchRunner,
     check_engine,
+    has_mask_head,
+    output_channels,
 )
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
@@ -75,6 +82,10 @@ class Completion:
         raw: (H,W) float32 metres, the input depth as read (NaN/inf -> 0 if allowed).
         K: the input's 3x3 intrinsics (float64, pixels) or None.
         K_net: K scaled to the network size, or None.
+        mask: (H,W) float32 in [0, 1] at the input size, the probability that each pixel
+            belongs to a transparent object as the network's mask head predicts it; None
+            for a network without the head. (Not the ``mask`` argument of
+            :meth:`DepthCompleter.complete`, which the caller gives.)
     """
 
     depth: np.ndarray
@@ -82,6 +93,7 @@ class Completion:
     raw: np.ndarray
     K: np.ndarray | None
     K_net: np.ndarray | None
+    mask: np.ndarray | None = None
 
     def pointcloud(self, rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(M,3) float32 camera-frame points in metres of the completed depth's valid pixels
@@ -97,6 +109,11 @@ def _check_K(K: Any) -> np.ndarray:
         raise InputError(f"intrinsics must be a finite 3x3 matrix with positive focal lengths, "
                          f"got shape {K.shape}")
     return K
+
+
+def _sigmoid(logit: np.ndarray) -> np.ndarray:
+    """The probability of a logit, float32, without overflow for large negative logits."""
+    return np.exp(-np.logaddexp(np.float32(0), -logit)).astype(np.float32)
 
 
 def _check_count(name: str, value: int | None) -> None:
@@ -142,11 +159,15 @@ class DepthCompleter:
     many frames (any sizes; each batch runs as one forward pass).
 
     Args:
-        runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32.
+        runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32
+            metres, or (N,2,h,w) depth and transparency logit when its ``mask_head`` is
+            true (:mod:`tode.deploy.runners`).
         size: the network input size (width, height) in pixels.
         depth_range: valid depth (lo, hi) in metres: raw depth outside is missing and the
             output is clipped to it.
-        policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`).
+        policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`);
+            None: "auto" when the runner has a mask head, else "replace"
+            (:func:`~tode.deploy.policies.default_policy`).
         model_config: the network's config, for information.
         rgb_resize: colour resizing, as the network was trained ("bilinear" or "area").
         batch_size: frames per forward pass of :meth:`complete_batch`.
@@ -154,10 +175,12 @@ class DepthCompleter:
 
     def __init__(self, runner: Runner, size: tuple[int, int] = DEFAULT_SIZE,
                  depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE,
-                 policy: Policy = DEFAULT_POLICY, model_config: dict[str, Any] | None = None,
+                 policy: Policy | None = None, model_config: dict[str, Any] | None = None,
                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
                  batch_size: int = DEFAULT_BATCH_SIZE) -> None:
-        check_policy(policy)
+        #: whether the network predicts the transparency mask (``Completion.mask``)
+        self.mask_head = bool(getattr(runner, "mask_head", False))
+        policy = check_policy(policy or default_policy(self.mask_head), mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
         lo, hi = (float(v) for v in depth_range)
         if not (0 <= lo < hi):
@@ -176,7 +199,7 @@ class DepthCompleter:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
                         engine: str = DEFAULT_ENGINE, precision: str = DEFAULT_PRECISION,
-                        policy: Policy = DEFAULT_POLICY, size: tuple[int, int] | None = None,
+                        policy: Policy | None = None, size: tuple[int, int] | None = None,
                         threads: int | None = None, onnx: str | os.PathLike[str] | None = None,
                         batch_size: int = DEFAULT_BATCH_SIZE) -> DepthCompleter:
         """A completer from any checkpoint ``tode eval`` takes, or from an exported ONNX file.
@@ -193,7 +216,9 @@ class DepthCompleter:
                 step; later calls on the same file and size reuse it).
             precision: compute precision, one the engine supports (see
                 :mod:`tode.deploy.runners`; default "f32").
-            policy: the default policy (see :data:`tode.deploy.policies.POLICIES`).
+            policy: the default policy (see :data:`tode.deploy.policies.POLICIES`); None:
+                "auto" for a network with a mask head, else "replace". "auto" for a
+                network without the head raises InputError.
             size: network input size (width, height) in pixels; default the checkpoint's
                 ``data["size"]``, else 320x240. An ONNX file fixes its own size.
             threads: CPU threads of ONNX Runtime / OpenVINO (default: their own choice).
@@ -211,7 +236,8 @@ class DepthCompleter:
         if is_onnx and engine == "torch":
             engine = "onnxruntime"
         spec = check_engine(engine, precision, device)
-        check_policy(policy)
+        if policy is not None:
+            check_policy(policy)
         _check_count("threads", threads)
         _check_count("batch_size", batch_size)
         if onnx is not None and (is_onnx or not spec.runs_onnx):
@@ -224,6 +250,8 @@ class DepthCompleter:
             from tode.models import load_checkpoint
 
             model = load_checkpoint(path, "cpu" if spec.runs_onnx else device)
+            if policy is not None:  # before an export, which takes seconds
+                check_policy(policy, mask_head=has_mask_head(model))
             data = dict(model.checkpoint_info.get("data") or {})
             config = model.model_config
             if spec.runs_onnx:
@@ -279,7 +307,7 @@ class DepthCompleter:
                 raise InputError(f"mask is {mask.shape[::-1]} (WxH) but depth is "
                                  f"{raw.shape[::-1]}")
             mask = mask.astype(bool)
-        check_policy(policy, mask is not None)
+        check_policy(policy, mask is not None, self.mask_head)
         K_checked = None if K is None else _check_K(K)
         rgb_net, depth_net = network_inputs(rgb, raw, self.size, self.depth_range,
                                             self.rgb_resize)
@@ -287,28 +315,38 @@ class DepthCompleter:
 
     def _finish(self, out_net: np.ndarray, raw: np.ndarray, mask: np.ndarray | None,
                 K: np.ndarray | None, policy: str) -> Completion:
+        """One frame's :class:`Completion` from the runner's (C,h,w) output ``out_net``."""
         lo, hi = self.depth_range
-        net = np.clip(out_net, lo, hi).astype(np.float32)
+        net = np.clip(out_net[0], lo, hi).astype(np.float32)
         height, width = raw.shape
-        full = net if net.shape == raw.shape else cv2.resize(net, (width, height),
-                                                             interpolation=cv2.INTER_LINEAR)
-        full = apply_policy(policy, full, raw, mask, self._has_depth(raw))
+
+        def resize(values: np.ndarray) -> np.ndarray:
+            if values.shape == raw.shape:
+                return values
+            return cv2.resize(values, (width, height), interpolation=cv2.INTER_LINEAR)
+
+        probability = None
+        if self.mask_head:
+            probability = _sigmoid(resize(out_net[1].astype(np.float32)))
+        full = apply_policy(policy, resize(net), raw, mask, self._has_depth(raw), probability)
         K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
-                          K_net=K_net)
+                          K_net=K_net, mask=probability)
 
     def check(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
               depth_scale: float | None = None, policy: Policy | None = None,
               nonfinite: NonFinite = "error") -> None:
         """Run every check of :meth:`complete` without the network; raises
         :class:`InputError` on the first problem."""
-        policy = check_policy(policy or self.policy)
+        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
         self._prepare(rgb, depth, K, mask, depth_scale, policy, nonfinite)
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
                  depth_scale: float | None = None, policy: Policy | None = None,
                  nonfinite: NonFinite = "error") -> Completion:
-        """Complete one frame and return the :class:`Completion` (depth, raw, K, K_net).
+        """Complete one frame and return the :class:`Completion` (depth, network_depth,
+        raw, K, K_net, and for a network with a mask head the transparency probability
+        ``mask`` (H,W) float32 in [0, 1]).
 
         Args:
             rgb: (H,W,3) uint8 RGB.
@@ -316,7 +354,8 @@ class DepthCompleter:
             K: (3,3) intrinsics of the input in pixels, optional (for ``K_net`` and point
                 clouds).
             mask: (H,W) bool / 0-1 / 0-255, e.g. the transparent objects; needed by
-                "fill-mask".
+                "fill-mask" (the other policies do not use it; "auto" uses the network's
+                own mask).
             depth_scale: units per metre of integer depth (1000 = millimetres).
             policy: overrides the completer's policy for this call.
             nonfinite: "error" (NaN/inf raise InputError) or "missing" (treated as 0).
@@ -328,7 +367,8 @@ class DepthCompleter:
     def __call__(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
                  depth_scale: float | None = None, policy: Policy | None = None,
                  nonfinite: NonFinite = "error") -> np.ndarray:
-        """Completed (H,W) float32 depth in metres; arguments as :meth:`complete`."""
+        """Completed (H,W) float32 depth in metres; arguments as :meth:`complete` (which
+        also returns the predicted transparency mask of a network with a mask head)."""
         return self.complete(rgb, depth, K, mask, depth_scale, policy, nonfinite).depth
 
     def complete_batch(self, rgbs: Sequence[np.ndarray], depths: Sequence[np.ndarray],
@@ -338,8 +378,10 @@ class DepthCompleter:
                        ) -> list[Completion]:
         """Complete many frames (each may have its own size), ``batch_size`` per forward
         pass (default the completer's :attr:`batch_size`). Every frame is checked before
-        the first forward pass. Returns one :class:`Completion` per frame, in order."""
-        policy = check_policy(policy or self.policy)
+        the first forward pass. Returns one :class:`Completion` per frame, in order, each
+        with its (H,W) transparency probability ``mask`` when the network has a mask head
+        (else None)."""
+        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
         batch_size = batch_size or self.batch_size
         n = len(rgbs)
@@ -353,6 +395,10 @@ class DepthCompleter:
         for start in range(0, n, batch_size):
             chunk = prepared[start:start + batch_size]
             out = self.runner(np.stack([p[0] for p in chunk]), np.stack([p[1] for p in chunk]))
+            if out.shape[1] != output_channels(self.mask_head):
+                raise InputError(f"the network gave {out.shape[1]} output channels, expected "
+                                 f"{output_channels(self.mask_head)} (an ONNX file exported "
+                                 "by an older tode? export it again)")
             for (_, _, raw, mask, K), pred in zip(chunk, out, strict=True):
-                results.append(self._finish(pred[0], raw, mask, K, policy))
+                results.append(self._finish(pred, raw, mask, K, policy))
         return results
