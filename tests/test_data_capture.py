@@ -111,3 +111,14 @@ def test_read_capture_names_the_file_of_a_size_mismatch(tmp_path: Path) -> None:
     np.testing.assert_array_equal(capture.K, K)
     with pytest.raises(InputError, match=r"mask\.png: mask is 10x10 but the images are 64x48"):
         read_capture(rgb, depth, tmp_path / "mask.png")
+
+
+def test_a_folder_has_masks_only_with_a_mask_pattern(tmp_path: Path) -> None:
+    expected = fx.write_folder(tmp_path, frames=1)
+    (tmp_path / "mask").mkdir()
+    mask = expected["000000"]["mask"]
+    cv2.imwrite(str(tmp_path / "mask" / "000000.png"), mask.astype(np.uint8) * 255)
+    assert not open_dataset("folder", tmp_path).has_masks
+    with_masks = open_dataset("folder", tmp_path, mask="mask/{id}.png")
+    assert with_masks.has_masks
+    assert np.array_equal(with_masks[0]["mask"][0].numpy(), mask)

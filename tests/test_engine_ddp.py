@@ -218,13 +218,14 @@ def test_ddp_kill_9_then_resume_auto_continues_at_the_same_global_step(
     assert _ckpt(last)["global_step"] == step + RESUMED_STEPS
 
 
-def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path,
-                                                         fixture_root: Path) -> None:
+@pytest.mark.parametrize("mask_head", [False, True])
+def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path, fixture_root: Path,
+                                                         mask_head: bool) -> None:
     from tode.models import build_model, save_checkpoint
 
     torch.manual_seed(0)
     checkpoint = tmp_path / "net.safetensors"
-    save_checkpoint(build_model("tode"), checkpoint)
+    save_checkpoint(build_model("tode", mask_head=mask_head), checkpoint)
     args = ["--checkpoint", str(checkpoint), "--dataset", f"transcg:{fixture_root}:test",
             "--dataset-option", "camera=d435", "--protocol", "transcg", "--batch-size",
             str(VAL_BATCH_SIZE), "--no-progress", "--report", "--report-frames",
@@ -241,6 +242,7 @@ def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path,
     one, two = (json.loads((tmp_path / d / "metrics.json").read_text())["methods"]
                 for d in ("one", "two"))
     assert one == two and one["net"]["frames"] == len(VAL_SCENES)
+    assert ("mask_iou" in one["net"]) == mask_head  # pooled over both processes' frames
     # every frame once, in dataset order, with the same values; the report shows them all
     assert ((tmp_path / "one" / "frames.csv").read_text()
             == (tmp_path / "two" / "frames.csv").read_text())

@@ -19,7 +19,7 @@ from test_engine_fixtures import OBJECT_M, PLANE_M, RAW_ERROR_M, SIZE, write_tra
 
 from tode.data import open_dataset
 from tode.engine import cli_eval
-from tode.engine.evaluate import evaluate, fill_method, format_table
+from tode.engine.evaluate import Method, evaluate, fill_method, format_table
 from tode.engine.fills import inpaint_fill, nearest_fill
 from tode.errors import InputError
 from tode.models import build_model, save_checkpoint
@@ -115,6 +115,8 @@ def test_tode_eval_reads_a_safetensors_checkpoint(root: Path, tmp_path: Path) ->
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["protocol"] == "tode" and doc["size"] == list(SIZE)
     assert doc["methods"]["m"]["frames"] == 4
+    assert not any(k.startswith("mask_") for k in doc["methods"]["m"])  # no head, no scores
+    assert "mask_iou" not in (out / "frames.csv").read_text()
 
 
 def test_bad_dataset_argument_is_named(root: Path) -> None:
@@ -123,3 +125,79 @@ def test_bad_dataset_argument_is_named(root: Path) -> None:
     with pytest.raises(InputError, match="nope"):
         cli_eval.main(["--model", "raw", "--dataset", f"transcg:{root}:nope",
                        "--dataset-option", "camera=d435", "--protocol", "transcg"])
+
+
+def _box_logit_method(skip_index: int) -> Method:
+    """A method predicting the GT depth and a transparency mask made by hand from each
+    frame's object box (left, top, right, bottom): columns left - 4 .. left + 8 of its rows,
+    i.e. 8 x 12 pixels inside the object and 4 x 12 beside it; nothing for frame
+    ``skip_index``."""
+    def predict(batch: dict) -> torch.Tensor:
+        logit = torch.full_like(batch["depth_gt"], -5.0)
+        for i, meta in enumerate(batch["meta"]):
+            if meta["index"] == skip_index:
+                continue
+            rows, cols = torch.nonzero(batch["mask"][i, 0], as_tuple=True)
+            top, bottom, left = int(rows.min()), int(rows.max()) + 1, int(cols.min())
+            logit[i, 0, top:bottom, left - 4:left + 8] = 5.0
+        return torch.cat([batch["depth_gt"], logit], dim=1)
+
+    return Method("head", predict)
+
+
+def test_mask_scores_per_frame_and_pooled_as_computed_by_hand(root: Path) -> None:
+    dataset = _test_set(root)
+    result = evaluate(_box_logit_method(skip_index=0), dataset, "transcg", keep={0, 1},
+                      progress=False)
+    # frames 1-3: tp 8x12 = 96, fp 4x12 = 48, fn 8x12 = 96 (x25 at the protocol's 320x240,
+    # which every ratio cancels); frame 0: fn 16x12 = 192 and nothing else
+    tp, fp, fn = 96, 48, 96
+    by_hand = {"mask_iou": tp / (tp + fp + fn), "mask_f1": 2 * tp / (2 * tp + fp + fn),
+               "mask_precision": tp / (tp + fp), "mask_recall": tp / (tp + fn)}
+    assert by_hand["mask_iou"] == pytest.approx(0.4)
+    for row in result.rows[1:]:
+        assert {k: row[k] for k in by_hand} == pytest.approx(by_hand)
+    first = result.rows[0]
+    assert (first["mask_iou"], first["mask_f1"], first["mask_recall"]) == (0.0, 0.0, 0.0)
+    assert np.isnan(first["mask_precision"])  # nothing predicted
+    # pooled over every pixel of the 4 frames, not the mean of the frames' scores
+    tp, fp, fn = 3 * 96, 3 * 48, 3 * 96 + 192
+    pooled = {"mask_iou": tp / (tp + fp + fn), "mask_f1": 2 * tp / (2 * tp + fp + fn),
+              "mask_precision": tp / (tp + fp), "mask_recall": tp / (tp + fn)}
+    assert {k: result.summary[k] for k in pooled} == pytest.approx(pooled)
+    assert result.summary["mask_iou"] != pytest.approx(np.mean([r["mask_iou"]
+                                                                for r in result.rows]))
+    assert result.summary["rmse"] == pytest.approx(0.0, abs=1e-6)  # the depth channel only
+    sample = result.samples[1]
+    assert sample.prob is not None and sample.prob.shape == sample.gt.shape
+    assert sample.prob.max() > 0.99 and sample.prob.min() < 0.01
+    assert result.samples[0].prob.max() < 0.01
+    table = format_table({"head": result.summary}, "transcg")
+    assert "Transparency mask" in table and f"{pooled['mask_iou']:.4f}" in table
+    # a dataset without masks: the mask is kept for the report, not scored
+    unscored = evaluate(_box_logit_method(skip_index=0), dataset, "transcg", keep={1},
+                        progress=False, score_masks=False)
+    assert "mask_iou" not in unscored.summary and "mask_iou" not in unscored.rows[0]
+    assert unscored.samples[1].prob is not None
+
+
+def test_tode_eval_of_a_mask_head_checkpoint_writes_mask_scores_and_panels(
+        root: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    weights = tmp_path / "head.safetensors"
+    save_checkpoint(build_model("tode", residual="filled", mask_head=True), weights,
+                    data={"size": list(SIZE), "depth_range": [0.3, 1.5]})
+    out = tmp_path / "out"
+    assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
+                          "--dataset-option", "camera=d435", "--protocol", "transcg",
+                          "--out", str(out), "--report", "--report-frames", "1",
+                          "--no-progress"]) == 0
+    assert "Transparency mask" in capsys.readouterr().out
+    summary = json.loads((out / "metrics.json").read_text())["methods"]["head"]
+    assert all(k in summary for k in ("mask_iou", "mask_f1", "mask_precision", "mask_recall"))
+    assert summary["mask_iou"] is None or 0.0 <= summary["mask_iou"] <= 1.0
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    assert len(rows) == 4 and "mask_f1" in rows[0]
+    page = (out / "report.html").read_text()
+    assert "Transparency mask" in page and "P(transparent)" not in page  # titles are in the PNG
+    assert "predicted probability of transparency" in page
+    assert len(list((out / "panels").glob("*.png"))) == 1

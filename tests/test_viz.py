@@ -154,6 +154,36 @@ def test_report_panels_use_each_frames_gt_range_and_a_fixed_error_range(
     assert f"[-{viz.ERROR_RANGE_M:g}, {viz.ERROR_RANGE_M:g}] m" in page
 
 
+def test_report_panel_shows_the_mask_and_the_predicted_probability(monkeypatch) -> None:
+    from dataclasses import replace
+
+    from tode.engine import report
+
+    drawn = []
+    real_panel = viz.panel
+
+    def spy(images, titles, colorbar=None, cmap="turbo"):
+        drawn.append((images, titles))
+        return real_panel(images, titles, colorbar=colorbar, cmap=cmap)
+
+    monkeypatch.setattr(report.viz, "panel", spy)
+    gt = np.full((30, 40), 0.9, np.float32)
+    prob = np.tile(np.linspace(0.0, 1.0, 40, dtype=np.float32), (30, 1))
+    plain = _sample(0, gt, gt)
+    head = replace(plain, prob=prob, mask=prob > 0.5)
+    tile = report.probability_tile(prob)
+    assert tile.dtype == np.uint8 and (tile[0, 0], tile[0, -1]) == (0, report.GREY_MAX)
+    report.frame_panel({"tode": plain})
+    report.frame_panel({"tode": head})
+    (_, plain_titles), (images, titles) = drawn
+    assert "transparent mask" not in plain_titles  # without a probability: as before
+    assert titles == [*plain_titles, "transparent mask", "tode P(transparent)"]
+    scale = images[-1].shape[0] // prob.shape[0]
+    np.testing.assert_array_equal(images[-1][::scale, ::scale], tile)
+    np.testing.assert_array_equal(images[-2][::scale, ::scale],
+                                  np.where(prob > 0.5, report.GREY_MAX, 0))
+
+
 def test_contact_sheet_row_is_drawn_with_viz_on_the_frames_range(tmp_path, monkeypatch) -> None:
     import cv2
 

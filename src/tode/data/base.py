@@ -82,6 +82,9 @@ class FrameDataset(Dataset):
     """
 
     kind = "frames"
+    #: whether the frames carry transparent masks (a folder of captures without a ``mask``
+    #: pattern has none: its masks are all False)
+    has_masks = True
 
     def __init__(self, root: Path, frames: list[FrameRef], *,
                  size: tuple[int, int] | None = None,

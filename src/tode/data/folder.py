@@ -216,6 +216,7 @@ class Folder(FrameDataset):
         self.nonfinite = nonfinite
         self.patterns = {"rgb": pairs.rgb_pattern, "depth": pairs.depth_pattern,
                          "depth_gt": depth_gt, "mask": mask}
+        self.has_masks = mask is not None
         intrinsics_pattern = self._intrinsics_pattern(root, intrinsics)
         self._shared_K: Intrinsics | None = None
         if ID not in intrinsics_pattern:

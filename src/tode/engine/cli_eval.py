@@ -1,5 +1,6 @@
 """``tode eval --checkpoint C | --model raw|nearest|inpaint --dataset KIND:ROOT[:SPLIT]
---protocol transcg|cleargrasp|tode [--out DIR] [--report]``: the paper's table."""
+--protocol transcg|cleargrasp|tode [--out DIR] [--report]``: the paper's table (and, for a
+network with a transparency head, its mask's IoU, F1, precision and recall)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 from tode.cli_args import EXIT_OK, parse_dataset_spec, parse_key_value, parse_size
 from tode.engine.names import FILLS
 from tode.errors import InputError
+from tode.names import MASK_HEAD_OPTION
 from tode.protocols import PROTOCOLS, get_protocol
 
 DEFAULT_REPORT_FRAMES = 12
@@ -66,6 +68,7 @@ def main(argv: list[str]) -> int:
         device = f"cuda:{os.environ.get('LOCAL_RANK', '0')}"
     kind, root, split = parse_dataset_spec(args.dataset)
     rgb_resize = DEFAULT_RGB_RESIZE
+    mask_head = False
     if args.checkpoint:
         from tode.models import load_checkpoint
 
@@ -77,6 +80,7 @@ def main(argv: list[str]) -> int:
         # the authors' .tar records their bilinear colour, as its converted copy does
         rgb_resize = Preprocessing.from_dict(data_info).rgb_resize
         name = Path(args.checkpoint).stem
+        mask_head = bool(model.model_config.get(MASK_HEAD_OPTION, False))
         method = model_method(model, name, depth_range=depth_range, device=device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
                      f"model {model.model_config.get('name')})")
@@ -93,13 +97,16 @@ def main(argv: list[str]) -> int:
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,
                       workers=args.workers, keep=keep, progress=not args.no_progress,
-                      world=world)
+                      world=world, score_masks=dataset.has_masks)
     if not world.is_main:  # the main process prints and writes every frame's result
         return EXIT_OK
     processes = f" by {world.size} processes" if world.size > 1 else ""
     print(f"{described} on {args.dataset}: {len(dataset)} frames{processes} at "
           f"{size[0]}x{size[1]} ({rgb_resize} colour), input depth limited to [{depth_range[0]:g}, "
           f"{depth_range[1]:g}] m")
+    if mask_head and not dataset.has_masks:
+        print("the model has a transparency head, but the dataset has no masks: its mask "
+              "is not scored (shown in the report only)")
     print(format_table({method.name: result.summary}, protocol.name))
     if args.out:
         out = Path(args.out)
