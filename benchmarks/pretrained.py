@@ -436,6 +436,9 @@ def main() -> None:
     parser.add_argument("--write-fixture", action="store_true",
                         help=f"(re)write the committed fixture {FIXTURE.relative_to(ROOT)}")
     parser.add_argument("--no-write", action="store_true", help="leave BENCHMARKS.md alone")
+    parser.add_argument("--no-full-splits", action="store_true",
+                        help="skip the whole test_known / test_novel tables (network output, "
+                        "floors); the per-profile splits are always scored")
     args = parser.parse_args()
     checkpoint = args.checkpoint or pretrained_path()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -449,7 +452,8 @@ def main() -> None:
                "before": None if before is None else _shown(before),
                "data": str(args.data),
                "profiles": synthetic_profiles(completers, args.data),
-               "synthetic": synthetic(checkpoint, args.data, args.batch_size),
+               "synthetic": ({} if args.no_full_splits
+                             else synthetic(checkpoint, args.data, args.batch_size)),
                "real": real(completers, args.out), "latency": latency(checkpoint),
                "fixture": {"dir": str(FIXTURE.relative_to(ROOT)), "split": FIXTURE_SPLIT,
                            **fixture_figures(checkpoint)}}

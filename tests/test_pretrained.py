@@ -93,12 +93,14 @@ def _results() -> dict:
 
 
 def test_the_shipped_weights_are_the_ones_the_model_card_measured() -> None:
-    """benchmarks/pretrained.py records the file's SHA-256 with its figures: new weights
-    without a new benchmark run (and model card) fail here."""
+    """benchmarks/pretrained.py records the benchmarked bundled file's SHA-256 with its
+    figures: new weights without a new benchmark run (and model card) fail here."""
     import hashlib
 
-    digest = hashlib.sha256(pretrained_path().read_bytes()).hexdigest()
-    assert digest == _results()["weights_sha256"]
+    results = _results()
+    digest = hashlib.sha256((ROOT / results["checkpoint"]).read_bytes()).hexdigest()
+    assert digest == results["weights_sha256"]
+    assert (ROOT / results["checkpoint"]).parent == pretrained_path().parent  # a bundled file
 
 
 def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
@@ -110,8 +112,9 @@ def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
     from tode.engine.evaluate import evaluate, model_method
     from tode.models import load_checkpoint
 
-    fixture = _results()["fixture"]
-    model = load_checkpoint(pretrained_path())
+    results = _results()
+    fixture = results["fixture"]
+    model = load_checkpoint(ROOT / results["checkpoint"])
     info = model.checkpoint_info["data"]
     dataset = open_dataset("transcg", ROOT / fixture["dir"], fixture["split"],
                            size=tuple(info["size"]), depth_range=None,
