@@ -158,8 +158,9 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
         out = load_checkpoint(head_checkpoint)(
             torch.from_numpy(small_rgb.astype(np.float32) / 255).permute(2, 0, 1)[None],
             torch.from_numpy(small_depth.astype(np.float32) / 1000)[None, None])
-    small = DepthCompleter.from_checkpoint(head_checkpoint).complete(small_rgb, small_depth,
-                                                                     depth_scale=1000.0)
+    # policy replace: the network's depth itself (auto would keep the valid raw depth)
+    small = DepthCompleter.from_checkpoint(head_checkpoint).complete(
+        small_rgb, small_depth, depth_scale=1000.0, policy="replace")
     np.testing.assert_allclose(small.depth, out[0, 0].clamp(*DEPTH_RANGE).numpy(), atol=1e-6)
     np.testing.assert_allclose(small.mask, torch.sigmoid(out[0, 1]).numpy(), atol=1e-6)
     no_head = DepthCompleter.from_checkpoint(checkpoint)
