@@ -153,6 +153,9 @@ def main(argv: list[str]) -> int:
     size = parse_size(args.size)
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames must be >= 1, got {args.max_frames}")
+    if args.from_file is not None and not Path(args.from_file).is_file():
+        # before any note on stderr: a bad input is the one line the command prints
+        raise InputError(f"{args.from_file}: recording not found")
     if args.no_window and not (args.record or args.out or args.rerun):
         print("tode live: no window and no output: only the frame rate is shown",
               file=sys.stderr)
