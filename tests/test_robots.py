@@ -386,6 +386,9 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
             return super().__call__(rgb, depth)
 
     pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
+    # what the command must put back (SIG_IGN where the test runner was started in the
+    # background, Python's default handler otherwise)
+    before = signal.getsignal(signal.SIGINT)
     recording = _recording(tmp_path / "rec.db3", frames(6))
     monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
         InterruptingRunner(), (64, 48)))
@@ -396,4 +399,4 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     assert "stopping" in err and "completed 3 frame(s)" in stdout
     assert len(read_topics(record)[OUT_DEPTH]) == 3  # the bag is whole and readable
     assert rrd.is_file()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
