@@ -39,7 +39,7 @@ from tode.deploy import DepthCompleter
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
 from tode.engine.names import FILLS
-from tode.metrics import compute_metrics, valid_gt
+from tode.metrics import MASK_THRESHOLD, compute_metrics, pooled_mask_scores, valid_gt
 from tode.models import load_checkpoint
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path
 from tode.viz import colorize, depth_range, error_colorize, panel, save_png
@@ -125,8 +125,6 @@ def fixture_figures(checkpoint: Path, fixture: Path = FIXTURE) -> dict[str, floa
 IOU_TARGET = 0.8
 OUTSIDE_RATIO_TARGET = 1.1
 L515_BELOW_RAW_TARGET = 0.4
-#: the transparency threshold of the scored mask (the policy's too)
-MASK_THRESHOLD = 0.5
 
 
 def _read_frame(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -144,13 +142,11 @@ def _pooled_rmse(pred: np.ndarray, gt: np.ndarray, pixels: np.ndarray) -> float:
 
 
 def _mask_scores(prob: np.ndarray, mask: np.ndarray) -> dict[str, float]:
-    """Pooled mask IoU, F1, precision and recall of ``prob >= MASK_THRESHOLD``."""
+    """Pooled mask IoU, F1, precision and recall of ``prob >= MASK_THRESHOLD`` over every
+    pixel (tode.metrics' arithmetic; its own pixel set is the protocol's valid GT)."""
     pred = prob >= MASK_THRESHOLD
-    tp = float((pred & mask).sum())
-    fp, fn = float((pred & ~mask).sum()), float((~pred & mask).sum())
-    return {"mask_iou": tp / max(tp + fp + fn, 1.0),
-            "mask_f1": 2 * tp / max(2 * tp + fp + fn, 1.0),
-            "mask_precision": tp / max(tp + fp, 1.0), "mask_recall": tp / max(tp + fn, 1.0)}
+    counts = torch.tensor([(pred & mask).sum(), (pred & ~mask).sum(), (~pred & mask).sum()])
+    return pooled_mask_scores(counts)
 
 
 def profile_split(completers: dict[str, DepthCompleter], data: Path, split: str

@@ -315,8 +315,12 @@ def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, dict[str,
     if not paths:
         raise InputError(f"{root}: no frames found (expected sceneN/P/depth1.png)")
     groups: dict[str, list[Path]] = {}
+    profiles: dict[Path, str] = {}
     for p in paths:
-        group = groups.setdefault(_profile_of(p.parent.parent), [])
+        scene_dir = p.parent.parent
+        if scene_dir not in profiles:
+            profiles[scene_dir] = _profile_of(scene_dir)
+        group = groups.setdefault(profiles[scene_dir], [])
         if len(group) < max_frames:
             group.append(p)
     return {name: _pooled_statistics(group) for name, group in sorted(groups.items())}

@@ -32,18 +32,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
+from tode.synth.render import LUMA, SceneRenderer
 from tode.synth.scene import View, intrinsics
 
-if TYPE_CHECKING:
-    from tode.synth.render import SceneRenderer
-
-#: Rec. 709 luminance of linear RGB
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 #: the 8-bit infrared images' full scale
 IR_WHITE = 255.0
 #: disparities are found to 1/16 pixel by StereoSGBM (its fixed-point output)
@@ -168,8 +163,8 @@ class Projector:
             np.radians(view.fov_x_deg) / 2)
         self.width = max(8, round(width * ratio * p.projector_oversample))
         self.height = max(8, round(self.width * 3 / 4))
-        self.view = View(origin=shifted_view(view, p.projector_offset_m).origin,
-                         target=shifted_view(view, p.projector_offset_m).target,
+        shifted = shifted_view(view, p.projector_offset_m)
+        self.view = View(origin=shifted.origin, target=shifted.target,
                          fov_x_deg=p.projector_fov_deg)
         self.T = self.view.world_to_camera()
         self.K = intrinsics(self.width, self.height, p.projector_fov_deg)
