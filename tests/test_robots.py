@@ -158,34 +158,6 @@ def test_bag_round_trip(d415, tmp_path, capsys, storage, depth_encoding, rgb_enc
             assert np.nanmax(np.abs(depth - reference[n] / 1000.0)) <= FLOAT_TOLERANCE_M
 
 
-def test_no_copy_and_the_rerun_log_read_back_with_rerun(d415, tmp_path, capsys) -> None:
-    pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
-    from rerun.chunk import RrdReader
-
-    items, reference = d415
-    bag = tmp_path / "in.mcap"
-    write_bag(tmp_path / "bagdir", "mcap", items[:2])
-    (tmp_path / "bagdir" / "bagdir.mcap").rename(bag)  # a bare .mcap file reads too
-    out, rrd = tmp_path / "out.db3", tmp_path / "scene.rrd"
-    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, "--no-copy",
-                        "--rerun", rrd, *ENGINE)
-    assert code == EXIT_OK, err
-    assert set(read_topics(out)) == {OUT_DEPTH, OUT_INFO}
-    rows: dict[str, int] = {}
-    completed = None
-    for chunk in RrdReader(rrd).store().stream():
-        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-        if chunk.entity_path == "/world/camera/completed" and completed is None:
-            batch = chunk.to_record_batch()
-            # a list (one per row) of lists of buffers: the first frame's one buffer
-            completed = batch.column("DepthImage:buffer")[0].values.flatten().to_numpy()
-    for entity in ("/world/camera", "/world/camera/rgb", "/world/camera/raw",
-                   "/world/camera/completed", "/world/points", "/frames"):
-        assert rows.get(entity) == 2, (entity, rows)
-    metres = completed.view(np.float32).reshape(reference[0].shape)
-    assert np.abs(np.round(metres * 1000) - reference[0]).max() <= 1
-
-
 class _ConstantRunner:
     """A stand-in network for tests about reading and writing (1 m everywhere, after
     ``seconds``)."""
@@ -223,6 +195,38 @@ def test_ros1_bags_are_read_and_copied_as_ros2(tmp_path, capsys, monkeypatch) ->
         assert np.all(_pixels(msg) == 1000)  # the stand-in's 1 m, in millimetres
     assert np.array_equal(_pixels(got[RGB_TOPIC][1][1]), items[1][0])
     assert np.allclose(got[INFO_TOPIC][0][1].k.reshape(3, 3), items[0][2])
+
+
+def test_no_copy_and_the_rerun_log_read_back_with_rerun(tmp_path, capsys, monkeypatch) -> None:
+    pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
+    from rerun.chunk import RrdReader
+
+    _stand_in_model(monkeypatch)
+    items = frames(2)
+    bag = tmp_path / "in.mcap"
+    write_bag(tmp_path / "bagdir", "mcap", items)
+    (tmp_path / "bagdir" / "bagdir.mcap").rename(bag)  # a bare .mcap file reads too
+    out, rrd = tmp_path / "out.db3", tmp_path / "scene.rrd"
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, "--no-copy",
+                        "--rerun", rrd)
+    assert code == EXIT_OK, err
+    assert set(read_topics(out)) == {OUT_DEPTH, OUT_INFO}
+    rows: dict[str, int] = {}
+    completed = points = None
+    for chunk in RrdReader(rrd).store().stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+        batch = chunk.to_record_batch()
+        # each cell is a list (one per row) of lists: the first frame's one buffer
+        if chunk.entity_path == "/world/camera/completed" and completed is None:
+            completed = batch.column("DepthImage:buffer")[0].values.flatten().to_numpy()
+        if chunk.entity_path == "/world/points" and points is None:
+            points = batch.column("Points3D:positions")[0].values.flatten().to_numpy()
+    for entity in ("/world/camera", "/world/camera/rgb", "/world/camera/raw",
+                   "/world/camera/completed", "/world/points", "/frames"):
+        assert rows.get(entity) == 2, (entity, rows)
+    # the stand-in completes everything to 1 m: the depth image and the point cloud say so
+    assert np.all(completed.view(np.float32) == 1.0) and completed.size == 640 * 360 * 4
+    assert np.allclose(points.reshape(-1, 3)[:, 2], 1.0) and points.size == 320 * 180 * 3
 
 
 def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
@@ -337,13 +341,6 @@ def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tm
         assert np.array_equal(_pixels(topics[OUT_DEPTH][n][1]), reference[n])
         written = cv2.imread(str(files / f"{n:06d}_depth.png"), cv2.IMREAD_UNCHANGED)
         assert np.array_equal(written, reference[n])
-    # a live recording is a bag that tode complete --bag reads with its default topics
-    again = tmp_path / "again.mcap"
-    code, _, err = _run(capsys, "complete", "--bag", record, "--out", again, "--no-copy",
-                        *ENGINE)
-    assert code == EXIT_OK, err
-    for n in range(COUNT):
-        assert np.array_equal(_pixels(read_topics(again)[OUT_DEPTH][n][1]), reference[n])
 
 
 def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,

@@ -153,9 +153,6 @@ def main(argv: list[str]) -> int:
     size = parse_size(args.size)
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames must be >= 1, got {args.max_frames}")
-    if args.no_window and not (args.record or args.out or args.rerun):
-        print("tode live: no window and no output: only the frame rate is shown",
-              file=sys.stderr)
     if args.real_time and args.from_file is None:
         raise InputError("--real-time goes with --from-file (a camera is always real time)")
 
@@ -168,6 +165,9 @@ def main(argv: list[str]) -> int:
 
     source = RealSenseSource(args.serial, args.from_file,
                              True if args.real_time else None, size, args.fps)
+    if args.no_window and not (args.record or args.out or args.rerun):
+        print("tode live: no window and no output: only the frame rate is shown",
+              file=sys.stderr)
     completer = load_completer(args, "tode live")
     warm_up(completer)
     timer = StageTimer()
