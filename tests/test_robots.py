@@ -355,6 +355,10 @@ def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
     dropped = int(stdout.split("; ")[1].split(" dropped")[0])
     assert 1 <= done < count and dropped >= 1 and done + dropped <= count, stdout
     assert len(read_topics(tmp_path / "rt.mcap")[OUT_DEPTH]) == done
+    # not in real time, the same slow model completes every recorded frame
+    code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window")
+    assert code == EXIT_OK, err
+    assert f"completed {count} frame(s)" in stdout and "0 dropped" in stdout, stdout
 
 
 def test_live_refuses_a_missing_recording_in_one_line(tmp_path, capsys) -> None:

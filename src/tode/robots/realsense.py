@@ -175,7 +175,8 @@ class RealSenseSource:
                              f"{', '.join(COLOUR_FORMATS)}")
         _, is_bgr = COLOUR_FORMATS[fmt]
         pixels = np.asanyarray(colour.get_data())
-        rgb = np.ascontiguousarray(pixels[..., 2::-1] if is_bgr else pixels[..., :3])
+        # copies: a view would keep librealsense's frame out of its pool while queued
+        rgb = np.array(pixels[..., 2::-1] if is_bgr else pixels[..., :3], order="C")
         index = self.received
         self.received += 1
         return RgbdFrame(rgb, np.array(np.asanyarray(depth.get_data()), dtype=np.uint16),
@@ -200,18 +201,29 @@ class RealSenseSource:
         return None
 
     def _put(self, item: RgbdFrame | BaseException | None) -> None:
-        while not self._stop.is_set():
-            if self.real_time and isinstance(item, RgbdFrame):
-                try:  # keep only the newest frame
-                    self._queue.get_nowait()
-                    self.dropped += 1
-                except queue.Empty:
-                    pass
-            try:
-                self._queue.put(item, timeout=PLAYBACK_POLL_MS / 1000)
-                return
-            except queue.Full:
-                continue
+        """Hand ``item`` to the caller: in real time in place of a frame not taken yet;
+        otherwise wait for room, with a recording's playback paused meanwhile (it reads
+        ahead, and librealsense drops what its own queues cannot hold)."""
+        playback = None
+        try:
+            while not self._stop.is_set():
+                if self.real_time and isinstance(item, RgbdFrame):
+                    try:  # keep only the newest frame
+                        self._queue.get_nowait()
+                        self.dropped += 1
+                    except queue.Empty:
+                        pass
+                try:
+                    self._queue.put(item, timeout=PLAYBACK_POLL_MS / 1000)
+                    return
+                except queue.Full:
+                    if self.from_file is not None and not self.real_time and playback is None:
+                        playback = self._pipeline.get_active_profile().get_device(
+                        ).as_playback()
+                        playback.pause()
+        finally:
+            if playback is not None:
+                playback.resume()
 
     def _produce(self) -> None:
         try:
