@@ -180,8 +180,11 @@ def main(argv: list[str]) -> int:
             window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
             bar = tqdm(desc="live", unit="frame", file=sys.stderr)
             start = time.perf_counter()
-            for frame in source:
-                if stop.stop:
+            frames = iter(source)
+            while True:
+                with timer.stage("next frame"):  # waiting for the producer thread
+                    frame = next(frames, None)
+                if frame is None or stop.stop:
                     break
                 try:
                     completion = complete_frame(completer, frame, timer)
