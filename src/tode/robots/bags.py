@@ -631,7 +631,7 @@ def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
                     output.write_completion(item.frame, completion, item.depth_encoding,
                                             item.info, item.log_ns)
                 others.write(item.frame, completion)
-                timer.frames += 1
+                timer.lap()
             if not timer.frames:
                 raise InputError(f"{bag.path}: no frame could be completed ({len(failed)} "
                                  f"failed; first: {failed[0] if failed else 'none'})")

@@ -193,7 +193,7 @@ def main(argv: list[str]) -> int:
                     bar.write(f"tode live: frame {frame.index} failed: {err}", file=sys.stderr)
                     continue
                 outputs.write(frame, completion)
-                timer.frames += 1
+                timer.lap()
                 bar.update(1)
                 bar.set_postfix(dropped=source.dropped, refresh=False)
                 if (window is not None and window.closed) or (

@@ -117,6 +117,23 @@ class StageTimer:
     seconds: dict[str, float] = field(default_factory=dict)
     within: dict[str, str] = field(default_factory=dict)
     frames: int = 0
+    #: wall seconds from each completed frame to the next (see :meth:`lap`)
+    laps: list[float] = field(default_factory=list)
+    _last: float | None = None
+
+    def lap(self) -> None:
+        """Mark a frame done: counts it and keeps the time since the previous mark (the
+        first mark only starts the clock of the second)."""
+        now = time.perf_counter()
+        if self._last is not None:
+            self.laps.append(now - self._last)
+        self._last = now
+        self.frames += 1
+
+    def median_lap_ms(self) -> float | None:
+        """The median time between completed frames, milliseconds (robust to a pause of
+        the whole process, which a mean over the run is not); None before two frames."""
+        return 1000 * float(np.median(self.laps)) if self.laps else None
 
     @contextlib.contextmanager
     def stage(self, name: str, within: str | None = None) -> Iterator[None]:
@@ -146,7 +163,11 @@ class StageTimer:
             inner = [f"{n} {v:.1f}" for n, v in ms.items() if self.within.get(n) == name]
             parts.append(f"{name} {value:.1f}" + (f" (of which {', '.join(inner)})"
                                                   if inner else ""))
-        return "ms per frame: " + ", ".join(parts)
+        line = "ms per frame: " + ", ".join(parts)
+        median = self.median_lap_ms()
+        if median is not None:
+            line += f"; median {median:.1f} ms from frame to frame ({1000 / median:.1f} fps)"
+        return line
 
 
 class TimedRunner:
