@@ -153,12 +153,6 @@ def main(argv: list[str]) -> int:
     size = parse_size(args.size)
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames must be >= 1, got {args.max_frames}")
-    if args.from_file is not None and not Path(args.from_file).is_file():
-        # before any note on stderr: a bad input is the one line the command prints
-        raise InputError(f"{args.from_file}: recording not found")
-    if args.no_window and not (args.record or args.out or args.rerun):
-        print("tode live: no window and no output: only the frame rate is shown",
-              file=sys.stderr)
     if args.real_time and args.from_file is None:
         raise InputError("--real-time goes with --from-file (a camera is always real time)")
 
@@ -171,6 +165,9 @@ def main(argv: list[str]) -> int:
 
     source = RealSenseSource(args.serial, args.from_file,
                              True if args.real_time else None, size, args.fps)
+    if args.no_window and not (args.record or args.out or args.rerun):
+        print("tode live: no window and no output: only the frame rate is shown",
+              file=sys.stderr)
     completer = load_completer(args, "tode live")
     warm_up(completer)
     timer = StageTimer()
@@ -183,8 +180,11 @@ def main(argv: list[str]) -> int:
             window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
             bar = tqdm(desc="live", unit="frame", file=sys.stderr)
             start = time.perf_counter()
-            for frame in source:
-                if stop.stop:
+            frames = iter(source)
+            while True:
+                with timer.stage("next frame"):  # waiting for the producer thread
+                    frame = next(frames, None)
+                if frame is None or stop.stop:
                     break
                 try:
                     completion = complete_frame(completer, frame, timer)
@@ -193,7 +193,7 @@ def main(argv: list[str]) -> int:
                     bar.write(f"tode live: frame {frame.index} failed: {err}", file=sys.stderr)
                     continue
                 outputs.write(frame, completion)
-                timer.frames += 1
+                timer.lap()
                 bar.update(1)
                 bar.set_postfix(dropped=source.dropped, refresh=False)
                 if (window is not None and window.closed) or (
