@@ -30,7 +30,7 @@ import numpy as np
 from bench_report import ROOT, command_line, machine_line, update_section
 
 from tode.cli_args import parse_size
-from tode.engine.names import FILLS
+from tode.names import FILLS
 
 PROTOCOL = "transcg"
 DEPTH_RANGE = (0.3, 1.5)

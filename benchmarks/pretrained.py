@@ -8,9 +8,12 @@
    nearest fill and inpainting.
 2. The real captures of ``../shared/real`` (its README): the D435 frame, which has ground
    truth, is scored on the mask where GT differs from the raw depth (closed 5x5), against
-   the same floors and beside the model under ``--policy fill-missing`` (the raw depth
-   kept wherever it is valid). One frame is an anecdote, not a benchmark. Both frames get a picture:
-   RGB | raw | completed (| GT | completed - GT).
+   the same floors, beside the model under ``--policy fill-missing`` (the raw depth
+   kept wherever it is valid) and, for every completer, on the raw depth's own pixels
+   (``@raw-pixels``). One frame is an anecdote, not a benchmark. Both frames get a
+   picture: RGB | raw | completed (| GT | completed - GT).
+   Every completer is ``DepthCompleter`` with its defaults: torch, float32, which is not
+   the mode ``tode complete`` runs by default (docs/inference.md, Modes).
 3. Latency per frame of ``DepthCompleter`` on the CPU (a 1280x720 frame in, resized to the
    model's size and back), median of warm calls.
 
@@ -38,9 +41,9 @@ from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
 from tode.deploy import DepthCompleter
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
-from tode.engine.names import FILLS
 from tode.metrics import MASK_THRESHOLD, compute_metrics, pooled_mask_scores, valid_gt
 from tode.models import load_checkpoint
+from tode.names import FILLS
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path
 from tode.viz import colorize, depth_range, error_colorize, panel, save_png
 
@@ -287,8 +290,10 @@ def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
             for fill in ("nearest", "inpaint"):
                 filled = fill_batch(fill, raw_t, mask_t)[0, 0].numpy()
                 scored[fill] = compute_metrics(filled, gt, mask, PROTOCOL)
-            scored[f"{NEW} @raw-pixels"] = compute_metrics(completion.depth, gt,
-                                                           mask & (raw > 0), PROTOCOL)
+            # every completer on the raw depth's own pixels too, beside the raw row
+            for m, c in done.items():
+                scored[f"{m} @raw-pixels"] = compute_metrics(c.depth, gt, mask & (raw > 0),
+                                                             PROTOCOL)
             # outside the mask the GT is the raw depth itself (TransCG merges them)
             outside = ~mask & (gt > 0) & (raw > 0)
             entry["outside_rmse"] = {m: _pooled_rmse(c.depth, gt, outside)

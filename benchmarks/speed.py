@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
-import functools
 import json
 import os
 import platform
@@ -58,19 +57,21 @@ from bench_report import cpu_name, update_section  # noqa: E402
 from official_reference import OfficialTode  # noqa: E402
 
 from tode.cli_args import parse_size  # noqa: E402
-from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm  # noqa: E402
+from tode.deploy.cache import CACHE_ENV  # noqa: E402
+from tode.deploy.cpu import current_cpu, describe, family_key, native_precisions  # noqa: E402
+from tode.deploy.export import example_inputs, fold_batchnorm  # noqa: E402
 from tode.deploy.modes import (  # noqa: E402
     DELTA_105_CHANGE_PT,
     MODES_FILE,
     RMSE_CHANGE_PCT,
     Mode,
+    default_mode,
     is_accuracy_preserving,
+    measured_rows,
+    row_cpu,
 )
-from tode.deploy.runners import (  # noqa: E402
-    ENGINE_REGISTRY,
-    OPENVINO_PRECISIONS,
-    OpenVinoRunner,
-)
+from tode.deploy.runners import ENGINE_REGISTRY, RunOptions  # noqa: E402
+from tode.errors import InputError  # noqa: E402
 from tode.fileio import write_text_atomic  # noqa: E402
 from tode.metrics import compute_metrics  # noqa: E402
 from tode.models import build_model, list_models, load_checkpoint, split_output  # noqa: E402
@@ -87,11 +88,16 @@ DEFAULT_SIZES = "320x240,640x480"
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 128 * KIB
 AUTHORS = "authors' TODE-Trans"
-REFERENCE = "eager fp32"
+#: the mode every other is judged against
+REFERENCE_MODE = Mode("torch", "f32")
 TORCH_BF16 = "bf16 autocast"
 AUTHORS_ENGINE = "authors' network (eager)"
-#: the target: an accuracy-preserving engine at or below this fraction of the authors' latency
+#: the targets: the fastest accuracy-preserving mode at or below this fraction of the
+#: authors' latency at the first size (on a CPU without / with bf16 units), and at the
+#: model's own size under this many milliseconds per frame
 TARGET_X_AUTHORS = 0.5
+TARGET_X_AUTHORS_BF16 = 0.2
+TARGET_NETWORK_MS = 15.0
 ACCURACY_PROTOCOL = "transcg"
 ACCURACY_SPLIT = "test_novel"
 #: frames of the accuracy split used (evenly spaced), and the set rendered without --data
@@ -174,9 +180,31 @@ def flops(model: torch.nn.Module, size: tuple[int, int], device: str) -> float:
     return counter.get_total_flops()
 
 
+@dataclass(frozen=True)
+class Timing:
+    """Seconds per call over the timed rounds: fastest, median and slowest."""
+
+    low: float
+    median: float
+    high: float
+
+    @classmethod
+    def of(cls, values: list[float]) -> Timing:
+        return cls(min(values), statistics.median(values), max(values))
+
+    def ms(self) -> str:
+        """``"median (min-max)"`` in milliseconds, for a table cell."""
+        return f"{self.median * 1000:.0f} ({self.low * 1000:.0f}-{self.high * 1000:.0f})"
+
+    def record(self, key: str) -> dict[str, float]:
+        """``{key: median, key_min: fastest, key_max: slowest}`` in milliseconds."""
+        return {key: self.median * 1000, f"{key}_min": self.low * 1000,
+                f"{key}_max": self.high * 1000}
+
+
 def time_rounds(engines: dict[str, Engine], args: tuple[torch.Tensor, torch.Tensor],
-                rounds: int, device: str, warmup: int = 1) -> dict[str, float]:
-    """Median seconds per call of each engine over interleaved rounds; in each round every
+                rounds: int, device: str, warmup: int = 1) -> dict[str, Timing]:
+    """Seconds per call of each engine over interleaved rounds; in each round every
     engine gets one untimed call right before its timed one (skipped with ``warmup=0``)."""
     times: dict[str, list[float]] = {name: [] for name in engines}
     with torch.inference_mode():
@@ -189,7 +217,7 @@ def time_rounds(engines: dict[str, Engine], args: tuple[torch.Tensor, torch.Tens
                 engine(*args)
                 sync(device)
                 times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in times.items()}
+    return {name: Timing.of(values) for name, values in times.items()}
 
 
 def _build(name: str, device: str) -> torch.nn.Module:
@@ -246,12 +274,12 @@ def model_table(names: list[str], sizes: list[tuple[int, int]], device: str, rou
         with ctx:
             latency = time_rounds({name: model}, inputs(size, 1, device), rounds, device)[name]
             batch_time = time_rounds({name: model}, inputs(size, THROUGHPUT_BATCH, device),
-                                     throughput_rounds, device, warmup=0)[name]
+                                     throughput_rounds, device, warmup=0)[name].median
         if mode == "eager":
-            points[name].append((size[0] * size[1], latency))
+            points[name].append((size[0] * size[1], latency.median))
         label = name if name == AUTHORS else f"`{name}`"
         rows.append(f"| {label} | {mode} | {size[0]}x{size[1]} | {params:,} | {gflops:.1f} | "
-                    f"{latency * 1000:.0f} | {THROUGHPUT_BATCH / batch_time:.2f} | "
+                    f"{latency.ms()} | {THROUGHPUT_BATCH / batch_time:.2f} | "
                     f"{peak:.0f} |")
     return rows, points
 
@@ -272,38 +300,13 @@ def _compiled(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
         return None, f"failed: {type(err).__name__}: {str(err).splitlines()[0][:80]}"
 
 
-def _onnx_engines(model: torch.nn.Module, size: tuple[int, int], threads: int,
-                  folder: Path) -> dict[str, Engine]:
-    """ONNX Runtime (``threads`` and 1 thread) and OpenVINO (each precision) on an ONNX export
-    of ``model`` at ``size`` (an export fixes H and W)."""
-    import onnxruntime as ort
-
-    onnx_path = folder / f"tode-{size[0]}x{size[1]}.onnx"
-    export_onnx(model, onnx_path, size)
+def _torch_variants(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
+                    compile_: bool) -> tuple[dict[str, Engine], dict[str, str]]:
+    """Other PyTorch ways to run ``model`` than its modes (BatchNorm folded, channels-last,
+    unfused attention, ``torch.compile``): rows of the table, not modes of ``tode
+    complete``; and notes."""
     engines: dict[str, Engine] = {}
-    for ort_threads in sorted({threads, 1}, reverse=True):
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        options.intra_op_num_threads = ort_threads
-        options.inter_op_num_threads = 1
-        # ORT's idle threads spin after each run by default, stealing the cores from
-        # whichever engine is timed next in the interleaved rounds
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        session = ort.InferenceSession(str(onnx_path), options,
-                                       providers=["CPUExecutionProvider"])
-        engines[engine_label(Mode("onnxruntime", "f32"), ort_threads)] = _numpy_engine(
-            functools.partial(_ort_run, session))
-    for precision in OPENVINO_PRECISIONS:
-        runner = OpenVinoRunner(onnx_path, threads, precision)
-        engines[engine_label(Mode("openvino", precision), threads)] = _numpy_engine(runner)
-    return engines
-
-
-def _torch_engines(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tensor],
-                   device: str, compile_: bool) -> tuple[dict[str, Engine], dict[str, str]]:
-    """The PyTorch ways to run ``model`` (eager first: the reference), and notes."""
-    engines: dict[str, Engine] = {REFERENCE: model}
-    notes: dict[str, str] = {REFERENCE: "reference"}
+    notes: dict[str, str] = {}
     folded = fold_batchnorm(model)
     engines["eager, BN folded"] = folded
     channels_last = copy.deepcopy(folded).to(memory_format=torch.channels_last)
@@ -315,7 +318,6 @@ def _torch_engines(model: torch.nn.Module, args: tuple[torch.Tensor, torch.Tenso
         if hasattr(module, "fused_attn"):
             module.fused_attn = False
     engines["eager, unfused attention"] = unfused
-    engines[TORCH_BF16] = _autocast(model, device)
     if compile_:
         for label, freezing in (("torch.compile (inductor), BN folded", False),
                                 ("torch.compile (inductor, freezing), BN folded", True)):
@@ -393,76 +395,208 @@ def verdict(metrics: dict[str, float], reference: dict[str, float]) -> tuple[flo
     return rmse_change, delta_change, is_accuracy_preserving(rmse_change, delta_change)
 
 
+def registered_modes(device: str) -> list[Mode]:
+    """Every mode of ``tode complete`` that runs on ``device``: on the CPU each registered
+    engine at each of its precisions but the CUDA-only ones; on CUDA the engines that run
+    the checkpoint (the ONNX engines run on the CPU)."""
+    return [Mode(name, precision) for name, engine in ENGINE_REGISTRY.items()
+            for precision in engine.precisions
+            if (device == "cpu" and precision not in engine.cuda_only)
+            or (device == "cuda" and not engine.runs_onnx)]
+
+
+def mode_runners(checkpoint: Path, model: torch.nn.Module, modes: list[Mode],
+                 size: tuple[int, int], threads: int, device: str
+                 ) -> tuple[dict[str, Engine], dict[str, str], dict[str, str]]:
+    """Each mode's shipped runner, built through the registry as ``tode complete`` builds
+    it, at ``size`` (an export fixes H and W): engines by mode name, the precision each
+    ran (its ``precision_ran``), and notes for modes that could not be built."""
+    engines: dict[str, Engine] = {}
+    ran: dict[str, str] = {}
+    notes: dict[str, str] = {}
+    for mode in modes:
+        options = RunOptions(precision=mode.precision, device=device, threads=threads,
+                             size=size)
+        try:
+            runner = ENGINE_REGISTRY[mode.engine].open(checkpoint, options, model)
+        except InputError as err:  # e.g. int8 without a calibration beside the checkpoint
+            notes[mode.name] = f"not run: {err}"
+            continue
+        engines[mode.name] = _numpy_engine(runner)
+        ran[mode.name] = runner.precision_ran
+    return engines, ran, notes
+
+
+def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
+                      depth_range: tuple[float, float], rgb_resize: str
+                      ) -> dict[str, dict[str, float]]:
+    """Masked metrics of each engine (at the model's size) on the real D435 frame of
+    ``../shared/real`` as ``tode complete`` completes it (1280x720 in, network output
+    resized back, default policy), on benchmarks/pretrained.py's transparent mask; empty
+    when the frame is missing."""
+    from pretrained import D435, MM_PER_M, REAL, _d435_mask
+
+    from tode.data.io import read_depth_png_units, read_rgb
+    from tode.deploy.completer import DepthCompleter
+
+    folder = REAL / D435
+    if not (folder / "depth-gt.png").is_file():
+        return {}
+    rgb = read_rgb(folder / "rgb.png")
+    raw_mm = read_depth_png_units(folder / "depth.png")
+    gt_mm = read_depth_png_units(folder / "depth-gt.png")
+    mask = _d435_mask(raw_mm, gt_mm)
+    gt = gt_mm.astype(np.float32) / MM_PER_M
+    scores = {}
+    for name, engine in engines.items():
+        def runner(rgb_net: np.ndarray, depth_net: np.ndarray, engine: Engine = engine
+                   ) -> np.ndarray:
+            return engine(torch.from_numpy(rgb_net), torch.from_numpy(depth_net)).numpy()
+
+        runner.mask_head = False  # type: ignore[attr-defined]
+        completer = DepthCompleter(runner, size, depth_range, rgb_resize=rgb_resize)
+        depth = completer(rgb, raw_mm, depth_scale=MM_PER_M)
+        scores[name] = compute_metrics(depth, gt, mask, ACCURACY_PROTOCOL)
+    return scores
+
+
 def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
-                 threads: int, checkpoint: Path, data: Path | None, max_frames: int
-                 ) -> tuple[list[str], str, str, dict[str, Any]]:
-    """Rows comparing the engines of TODE-Trans with the trained weights of ``checkpoint``:
-    latency at batch 1 at ``size`` (beside the authors' network) and at the model's own
-    size, and the accuracy each loses on the novel-shape synthetic set. Also a summary
-    line, a description of the accuracy set and the per-engine records."""
+                 threads: int, checkpoint: Path, data: Path | None, max_frames: int,
+                 modes: list[Mode], time_them: bool, variants: bool
+                 ) -> tuple[list[str], list[str], str, dict[str, Any]]:
+    """Rows comparing the modes of ``tode complete`` (each built through the engine
+    registry) and, with ``variants``, other PyTorch variants, with the trained weights of
+    ``checkpoint``: latency at batch 1 at ``size`` (beside the authors' network) and at the
+    model's own size (skipped without ``time_them``), and the accuracy each loses on the
+    novel-shape synthetic set and on the real D435 frame. Also the summary lines (the
+    issue's targets), a description of the accuracy set and the per-mode records."""
+    from tode.data.preprocess import Preprocessing
+
     torch.manual_seed(0)
     model = load_checkpoint(checkpoint, device).eval()
+    recorded = Preprocessing.from_dict(model.checkpoint_info.get("data") or {})
     acc = accuracy_set(model, data, max_frames)
     args = inputs(size, 1, device)
     own_args = inputs(acc.size, 1, device)
-    engines, notes = _torch_engines(model, args, device, compile_)
-    own_engines = dict(engines)
-    if device == "cpu":
-        with tempfile.TemporaryDirectory() as tmp:
-            engines.update(_onnx_engines(model, size, threads, Path(tmp)))
-            own_engines.update(_onnx_engines(model, acc.size, threads, Path(tmp)))
-    authors_engine = OfficialTode().eval().to(device)
-    times = time_rounds({**engines, AUTHORS_ENGINE: authors_engine}, args, rounds, device)
-    own_times = time_rounds(own_engines, own_args, rounds, device)
-    authors = times[AUTHORS_ENGINE]
+    own, ran, notes = mode_runners(checkpoint, model, modes, acc.size, threads, device)
+    if REFERENCE_MODE.name not in own:
+        raise SystemExit(f"the reference mode {REFERENCE_MODE.name} must be measured")
+    engines = dict(own)
+    if size != acc.size and time_them:
+        engines, _, _ = mode_runners(checkpoint, model, [Mode.parse(n) for n in own], size,
+                                     threads, device)
+    if variants:
+        extra, extra_notes = _torch_variants(model, args, compile_)
+        engines.update(extra)
+        own.update(extra)
+        notes.update(extra_notes)
+    times: dict[str, Timing | None] = dict.fromkeys(engines)
+    own_times: dict[str, Timing | None] = dict.fromkeys(own)
+    authors = None
+    if time_them:
+        authors_engine = OfficialTode().eval().to(device)
+        times = dict(time_rounds({**engines, AUTHORS_ENGINE: authors_engine}, args, rounds,
+                                 device))
+        authors = times.pop(AUTHORS_ENGINE)
+        own_times = dict(time_rounds(own, own_args, rounds, device))
     scores: dict[str, dict[str, float]] = {}
     preds: dict[str, torch.Tensor] = {}
-    for name, engine in own_engines.items():
+    for name, engine in own.items():
         scores[name], preds[name] = accuracy(engine, acc.frames, device)
-    reference = scores[REFERENCE]
+    real = real_frame_scores(own, acc.size, acc.depth_range, recorded.rgb_resize)
+    reference = scores[REFERENCE_MODE.name]
     rows, records = [], {}
-    for name in engines:
-        rmse_change, delta_change, preserving = verdict(scores[name], reference)
-        max_diff = float((preds[name] - preds[REFERENCE]).abs().max())
-        note = notes.get(name) or ("accuracy-preserving" if preserving
-                                   else "**loses accuracy**")
-        records[name] = {"latency_ms": times[name] * 1000, "x_authors": times[name] / authors,
-                         "own_size_latency_ms": own_times[name] * 1000,
-                         "rmse": scores[name]["rmse"], "delta_105": scores[name]["delta_105"],
-                         "rmse_change_pct": rmse_change, "delta_105_change_pt": delta_change,
-                         "max_diff_m": max_diff, "accuracy_preserving": preserving}
-        rows.append(f"| {name} | {times[name] * 1000:.0f} | {times[name] / authors:.2f} | "
-                    f"{own_times[name] * 1000:.0f} | {scores[name]['rmse']:.4f} | "
-                    f"{rmse_change:+.2f} | {scores[name]['delta_105']:.2f} | "
-                    f"{delta_change:+.2f} | {max_diff:.1e} | {note} |")
-    rows.append(f"| {AUTHORS_ENGINE} | {authors * 1000:.0f} | 1.00 | - | - | - | - | - | - | "
-                "baseline (random weights: its speed, not its accuracy) |")
+    for name in own:
+        rmse_change, delta_change, synthetic_ok = verdict(scores[name], reference)
+        real_rmse = real_delta = None
+        real_ok = True
+        if real:
+            real_rmse, real_delta, real_ok = verdict(real[name], real[REFERENCE_MODE.name])
+        preserving = synthetic_ok and real_ok
+        max_diff = float((preds[name] - preds[REFERENCE_MODE.name]).abs().max())
+        timing, own_timing = times.get(name), own_times.get(name)
+        x_authors = (None if timing is None or authors is None
+                     else timing.median / authors.median)
+        latency = {"latency_ms": None} if timing is None else timing.record("latency_ms")
+        own_latency = ({"own_size_latency_ms": None} if own_timing is None
+                       else own_timing.record("own_size_latency_ms"))
+        records[name] = {
+            "precision_ran": ran.get(name), **latency, "x_authors": x_authors,
+            **own_latency, "rmse": scores[name]["rmse"],
+            "delta_105": scores[name]["delta_105"], "rmse_change_pct": rmse_change,
+            "delta_105_change_pt": delta_change, "real_d435_rmse_change_pct": real_rmse,
+            "real_d435_delta_105_change_pt": real_delta, "max_diff_m": max_diff,
+            "accuracy_preserving": preserving}
+        verdict_text = notes.get(name) or ("accuracy-preserving" if preserving
+                                           else "**loses accuracy**")
+        asked = Mode.parse(name).precision if name in ran else None
+        if asked is not None and ran[name] != asked:
+            verdict_text += f" (ran as {ran[name]})"
+        rows.append(f"| {name} | {ran.get(name, '-')} | {_ms(timing)} | {_ratio(x_authors)} | "
+                    f"{_ms(own_timing)} | {scores[name]['rmse']:.4f} | {rmse_change:+.2f} | "
+                    f"{delta_change:+.2f} | {_signed(real_rmse)} | {_signed(real_delta)} | "
+                    f"{max_diff:.1e} | {verdict_text} |")
+    if authors is not None:
+        rows.append(f"| {AUTHORS_ENGINE} | f32 | {authors.ms()} | 1.00 | - | - | - | - | "
+                    "- | - | - | baseline (random weights: its speed, not its accuracy) |")
     for name, note in notes.items():
-        if name not in engines:
-            rows.append(f"| {name} | - | - | - | - | - | - | - | - | {note} |")
-    preserving = {n: r["latency_ms"] for n, r in records.items() if r["accuracy_preserving"]}
-    best = min(preserving, key=preserving.get)
-    ratio = records[best]["x_authors"]
-    summary = (f"Fastest accuracy-preserving engine: **{best}**, {preserving[best]:.0f} ms per "
-               f"frame at {size[0]}x{size[1]} = {ratio:.2f} x the authors' network measured in "
-               f"the same run ({authors * 1000:.0f} ms); target <= 0.5 x: "
-               f"{'met' if ratio <= TARGET_X_AUTHORS else 'NOT met'}.")
-    return rows, summary, acc.description, records
+        if name not in own:
+            rows.append(f"| {name} | - | - | - | - | - | - | - | - | - | - | {note} |")
+    mode_records = {n: r for n, r in records.items() if n in {m.name for m in modes}}
+    return rows, targets(mode_records, size, acc.size), acc.description, mode_records
 
 
-def _autocast(model: torch.nn.Module, device: str) -> Engine:
-    def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        with torch.autocast(device, dtype=torch.bfloat16):
-            return model(rgb, depth)
-    return run
+def targets(records: dict[str, dict[str, Any]], size: tuple[int, int],
+            own_size: tuple[int, int]) -> list[str]:
+    """The issue's speed targets, met or missed, on this CPU: the fastest
+    accuracy-preserving mode it runs natively at ``size`` against the authors' network
+    (<= 0.5x on an AVX2-only CPU, <= 0.2x with bf16 units), and under 15 ms per frame at
+    the model's size ``own_size``."""
+    cpu = current_cpu()
+    native = native_precisions(cpu)
+    timed = {n: r for n, r in records.items()
+             if r["accuracy_preserving"] and r["latency_ms"] is not None
+             and r["precision_ran"] == Mode.parse(n).precision
+             and Mode.parse(n).precision in native}
+    if not timed:
+        return ["Latency not measured in this run (--no-latency): targets not assessed."]
+    bound = TARGET_X_AUTHORS_BF16 if "bf16" in native else TARGET_X_AUTHORS
+    best = min(timed, key=lambda n: timed[n]["latency_ms"])
+    fastest_own = min(timed, key=lambda n: timed[n]["own_size_latency_ms"])
+    ratio = timed[best]["x_authors"]
+    own_ms = timed[fastest_own]["own_size_latency_ms"]
+    chosen = default_mode(cpu, merged_rows(records, cpu)).mode.name
+    return [
+        f"CPU: {describe(cpu)}. Fastest accuracy-preserving mode it runs natively at "
+        f"{size[0]}x{size[1]}: **{best}**, {_spread(timed[best], 'latency_ms')} ms = {ratio:.2f} x "
+        f"the authors' network in the same run; target <= {bound:g} x "
+        f"({'bf16 units' if 'bf16' in native else 'no bf16 units'}): "
+        f"{'met' if ratio <= bound else 'NOT met'}.",
+        f"At the model's size {own_size[0]}x{own_size[1]}: **{fastest_own}**, "
+        f"{_spread(timed[fastest_own], 'own_size_latency_ms')} ms; "
+        f"target < {TARGET_NETWORK_MS:g} ms: {'met' if own_ms < TARGET_NETWORK_MS else 'NOT met'}.",
+        f"`tode complete`'s default on this CPU from these rows: **{chosen}**."]
 
 
-def _ort_run(session: Any, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    return session.run(None, {"rgb": rgb, "depth": depth})[0]
+def _spread(record: dict[str, Any], key: str) -> str:
+    """A record's ``key`` latency as ``"median (min-max)"`` ms."""
+    return f"{record[key]:.1f} ({record[key + '_min']:.1f}-{record[key + '_max']:.1f})"
+
+
+def _ms(value: Timing | None) -> str:
+    return "-" if value is None else value.ms()
+
+
+def _ratio(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def _signed(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.2f}"
 
 
 def _numpy_engine(runner: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Engine:
-    """An engine over a runner of numpy (rgb, depth) -> depth (ONNX Runtime, OpenVINO)."""
+    """An engine (torch tensors in and out) over a runner of numpy arrays."""
     def run(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         return torch.from_numpy(runner(rgb.numpy(), depth.numpy()))
     return run
@@ -496,43 +630,46 @@ def parse_sizes(text: str) -> list[tuple[int, int]]:
     return [parse_size(item, "--sizes") for item in text.split(",")]
 
 
-def registered_modes() -> list[Mode]:
-    """Every mode of ``tode complete``: each registered engine at each of its precisions."""
-    return [Mode(name, precision) for name, engine in ENGINE_REGISTRY.items()
-            for precision in engine.precisions]
+def merged_rows(records: dict[str, dict[str, Any]], cpu: Any, context: dict[str, Any] | None = None
+                ) -> list[dict[str, Any]]:
+    """``modes.json``'s rows with this run's ``records`` (by mode name) as the rows of
+    ``cpu``'s family: they replace that family's rows of the same modes; ``context``: the
+    fields every new row carries (command, threads, checkpoint, accuracy set)."""
+    key = family_key(cpu)
+    new = [{"mode": name, "cpu": cpu.to_dict(), **(context or {}), **record}
+           for name, record in records.items()]
+    kept = [row for row in measured_rows()
+            if not (family_key(row_cpu(row)) == key and row["mode"] in records)]
+    return kept + new
 
 
-def engine_label(mode: Mode, threads: int) -> str | None:
-    """The engine table's row label of ``mode`` (the torch precisions without a row here,
-    CUDA-only, give None)."""
-    if mode.engine == "torch":
-        return {"f32": REFERENCE, "bf16": TORCH_BF16}.get(mode.precision)
-    if mode.engine == "onnxruntime":
-        return f"ONNX Runtime, {threads} thread(s)"
-    return f"OpenVINO {mode.precision}, {threads} thread(s)"
-
-
-def write_modes(records: dict[str, dict[str, Any]], command: str, machine_short: str,
-                checkpoint: str, threads: int) -> None:
-    """The records of the engines ``tode complete`` offers, by mode name, into
-    ``tode.deploy.modes.MODES_FILE`` (its ``--help`` prints them)."""
-    labels = {mode.name: engine_label(mode, threads) for mode in registered_modes()}
-    modes = {name: records[label] for name, label in labels.items() if label in records}
-    write_text_atomic(MODES_FILE, json.dumps(
-        {"command": command, "machine_short": machine_short, "checkpoint": checkpoint,
-         "modes": modes}, indent=2) + "\n")
+def write_modes(rows: list[dict[str, Any]]) -> None:
+    """``rows`` into ``tode.deploy.modes.MODES_FILE`` (``tode complete`` chooses its default
+    and its ``--help`` prints them)."""
+    write_text_atomic(MODES_FILE, json.dumps({"rows": rows}, indent=2) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
-    parser.add_argument("--sizes", default=DEFAULT_SIZES, help="e.g. 320x240,640x480")
-    parser.add_argument("--models", default=",".join(list_models()))
+    parser.add_argument("--sizes", default=DEFAULT_SIZES,
+                        help="e.g. 320x240,640x480 (modes are timed at the first and at the "
+                        "model's own size)")
+    parser.add_argument("--models", default=",".join(list_models()),
+                        help="networks of the per-model table ('none': skip the table)")
+    parser.add_argument("--modes", default=None,
+                        help="modes to measure, e.g. torch-f32,openvino-int8 (default: every "
+                        "registered mode; torch-f32, the reference, is always measured)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads on the CPU")
     parser.add_argument("--rounds", type=int, default=None, help="timed rounds (default 5)")
     parser.add_argument("--quick", action="store_true",
                         help="3 rounds, first size only, no torch.compile")
     parser.add_argument("--no-compile", action="store_true")
+    parser.add_argument("--variants", action="store_true",
+                        help="also time PyTorch variants that are not modes (BatchNorm folded, "
+                        "channels-last, unfused attention, torch.compile)")
+    parser.add_argument("--no-latency", action="store_true",
+                        help="accuracy only (on a loaded machine): rows get no latency")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="trained TODE-Trans weights for the engine table (default: the "
                         f"bundled {DEFAULT_PRETRAINED}); its recorded size and preprocessing "
@@ -542,6 +679,8 @@ def main(argv: list[str] | None = None) -> int:
                         f"(default: render {ACCURACY_RENDER_FRAMES} frames here)")
     parser.add_argument("--accuracy-frames", type=int, default=DEFAULT_ACCURACY_FRAMES,
                         help="at most this many frames of that split (evenly spaced)")
+    parser.add_argument("--no-write-modes", action="store_true",
+                        help="leave src/tode/deploy/modes.json as it is")
     parser.add_argument("--out", type=Path, default=ROOT / "BENCHMARKS.md")
     parser.add_argument("--plot", type=Path,
                         default=ROOT / "docs" / "images" / "latency_vs_pixels.png")
@@ -550,62 +689,94 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--device cuda: no CUDA device here")
     torch.set_num_threads(args.threads)
     sizes = parse_sizes(args.sizes)
-    names = args.models.split(",")
+    names = [] if args.models == "none" else args.models.split(",")
     rounds = args.rounds or (3 if args.quick else 5)
     if args.quick:
         sizes = sizes[:1]
+    available = registered_modes(args.device)
+    modes = available if args.modes is None else [Mode.parse(n) for n in args.modes.split(",")]
+    unknown = [m.name for m in modes if m not in available]
+    if unknown:
+        parser.error(f"--modes: {', '.join(unknown)} not among "
+                     f"{', '.join(m.name for m in available)}")
+    if REFERENCE_MODE not in modes:
+        modes.insert(0, REFERENCE_MODE)
     info = machine(args.device, args.threads)
     command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
     started = time.perf_counter()
-    rows, points = model_table(names, sizes, args.device, rounds, args.device == "cuda",
-                               args.threads)
     checkpoint = args.checkpoint or pretrained_path()
-    engine_rows, summary, described, records = engine_table(
-        sizes[0], args.device, rounds, not (args.quick or args.no_compile), args.threads,
-        checkpoint, args.data, args.accuracy_frames)
+    sections = []
+    with tempfile.TemporaryDirectory(prefix="tode-speed-cache-") as cache:
+        os.environ[CACHE_ENV] = cache  # exports and compiles of this run only
+        if names:
+            rows, points = model_table(names, sizes, args.device, rounds,
+                                       args.device == "cuda", args.threads)
+            sections.append(model_section(rows, rounds, args.device))
+            plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
+                 f"(load avg {os.getloadavg()[0]:.1f})")
+            sections.append(f"![latency vs pixels](docs/images/{args.plot.name})")
+        engine_rows, summary, described, records = engine_table(
+            sizes[0], args.device, rounds, not (args.quick or args.no_compile), args.threads,
+            checkpoint, args.data, args.accuracy_frames, modes, not args.no_latency,
+            args.variants)
     elapsed = time.perf_counter() - started
-    memory_note = ("CUDA memory allocated during a batch-1 forward" if args.device == "cuda"
-                   else "growth of the peak resident set during a batch-1 forward")
-    text = "\n".join([
-        "## Speed", "",
+    size = sizes[0]
+    timing = ("not timed (--no-latency: accuracy only)" if args.no_latency else
+              f"median (min-max) of {rounds} interleaved rounds, each call right after an untimed "
+              "one")
+    engines_text = "\n".join([
+        f"### Modes of `tode complete` (TODE-Trans), {size[0]}x{size[1]}, batch 1, "
+        f"{args.device}", "",
         f"Machine: {info}; load average {os.getloadavg()[0]:.1f} at the end.  ",
         f"Command: `{command.strip()}` ({elapsed / 60:.1f} min).  ",
-        f"Latency: median of {rounds} interleaved rounds, each call right after an untimed "
-        f"one; throughput at batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); "
+        f"Each mode is the shipped runner, built through the engine registry as `tode complete` "
+        f"builds it, with the trained weights of `{checkpoint.name}`; `ran` is the precision it "
+        f"really computed in (its `precision_ran`). Latency: {timing}, at batch 1 at "
+        f"{size[0]}x{size[1]} (beside the authors' network) and at the model's own size. "
+        f"Accuracy on {described} and on the real D435 frame of ../shared/real (1280x720 in, "
+        f"as `tode complete` completes it; its transparent mask as benchmarks/pretrained.py "
+        f"makes it): masked metrics ({ACCURACY_PROTOCOL} protocol), change from "
+        f"{REFERENCE_MODE.name}; max diff is the largest pixel difference from it on the "
+        f"synthetic frames. A mode is accuracy-preserving when, on both, its RMSE moves by at "
+        f"most {RMSE_CHANGE_PCT:g}% of f32's and its delta 1.05 by at most "
+        f"{DELTA_105_CHANGE_PT:g} points.", "",
+        f"| mode | ran | latency {size[0]}x{size[1]} (ms) | x authors' network | "
+        "latency at the model's size (ms) | RMSE (m) | RMSE change (%) | delta 1.05 change (pt) "
+        "| real D435 RMSE change (%) | real D435 delta 1.05 change (pt) | max diff (m) | "
+        "verdict |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|", *engine_rows, "",
+        *[line + "  " for line in summary]])
+    if sections:
+        update_section("speed", "\n".join(["## Speed", "", *sections]), args.out)
+    update_section("modes", engines_text, args.out)
+    cpu = current_cpu()
+    if args.device == "cpu" and not args.no_write_modes:
+        context = {"threads": args.threads, "command": command.strip(),
+                   "checkpoint": checkpoint.name, "accuracy_set": described}
+        write_modes(merged_rows(records, cpu, context))
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(RESULTS, json.dumps({"command": command.strip(), "machine": info,
+                                           "cpu": cpu.to_dict(), "checkpoint": checkpoint.name,
+                                           "accuracy_set": described, "modes": records},
+                                          indent=2) + "\n")
+    print(engines_text)
+    return 0
+
+
+def model_section(rows: list[str], rounds: int, device: str) -> str:
+    """The per-model table of BENCHMARKS.md's speed section."""
+    memory_note = ("CUDA memory allocated during a batch-1 forward" if device == "cuda"
+                   else "growth of the peak resident set during a batch-1 forward")
+    return "\n".join([
+        f"Latency: median (min-max) of {rounds} interleaved rounds, each call right after an "
+        f"untimed one; throughput at batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); "
         f"memory: {memory_note} (measured in a separate process). "
         f"Random weights (speed does not depend on them). {AUTHORS}: the plain re-statement of "
         "the authors' network in tests/official_reference.py (their module, head included).",
         "",
         "| model | mode | size | parameters | GFLOPs | latency b=1 (ms) | "
         f"throughput b={THROUGHPUT_BATCH} (frames/s) | peak memory (MiB) |",
-        "|---|---|---|---:|---:|---:|---:|---:|", *rows, "",
-        f"### Engines for TODE-Trans, {sizes[0][0]}x{sizes[0][1]}, batch 1, {args.device}", "",
-        f"Our engines run the trained weights of `{checkpoint.name}`. Latency at batch 1 at "
-        f"{sizes[0][0]}x{sizes[0][1]} (beside the authors' network) and at the model's own "
-        f"size; accuracy on {described}: masked metrics ({ACCURACY_PROTOCOL} protocol) and "
-        "their change from eager fp32; max diff is the largest pixel difference from eager "
-        f"fp32 there. An engine is accuracy-preserving when its RMSE moves by at most "
-        f"{RMSE_CHANGE_PCT:g}% of fp32's and its delta 1.05 by at most "
-        f"{DELTA_105_CHANGE_PT:g} points.", "",
-        f"| engine | latency {sizes[0][0]}x{sizes[0][1]} (ms) | x authors' network | "
-        "latency at the model's size (ms) | RMSE (m) | RMSE change (%) | delta 1.05 (%) | "
-        "delta 1.05 change (pt) | max diff (m) | note |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|", *engine_rows, "", summary, "",
-        f"![latency vs pixels](docs/images/{args.plot.name})",
-    ])
-    plot(points, args.plot, f"{args.device}, {args.threads} threads, batch 1 "
-         f"(load avg {os.getloadavg()[0]:.1f})")
-    update_section("speed", text, args.out)
-    if args.device == "cpu":
-        write_modes(records, command.strip(), f"{cpu_name()}, {args.threads} threads",
-                    checkpoint.name, args.threads)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(RESULTS, json.dumps({"command": command.strip(), "machine": info,
-                                           "checkpoint": checkpoint.name,
-                                           "accuracy_set": described, "engines": records},
-                                          indent=2) + "\n")
-    print(text)
-    return 0
+        "|---|---|---|---:|---:|---:|---:|---:|", *rows])
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """tode.deploy's engine registry and runners, precisions, the export an ONNX engine makes
-of a checkpoint, fold_batchnorm, and the torch-free import of the deployment names."""
+of a checkpoint, fold_batchnorm, and the torch-free import of the deployment names (what
+the low precisions do to accuracy: test_deploy_precision.py)."""
 
 import subprocess
 import sys
@@ -60,14 +61,15 @@ def _frame(seed: int = 0, w: int = 70, h: int = 50) -> tuple[np.ndarray, np.ndar
 def test_registry_declares_engines_and_precisions() -> None:
     assert ENGINES == ("torch", "onnxruntime", "openvino")
     assert ENGINE_REGISTRY["torch"].precisions == ("f32", "bf16", "f16")
-    assert ENGINE_REGISTRY["onnxruntime"].precisions == ("f32",)
-    assert ENGINE_REGISTRY["openvino"].precisions == ("f32", "bf16", "f16")
-    assert PRECISIONS == ("f32", "bf16", "f16")
+    assert ENGINE_REGISTRY["onnxruntime"].precisions == ("f32", "int8")
+    assert ENGINE_REGISTRY["openvino"].precisions == ("f32", "bf16", "f16", "int8")
+    assert PRECISIONS == ("f32", "bf16", "f16", "int8")
     assert not ENGINE_REGISTRY["torch"].runs_onnx and ENGINE_REGISTRY["openvino"].runs_onnx
     assert check_engine("torch", "f16", "cuda:0").name == "torch"
     cases = [(("tensorrt",), "engine must be one of torch, onnxruntime, openvino"),
-             (("onnxruntime", "bf16"), "choose from f32"),
-             (("openvino", "int8"), "choose from f32, bf16, f16"),
+             (("onnxruntime", "bf16"), "choose from f32, int8"),
+             (("openvino", "f64"), "choose from f32, bf16, f16, int8"),
+             (("torch", "int8"), "choose from f32, bf16, f16"),
              (("torch", "f16", "cpu"), "needs a CUDA device")]
     for args, message in cases:
         with pytest.raises(InputError, match=message):
@@ -96,10 +98,10 @@ def test_torch_runner_follows_the_interface_and_bf16_returns_float32(checkpoint)
     out = runner(rgb.numpy(), depth.numpy())
     assert out.shape == (2, 1, NET_H, NET_W) and out.dtype == np.float32
     frame = _frame(1)
-    expected = reference(*frame, depth_scale=1000.0)
     got = bf16(*frame, depth_scale=1000.0)
     assert got.dtype == np.float32
-    assert np.abs(got - expected).max() < BF16_TOLERANCE_M
+    assert got.shape == reference(*frame, depth_scale=1000.0).shape
+    # what bf16 does to accuracy is checked on trained weights: test_deploy_precision.py
 
 
 @pytest.mark.parametrize("engine,tolerance", [("onnxruntime", TOLERANCE_M),
@@ -128,8 +130,10 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
     export_onnx(load_checkpoint(head_checkpoint), onnx_path, (NET_W, NET_H))
     assert tuple(o.name for o in onnx.load(str(onnx_path)).graph.output) == ONNX_MASK_OUTPUTS
     rgb, depth = _frame(5)
-    reference = DepthCompleter.from_checkpoint(head_checkpoint).complete(rgb, depth,
-                                                                         depth_scale=1000.0)
+    # the network everywhere: under the head's default "auto" a mask near 0.5 could pick
+    # the raw depth in one engine and the network in another
+    options = dict(depth_scale=1000.0, policy="replace")
+    reference = DepthCompleter.from_checkpoint(head_checkpoint).complete(rgb, depth, **options)
     completers = {"torch bf16": DepthCompleter.from_checkpoint(head_checkpoint,
                                                                 precision="bf16")}
     for engine in ("onnxruntime", "openvino"):
@@ -139,7 +143,7 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
                   "openvino": TOLERANCE_M}
     for name, completer in completers.items():
         assert completer.mask_head and completer.runner.mask_head, name
-        got = completer.complete(rgb, depth, depth_scale=1000.0)
+        got = completer.complete(rgb, depth, **options)
         for result in (reference, got):
             assert result.mask.shape == depth.shape and result.mask.dtype == np.float32
             assert result.mask.min() >= 0 and result.mask.max() <= 1
@@ -173,24 +177,6 @@ def test_onnx_outputs_must_be_ours(tmp_path) -> None:
     assert read_onnx_info(tmp_path, inputs, ONNX_MASK_OUTPUTS, {}).mask_head
     with pytest.raises(InputError, match="ONNX outputs are"):
         read_onnx_info(tmp_path, inputs, ("out", "mask"), {})
-
-
-@pytest.mark.parametrize("precision", ["bf16", "f16"])
-def test_openvino_low_precisions_run(checkpoint, precision) -> None:
-    # f16 runs the bundled model at its 160x120: at 64x48 OpenVINO 2026.4's CPU f16
-    # compile_model dies with SIGFPE (seen on a Sapphire Rapids Xeon)
-    options = dict(engine="openvino", precision=precision, threads=1)
-    if precision == "f16":
-        completer = DepthCompleter.from_pretrained(**options)
-        reference = DepthCompleter.from_pretrained()
-    else:
-        completer = DepthCompleter.from_checkpoint(checkpoint, **options)
-        reference = DepthCompleter.from_checkpoint(checkpoint)
-    assert completer.runner.config["INFERENCE_PRECISION_HINT"] == precision
-    frame = _frame(4)
-    got = completer(*frame, depth_scale=1000.0)
-    assert got.dtype == np.float32
-    assert np.abs(got - reference(*frame, depth_scale=1000.0)).max() < BF16_TOLERANCE_M
 
 
 def test_fold_batchnorm_removes_every_bn_after_a_conv_and_keeps_outputs() -> None:

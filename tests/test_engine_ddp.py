@@ -22,10 +22,8 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +37,6 @@ from test_engine_train import tiny_config
 from tode.data import open_dataset
 from tode.engine import cli_eval
 from tode.engine.distributed import UnpaddedShardSampler
-from tode.engine.train import check_writable
 from tode.errors import InputError
 from tode.metrics import METRIC_KEYS
 
@@ -64,6 +61,8 @@ LOG_TAIL_CHARS = 3000
 #: concurrent callers and calls each of the write-check race test
 PROBERS = 4
 PROBES_EACH = 200
+#: seconds a probing process may take (it starts without torch)
+PROBE_TIMEOUT_S = 60
 TESTS_DIR = Path(__file__).parent
 
 
@@ -253,17 +252,23 @@ def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path, fixtur
 
 
 def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:
-    # several processes of one run probe the same folder at the same moment
-    folder = tmp_path / "run"
-    start = threading.Barrier(PROBERS)
-
-    def probe(_: int) -> None:
-        start.wait()
-        for _ in range(PROBES_EACH):
-            check_writable(folder)
-
-    with ThreadPoolExecutor(PROBERS) as pool:
-        list(pool.map(probe, range(PROBERS)))
+    # several processes of one run probe the same folder at the same moment: separate
+    # interpreters (as torchrun starts them), released together by a go file; plain
+    # subprocesses, so that nothing is forked or spawned from this (threaded) process
+    folder, go = tmp_path / "run", tmp_path / "go"
+    worker = Path(__file__).with_name("write_probe_worker.py")
+    workers = [subprocess.Popen([sys.executable, str(worker), str(folder), str(PROBES_EACH),
+                                 str(go)]) for _ in range(PROBERS)]
+    go.touch()
+    codes = []
+    for process in workers:
+        try:
+            codes.append(process.wait(PROBE_TIMEOUT_S))
+        except subprocess.TimeoutExpired:  # hung: end it, and fail below
+            process.kill()
+            process.wait()
+            codes.append(None)
+    assert codes == [0] * PROBERS
     assert list(folder.iterdir()) == []
 
 

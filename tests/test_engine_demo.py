@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tode.engine import demo
+from tode.engine import cli_demo, demo
 from tode.geometry import read_ply
 from tode.metrics import METRIC_KEYS
 from tode.models import load_checkpoint
@@ -20,7 +20,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 def test_quick_demo_writes_everything_and_reuses_its_render(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out, data = tmp_path / "demo-output", tmp_path / "data"
-    assert demo.main(["--quick", "--out", str(out), "--data-dir", str(data),
+    assert cli_demo.main(["--quick", "--out", str(out), "--data-dir", str(data),
                       "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "[4/4]" in printed and "protocol transcg" in printed
@@ -39,7 +39,7 @@ def test_quick_demo_writes_everything_and_reuses_its_render(
     model = load_checkpoint(out / "tode-demo.safetensors")
     assert model.checkpoint_info["data"]["size"] == [64, 48]
     # the rendered set is cached: a second render of the same budget reuses every frame
-    again = demo._render(data, demo.QUICK, 0, progress=False)
+    again = demo.render_set(data, demo.QUICK, 0, progress=False)
     assert again["frames_rendered"] == 0 and again["frames_skipped"] == demo.QUICK.frames
 
 
@@ -52,3 +52,18 @@ def test_demo_config_matches_the_shipped_cpu_config(tmp_path: Path) -> None:
     assert ours.schedule == shipped.schedule and ours.model == shipped.model
     assert ours.loss == shipped.loss
     assert ours.trainer.epochs == shipped.trainer.epochs
+
+
+def test_the_rendered_set_is_cached_where_tode_keeps_its_cache(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("TODE_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    name = demo.cache_dir(demo.QUICK, 0).name
+    assert demo.cache_dir(demo.QUICK, 0) == tmp_path / "xdg" / "tode" / name
+    assert name.startswith("demo-") and demo.cache_dir(demo.QUICK, 1).name != name
+    monkeypatch.setenv("TODE_CACHE_DIR", str(tmp_path / "own"))
+    assert demo.cache_dir(demo.QUICK, 0) == tmp_path / "own" / name
+    monkeypatch.delenv("TODE_CACHE_DIR")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert demo.cache_dir(demo.QUICK, 0) == tmp_path / "home" / ".cache" / "tode" / name

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import cv2
@@ -14,7 +15,9 @@ import torch
 import tode
 from tode.cli import main as tode_main
 from tode.deploy import DepthCompleter
-from tode.deploy.modes import DEFAULT_MODE
+from tode.deploy import completer as completer_module
+from tode.deploy.cli_complete import default_choice
+from tode.deploy.completer import DEFAULT_BATCH_SIZE
 from tode.deploy.policies import auto_weight
 from tode.errors import InputError
 from tode.geometry import read_ply
@@ -200,6 +203,62 @@ def test_batch_equals_single_frames(completer) -> None:
                                    atol=1e-5)
 
 
+def _count_calls(monkeypatch, module, name: str) -> list:
+    """Replace ``module.name`` with a wrapper that records each call's first argument."""
+    calls: list = []
+    real = getattr(module, name)
+
+    def counted(*args, **kwargs):
+        calls.append(args[0] if args else None)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+def test_the_policy_is_checked_once_a_call(completer, monkeypatch) -> None:
+    frames = [_frame(40, 30, seed) for seed in (30, 31, 32)]
+    rgbs, depths = [f[0] for f in frames], [f[1] for f in frames]
+    checks = _count_calls(monkeypatch, completer_module, "check_policy")
+    completer.complete_batch(rgbs, depths, depth_scale=1000.0, policy="fill-missing")
+    assert checks == ["fill-missing"]
+    completer.complete_batch(rgbs, depths, depth_scale=1000.0)  # the completer's own: checked
+    assert checks == ["fill-missing"]                          # when it was built
+    with pytest.raises(InputError, match="policy 'fill-mask' needs a mask"):
+        completer.complete_batch(rgbs, depths, depth_scale=1000.0, policy="fill-mask")
+
+
+def test_complete_prepared_takes_a_frame_only_when_its_batch_runs(completer) -> None:
+    frames = [_frame(40, 30, seed) for seed in (33, 34, 35)]
+    taken: list[int] = []
+
+    def prepared():
+        for i, (rgb, depth) in enumerate(frames):
+            taken.append(i)
+            yield completer.prepare(rgb, depth, depth_scale=1000.0)
+
+    stream = completer.complete_prepared(prepared(), batch_size=2)
+    first = next(stream)
+    assert taken == [0, 1]  # one batch of two, the third frame not read yet
+    rest = list(stream)
+    assert taken == [0, 1, 2] and len(rest) == 2
+    for (rgb, depth), result in zip(frames, [first, *rest], strict=True):
+        # a batch of two rounds a float32 ulp apart from one frame at a time
+        np.testing.assert_allclose(result.depth, completer(rgb, depth, depth_scale=1000.0),
+                                   atol=1e-5)
+
+
+def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> None:
+    from tode.deploy.cli_complete import _build_parser, load_completer
+    from tode.robots.cli_live import _build_parser as live_parser
+
+    assert DepthCompleter.from_checkpoint(checkpoint).batch_size == DEFAULT_BATCH_SIZE
+    args = _build_parser().parse_args(["--rgb", "a.png", "--depth", "b.png", "--out", "o"])
+    assert args.batch_size == DEFAULT_BATCH_SIZE
+    live = live_parser().parse_args(["--checkpoint", str(checkpoint), "--engine", "torch"])
+    assert load_completer(live, "tode live").batch_size == DEFAULT_BATCH_SIZE
+
+
 def test_bad_inputs_raise_input_error(completer) -> None:
     rgb, depth_mm = _frame(40, 40, seed=11)
     metres = depth_mm.astype(np.float32) / 1000
@@ -211,7 +270,8 @@ def test_bad_inputs_raise_input_error(completer) -> None:
         (dict(rgb=rgb, depth=np.zeros_like(metres)), "no value inside"),
         (dict(rgb=rgb[:30], depth=metres), "colour is 40x30 but depth is 40x40"),
         (dict(rgb=rgb.astype(np.float32), depth=metres), "uint8"),
-        (dict(rgb=rgb, depth=metres, mask=np.ones((3, 3), bool)), "mask"),
+        (dict(rgb=rgb, depth=metres, mask=np.ones((3, 3), bool)),
+         "mask is 3x3 but depth is 40x40 pixels"),
     ]
     for kwargs, message in cases:
         with pytest.raises(InputError, match=message):
@@ -256,8 +316,9 @@ def test_cli_single_pair_outputs(tmp_path, checkpoint, capsys) -> None:
     assert sorted(p.name for p in out.iterdir()) == [
         "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png"]
     # the command's default mode, through the API
-    default = DepthCompleter.from_checkpoint(checkpoint, engine=DEFAULT_MODE.engine,
-                                             precision=DEFAULT_MODE.precision)
+    mode = default_choice(checkpoint=Path(checkpoint)).mode
+    default = DepthCompleter.from_checkpoint(checkpoint, engine=mode.engine,
+                                             precision=mode.precision)
     expected = default(rgb, depth_mm, depth_scale=1000.0)
     np.testing.assert_array_equal(np.load(out / "cap_depth.npy"), expected)
     png = cv2.imread(str(out / "cap_depth.png"), cv2.IMREAD_UNCHANGED)
@@ -277,6 +338,27 @@ def test_cli_single_pair_outputs(tmp_path, checkpoint, capsys) -> None:
     np.testing.assert_array_equal(colors, rgb[valid])
     viz = cv2.imread(str(out / "cap_viz.png"))
     assert viz.shape[1] >= 4 * 57 and viz.shape[0] > 43
+
+
+def test_cli_writes_the_mask_of_a_mask_head_model(tmp_path, head_checkpoint, capsys) -> None:
+    rgb_path, depth_path, rgb, depth_mm = _write_pair(tmp_path / "in", "cap")
+    out = tmp_path / "out"
+    code, err = _complete(["--checkpoint", str(head_checkpoint), "--engine", "torch", "--rgb",
+                           str(rgb_path), "--depth", str(depth_path), "--out", str(out)],
+                          capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["cap_depth.png", "cap_mask.png",
+                                                     "cap_viz.png"]
+    expected = DepthCompleter.from_checkpoint(head_checkpoint).complete(
+        rgb, depth_mm, depth_scale=1000.0)
+    png = cv2.imread(str(out / "cap_mask.png"), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint8 and png.shape == depth_mm.shape
+    np.testing.assert_array_equal(png, np.round(expected.mask * 255).astype(np.uint8))
+    assert 0 < png.min() < 128 < png.max() < 255  # both sides of the threshold
+    depth = cv2.imread(str(out / "cap_depth.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(depth, np.round(expected.depth * 1000).astype(np.uint16))
+    viz = cv2.imread(str(out / "cap_viz.png"))
+    assert viz.shape[1] >= 5 * 57  # RGB, raw, completed, change and the mask tile
 
 
 def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, capsys) -> None:
@@ -323,6 +405,8 @@ def _bad_cases(tmp: Path) -> list[tuple[list[str], str]]:
     metres = depth_mm.astype(np.float32) / 1000
     metres[3, 3] = np.inf
     np.save(nan, metres)
+    small_mask = tmp / "small_mask.png"
+    cv2.imwrite(str(small_mask), np.ones((20, 20), np.uint8))
     zero = tmp / "zero.png"
     cv2.imwrite(str(zero), np.zeros_like(depth_mm))
     bad_k = tmp / "bad.json"
@@ -338,6 +422,7 @@ def _bad_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["--rgb", str(rgb_path), "--depth", str(nan)], "NaN/inf"),
         (["--rgb", str(rgb_path), "--depth", str(zero)], "zero.png"),
         ([*pair, "--intrinsics", str(bad_k)], "bad.json"),
+        ([*pair, "--mask", str(small_mask)], "ok_Depth.png: mask is 20x20 but depth is 57x43"),
         ([*pair, "--out-placeholder", str(a_file)], "plainfile"),
     ]
 
@@ -399,7 +484,67 @@ def test_cli_folder_with_a_bad_frame(tmp_path, checkpoint, capsys) -> None:
                            "--out", str(out)], capsys)
     assert code == 2 and "b_Depth.png" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+    # the old spelling of raise still stops at the bad frame, with a note
+    code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root),
+                           "--out", str(out), "--on-error", "fail"], capsys)
+    assert code == 2 and err.startswith("note: --on-error fail is deprecated")
+    assert "b_Depth.png" in err and not out.exists()
     code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root), "--out",
                            str(out), "--on-error", "skip", "--no-viz"], capsys)
     assert code == 0 and "b_Depth.png" in err
     assert sorted(p.name for p in out.iterdir()) == ["a_depth.png"]
+
+
+def _folder_of(root: Path, stems: list[str]) -> None:
+    for seed, stem in enumerate(stems):
+        _write_pair(root, stem, seed=seed)
+    _intrinsics(root / "intrinsics.json")
+
+
+def test_cli_decodes_and_resizes_each_frame_once(tmp_path, checkpoint, capsys,
+                                                 monkeypatch) -> None:
+    from tode.data import capture as folder
+    from tode.deploy.runners import TorchRunner
+
+    root = tmp_path / "rs"
+    _folder_of(root, ["a", "b", "c"])
+    colour = _count_calls(monkeypatch, folder, "read_rgb")
+    depth = _count_calls(monkeypatch, folder, "read_depth_file")
+    resized = _count_calls(monkeypatch, completer_module, "network_inputs")
+    checks = _count_calls(monkeypatch, completer_module, "check_policy")
+    passes = _count_calls(monkeypatch, TorchRunner, "__call__")
+    code, err = _complete(["--checkpoint", str(checkpoint), "--engine", "torch", "--folder",
+                           str(root), "--out", str(tmp_path / "o"), "--no-viz", "--policy",
+                           "fill-missing", "--batch-size", "2"], capsys)
+    assert code == 0, err
+    assert Counter(colour) == {root / f"{s}_Color.png": 1 for s in "abc"}
+    assert Counter(depth) == {root / f"{s}_Depth.png": 1 for s in "abc"}
+    assert len(resized) == 3  # once per frame
+    assert checks == ["fill-missing"]  # once for the run (when the completer is built)
+    assert len(passes) == 2  # batches of 2 + 1
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "a.ply", "a_depth.png", "b.ply", "b_depth.png", "c.ply", "c_depth.png"]
+
+
+def test_cli_a_bad_frame_after_completed_ones_leaves_no_output(tmp_path, checkpoint,
+                                                               capsys) -> None:
+    """Frames a and b are completed and written before c is read: the run still leaves
+    nothing of its own behind (the folder's earlier files stay as they were)."""
+    root = tmp_path / "rs"
+    _folder_of(root, ["a", "b", "c"])
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "mine.txt").write_text("the user's")
+    bad = {"zero": lambda p: cv2.imwrite(str(p), np.zeros((43, 57), np.uint16)),
+           "garbage": lambda p: p.write_bytes(b"not a png")}
+    for name, spoil in bad.items():
+        spoil(root / "c_Depth.png")
+        for target in (out, tmp_path / f"new-{name}"):
+            code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root),
+                                   "--out", str(target), "--batch-size", "1"], capsys)
+            lines = err.strip().splitlines()
+            assert code == 2 and len(lines) == 1 and "c_Depth.png" in lines[0], (name, err)
+            assert not (tmp_path / f"new-{name}").exists()
+            assert [p.name for p in out.iterdir()] == ["mine.txt"]
+            assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "rs"]
+

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import cv2
@@ -33,14 +32,13 @@ def _frame() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rgb, depth_mm, K
 
 
-def test_the_default_is_listed_and_shipped_as_package_data() -> None:
+def test_the_default_is_listed_first_and_within_the_size_limit() -> None:
+    # that the wheel holds every bundled file: tests/test_packaging.py builds one
     assert tode.list_pretrained()[0] == DEFAULT_PRETRAINED
     assert set(tode.list_pretrained()) == set(BUNDLED)
-    path = pretrained_path()
-    assert path.suffix == ".safetensors" and path.stat().st_size <= MAX_BUNDLED_BYTES
-    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
-        "package-data"]["tode.pretrained"]
-    assert any(path.match(pattern) for pattern in package_data)
+    for name in BUNDLED:
+        path = pretrained_path(name)
+        assert path.suffix == ".safetensors" and path.stat().st_size <= MAX_BUNDLED_BYTES
 
 
 def test_an_unknown_name_names_the_bundled_ones() -> None:

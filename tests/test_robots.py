@@ -361,6 +361,72 @@ def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
     assert f"completed {count} frame(s)" in stdout and "0 dropped" in stdout, stdout
 
 
+class _MaskHeadRunner(_ConstantRunner):
+    """A stand-in network with a mask head: 1 m everywhere and the transparency logit 0
+    (probability 0.5, stored as round(0.5 x 255) = 128 in the mask PNG)."""
+
+    mask_head = True
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.ones_like(depth), np.zeros_like(depth)], axis=1)
+
+
+def test_live_out_writes_the_files_tode_complete_writes_the_mask_included(tmp_path, capsys,
+                                                                         monkeypatch) -> None:
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+        _MaskHeadRunner(), (64, 48)))
+    items = frames(1)
+    rgb, depth, K = items[0]
+    single = tmp_path / "single"
+    single.mkdir()
+    cv2.imwrite(str(single / "0_Color.png"), rgb[..., ::-1])
+    cv2.imwrite(str(single / "0_Depth.png"), depth)
+    (single / "K.json").write_text(
+        f'{{"fx": {K[0, 0]}, "fy": {K[1, 1]}, "cx": {K[0, 2]}, "cy": {K[1, 2]}}}')
+    code, _, err = _run(capsys, "complete", "--rgb", single / "0_Color.png", "--depth",
+                        single / "0_Depth.png", "--intrinsics", single / "K.json",
+                        "--out", tmp_path / "complete")
+    assert code == EXIT_OK, err
+    recording = _recording(tmp_path / "rec.db3", items)
+    code, _, err = _run(capsys, "live", "--from-file", recording, "--no-window",
+                        "--out", tmp_path / "live")
+    assert code == EXIT_OK, err
+    kinds = {"_depth.png", "_mask.png", "_viz.png", ".ply"}
+    assert {p.name[1:] for p in (tmp_path / "complete").iterdir()} == kinds
+    assert {p.name[len("000000"):] for p in (tmp_path / "live").iterdir()} == kinds
+    for mask_file in (tmp_path / "complete" / "0_mask.png", tmp_path / "live" / "000000_mask.png"):
+        mask = cv2.imread(str(mask_file), cv2.IMREAD_UNCHANGED)
+        assert mask.dtype == np.uint8 and mask.shape == depth.shape and np.all(mask == 128)
+
+
+def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkeypatch) -> None:
+    from tode.deploy.completer import DepthCompleter
+
+    asked: list[str] = []
+
+    def from_checkpoint(_path, _device="cpu", **options):
+        asked.append(options["upsample"])
+        return DepthCompleter(_ConstantRunner(), (64, 48), upsample=options["upsample"])
+
+    monkeypatch.setattr(DepthCompleter, "from_checkpoint", from_checkpoint)
+    items = frames(1)
+    bag = tmp_path / "in"
+    write_bag(bag, "mcap", items, extra_topic=False)
+    code, _, err = _run(capsys, "complete", "--bag", bag, "--out", tmp_path / "out.mcap",
+                        "--upsample", "bilinear")
+    assert code == EXIT_OK, err
+    recording = _recording(tmp_path / "rec.db3", items)
+    code, _, err = _run(capsys, "live", "--from-file", recording, "--no-window",
+                        "--upsample", "bilinear")
+    assert code == EXIT_OK, err
+    code, _, err = _run(capsys, "live", "--from-file", recording, "--no-window")
+    assert code == EXIT_OK, err
+    assert asked == ["bilinear", "bilinear", "guided"]
+
+
 def test_live_refuses_a_missing_recording_in_one_line(tmp_path, capsys) -> None:
     pytest.importorskip("pyrealsense2", reason="pyrealsense2 cannot be imported")
     code, _, err = _run(capsys, "live", "--from-file", tmp_path / "none.db3", "--no-window")

@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tode.synth import cli as synth_cli
-from tode.synth import dataset, profiles, scene, sensor, shapes, stereo, tof
+from tode.synth import cli_synth, dataset, profiles, scene, sensor, shapes, stereo, tof
 from tode.synth.scene import SceneSpec, View
 
 W, H = 96, 72
@@ -57,7 +56,7 @@ def _planar(points: np.ndarray, view: View) -> np.ndarray:
 
 # ---------------------------------------------------------------- profiles
 def test_profile_names_and_mix_draw() -> None:
-    assert synth_cli.SENSOR_CHOICES == profiles.SENSOR_CHOICES
+    assert cli_synth.SENSOR_CHOICES == profiles.SENSOR_CHOICES
     assert profiles.profile_of_scene("l515", 0, 7) == "l515"
     with pytest.raises(ValueError, match="unknown sensor"):
         profiles.check_sensor("kinect")

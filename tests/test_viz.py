@@ -39,6 +39,23 @@ def test_error_colorize_is_signed_and_diverging() -> None:
         viz.error_colorize(err, 0.0)
 
 
+def test_probability_colorize_is_grey_with_the_regions_outline() -> None:
+    p = np.array([[0.0, 0.5, 1.0, np.nan, 2.0]], np.float32)
+    out = viz.probability_colorize(p)
+    np.testing.assert_array_equal(out[0, :, 0], [0, 128, 255, 0, 255])
+    assert (out[..., 0] == out[..., 1]).all() and (out[..., 1] == out[..., 2]).all()
+    region = np.zeros((240, 320), bool)
+    region[60:180, 100:220] = True
+    drawn = viz.probability_colorize(np.full(region.shape, 0.25, np.float32), region)
+    outline = (drawn == viz.OUTLINE_RGB).all(axis=2)
+    width = round(240 * viz.OUTLINE_FRACTION)  # 1 pixel per 240 of height
+    border = region.copy()
+    border[60 + width:180 - width, 100 + width:220 - width] = False
+    np.testing.assert_array_equal(outline, border)  # the region's edge, inside it
+    with pytest.raises(ValueError, match="differ in shape"):
+        viz.probability_colorize(p, np.ones((2, 2), bool))
+
+
 def test_panel_places_tiles_titles_and_colorbar() -> None:
     rng = np.random.default_rng(0)
     a = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)

@@ -16,11 +16,12 @@ from tode.errors import InputError
 
 #: subcommand -> (module holding ``main(argv) -> int``, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("tode.engine.demo",
+    "demo": ("tode.engine.cli_demo",
              "the main job: synthesise data, train, evaluate, report (CPU)"),
-    "synth": ("tode.synth.cli", "render a synthetic transparent-object dataset (TransCG layout); "
+    "synth": ("tode.synth.cli_synth",
+              "render a synthetic transparent-object dataset (TransCG layout); "
               "'synth preview' draws a contact sheet"),
-    "data": ("tode.data.cli", "'data check KIND:ROOT[:SPLIT]' validates a dataset folder"),
+    "data": ("tode.data.cli_data", "'data check KIND:ROOT[:SPLIT]' validates a dataset folder"),
     "train": ("tode.engine.cli_train", "train a model from a YAML config on Lightning"),
     "eval": ("tode.engine.cli_eval",
              "evaluate a checkpoint or a non-learned fill; the paper's table"),

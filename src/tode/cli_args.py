@@ -8,9 +8,12 @@ that names the flag and the text it was given.
 
 from __future__ import annotations
 
+import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
+from tode.data.kinds import ON_ERROR_CHOICES
 from tode.errors import InputError
 
 #: the exit codes of every ``tode`` command (docs: the interface's "Exit codes")
@@ -19,6 +22,15 @@ EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 #: interrupted by Ctrl-C (128 + SIGINT, the shell's convention)
 EXIT_INTERRUPTED = 130
+
+#: older spellings of ``--on-error`` values, still accepted with a note -> what they mean
+ON_ERROR_ALIASES = {"fail": "raise"}
+
+#: the flag of a dataset option (``KEY=VALUE``, the reader's keyword arguments) in every
+#: command that opens a dataset (``tode eval``, ``tode data check``), then its short form
+#: and the older spelling of ``tode data check``, both still read
+DATASET_OPTION_FLAG = "--dataset-option"
+DATASET_OPTION_ALIASES = ("-o", "--option")
 
 SIZE_SEPARATOR = "x"
 SPEC_SEPARATOR = ":"
@@ -74,3 +86,33 @@ def parse_key_value(text: str, flag: str, example: str = "camera=d435",
     except yaml.YAMLError as err:
         first = str(err).strip().splitlines()[0]
         raise InputError(f"{flag} {text!r}: the value is not valid YAML ({first})") from err
+
+
+def parse_on_error(text: str, flag: str = "--on-error") -> str:
+    """An ``--on-error`` value -> one of :data:`~tode.data.kinds.ON_ERROR_CHOICES`
+    (``raise``: stop at the first bad frame; ``skip``: note it and go on), the vocabulary
+    of the datasets' ``on_error`` option and ``data.on_error`` in configs. An old spelling
+    (:data:`ON_ERROR_ALIASES`) is accepted with a one-line note on stderr; anything else is
+    an argparse usage error."""
+    if text in ON_ERROR_ALIASES:
+        new = ON_ERROR_ALIASES[text]
+        print(f"note: {flag} {text} is deprecated; use {flag} {new}", file=sys.stderr)
+        return new
+    if text not in ON_ERROR_CHOICES:
+        raise argparse.ArgumentTypeError(f"{text!r}: choose from {', '.join(ON_ERROR_CHOICES)}")
+    return text
+
+
+def add_dataset_option_argument(parser: argparse.ArgumentParser) -> None:
+    """Add :data:`DATASET_OPTION_FLAG` (and its aliases) to ``parser``, repeatable, into
+    ``args.dataset_option``; :func:`parse_dataset_options` reads what it collected."""
+    parser.add_argument(DATASET_OPTION_FLAG, *DATASET_OPTION_ALIASES, dest="dataset_option",
+                        action="append", default=[], metavar="KEY=VALUE",
+                        help="a dataset option (YAML value), e.g. camera=d435; repeatable "
+                             "(docs/data.md lists them)")
+
+
+def parse_dataset_options(texts: list[str]) -> dict[str, Any]:
+    """The ``KEY=VALUE`` texts of :data:`DATASET_OPTION_FLAG` -> the reader's keyword
+    arguments (values parsed as YAML)."""
+    return dict(parse_key_value(text, DATASET_OPTION_FLAG) for text in texts)

@@ -1,12 +1,16 @@
-"""Atomic file writing: nothing a user has is ever left half-written."""
+"""Atomic file writing (nothing a user has is ever left half-written) and the check that a
+folder is writable."""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from tode.errors import InputError
 
 #: the mode ``open()`` creates files with, before the umask
 _DEFAULT_MODE = 0o666
@@ -48,6 +52,25 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+@contextlib.contextmanager
+def staged_folder(folder: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield an empty temporary folder on ``folder``'s file system for files meant for
+    ``folder``; when the block ends without an exception every file in it is moved into
+    ``folder`` (created with its parents if missing; files of the same names replaced).
+    On any exception (Ctrl-C included) it is removed with what it holds and ``folder`` is
+    left as it was (not even created), so a run gives all of its files or none."""
+    folder = Path(folder)
+    base = next(p for p in (folder, *folder.parents) if p.exists())  # the root always does
+    stage = Path(tempfile.mkdtemp(prefix=".tode-staged-", dir=base))
+    try:
+        yield stage
+        folder.mkdir(parents=True, exist_ok=True)
+        for path in sorted(stage.iterdir()):
+            os.replace(path, folder / path.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
@@ -57,3 +80,28 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+#: name prefix of the file :func:`check_writable` writes and removes
+WRITE_PROBE_PREFIX = ".write-test."
+
+
+def check_writable(folder: str | os.PathLike[str], what: str = "folder") -> None:
+    """Create ``folder`` and prove a file can be written there, else
+    :class:`~tode.errors.InputError` naming it as ``what`` (e.g. "run folder").
+
+    Several processes may call this at once on the same folder (every process of a DDP
+    run does), so each writes and removes a probe file of its own (a unique temporary
+    name), never a shared one.
+    """
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=WRITE_PROBE_PREFIX, dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(b"ok")
+        finally:
+            os.unlink(probe)
+    except OSError as err:
+        raise InputError(f"{folder}: {what} is not writable ({err.strerror or err})") from err

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
 from tode.fileio import atomic_path
+
+if TYPE_CHECKING:  # the functions on tensors import torch (tode complete needs none)
+    import torch
 
 #: normals of zero-length cross products are left at 0 rather than divided by 0
 NORMAL_EPS = 1e-8
@@ -114,6 +116,8 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
         (N,3,H,W) x, y, z in metres, with x = (u - cx) z / fx, y = (v - cy) z / fy at
         integer pixel indices u (column), v (row).
     """
+    import torch
+
     n, _, h, w = depth.shape
     K = _batched_K(K.to(depth.dtype), n)
     v, u = torch.meshgrid(torch.arange(h, device=depth.device, dtype=depth.dtype),
@@ -135,6 +139,8 @@ def normals_from_points(points: torch.Tensor) -> torch.Tensor:
     right, y down and z forward, a surface facing the camera gets a POSITIVE z component.
     Returns (N,3,H,W).
     """
+    import torch
+
     dx = torch.zeros_like(points)
     dy = torch.zeros_like(points)
     dx[:, :, :, :-1] = points[:, :, :, 1:] - points[:, :, :, :-1]
@@ -152,6 +158,8 @@ def normals_from_depth(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
 def resize_nearest(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Nearest-neighbour resize of (..., H, W) to ``size`` (width, height) with OpenCV's
     ``INTER_NEAREST`` rule: source index = floor(dst_index * src / dst)."""
+    import torch
+
     width, height = size
     h, w = image.shape[-2:]
     if (w, h) == (width, height):
@@ -170,8 +178,11 @@ def pointcloud_from_depth(depth: np.ndarray, K: np.ndarray, rgb: np.ndarray | No
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 2:
         raise ValueError(f"depth must be (H,W), got shape {depth.shape}")
-    pts = backproject(torch.from_numpy(depth)[None, None], torch.from_numpy(_as_matrix(K)))
-    pts = pts[0].permute(1, 2, 0).numpy()
+    # numpy, as backproject computes it (float32): writing a point cloud needs no torch
+    K = _as_matrix(K).astype(np.float32)
+    v, u = np.indices(depth.shape, dtype=np.float32)
+    pts = np.stack([(u - K[0, 2]) * depth / K[0, 0], (v - K[1, 2]) * depth / K[1, 1], depth],
+                   axis=-1)
     valid = np.isfinite(depth) & (depth > 0)
     colors = None
     if rgb is not None:
@@ -236,6 +247,9 @@ def erode_cross(mask: torch.Tensor) -> torch.Tensor:
 
 def dilate_cross(mask: torch.Tensor, outside: bool = False) -> torch.Tensor:
     """Dilate a (N,1,H,W) bool mask with a 3x3 cross."""
+    import torch
+    import torch.nn.functional as F
+
     padded = F.pad(mask.float(), (1, 1, 1, 1), value=float(outside))
     cross = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.0, 1.0, 0.0]],
                          device=mask.device).view(1, 1, 3, 3)

@@ -1,6 +1,6 @@
-"""Names that configs and command lines check, defined here without torch and imported by
-the torch modules that implement them (packages keep theirs in their own ``names``
-module, e.g. :mod:`tode.engine.names`)."""
+"""Names that several parts of tode share, defined once here without torch: what configs
+and command lines check, imported by the torch modules that implement it, and the keys of
+our files' metadata."""
 
 from __future__ import annotations
 
@@ -13,3 +13,13 @@ DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
 
 #: the model option that adds TODE-Trans's transparency head (:class:`tode.models.TodeTrans`)
 MASK_HEAD_OPTION = "mask_head"
+
+#: the non-learned fills of :mod:`tode.engine.fills` (``tode eval --model``)
+FILLS = ("raw", "nearest", "inpaint")
+
+#: metadata keys of our weights (safetensors, :mod:`tode.models.checkpoint`) and of our ONNX
+#: exports (:mod:`tode.deploy.onnx_format`): the network's config (JSON), the preprocessing
+#: it was trained with (JSON) and the tode version that wrote the file
+META_MODEL = "tode.model"
+META_DATA = "tode.data"
+META_VERSION = "tode.version"

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw, ImageFilter, ImageFont
 
 from tode.fileio import atomic_path
 
@@ -56,6 +56,12 @@ MAX_FONT_PX = 28
 MIN_FIT_FONT_PX = 8
 #: gap between tiles, in pixels
 TILE_GAP_PX = 4
+#: grey level of probability 1 in the 8-bit form of a probability (:func:`probability_grey`)
+PROBABILITY_GREY_MAX = np.iinfo(np.uint8).max
+#: colour of the outline a probability tile draws around a region (e.g. where the ``auto``
+#: policy used the network), and its width as a fraction of the tile height (at least 1 px)
+OUTLINE_RGB = (0, 220, 0)
+OUTLINE_FRACTION = 1 / 240
 #: colour bar: height of the gradient strip (fraction of the tile height, at least the
 #: font size), number of tick labels, tick mark length in pixels
 COLORBAR_FRACTION = 0.07
@@ -135,6 +141,39 @@ def depth_error_colorize(pred_hw: np.ndarray, gt_hw: np.ndarray,
     predicted = np.isfinite(pred) & (pred > 0)
     out = error_colorize(np.where(reference & predicted, pred - gt, np.nan), vmax)
     out[reference & ~predicted] = NO_PREDICTION_RGB
+    return out
+
+
+def probability_grey(probability_hw: np.ndarray) -> np.ndarray:
+    """An (H,W) probability in [0, 1] (or a bool mask) as (H,W) uint8 grey: the probability
+    times PROBABILITY_GREY_MAX, rounded (0 black, 1 white; NaN black, values outside [0, 1]
+    clipped). The one 8-bit form of a transparency probability: ``tode complete``'s
+    ``<name>_mask.png``, the robots' mask images, the report's and the picture's tiles."""
+    probability = np.nan_to_num(np.asarray(probability_hw, dtype=np.float32), nan=0.0)
+    return np.round(np.clip(probability, 0.0, 1.0) * PROBABILITY_GREY_MAX).astype(np.uint8)
+
+
+def probability_colorize(probability_hw: np.ndarray,
+                         region_hw: np.ndarray | None = None) -> np.ndarray:
+    """Draw an (H,W) probability in [0, 1] in grey (0 black, 1 white; NaN black) and, if
+    given, the border of the (H,W) bool ``region`` in OUTLINE_RGB (inside its edge,
+    OUTLINE_FRACTION of the height wide).
+
+    Returns (H,W,3) uint8 RGB.
+    """
+    probability = np.asarray(probability_hw, dtype=np.float32)
+    if probability.ndim != 2:
+        raise ValueError(f"probability must be (H,W), got shape {probability.shape}")
+    out = np.repeat(probability_grey(probability)[..., None], 3, axis=2)
+    if region_hw is not None:
+        region = np.asarray(region_hw, dtype=bool)
+        if region.shape != probability.shape:
+            raise ValueError(f"region {region.shape} and probability {probability.shape} "
+                             "differ in shape")
+        width = max(1, round(probability.shape[0] * OUTLINE_FRACTION))
+        inner = Image.fromarray(region.astype(np.uint8) * 255).filter(
+            ImageFilter.MinFilter(2 * width + 1))
+        out[region & (np.asarray(inner) == 0)] = OUTLINE_RGB
     return out
 
 

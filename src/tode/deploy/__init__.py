@@ -5,9 +5,14 @@ Modules:
 - :mod:`tode.deploy.completer`: :class:`DepthCompleter` and :class:`Completion`;
 - :mod:`tode.deploy.runners`: the engines (torch, onnxruntime, openvino) behind one
   interface, their registry and precisions;
+- :mod:`tode.deploy.modes`: the measured modes per CPU family and this CPU's default;
+- :mod:`tode.deploy.cpu`: what this CPU has units for;
+- :mod:`tode.deploy.quantize`: the int8 precision (the export quantized);
+- :mod:`tode.deploy.cache`: exports and compiled networks kept between runs;
 - :mod:`tode.deploy.policies`: what a completion keeps from the raw depth;
+- :mod:`tode.deploy.upsample`: enlarging the network's output to the capture's size;
 - :mod:`tode.deploy.export`: ONNX / TorchScript export, ``fold_batchnorm``;
-- :mod:`tode.deploy.onnx_format`: our ONNX files' input names and metadata keys;
+- :mod:`tode.deploy.onnx_format`: our ONNX files' interface (inputs, outputs, metadata);
 - :mod:`tode.deploy.cli_complete`, :mod:`tode.deploy.cli_export`: ``tode complete`` and
   ``tode export``.
 

@@ -9,19 +9,25 @@ Without ``--checkpoint`` the bundled pretrained model completes the frames
 (``tode.pretrained``; ``--checkpoint NAME`` picks a bundled model by name).
 
 or a folder of pairs (``--folder DIR``), read like the ``folder`` dataset kind reads them
-(:mod:`tode.data.folder`: :func:`~tode.data.folder.find_pairs` pairs the files by the first
+(:mod:`tode.data.capture`: :func:`~tode.data.capture.find_pairs` pairs the files by the first
 of its default patterns that pairs a frame, ``color/{id}.png`` + ``depth/{id}.png``,
 RealSense Viewer snapshots ``{id}_Color.png`` + ``{id}_Depth.png``, ..., or by
-``--pattern-rgb/--pattern-depth``; :func:`~tode.data.folder.read_capture` decodes each
-pair). Outputs per frame, in ``--out``:
+``--pattern-rgb/--pattern-depth``; :func:`~tode.data.capture.decode_capture` decodes each
+pair). Each frame is decoded and resized once (:meth:`Reader.prepare`, then
+:meth:`~tode.deploy.completer.DepthCompleter.complete_prepared`). Outputs per frame, in
+``--out``:
 
 - ``<name>_depth.png``: uint16 completed depth in the input's scale (``--depth-scale``),
 - ``<name>_depth.exr`` / ``<name>_depth.npy`` (with ``--exr`` / ``--npy``): float32 metres,
-- ``<name>_viz.png``: RGB | raw | completed | change, a shared depth colour bar,
+- ``<name>_mask.png`` (a model with a mask head): 8-bit grey, the predicted transparency
+  probability x 255, rounded,
+- ``<name>_viz.png``: RGB | raw | completed | change (| transparency, with the outline of
+  where the ``auto`` policy uses the network), a shared depth colour bar,
 - ``<name>.ply``: the coloured point cloud of the completed depth, when intrinsics are known.
 
-Every input is read and checked before the first output is written; each output is written
-atomically, and a frame whose outputs cannot all be written leaves none behind.
+A run gives all of its outputs or none: they are written into a temporary folder beside
+``--out`` (:func:`tode.fileio.staged_folder`) and moved into ``--out`` when every frame is
+done; a bad input (with ``--on-error fail``), a failed write or Ctrl-C removes them.
 """
 
 from __future__ import annotations
@@ -29,18 +35,21 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tode.cli_args import EXIT_OK
+from tode.cli_args import EXIT_OK, parse_on_error
 from tode.errors import InputError
 
 if TYPE_CHECKING:
-    from tode.data.folder import Capture, Intrinsics
+    from tode.data.capture import Capture, Intrinsics
     from tode.data.io import NonFinite
+    from tode.deploy.completer import DepthCompleter, PreparedFrame
 
 UINT16_MAX = np.iinfo(np.uint16).max
 #: suffixes stripped from a colour file's stem to name a single pair's outputs
@@ -73,12 +82,22 @@ class Reader:
     depth_scale: float | None
     nonfinite: NonFinite
 
-    def read(self, frame: Frame) -> Capture:
-        """The frame's arrays (:func:`tode.data.folder.read_capture`)."""
-        from tode.data.folder import read_capture
+    def prepare(self, frame: Frame, completer: DepthCompleter
+                ) -> tuple[Capture, PreparedFrame]:
+        """The frame's arrays, each file decoded once
+        (:func:`tode.data.capture.decode_capture`), and the network inputs
+        ``completer`` makes of them (:meth:`~tode.deploy.completer.DepthCompleter.prepare`,
+        which checks the sizes); InputError naming the file."""
+        from tode.data.capture import decode_capture
 
-        return read_capture(frame.rgb, frame.depth, frame.mask, self.intrinsics,
-                            self.intrinsics_file or "", self.depth_scale, self.nonfinite)
+        capture = decode_capture(frame.rgb, frame.depth, frame.mask, self.intrinsics,
+                                 self.intrinsics_file or "", self.depth_scale, self.nonfinite)
+        try:
+            prepared = completer.prepare(capture.rgb, capture.depth, capture.K, capture.mask,
+                                         nonfinite=self.nonfinite)
+        except InputError as err:
+            raise InputError(f"{frame.depth}: {err}") from None
+        return capture, prepared
 
 
 def _single_name(rgb: Path) -> str:
@@ -89,9 +108,11 @@ def _single_name(rgb: Path) -> str:
     return stem
 
 
-def _output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: bool
-                  ) -> dict[str, Path]:
+def _output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: bool,
+                  mask: bool = False) -> dict[str, Path]:
     paths = {"png": out / f"{name}_depth.png"}
+    if mask:
+        paths["mask"] = out / f"{name}_mask.png"
     if exr:
         paths["exr"] = out / f"{name}_depth.exr"
     if npy:
@@ -104,9 +125,14 @@ def _output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: bo
 
 
 def visualisation(rgb: np.ndarray, raw: np.ndarray, completed: np.ndarray,
-                  depth_range: tuple[float, float]) -> np.ndarray:
-    """RGB | raw | completed | change panel (uint8 RGB), depth tiles on one colour scale."""
+                  depth_range: tuple[float, float], mask: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """RGB | raw | completed | change panel (uint8 RGB), depth tiles on one colour scale;
+    with the (H,W) transparency probability ``mask`` a fifth tile shows it in grey with
+    the outline of the region where the ``auto`` policy uses the network (the grown and
+    feathered mask: :func:`tode.deploy.policies.auto_weight` > 0)."""
     from tode import viz
+    from tode.deploy.policies import auto_weight
 
     lo, hi = viz.depth_range([raw, completed])
     change = np.where(raw > 0, completed - raw, np.nan).astype(np.float32)
@@ -116,6 +142,9 @@ def visualisation(rgb: np.ndarray, raw: np.ndarray, completed: np.ndarray,
     tiles = [rgb, viz.colorize(raw, lo, hi), viz.colorize(completed, lo, hi),
              viz.error_colorize(change, vmax)]
     titles = ["RGB", "raw (black = missing)", "completed", f"change, ±{vmax:.3g} m"]
+    if mask is not None:
+        tiles.append(viz.probability_colorize(mask, auto_weight(mask) > 0))
+        titles.append("transparency 0-1; green: auto uses the network")
     factor = -(-VIZ_MIN_TILE_HEIGHT // rgb.shape[0])  # ceil: small captures are enlarged
     if factor > 1:
         tiles = [np.repeat(np.repeat(t, factor, axis=0), factor, axis=1) for t in tiles]
@@ -139,7 +168,7 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 
     from tode.fileio import atomic_path
     from tode.geometry import write_ply
-    from tode.viz import save_png
+    from tode.viz import probability_grey, save_png
 
     depth = completion.depth
     written: list[Path] = []
@@ -149,6 +178,9 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
             if not cv2.imwrite(str(tmp), units):
                 raise OSError(f"{paths['png']}: cannot write the PNG")
         written.append(paths["png"])
+        if "mask" in paths:
+            save_png(paths["mask"], probability_grey(completion.mask))
+            written.append(paths["mask"])
         if "exr" in paths:
             _write_exr(paths["exr"], depth)
             written.append(paths["exr"])
@@ -157,7 +189,8 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
                 np.save(fh, depth.astype(np.float32))
             written.append(paths["npy"])
         if "viz" in paths:
-            save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range))
+            save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range,
+                                                 completion.mask))
             written.append(paths["viz"])
         if "ply" in paths:
             points, colors = completion.pointcloud(capture.rgb)
@@ -171,6 +204,7 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 
 def _build_parser() -> argparse.ArgumentParser:
     from tode.data.io import DEFAULT_DEPTH_SCALE
+    from tode.deploy.completer import DEFAULT_BATCH_SIZE
     from tode.deploy.modes import modes_help
     from tode.robots import cli_bag
 
@@ -196,13 +230,14 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="intrinsics file (json/yaml/npy/txt); in folder mode default: an "
                              "intrinsics.* / camera_intrinsics.* in the folder")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
-    parser.add_argument("--batch-size", type=int, default=1, help="frames per forward pass")
+    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE,
+                        help="frames per forward pass (default %(default)s)")
     parser.add_argument("--exr", action="store_true", help="also write <name>_depth.exr (metres)")
     parser.add_argument("--npy", action="store_true", help="also write <name>_depth.npy (metres)")
     parser.add_argument("--no-viz", action="store_true", help="skip <name>_viz.png")
     parser.add_argument("--nan-as-missing", action="store_true",
                         help="treat NaN/inf depth as missing instead of refusing the file")
-    parser.add_argument("--on-error", choices=("fail", "skip"), default="fail",
+    parser.add_argument("--on-error", type=parse_on_error, default="raise", metavar="raise|skip",
                         help="folder mode: stop at a bad frame (default) or skip and count it")
     cli_bag.add_arguments(parser)
     return parser
@@ -211,7 +246,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def _frames_from_args(args: argparse.Namespace) -> tuple[list[Frame], Path | None]:
     """The frames to complete and the intrinsics file (None: none known)."""
     if args.folder is not None:
-        from tode.data.folder import fill_pattern, find_intrinsics, find_pairs
+        from tode.data.capture import fill_pattern, find_intrinsics, find_pairs
 
         if args.rgb or args.depth or args.mask:
             raise InputError("give either --folder or --rgb/--depth/--mask, not both")
@@ -239,26 +274,56 @@ def _check_out(out: Path) -> None:
             return
 
 
-def resolve_mode(engine: str | None, precision: str | None, device: str) -> tuple[str, str]:
-    """(engine, precision) from the flags: unset ones from the default mode
-    (:data:`tode.deploy.modes.DEFAULT_MODE`, or ``DEFAULT_CUDA_MODE`` on a CUDA device),
-    a precision the user did not give is f32 with an engine they chose."""
-    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE
+def resolve_mode(engine: str | None, precision: str | None, device: str,
+                 cpu: Any = None, checkpoint: Path | None = None) -> tuple[str, str]:
+    """(engine, precision) from the flags: unset ones from the default mode of this CPU
+    for ``checkpoint`` (:func:`tode.deploy.modes.default_mode`; ``cpu``: a
+    :class:`tode.deploy.cpu.CpuInfo` instead of this machine's; int8 only for a checkpoint
+    with its calibration), or ``DEFAULT_CUDA_MODE`` on a CUDA device; a precision the user
+    did not give is f32 with an engine they chose."""
+    from tode.deploy.modes import DEFAULT_CUDA_MODE
     from tode.deploy.runners import DEFAULT_PRECISION
 
-    default = DEFAULT_CUDA_MODE if str(device).startswith("cuda") else DEFAULT_MODE
-    if engine is None:
-        return default.engine, precision or default.precision
-    return engine, precision or DEFAULT_PRECISION
+    if engine is not None:
+        return engine, precision or DEFAULT_PRECISION
+    default = (DEFAULT_CUDA_MODE if str(device).startswith("cuda")
+               else default_choice(cpu, checkpoint).mode)
+    return default.engine, precision or default.precision
+
+
+def default_choice(cpu: Any = None, checkpoint: Path | None = None) -> Any:
+    """This CPU's default :class:`tode.deploy.modes.Choice` for ``checkpoint`` (int8 only
+    when its calibration lies beside it, :func:`tode.deploy.quantize.calibration_path`)."""
+    from tode.deploy.modes import default_mode
+    from tode.deploy.quantize import calibration_path
+    from tode.deploy.runners import INT8
+
+    def available(mode: Any) -> bool:
+        return mode.precision != INT8 or (checkpoint is not None
+                                          and calibration_path(checkpoint).is_file())
+
+    return default_mode(cpu, available=available)
+
+
+def mode_line(prog: str, engine: str, precision: str, chosen: str | None,
+              precision_ran: str) -> str:
+    """The stderr line naming the mode that runs: ``chosen`` is why it was chosen (None:
+    the user's flags), ``precision_ran`` what the engine really computes in."""
+    why = f"default: {chosen}" if chosen else "as asked"
+    ran = (f"computes in {precision_ran}" if precision_ran == precision
+           else f"asked for {precision}, computes in {precision_ran} on this CPU")
+    return f"{prog}: mode {engine}-{precision} ({why}; {ran})"
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """The options that choose and run the model (``--checkpoint``, ``--policy``,
-    ``--engine``, ``--onnx``, ``--precision``, ``--device``, ``--threads``), shared by
-    ``tode complete`` and ``tode live``; :func:`load_completer` reads them."""
-    from tode.deploy.modes import DEFAULT_CUDA_MODE, DEFAULT_MODE
+    ``--upsample``, ``--engine``, ``--onnx``, ``--precision``, ``--device``, ``--threads``),
+    shared by ``tode complete`` (files and ``--bag``) and ``tode live``;
+    :func:`load_completer` reads them."""
+    from tode.deploy.modes import DEFAULT_CUDA_MODE
     from tode.deploy.policies import DEFAULT_MASK_HEAD_POLICY, DEFAULT_POLICY, POLICIES
-    from tode.deploy.runners import ENGINES, PRECISIONS
+    from tode.deploy.runners import ENGINES, PRECISIONS, engines_help
+    from tode.deploy.upsample import DEFAULT_UPSAMPLE, UPSAMPLERS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
     bundled = "; ".join(f"{name}: {BUNDLED[name][1]}" for name in list_pretrained())
@@ -273,44 +338,78 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         f"missing, the raw depth exactly elsewhere; {DEFAULT_POLICY} for a "
                         "model without one: the network everywhere). auto needs a mask head; "
                         "fill-mask needs --mask")
+    parser.add_argument("--upsample", choices=UPSAMPLERS, default=DEFAULT_UPSAMPLE,
+                        help="how the network's output is enlarged to the capture's size "
+                        f"(default {DEFAULT_UPSAMPLE}: bilinear, then a guided filter on the "
+                        "colour image that moves depth steps onto colour edges; bilinear: "
+                        "the bilinear resize alone)")
     parser.add_argument("--engine", choices=ENGINES, default=None,
-                        help=f"default {DEFAULT_MODE.engine} on the CPU "
-                        f"({DEFAULT_CUDA_MODE.engine} with --device cuda); onnxruntime / "
-                        "openvino run an .onnx (--checkpoint or --onnx; else the checkpoint is "
-                        "exported once and cached)")
+                        help="default: the fastest accuracy-preserving mode this CPU runs "
+                        f"(below; {DEFAULT_CUDA_MODE.engine} with --device cuda). "
+                        f"{engines_help()}. The ONNX engines run an .onnx (--checkpoint or "
+                        "--onnx; else the checkpoint is exported once and cached)")
     parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
                         "engines when --checkpoint is not one")
     parser.add_argument("--precision", choices=PRECISIONS, default=None,
-                        help=f"compute precision (default: {DEFAULT_MODE.precision} without "
-                        "--engine, else f32): torch f32|bf16|f16 (f16 on CUDA only), "
-                        "onnxruntime f32, openvino f32|bf16|f16; the measured cost of each "
-                        "is below")
+                        help="compute precision (default: the default mode's without --engine, "
+                        "else f32), one the engine supports (see --engine); the measured cost "
+                        "of each mode is below")
     parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
 
 
-def load_completer(args: argparse.Namespace, prog: str, batch_size: int = 1) -> Any:
+def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None = None,
+                   notes: list[str] | None = None) -> Any:
     """The :class:`~tode.deploy.completer.DepthCompleter` that the options of
     :func:`add_model_arguments` ask for: without ``--checkpoint`` (or with a bundled
-    model's name) the bundled model, named on stderr after ``prog``."""
-    import torch
-
-    from tode.deploy.completer import DepthCompleter
+    model's name) the bundled model, ``batch_size`` frames per forward pass (None:
+    :data:`~tode.deploy.completer.DEFAULT_BATCH_SIZE`). One stderr line after ``prog``
+    names the bundled model (when one is used) and the mode (:func:`mode_line`), unless
+    the user named the mode and it computes in the precision asked for; with ``notes``
+    the line is appended there instead (for the caller to print once the inputs are
+    checked, so that a bad input stays a one-line error)."""
+    from tode.deploy.completer import DEFAULT_BATCH_SIZE, DepthCompleter
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
 
     checkpoint = args.checkpoint
+    bundled = ""
     if checkpoint is None or (checkpoint in BUNDLED and not Path(checkpoint).exists()):
         name = checkpoint or DEFAULT_PRETRAINED
         checkpoint = pretrained_path(name)
-        print(f"{prog}: using the bundled model {name} ({checkpoint.name}; "
-              "--checkpoint to choose another)", file=sys.stderr)
-    engine, precision = resolve_mode(args.engine, args.precision, args.device)
+        bundled = (f"using the bundled model {name} ({checkpoint.name}; --checkpoint to "
+                   "choose another); ")
+    engine, precision = resolve_mode(args.engine, args.precision, args.device,
+                                     checkpoint=Path(checkpoint))
+    chosen = None
+    if args.engine is None and not str(args.device).startswith("cuda"):
+        chosen = default_choice(checkpoint=Path(checkpoint)).reason
+    if args.threads and engine == "torch":  # the ONNX engines take their threads themselves
+        import torch
+
+        torch.set_num_threads(args.threads)
     completer = DepthCompleter.from_checkpoint(
         checkpoint, args.device, engine=engine, precision=precision,
-        policy=args.policy, threads=args.threads, onnx=args.onnx, batch_size=batch_size)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+        policy=args.policy, threads=args.threads, onnx=args.onnx,
+        batch_size=batch_size or DEFAULT_BATCH_SIZE,
+        upsample=args.upsample)
+    ran = getattr(completer.runner, "precision_ran", precision)
+    if bundled or chosen or ran != precision:  # a mode the user named and got: quiet
+        line = mode_line(prog, engine, precision, chosen, ran)
+        line = line.replace(f"{prog}: ", f"{prog}: {bundled}", 1)
+        if notes is None:
+            print(line, file=sys.stderr)
+        else:
+            notes.append(line)
     return completer
+
+
+def _check_names(frames: list[Frame]) -> None:
+    """InputError when two frames would write the same outputs."""
+    seen: set[str] = set()
+    for frame in frames:
+        if frame.name in seen:
+            raise InputError(f"{frame.rgb}: two frames are named {frame.name!r}")
+        seen.add(frame.name)
 
 
 def main(argv: list[str]) -> int:
@@ -324,60 +423,58 @@ def main(argv: list[str]) -> int:
     frames, intrinsics_path = _frames_from_args(args)
     if args.policy == "fill-mask" and any(f.mask is None for f in frames):
         raise InputError("--policy fill-mask needs --mask (or --pattern-mask)")
+    _check_names(frames)
 
     from tqdm import tqdm
 
     from tode.data.io import read_intrinsics
+    from tode.fileio import staged_folder
     from tode.robots.rerun_log import open_log
 
-    completer = load_completer(args, "tode complete", args.batch_size)
+    notes: list[str] = []
+    completer = load_completer(args, "tode complete", args.batch_size, notes)
     nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
     reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
                     intrinsics_path, args.depth_scale, nonfinite)
-    # Pass 1: read and check every frame before anything is written.
-    good: list[Frame] = []
+    # on a terminal only (a log gets no bar), and wiped when it closes, so that an error
+    # stays the one line on stderr
+    bar = tqdm(total=len(frames), desc="completing", unit="frame", file=sys.stderr,
+               disable=True if len(frames) < 2 else None, leave=False)
+    # the frames read and not yet written, in order: complete_prepared yields their
+    # completions in the order it takes them from prepared()
+    pending: deque[tuple[Frame, Capture]] = deque()
     skipped = 0
-    names: set[str] = set()
-    for frame in frames:  # no progress bar: reading is fast and errors must stay one line
-        try:
-            capture = reader.read(frame)
+
+    def prepared() -> Iterator[PreparedFrame]:
+        nonlocal skipped
+        for frame in frames:
             try:
-                completer.check(capture.rgb, capture.depth, capture.K, capture.mask,
-                                nonfinite=nonfinite)
+                capture, item = reader.prepare(frame, completer)
             except InputError as err:
-                raise InputError(f"{frame.depth}: {err}") from None
-        except InputError as err:
-            if args.on_error == "fail":
-                raise
-            print(f"tode complete: skipped: {err}", file=sys.stderr)
-            skipped += 1
-            continue
-        if frame.name in names:
-            raise InputError(f"{frame.rgb}: two frames are named {frame.name!r}")
-        names.add(frame.name)
-        good.append(frame)
-    if not good:
-        raise InputError(f"no usable frame ({skipped} skipped)")
-    # Pass 2: complete and write, a batch at a time.
-    args.out.mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=len(good), desc="completing", unit="frame", disable=len(good) < 2,
-               file=sys.stderr)
-    with contextlib.closing(bar), open_log(args.rerun) as log:
-        for start in range(0, len(good), completer.batch_size):
-            chunk = good[start:start + completer.batch_size]
-            captures = [reader.read(frame) for frame in chunk]
-            completions = completer.complete_batch(
-                [c.rgb for c in captures], [c.depth for c in captures],
-                None if intrinsics_path is None else [c.K for c in captures],
-                None if captures[0].mask is None else [c.mask for c in captures],
-                nonfinite=nonfinite)
-            for frame, capture, completion in zip(chunk, captures, completions, strict=True):
-                paths = _output_paths(args.out, frame.name, args.exr, args.npy,
-                                      not args.no_viz, completion.K is not None)
-                write_outputs(paths, capture, completion, completer.depth_range)
-                log.log(frame.name, capture.rgb, completion)
-                bar.update(1)
-    summary = f"completed {len(good)} frame(s) into {args.out}"
+                if args.on_error == "raise":
+                    raise
+                bar.write(f"tode complete: skipped: {err}", file=sys.stderr)
+                skipped += 1
+                continue
+            pending.append((frame, capture))
+            yield item
+
+    done = 0
+    with contextlib.closing(bar), staged_folder(args.out) as stage, \
+            open_log(args.rerun) as log:
+        for completion in completer.complete_prepared(prepared()):
+            frame, capture = pending.popleft()
+            paths = _output_paths(stage, frame.name, args.exr, args.npy, not args.no_viz,
+                                  completion.K is not None, completion.mask is not None)
+            write_outputs(paths, capture, completion, completer.depth_range)
+            log.log(frame.name, capture.rgb, completion)
+            done += 1
+            bar.update(1)
+        if not done:
+            raise InputError(f"no usable frame ({skipped} skipped)")
+    for note in notes:  # printed once every frame is done, so that an error stays one line
+        print(note, file=sys.stderr)
+    summary = f"completed {done} frame(s) into {args.out}"
     if skipped:
         summary += f"; skipped {skipped} bad frame(s)"
     print(summary)

@@ -3,7 +3,8 @@
 >>> completer = DepthCompleter.from_checkpoint("tode.safetensors")
 >>> depth_m = completer(rgb_uint8_hw3, depth_uint16_hw, depth_scale=1000.0)
 
-What happens to a frame (``DepthCompleter.complete``):
+What happens to a frame (``DepthCompleter.complete``; :meth:`DepthCompleter.prepare` is
+steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
 
 1. Checks: rgb is (H,W,3) uint8; depth is (H,W), integer with ``depth_scale`` (units per
    metre) or float metres; the same H, W; no NaN/inf (unless ``nonfinite="missing"``); at
@@ -18,10 +19,12 @@ What happens to a frame (``DepthCompleter.complete``):
    that size with :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
 3. The network runs on an engine (:mod:`tode.deploy.runners`: PyTorch, or ONNX Runtime or
    OpenVINO on an exported file), its output is clipped to the depth range and resized
-   back to H x W bilinearly (it is dense and smooth; nearest would show blocks). At the
-   network size nothing is resampled. A network with a mask head also gives the
-   transparency logit, resized the same way and turned into the probability
-   ``Completion.mask``.
+   back to H x W (:mod:`tode.deploy.upsample`): by default bilinearly and then refined by
+   a guided filter on the capture's colour image, which moves depth steps onto the colour
+   edges (``upsample="bilinear"``: the bilinear resize alone; nearest would show blocks),
+   and clipped again. At the network size nothing is resampled. A network with a mask
+   head also gives the transparency logit, resized the same way and turned into the
+   probability ``Completion.mask``.
 4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`): by
    default ``auto`` for a network with a mask head (the network on the transparent objects
    it finds and where the raw depth is missing, the raw depth exactly elsewhere),
@@ -31,13 +34,11 @@ What happens to a frame (``DepthCompleter.complete``):
 from __future__ import annotations
 
 import os
-import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from tode.data.io import NonFinite, depth_to_metres
@@ -51,25 +52,50 @@ from tode.data.preprocess import (
     in_depth_range,
     network_inputs,
 )
-from tode.deploy.cache import cache_dir, export_name
-from tode.deploy.policies import Policy, apply_policy, check_policy, default_policy
+from tode.deploy.policies import (
+    Policy,
+    apply_policy,
+    check_mask_given,
+    check_policy,
+    default_policy,
+)
 from tode.deploy.runners import (
     DEFAULT_ENGINE,
     DEFAULT_PRECISION,
-    Engine,
     Runner,
-    TorchRunner,
+    RunOptions,
     check_engine,
+    checkpoint_header,
     has_mask_head,
+    is_onnx_file,
     output_channels,
 )
+from tode.deploy.upsample import DEFAULT_UPSAMPLE, Upsample, Upsampler, check_upsample
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
 
-#: frames per forward pass in :meth:`DepthCompleter.complete_batch`
-DEFAULT_BATCH_SIZE = 8
-#: file name of the ONNX export made for an ONNX engine given a checkpoint and no file
-_EXPORT_NAME = "model.onnx"
+#: frames per forward pass, of the library (:class:`DepthCompleter`) and of ``tode complete
+#: --batch-size`` alike: one, because on the CPU a larger batch did not raise the
+#: throughput (BENCHMARKS.md, Speed, benchmarks/speed.py on the 2-core Xeon: TODE-Trans
+#: eager at 320x240 completes 1/0.279 s = 3.6 frames/s one at a time, median latency, and
+#: 1.90 frames/s in batches of 8) and the engine modes are measured at batch 1; on a GPU a
+#: larger ``batch_size`` may pay
+DEFAULT_BATCH_SIZE = 1
+
+
+@dataclass
+class PreparedFrame:
+    """One checked frame, as :meth:`DepthCompleter.prepare` makes it: the network inputs
+    ``rgb_net`` (3,h,w) float32 in [0, 1] and ``depth_net`` (1,h,w) float32 metres at the
+    network size, the capture's ``rgb`` (H,W,3) uint8, ``raw`` (H,W) float32 metres,
+    ``mask`` (H,W) bool (the caller's, or None) and ``K`` (3,3) float64 pixels (or None)."""
+
+    rgb_net: np.ndarray
+    depth_net: np.ndarray
+    rgb: np.ndarray
+    raw: np.ndarray
+    mask: np.ndarray | None
+    K: np.ndarray | None
 
 
 @dataclass
@@ -122,41 +148,14 @@ def _check_count(name: str, value: int | None) -> None:
         raise InputError(f"{name} must be a whole number >= 1, got {value!r}")
 
 
-def _onnx_runner(engine: Engine, model: Any, checkpoint: Path,
-                 onnx: str | os.PathLike[str] | None, size: tuple[int, int],
-                 threads: int | None, precision: str) -> Runner:
-    """``engine`` on the ``onnx`` file, or, without one, on an export of ``model`` (read
-    from ``checkpoint``) at ``size`` (width, height) pixels, made once and kept in
-    :func:`cache_dir` (written atomically; a temporary folder when the cache is not
-    writable)."""
-    if onnx is not None:
-        path = Path(onnx)
-        if not path.is_file():
-            raise InputError(f"{path}: ONNX file not found")
-        return engine.open_onnx(path, threads, precision)
-    from tode.deploy.export import export_onnx
-
-    def export_then_open(path: Path) -> Runner:
-        export_onnx(model, path, size)
-        return engine.open_onnx(path, threads, precision)
-
-    path = cache_dir() / "onnx" / export_name(checkpoint, size)
-    if path.is_file():
-        return engine.open_onnx(path, threads, precision)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return export_then_open(path)
-    except OSError:  # a read-only or full cache: export for this run only
-        with tempfile.TemporaryDirectory(prefix="tode-export-") as folder:
-            return export_then_open(Path(folder) / _EXPORT_NAME)
-
-
 class DepthCompleter:
     """Completes (H,W) depth maps of any size with a depth-completion network.
 
     Build it with :meth:`from_checkpoint`. Call it on one frame (returns (H,W) float32
-    metres), :meth:`complete` for the details of one frame, or :meth:`complete_batch` for
-    many frames (any sizes; each batch runs as one forward pass).
+    metres), :meth:`complete` for the details of one frame, :meth:`complete_batch` for
+    many frames (any sizes; each batch runs as one forward pass), or :meth:`prepare` each
+    frame as it is read and :meth:`complete_prepared` the stream of them (``tode
+    complete``: each frame decoded and resized once).
 
     Args:
         runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32
@@ -170,14 +169,18 @@ class DepthCompleter:
             (:func:`~tode.deploy.policies.default_policy`).
         model_config: the network's config, for information.
         rgb_resize: colour resizing, as the network was trained ("bilinear" or "area").
-        batch_size: frames per forward pass of :meth:`complete_batch`.
+        batch_size: frames per forward pass of :meth:`complete_batch` and
+            :meth:`complete_prepared` (default :data:`DEFAULT_BATCH_SIZE`).
+        upsample: how the network's output is enlarged to the capture's size, "guided"
+            (default) or "bilinear" (:mod:`tode.deploy.upsample`).
     """
 
     def __init__(self, runner: Runner, size: tuple[int, int] = DEFAULT_SIZE,
                  depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE,
                  policy: Policy | None = None, model_config: dict[str, Any] | None = None,
                  rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
-                 batch_size: int = DEFAULT_BATCH_SIZE) -> None:
+                 batch_size: int = DEFAULT_BATCH_SIZE,
+                 upsample: Upsample = DEFAULT_UPSAMPLE) -> None:
         #: whether the network predicts the transparency mask (``Completion.mask``)
         self.mask_head = bool(getattr(runner, "mask_head", False))
         policy = check_policy(policy or default_policy(self.mask_head), mask_head=self.mask_head)
@@ -195,13 +198,15 @@ class DepthCompleter:
         self.policy = policy
         self.model_config = dict(model_config or {})
         self.batch_size = int(batch_size)
+        self.upsample = check_upsample(upsample)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
                         engine: str = DEFAULT_ENGINE, precision: str = DEFAULT_PRECISION,
                         policy: Policy | None = None, size: tuple[int, int] | None = None,
                         threads: int | None = None, onnx: str | os.PathLike[str] | None = None,
-                        batch_size: int = DEFAULT_BATCH_SIZE) -> DepthCompleter:
+                        batch_size: int = DEFAULT_BATCH_SIZE,
+                        upsample: Upsample = DEFAULT_UPSAMPLE) -> DepthCompleter:
         """A completer from any checkpoint ``tode eval`` takes, or from an exported ONNX file.
 
         Args:
@@ -212,10 +217,14 @@ class DepthCompleter:
             engine: "torch", "onnxruntime" or "openvino" (see
                 :data:`tode.deploy.runners.ENGINES`). The last two run an ONNX file:
                 ``path`` itself, ``onnx``, or else the checkpoint exported at the network
-                size once and kept in :func:`cache_dir` (no separate ``tode export``
-                step; later calls on the same file and size reuse it).
+                size once and kept in :func:`tode.deploy.cache.cache_dir` (no separate
+                ``tode export`` step; later calls on the same file and size reuse it).
+                Each is built through its registry entry
+                (:meth:`tode.deploy.runners.Engine.open`).
             precision: compute precision, one the engine supports (see
-                :mod:`tode.deploy.runners`; default "f32").
+                :mod:`tode.deploy.runners`; default "f32"; "int8" needs the checkpoint's
+                calibration beside it, :mod:`tode.deploy.quantize`). What really ran is
+                ``completer.runner.precision_ran``.
             policy: the default policy (see :data:`tode.deploy.policies.POLICIES`); None:
                 "auto" for a network with a mask head, else "replace". "auto" for a
                 network without the head raises InputError.
@@ -224,7 +233,9 @@ class DepthCompleter:
             threads: CPU threads of ONNX Runtime / OpenVINO (default: their own choice).
             onnx: the .onnx file exported from this checkpoint, for the ONNX engines when
                 ``path`` is not one (size and range then come from the checkpoint).
-            batch_size: frames per forward pass of :meth:`complete_batch`.
+            batch_size: frames per forward pass of :meth:`complete_batch` and
+                :meth:`complete_prepared` (default :data:`DEFAULT_BATCH_SIZE`).
+            upsample: "guided" (default) or "bilinear", see :mod:`tode.deploy.upsample`.
 
         Bad arguments (unknown engine, a precision the engine lacks, ``onnx`` with the torch
         engine, threads < 1, ...) raise :class:`InputError`.
@@ -232,41 +243,46 @@ class DepthCompleter:
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: checkpoint not found")
-        is_onnx = path.suffix.lower() == ".onnx"
+        is_onnx = is_onnx_file(path)
         if is_onnx and engine == "torch":
             engine = "onnxruntime"
         spec = check_engine(engine, precision, device)
-        if policy is not None:
-            check_policy(policy)
         _check_count("threads", threads)
         _check_count("batch_size", batch_size)
+        check_upsample(upsample)
         if onnx is not None and (is_onnx or not spec.runs_onnx):
             raise InputError("onnx=<file.onnx> goes with a checkpoint and engine "
                              "'onnxruntime' or 'openvino'")
-        if is_onnx:
-            runner: Runner = spec.open_onnx(path, threads, precision)
-            data, config = dict(runner.data), runner.model_config
-        else:
+        options = RunOptions(precision=precision, device=device, threads=threads,
+                             size=None if size is None else (int(size[0]), int(size[1])),
+                             onnx=None if onnx is None else Path(onnx))
+        model = None
+        # the ONNX engines read a safetensors checkpoint's header only: with its export
+        # cached, neither torch nor the weights are loaded
+        header = checkpoint_header(path) if spec.runs_onnx and not is_onnx else None
+        recorded_data: dict[str, Any] = {}
+        if header is not None:
+            config, recorded_data = header
+            mask_head = bool(config.get("mask_head", False))
+        elif not is_onnx:
             from tode.models import load_checkpoint
 
             model = load_checkpoint(path, "cpu" if spec.runs_onnx else device)
-            if policy is not None:  # before an export, which takes seconds
-                check_policy(policy, mask_head=has_mask_head(model))
-            data = dict(model.checkpoint_info.get("data") or {})
-            config = model.model_config
-            if spec.runs_onnx:
-                net_size = tuple(size or Preprocessing.from_dict(data).size)
-                runner = _onnx_runner(spec, model, path, onnx, net_size, threads, precision)
-                data = {**data, **runner.data}
-            else:
-                runner = TorchRunner(model, device, precision)
+            config, recorded_data = model.model_config, model.checkpoint_info.get("data") or {}
+            mask_head = has_mask_head(model)
+        if policy is not None and spec.runs_onnx and not is_onnx:  # before an export (seconds)
+            check_policy(policy, mask_head=mask_head)
+        runner = spec.open(path, options, model)
+        data = {**recorded_data, **runner.data}
+        if is_onnx:
+            config = runner.model_config
         onnx_size = runner.data.get("size") if spec.runs_onnx else None
         if onnx_size and size and tuple(size) != tuple(onnx_size):
             raise InputError(f"{onnx or path}: exported for {onnx_size[0]}x{onnx_size[1]}, "
                              f"not {size[0]}x{size[1]}")
         recorded = Preprocessing.from_dict(data)
         return cls(runner, tuple(size or recorded.size), recorded.depth_range, policy, config,
-                   recorded.rgb_resize, batch_size)
+                   recorded.rgb_resize, batch_size, upsample)
 
     @classmethod
     def from_pretrained(cls, name: str | None = None, device: str = "cpu", **options: Any
@@ -283,11 +299,20 @@ class DepthCompleter:
         loaders' rule (inside the depth range, not missing)."""
         return in_depth_range(raw, self.depth_range) & (raw > 0)
 
-    def _prepare(self, rgb: np.ndarray, depth: np.ndarray, K: Any, mask: Any,
-                 depth_scale: float | None, policy: str, nonfinite: NonFinite
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
-                            np.ndarray | None]:
-        """Checked network inputs (3,h,w), (1,h,w) and the raw metres, mask, K."""
+    def _call_policy(self, policy: Policy | None) -> Policy:
+        """The policy of one call: the completer's (checked when it was built) when
+        ``policy`` is None, else ``policy`` checked against this network."""
+        if policy is None:
+            return self.policy
+        return check_policy(policy, mask_head=self.mask_head)
+
+    def prepare(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
+                depth_scale: float | None = None, nonfinite: NonFinite = "error"
+                ) -> PreparedFrame:
+        """Check one frame and make its network inputs (steps 1-2 of the module's list):
+        every check of :meth:`complete` but the policy's, the one place the sizes of
+        colour, depth and mask are compared. Arguments as :meth:`complete`; bad input
+        raises :class:`InputError`. :meth:`complete_prepared` completes the result."""
         rgb = np.asarray(rgb)
         if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
             raise InputError(f"rgb must be (H,W,3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
@@ -304,42 +329,39 @@ class DepthCompleter:
             if mask.ndim == 3 and mask.shape[2] == 1:
                 mask = mask[..., 0]
             if mask.shape != raw.shape:
-                raise InputError(f"mask is {mask.shape[::-1]} (WxH) but depth is "
-                                 f"{raw.shape[::-1]}")
+                raise InputError(f"mask is {mask.shape[1]}x{mask.shape[0]} but depth is "
+                                 f"{raw.shape[1]}x{raw.shape[0]} pixels")
             mask = mask.astype(bool)
-        check_policy(policy, mask is not None, self.mask_head)
         K_checked = None if K is None else _check_K(K)
         rgb_net, depth_net = network_inputs(rgb, raw, self.size, self.depth_range,
                                             self.rgb_resize)
-        return rgb_net, depth_net, raw, mask, K_checked
+        return PreparedFrame(rgb_net, depth_net, rgb, raw, mask, K_checked)
 
-    def _finish(self, out_net: np.ndarray, raw: np.ndarray, mask: np.ndarray | None,
-                K: np.ndarray | None, policy: str) -> Completion:
+    def _finish(self, out_net: np.ndarray, frame: PreparedFrame, policy: Policy
+                ) -> Completion:
         """One frame's :class:`Completion` from the runner's (C,h,w) output ``out_net``."""
         lo, hi = self.depth_range
         net = np.clip(out_net[0], lo, hi).astype(np.float32)
-        height, width = raw.shape
-
-        def resize(values: np.ndarray) -> np.ndarray:
-            if values.shape == raw.shape:
-                return values
-            return cv2.resize(values, (width, height), interpolation=cv2.INTER_LINEAR)
-
+        raw = frame.raw
+        resize = Upsampler(self.upsample, frame.rgb, net.shape)
         probability = None
         if self.mask_head:
             probability = _sigmoid(resize(out_net[1].astype(np.float32)))
-        full = apply_policy(policy, resize(net), raw, mask, self._has_depth(raw), probability)
-        K_net = None if K is None else scale_intrinsics(K, (width, height), self.size)
-        return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw, K=K,
-                          K_net=K_net, mask=probability)
+        full = apply_policy(policy, np.clip(resize.depth(net), lo, hi), raw, frame.mask,
+                            self._has_depth(raw), probability)
+        K_net = None if frame.K is None else scale_intrinsics(frame.K, raw.shape[::-1],
+                                                              self.size)
+        return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw,
+                          K=frame.K, K_net=K_net, mask=probability)
 
     def check(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
               depth_scale: float | None = None, policy: Policy | None = None,
               nonfinite: NonFinite = "error") -> None:
         """Run every check of :meth:`complete` without the network; raises
         :class:`InputError` on the first problem."""
-        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
-        self._prepare(rgb, depth, K, mask, depth_scale, policy, nonfinite)
+        policy = self._call_policy(policy)
+        check_mask_given(policy, mask is not None)
+        self.prepare(rgb, depth, K, mask, depth_scale, nonfinite)
 
     def complete(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
                  depth_scale: float | None = None, policy: Policy | None = None,
@@ -381,24 +403,49 @@ class DepthCompleter:
         the first forward pass. Returns one :class:`Completion` per frame, in order, each
         with its (H,W) transparency probability ``mask`` when the network has a mask head
         (else None)."""
-        policy = check_policy(policy or self.policy, mask_head=self.mask_head)
-        _check_count("batch_size", batch_size)
-        batch_size = batch_size or self.batch_size
         n = len(rgbs)
         if len(depths) != n or (Ks is not None and len(Ks) != n) or (
                 masks is not None and len(masks) != n):
             raise InputError("rgbs, depths, Ks and masks must have the same length")
-        prepared = [self._prepare(rgbs[i], depths[i], None if Ks is None else Ks[i],
-                                  None if masks is None else masks[i], depth_scale, policy,
-                                  nonfinite) for i in range(n)]
-        results: list[Completion] = []
-        for start in range(0, n, batch_size):
-            chunk = prepared[start:start + batch_size]
-            out = self.runner(np.stack([p[0] for p in chunk]), np.stack([p[1] for p in chunk]))
-            if out.shape[1] != output_channels(self.mask_head):
-                raise InputError(f"the network gave {out.shape[1]} output channels, expected "
-                                 f"{output_channels(self.mask_head)} (an ONNX file exported "
-                                 "by an older tode? export it again)")
-            for (_, _, raw, mask, K), pred in zip(chunk, out, strict=True):
-                results.append(self._finish(pred, raw, mask, K, policy))
-        return results
+        policy = self._call_policy(policy)
+        _check_count("batch_size", batch_size)
+        prepared = [self.prepare(rgbs[i], depths[i], None if Ks is None else Ks[i],
+                                 None if masks is None else masks[i], depth_scale, nonfinite)
+                    for i in range(n)]
+        return list(self._complete(prepared, policy, batch_size or self.batch_size))
+
+    def complete_prepared(self, frames: Iterable[PreparedFrame], policy: Policy | None = None,
+                          batch_size: int | None = None) -> Iterator[Completion]:
+        """Complete frames made by :meth:`prepare` as they come: ``frames`` may be a
+        generator that reads each frame only when the previous batch is done. Yields one
+        :class:`Completion` per frame, in order, after the forward pass of its batch of
+        ``batch_size`` (default the completer's :attr:`batch_size`). The policy and the
+        batch size are checked before the first frame is taken."""
+        policy = self._call_policy(policy)
+        _check_count("batch_size", batch_size)
+        return self._complete(frames, policy, batch_size or self.batch_size)
+
+    def _complete(self, frames: Iterable[PreparedFrame], policy: Policy, batch_size: int
+                  ) -> Iterator[Completion]:
+        """The one loop over batches of :meth:`complete_batch` and
+        :meth:`complete_prepared`."""
+        chunk: list[PreparedFrame] = []
+        for frame in frames:
+            check_mask_given(policy, frame.mask is not None)
+            chunk.append(frame)
+            if len(chunk) == batch_size:
+                yield from self._run(chunk, policy)
+                chunk = []
+        if chunk:
+            yield from self._run(chunk, policy)
+
+    def _run(self, chunk: Sequence[PreparedFrame], policy: Policy) -> list[Completion]:
+        """One forward pass over ``chunk`` and each frame's :class:`Completion`."""
+        out = self.runner(np.stack([p.rgb_net for p in chunk]),
+                          np.stack([p.depth_net for p in chunk]))
+        if out.shape[1] != output_channels(self.mask_head):
+            raise InputError(f"the network gave {out.shape[1]} output channels, expected "
+                             f"{output_channels(self.mask_head)} (an ONNX file exported "
+                             "by an older tode? export it again)")
+        return [self._finish(pred, frame, policy) for frame, pred in zip(chunk, out,
+                                                                           strict=True)]

@@ -1,20 +1,36 @@
-"""The modes ``tode complete`` offers (an engine at a precision), what each costs in
-accuracy and speed as ``benchmarks/speed.py`` measured it, and the default.
+"""The modes ``tode complete`` offers (an engine at a precision, from the engine registry
+:data:`tode.deploy.runners.ENGINE_REGISTRY`), what each costs in accuracy and speed as
+``benchmarks/speed.py`` measured it on each CPU family, and the default for this CPU.
 
-``modes.json`` (package data, beside this module) is written by ``benchmarks/speed.py``:
-per mode, latency at batch 1 (at 320x240 and at the bundled model's size), the change of
-masked RMSE (% of float32's) and of delta 1.05 (points) on the novel-shape synthetic set,
-and whether the mode is *accuracy-preserving* (RMSE within 1%, delta 1.05 within 0.5
-points). ``tode complete --help`` prints it. The default is the fastest accuracy-preserving
-CPU mode of that file (``tests/test_deploy_modes.py`` holds the two equal).
+``modes.json`` (package data, beside this module) is written by ``benchmarks/speed.py``: a
+list of rows, one per mode and CPU family (:func:`tode.deploy.cpu.family_key`: the CPU
+model with its relevant flags, both recorded in the row with OpenVINO's capability list),
+each with the precision that really ran, latency at batch 1 (at 320x240 and at the bundled
+model's size; None where not measured), the change of masked RMSE (% of float32's) and of
+delta 1.05 (points) on the novel-shape synthetic set, and whether the mode is
+*accuracy-preserving* (RMSE within 1%, delta 1.05 within 0.5 points).
+
+The default (:func:`default_mode`) is the fastest accuracy-preserving mode that this CPU
+really runs:
+
+1. a mode counts only where the precision it asks for ran (a row whose ``precision_ran``
+   differs, say bf16 compiled at f32, is no evidence) and where this CPU has units for it
+   (:func:`tode.deploy.cpu.native_precisions`: bf16 only with BF16 units, int8 with INT8);
+2. on a CPU family with measured latencies: the fastest such mode at the model's size;
+3. on any other CPU (the fallback): the first mode of :data:`FALLBACK_ORDER` that is
+   accuracy-preserving in every row that measured it and that this CPU runs natively;
+4. nothing measured at all: OpenVINO f32 (the same arithmetic as the checkpoint).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from tode.deploy.cpu import CpuInfo, current_cpu, describe, family_key, native_precisions
 
 MODES_FILE = Path(__file__).with_name("modes.json")
 
@@ -31,15 +47,34 @@ class Mode:
         """``engine-precision``, e.g. ``openvino-bf16``."""
         return f"{self.engine}-{self.precision}"
 
+    @classmethod
+    def parse(cls, name: str) -> Mode:
+        """The inverse of :attr:`name`."""
+        engine, _, precision = name.rpartition("-")
+        return cls(engine, precision)
+
 
 #: a mode is accuracy-preserving when, on the accuracy set, its masked RMSE moves by at most
 #: this percentage of float32's, and its delta 1.05 by at most these points
 RMSE_CHANGE_PCT = 1.0
 DELTA_105_CHANGE_PT = 0.5
-#: what ``tode complete`` runs on the CPU unless told otherwise
-DEFAULT_MODE = Mode("openvino", "bf16")
-#: ... and on a CUDA device (no CUDA mode measured yet: the exact one)
+#: the fallback's order for a CPU without measured latencies: the modes expected fastest
+#: first where the CPU has the units (int8 and bf16 kernels do several times the work per
+#: instruction of f32 ones), the exact ones last
+FALLBACK_ORDER = (Mode("openvino", "int8"), Mode("openvino", "bf16"), Mode("openvino", "f32"),
+                  Mode("onnxruntime", "f32"), Mode("torch", "f32"))
+#: when nothing is measured: the checkpoint's own arithmetic, compiled
+UNMEASURED_DEFAULT = Mode("openvino", "f32")
+#: what ``tode complete`` runs on a CUDA device (no CUDA mode measured yet: the exact one)
 DEFAULT_CUDA_MODE = Mode("torch", "f32")
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The default mode for one CPU and why (one phrase, for the stderr line)."""
+
+    mode: Mode
+    reason: str
 
 
 def is_accuracy_preserving(rmse_change_pct: float, delta_105_change_pt: float) -> bool:
@@ -49,36 +84,132 @@ def is_accuracy_preserving(rmse_change_pct: float, delta_105_change_pt: float) -
             and abs(delta_105_change_pt) <= DELTA_105_CHANGE_PT)
 
 
-def measured_modes() -> dict[str, Any]:
-    """``modes.json`` as a dict (``{"command", "machine", "modes": {name: record}}``);
-    empty when the file is missing."""
-    if not MODES_FILE.is_file():
-        return {}
-    return json.loads(MODES_FILE.read_text(encoding="utf-8"))
+def measured_rows(path: Path = MODES_FILE) -> list[dict[str, Any]]:
+    """The rows of ``modes.json`` (empty when the file is missing)."""
+    if not path.is_file():
+        return []
+    return list(json.loads(path.read_text(encoding="utf-8")).get("rows", []))
 
 
-def fastest_preserving(measured: dict[str, Any]) -> str | None:
-    """The name of the fastest accuracy-preserving mode at the model's size in
-    ``measured`` (:func:`measured_modes`), None when none is recorded."""
-    records = {n: r for n, r in measured.get("modes", {}).items() if r["accuracy_preserving"]}
-    if not records:
-        return None
-    return min(records, key=lambda n: records[n]["own_size_latency_ms"])
+def measured_modes(cpu: CpuInfo | None = None, rows: list[dict[str, Any]] | None = None
+                   ) -> dict[str, Any]:
+    """One row per mode, as ``{"modes": {name: row}}`` (empty without rows): the row of
+    ``cpu``'s family (default this CPU's) where it ran the precision asked for, else the
+    first row of another CPU that did or did not record what ran (rows measured before
+    ``precision_ran`` was recorded); a mode whose every row ran another precision is left
+    out."""
+    cpu = cpu or current_cpu()
+    rows = measured_rows() if rows is None else rows
+    own = {r["mode"]: r for r in family_rows(rows, cpu) if _ran_as_asked(r)}
+    picked: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        name = row["mode"]
+        if name in own:
+            picked[name] = own[name]
+        elif name not in picked and (row.get("precision_ran") is None or _ran_as_asked(row)):
+            picked[name] = row
+    return {"modes": picked} if picked else {}
 
 
-def modes_help() -> str:
-    """The measured modes as lines for ``tode complete --help``."""
-    measured = measured_modes()
-    if not measured:
-        return "No measured modes (benchmarks/speed.py writes them)."
-    lines = [f"Modes (--engine E --precision P), measured by `{measured['command']}` on "
-             f"{measured['machine_short']} with {measured['checkpoint']}: latency per frame "
-             "at the model's size; masked RMSE / delta 1.05 change on the novel-shape "
-             "synthetic set:"]
-    for name, r in measured["modes"].items():
-        verdict = "accuracy-preserving" if r["accuracy_preserving"] else "LOSES ACCURACY"
-        default = " (default)" if name == DEFAULT_MODE.name else ""
-        lines.append(f"  {name:<16} {r['own_size_latency_ms']:5.0f} ms, RMSE "
-                     f"{r['rmse_change_pct']:+.2f}%, delta 1.05 {r['delta_105_change_pt']:+.2f} "
-                     f"pt: {verdict}{default}")
+def row_cpu(row: dict[str, Any]) -> CpuInfo:
+    """The CPU a row was measured on."""
+    return CpuInfo.from_dict(row["cpu"])
+
+
+def runs_natively(mode: Mode, cpu: CpuInfo) -> bool:
+    """Whether ``cpu`` has units for ``mode``'s precision."""
+    return mode.precision in native_precisions(cpu)
+
+
+def _ran_as_asked(row: dict[str, Any]) -> bool:
+    return row.get("precision_ran") == Mode.parse(row["mode"]).precision
+
+
+def family_rows(rows: list[dict[str, Any]], cpu: CpuInfo) -> list[dict[str, Any]]:
+    """The rows measured on ``cpu``'s family (same model name and relevant flags)."""
+    key = family_key(cpu)
+    return [r for r in rows if key is not None and family_key(row_cpu(r)) == key]
+
+
+#: whether a mode can run the model at hand (int8 needs its calibration)
+Available = Callable[[Mode], bool]
+
+
+def fastest_preserving(rows: list[dict[str, Any]], cpu: CpuInfo,
+                       available: Available | None = None) -> str | None:
+    """The name of the fastest accuracy-preserving mode at the model's size among
+    ``rows`` that ran at the precision asked for, that ``cpu`` runs natively and that is
+    ``available``; None when none has a measured latency."""
+    candidates = {r["mode"]: r["own_size_latency_ms"] for r in rows
+                  if r["accuracy_preserving"] and _ran_as_asked(r)
+                  and r.get("own_size_latency_ms") is not None
+                  and runs_natively(Mode.parse(r["mode"]), cpu)
+                  and (available is None or available(Mode.parse(r["mode"])))}
+    return min(candidates, key=candidates.__getitem__) if candidates else None
+
+
+def preserving_everywhere(rows: list[dict[str, Any]]) -> set[str]:
+    """Modes accuracy-preserving in every row (on any CPU) that ran them as asked."""
+    verdicts: dict[str, bool] = {}
+    for row in rows:
+        if _ran_as_asked(row):
+            verdicts[row["mode"]] = verdicts.get(row["mode"], True) and row["accuracy_preserving"]
+    return {name for name, ok in verdicts.items() if ok}
+
+
+def default_mode(cpu: CpuInfo | None = None, rows: list[dict[str, Any]] | None = None,
+                 available: Available | None = None) -> Choice:
+    """``tode complete``'s mode on the CPU ``cpu`` (default this one) from the measured
+    ``rows`` (default ``modes.json``) among the modes ``available`` for the model (default
+    all): the rule of this module's docstring."""
+    cpu = cpu or current_cpu()
+    rows = measured_rows() if rows is None else rows
+    fastest = fastest_preserving(family_rows(rows, cpu), cpu, available)
+    if fastest is not None:
+        return Choice(Mode.parse(fastest), "the fastest accuracy-preserving mode measured "
+                      "on this CPU")
+    preserving = preserving_everywhere(rows)
+    for mode in FALLBACK_ORDER:
+        if (mode.name in preserving and runs_natively(mode, cpu)
+                and (available is None or available(mode))):
+            return Choice(mode, "this CPU's speed is not measured: the first "
+                          "accuracy-preserving mode it has units for")
+    return Choice(UNMEASURED_DEFAULT, "no accuracy-preserving mode measured")
+
+
+def __getattr__(name: str) -> Any:
+    if name == "DEFAULT_MODE":  # the former constant: now this CPU's default
+        return default_mode().mode
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _latency(value: float | None) -> str:
+    return "unmeasured" if value is None else f"{value:.0f} ms"
+
+
+def modes_help(cpu: CpuInfo | None = None, rows: list[dict[str, Any]] | None = None) -> str:
+    """The measured modes as lines for ``tode complete --help``: the rows of this CPU's
+    family, else every row with the CPU it was measured on, and the default for this CPU."""
+    cpu = cpu or current_cpu()
+    rows = measured_rows() if rows is None else rows
+    choice = default_mode(cpu, rows)
+    if not rows:
+        return (f"No measured modes (benchmarks/speed.py writes them); default here: "
+                f"{choice.mode.name}.")
+    own = family_rows(rows, cpu)
+    shown = own or rows
+    where = "this CPU" if own else "other CPUs (this one is not measured)"
+    lines = [f"This CPU: {describe(cpu)}; default mode {choice.mode.name} ({choice.reason}).",
+             f"Modes (--engine E --precision P) measured on {where} by benchmarks/speed.py: "
+             "latency per frame at the model's size; masked RMSE / delta 1.05 change on the "
+             "novel-shape synthetic set:"]
+    for row in shown:
+        verdict = "accuracy-preserving" if row["accuracy_preserving"] else "LOSES ACCURACY"
+        ran = row.get("precision_ran")
+        asked = Mode.parse(row["mode"]).precision
+        note = "" if ran == asked else f" (ran as {ran or 'unrecorded'})"
+        cpu_note = "" if own else f"  [{describe(row_cpu(row))}]"
+        lines.append(f"  {row['mode']:<17} {_latency(row.get('own_size_latency_ms')):>10}, "
+                     f"RMSE {row['rmse_change_pct']:+.2f}%, delta 1.05 "
+                     f"{row['delta_105_change_pt']:+.2f} pt: {verdict}{note}{cpu_note}")
     return "\n".join(lines)

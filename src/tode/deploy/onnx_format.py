@@ -7,7 +7,8 @@ the name of an input), and for a network with a mask head a second output
 ``transparency_logit`` (N,1,H,W), the logit of the probability that a pixel belongs to a
 transparent object. Metadata: ``tode.model`` (the network's config, JSON), ``tode.data``
 (the preprocessing: size in pixels, depth range in metres, colour resizing; JSON) and
-``tode.version``. No torch import.
+``tode.version``, and in a quantized export (:mod:`tode.deploy.quantize`)
+``tode.precision`` = ``int8``. No torch import.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from tode.errors import InputError
+from tode.names import META_DATA, META_MODEL, META_VERSION
 
 ONNX_INPUTS = ("rgb", "depth")
 #: name of the depth output; an ONNX graph cannot reuse its input name "depth"
@@ -31,9 +33,8 @@ ONNX_MASK_OUTPUTS = (ONNX_OUTPUT, ONNX_MASK_OUTPUT)
 #: version of this interface, part of the cache name of exports (an export made before
 #: the mask output existed is not reused)
 ONNX_FORMAT_VERSION = 2
-META_MODEL = "tode.model"
-META_DATA = "tode.data"
-META_VERSION = "tode.version"
+#: the compute precision of a quantized export ("int8"); absent in a float export
+META_PRECISION = "tode.precision"
 
 
 @dataclass(frozen=True)

@@ -49,14 +49,20 @@ def default_policy(mask_head: bool) -> Policy:
     return DEFAULT_MASK_HEAD_POLICY if mask_head else DEFAULT_POLICY
 
 
-def check_policy(policy: str, has_mask: bool = True, mask_head: bool = True) -> Policy:
-    """``policy`` if it is one of :data:`POLICIES` (and, for "fill-mask", ``has_mask``: a
-    mask is given; for "auto", ``mask_head``: the network predicts the mask), else
-    InputError."""
-    if policy not in POLICIES:
-        raise InputError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+def check_mask_given(policy: str, has_mask: bool) -> None:
+    """InputError when ``policy`` needs the caller's mask ("fill-mask") and ``has_mask``
+    is false: the per-frame part of :func:`check_policy`."""
     if policy == "fill-mask" and not has_mask:
         raise InputError("policy 'fill-mask' needs a mask")
+
+
+def check_policy(policy: str, has_mask: bool = True, mask_head: bool = True) -> Policy:
+    """``policy`` if it is one of :data:`POLICIES` (and, for "fill-mask", ``has_mask``: a
+    mask is given, :func:`check_mask_given`; for "auto", ``mask_head``: the network
+    predicts the mask), else InputError."""
+    if policy not in POLICIES:
+        raise InputError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+    check_mask_given(policy, has_mask)
     if policy == "auto" and not mask_head:
         others = ", ".join(p for p in POLICIES if p != "auto")
         raise InputError(f"policy 'auto' needs a network with a mask head, and this one has "

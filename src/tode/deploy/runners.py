@@ -1,5 +1,8 @@
 """The engines that run a network, behind one small interface (:class:`Runner`), and
-their registry (:data:`ENGINE_REGISTRY`).
+their registry (:data:`ENGINE_REGISTRY`): each entry builds its runner from a checkpoint
+or an exported file (:meth:`Engine.open`), so adding an engine is a runner class and one
+entry; ``tode complete``'s help, its modes (:mod:`tode.deploy.modes`) and
+``benchmarks/speed.py`` read the registry.
 
 A runner is called on a batch: ``rgb`` (N,3,h,w) float32 in [0, 1] and ``depth``
 (N,1,h,w) float32 metres (0 = missing) -> (N,1,h,w) float32 metres, at the network size
@@ -7,21 +10,27 @@ h x w pixels, or, for a network with a mask head (``mask_head``), (N,2,h,w): cha
 depth in metres, channel 1 the logit of the probability that the pixel belongs to a
 transparent object (the network's own layout, :func:`tode.models.split_output`). It
 carries the network's ``model_config``, its preprocessing ``data`` (size, depth range,
-colour resizing) as the checkpoint or ONNX file recorded them, and ``mask_head``.
+colour resizing) as the checkpoint or ONNX file recorded them, ``mask_head``, and
+``precision_ran``: the precision the engine really computes in, which can differ from the
+one asked for (OpenVINO compiles f16 at f32 on a CPU without f16 units, and bf16 at f32 on
+an AVX2-only CPU).
 
-Engines and their precisions:
+Engines and their precisions (:data:`ENGINE_REGISTRY`; ``Engine.summary`` says the same):
 
 - ``torch``: the checkpoint in PyTorch; "f32", "bf16" (``torch.autocast`` bfloat16 on CPU
   or CUDA), "f16" (autocast float16, CUDA only); the output is cast to float32.
-- ``onnxruntime``: an exported ONNX file in ONNX Runtime on the CPU; "f32".
+- ``onnxruntime``: an exported ONNX file in ONNX Runtime on the CPU; "f32", "int8" (the
+  export quantized by :mod:`tode.deploy.quantize`).
 - ``openvino``: an exported ONNX file in OpenVINO on the CPU; "f32", "bf16", "f16" (its
-  ``INFERENCE_PRECISION_HINT``). bf16 is several times faster on CPUs with AMX/AVX512-BF16
-  and moves a trained network's output by up to about a centimetre at single pixels while
-  keeping its masked metrics (``benchmarks/speed.py`` measures it; ``tode.deploy.modes``
-  holds what it measured and ``tode complete``'s default mode).
+  ``INFERENCE_PRECISION_HINT``), "int8" (the quantized export). The compiled network is
+  kept in the cache folder (:func:`tode.deploy.cache.compiled_name`: keyed by the file,
+  input shapes, precision, threads, device, OpenVINO version and CPU), so a second run
+  skips compiling. bf16 is several times faster on CPUs with AMX/AVX512-BF16 and moved
+  the bundled network's output by up to 1.75 cm at single pixels while keeping its masked
+  metrics (``modes.json``'s ``max_diff_m``).
 
 The Python API defaults to torch f32 (exact); ``tode complete`` to the fastest
-accuracy-preserving mode (``tode.deploy.modes.DEFAULT_MODE``).
+accuracy-preserving mode this CPU runs (:func:`tode.deploy.modes.default_mode`).
 
 This module imports neither torch nor the engines at import time: each runner imports its
 engine when it is built.
@@ -30,23 +39,41 @@ engine when it is built.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
+import json
+import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from tode.deploy.onnx_format import ONNX_INPUTS, onnx_outputs, read_onnx_info
+from tode.deploy.onnx_format import (
+    META_PRECISION,
+    ONNX_INPUTS,
+    onnx_outputs,
+    read_onnx_info,
+)
 from tode.errors import InputError
 
 TORCH_PRECISIONS = ("f32", "bf16", "f16")
 #: torch precisions that need a CUDA device
 CUDA_ONLY_PRECISIONS = ("f16",)
-ONNXRUNTIME_PRECISIONS = ("f32",)
-OPENVINO_PRECISIONS = ("f32", "bf16", "f16")
+ONNXRUNTIME_PRECISIONS = ("f32", "int8")
+OPENVINO_PRECISIONS = ("f32", "bf16", "f16", "int8")
 DEFAULT_PRECISION = "f32"
 DEFAULT_ENGINE = "torch"
+#: the precision whose runners need a quantized export
+INT8 = "int8"
+#: OpenVINO's name of each float precision (int8 files compile with f32 for what stays float)
+OPENVINO_HINTS = {"f32": "f32", "bf16": "bf16", "f16": "f16", INT8: "f32"}
+#: OpenVINO runtime-graph layers whose precision says what the network computes in
+OPENVINO_COMPUTE_LAYERS = ("Convolution", "GroupConvolution", "Deconvolution", "MatMul",
+                           "FullyConnected")
+#: OpenVINO runtime precisions -> ours, strongest first
+OPENVINO_RUNTIME_PRECISIONS = (("i8", INT8), ("u8", INT8), ("bf16", "bf16"), ("f16", "f16"))
+#: file name of the ONNX export made for an ONNX engine when the cache is not writable
+_EXPORT_NAME = "model.onnx"
 
 
 #: output channels of a runner: depth, and the transparency logit of a mask head
@@ -57,11 +84,13 @@ MASK_HEAD_CHANNELS = 2
 class Runner(Protocol):
     """The interface of every engine: ``runner(rgb (N,3,h,w), depth (N,1,h,w))`` float32
     (colour in [0, 1], depth in metres) -> (N,1,h,w) float32 metres, or (N,2,h,w) depth and
-    transparency logit when ``mask_head`` (a runner without the attribute has no head)."""
+    transparency logit when ``mask_head`` (a runner without the attribute has no head);
+    ``precision_ran``: the precision it really computes in."""
 
     model_config: dict[str, Any]
     data: dict[str, Any]
     mask_head: bool
+    precision_ran: str
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray: ...
 
@@ -87,6 +116,8 @@ class TorchRunner:
         self.model = model
         self.device = device
         self.precision = precision
+        #: autocast computes in the precision asked for (emulated on a CPU without units)
+        self.precision_ran = precision
         self.model_config: dict[str, Any] = dict(getattr(model, "model_config", {}) or {})
         info = getattr(model, "checkpoint_info", None) or {}
         self.data: dict[str, Any] = dict(info.get("data") or {})
@@ -113,9 +144,21 @@ def _onnx_error(path: Path, err: Exception) -> InputError:
     return InputError(f"{path}: cannot load the ONNX model ({str(err).splitlines()[0]})")
 
 
+def _file_precision(path: Path, metadata: dict[str, str], precision: str) -> str:
+    """The precision of an ONNX file of ours (``int8`` for a quantized one, else ``f32``),
+    checked against the ``precision`` asked for: an int8 run needs a quantized file."""
+    stored = metadata.get(META_PRECISION, DEFAULT_PRECISION)
+    if (precision == INT8) != (stored == INT8):
+        raise InputError(f"{path}: a {stored} ONNX file cannot run at precision {precision} "
+                         "(int8 runs the quantized export, tode.deploy.quantize)")
+    return stored
+
+
 class OnnxRuntimeRunner:
     """An exported ONNX file in ONNX Runtime on the CPU, inputs ``rgb`` and ``depth``;
-    ``threads``: intra-op threads (None: its own choice)."""
+    ``threads``: intra-op threads (None: its own choice); ``precision`` "int8" for a
+    quantized file. Idle threads do not spin between calls, so that they leave the cores
+    to the rest of the frame loop (and to other engines when a benchmark interleaves them)."""
 
     def __init__(self, path: Path, threads: int | None = None,
                  precision: str = DEFAULT_PRECISION) -> None:
@@ -124,6 +167,7 @@ class OnnxRuntimeRunner:
         check_engine("onnxruntime", precision)
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         if threads:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
@@ -132,92 +176,332 @@ class OnnxRuntimeRunner:
                                                 providers=["CPUExecutionProvider"])
         except Exception as err:  # ORT raises its own Fail/InvalidGraph types
             raise _onnx_error(path, err) from err
+        metadata = self.session.get_modelmeta().custom_metadata_map
         info = read_onnx_info(path, [i.name for i in self.session.get_inputs()],
-                              [o.name for o in self.session.get_outputs()],
-                              self.session.get_modelmeta().custom_metadata_map)
+                              [o.name for o in self.session.get_outputs()], metadata)
         self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
+        self.precision_ran = _file_precision(path, metadata, precision)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         outputs = self.session.run(None, dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
         return np.concatenate(outputs, axis=1) if len(outputs) > 1 else outputs[0]
 
 
+def openvino_ran_precision(compiled: Any) -> str:
+    """The precision a compiled OpenVINO network computes in, from its runtime graph: the
+    strongest precision of its compute layers (:data:`OPENVINO_COMPUTE_LAYERS`), int8 if
+    any runs quantized, else bf16 / f16 if any does, else f32."""
+    found = set()
+    for op in compiled.get_runtime_model().get_ordered_ops():
+        info = op.get_rt_info()
+        if str(info["layerType"].astype(str)) in OPENVINO_COMPUTE_LAYERS:
+            found.add(str(info["runtimePrecision"].astype(str)))
+    for runtime, ours in OPENVINO_RUNTIME_PRECISIONS:
+        if runtime in found:
+            return ours
+    return DEFAULT_PRECISION
+
+
 class OpenVinoRunner:
     """An exported ONNX file in OpenVINO on the CPU at ``precision`` (see
-    :data:`OPENVINO_PRECISIONS`), compiled once per input shape (static shapes let
-    OpenVINO plan its kernels and memory for that shape); ``threads``: inference threads
-    (None: its own choice)."""
+    :data:`OPENVINO_PRECISIONS`; "int8" for a quantized file), compiled once per input
+    shape (static shapes let OpenVINO plan its kernels and memory for that shape), the
+    batch-1 shape when built (so that :attr:`precision_ran` is known); ``threads``:
+    inference threads (None: its own choice); ``compiled_cache``: a folder where compiled
+    networks are kept between runs (None: compile every time)."""
 
     def __init__(self, path: Path, threads: int | None = None,
-                 precision: str = DEFAULT_PRECISION) -> None:
-        import onnx
+                 precision: str = DEFAULT_PRECISION, compiled_cache: Path | None = None
+                 ) -> None:
         import openvino
 
         check_engine("openvino", precision)
+        self.path = Path(path)
         self.core = openvino.Core()
-        try:
-            self.model = self.core.read_model(str(path))
-            # OpenVINO does not expose the ONNX metadata: read the header with onnx,
-            # skipping the weights
-            proto = onnx.load(str(path), load_external_data=False)
-        except Exception as err:  # OpenVINO and onnx raise error types of their own
-            raise _onnx_error(path, err) from err
-        info = read_onnx_info(path, [i.name for i in proto.graph.input],
-                              [o.name for o in proto.graph.output],
-                              {prop.key: prop.value for prop in proto.metadata_props})
+        self.compiled_cache = compiled_cache
+        header = self._header()
+        info = read_onnx_info(self.path, header["inputs"], header["outputs"],
+                              header["metadata"])
+        _file_precision(self.path, header["metadata"], precision)
         self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
-        self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": precision,
+        self.precision = precision
+        self.threads = threads
+        self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": OPENVINO_HINTS[precision],
                                        "PERFORMANCE_HINT": "LATENCY"}
         if threads:
             self.config["INFERENCE_NUM_THREADS"] = int(threads)
+        self._model: Any = None
         self._requests: dict[tuple[tuple[int, ...], tuple[int, ...]], Any] = {}
+        height, width = header["height"], header["width"]
+        first = self._request((1, 3, height, width), (1, 1, height, width))
+        self.precision_ran = openvino_ran_precision(first.get_compiled_model())
+
+    def _header(self) -> dict[str, Any]:
+        """The file's input and output names, metadata entries and static height and
+        width. OpenVINO does not expose ONNX metadata, so they are read with onnx, and
+        kept in :attr:`compiled_cache` beside the compiled networks (keyed by the file's
+        hash), so that a cached run imports neither onnx nor the ONNX graph."""
+        from tode.deploy.cache import file_digest
+
+        record = (None if self.compiled_cache is None
+                  else self.compiled_cache / f"{file_digest(self.path)}-header.json")
+        if record is not None:
+            with contextlib.suppress(OSError, ValueError):
+                return dict(json.loads(record.read_text(encoding="utf-8")))
+        import onnx
+
+        try:  # external weights are not needed for the header
+            proto = onnx.load(str(self.path), load_external_data=False)
+        except Exception as err:  # onnx raises error types of its own
+            raise _onnx_error(self.path, err) from err
+        dims = proto.graph.input[0].type.tensor_type.shape.dim if proto.graph.input else []
+        header = {"inputs": [i.name for i in proto.graph.input],
+                  "outputs": [o.name for o in proto.graph.output],
+                  "metadata": {prop.key: prop.value for prop in proto.metadata_props},
+                  "height": int(dims[2].dim_value) if len(dims) == 4 else 0,
+                  "width": int(dims[3].dim_value) if len(dims) == 4 else 0}
+        if record is not None:
+            from tode.fileio import write_text_atomic
+
+            with contextlib.suppress(OSError):  # a read-only or full cache: not kept
+                write_text_atomic(record, json.dumps(header) + "\n")
+        return header
+
+    def _read(self) -> Any:
+        if self._model is None:
+            try:
+                self._model = self.core.read_model(str(self.path))
+            except Exception as err:  # OpenVINO raises error types of its own
+                raise _onnx_error(self.path, err) from err
+        return self._model
+
+    def _compile(self, shapes: tuple[tuple[int, ...], tuple[int, ...]]) -> Any:
+        """The network compiled for ``shapes``, imported from :attr:`compiled_cache` when
+        it holds this key and the import computes in the precision recorded at compile
+        time, else compiled (and kept there when the folder is writable)."""
+        from tode.deploy.cache import compiled_name
+
+        def compile_now() -> Any:
+            model = self._read().clone()
+            model.reshape({name: list(s) for name, s in zip(ONNX_INPUTS, shapes, strict=True)})
+            return self.core.compile_model(model, "CPU", self.config)
+
+        if self.compiled_cache is None:
+            return compile_now()
+        blob = self.compiled_cache / compiled_name(self.path, shapes, self.precision,
+                                                   self.threads)
+        record = blob.with_suffix(".json")
+        with contextlib.suppress(OSError, ValueError, RuntimeError):  # a stale or torn entry
+            expected = json.loads(record.read_text(encoding="utf-8"))["precision_ran"]
+            compiled = self.core.import_model(blob.read_bytes(), "CPU", self.config)
+            if openvino_ran_precision(compiled) == expected:
+                return compiled
+        compiled = compile_now()
+        from tode.fileio import write_bytes_atomic, write_text_atomic
+
+        with contextlib.suppress(OSError):  # a read-only or full cache: not kept
+            write_bytes_atomic(blob, compiled.export_model().getvalue())
+            write_text_atomic(record, json.dumps(
+                {"precision_ran": openvino_ran_precision(compiled)}) + "\n")
+        return compiled
+
+    def _request(self, rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -> Any:
+        key = (tuple(rgb_shape), tuple(depth_shape))
+        if key not in self._requests:
+            self._requests[key] = self._compile(key).create_infer_request()
+        return self._requests[key]
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        key = (rgb.shape, depth.shape)
-        if key not in self._requests:
-            model = self.model.clone()
-            model.reshape({name: list(a.shape)
-                           for name, a in zip(ONNX_INPUTS, (rgb, depth), strict=True)})
-            compiled = self.core.compile_model(model, "CPU", self.config)
-            self._requests[key] = compiled.create_infer_request()
-        request = self._requests[key]
+        request = self._request(rgb.shape, depth.shape)
         request.infer(dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
         return np.concatenate([np.array(request.get_output_tensor(i).data, dtype=np.float32)
                                for i in range(len(onnx_outputs(self.mask_head)))], axis=1)
 
 
 @dataclass(frozen=True)
+class RunOptions:
+    """How a runner is built: ``precision`` (one its engine supports), torch ``device``,
+    CPU ``threads`` of the ONNX engines (None: their own choice), the network ``size``
+    (width, height) pixels of an export (None: the checkpoint's), ``onnx``: an export of
+    the checkpoint to run instead of making one, and ``cache``: whether exports and
+    compiled networks are kept in :func:`tode.deploy.cache.cache_dir`."""
+
+    precision: str = DEFAULT_PRECISION
+    device: str = "cpu"
+    threads: int | None = None
+    size: tuple[int, int] | None = None
+    onnx: Path | None = None
+    cache: bool = True
+
+
+#: (path of an ONNX file, threads, precision, compiled-network folder or None) -> runner
+OnnxRunnerClass = Callable[[Path, int | None, str, Path | None], Runner]
+#: (checkpoint or ONNX file, options, the checkpoint already loaded or None) -> runner
+Builder = Callable[[Path, RunOptions, Any], Runner]
+
+
+@dataclass(frozen=True)
 class Engine:
-    """One registered engine: its name, the precisions it supports, and for the engines
-    that run an exported ONNX file the runner's constructor ``(path, threads, precision)``
-    (None for ``torch``, which runs the checkpoint)."""
+    """One registered engine.
+
+    Attributes:
+        name: what ``--engine`` takes.
+        precisions: those it supports, the first its default.
+        summary: one line for ``--help`` (what it runs, on what).
+        build: its runner from a checkpoint or an ONNX file (see :meth:`open`).
+        runs_onnx: whether it runs an exported ONNX file (made from a checkpoint on
+            demand) rather than the checkpoint itself.
+        cuda_only: its precisions that need a CUDA device.
+    """
 
     name: str
     precisions: tuple[str, ...]
-    onnx_runner: Callable[[Path, int | None, str], Runner] | None = None
+    summary: str
+    build: Builder
+    runs_onnx: bool
+    cuda_only: tuple[str, ...] = ()
 
-    @property
-    def runs_onnx(self) -> bool:
-        """Whether the engine runs an ONNX file rather than the checkpoint."""
-        return self.onnx_runner is not None
+    def open(self, path: Path, options: RunOptions | None = None, model: Any = None
+             ) -> Runner:
+        """This engine's runner on ``path``, a checkpoint or an ``.onnx`` file, with
+        ``options``; ``model``: the checkpoint already loaded (skips loading it again)."""
+        options = options or RunOptions()
+        check_engine(self.name, options.precision, options.device)
+        return self.build(Path(path), options, model)
 
     def open_onnx(self, path: Path, threads: int | None = None,
                   precision: str = DEFAULT_PRECISION) -> Runner:
-        """This engine's runner on the ONNX file ``path``."""
-        if self.onnx_runner is None:
+        """This engine's runner on the ONNX file ``path`` (:meth:`open` with those
+        options)."""
+        if not self.runs_onnx:
             raise InputError(f"{path}: the {self.name} engine runs checkpoints, not ONNX files")
-        return self.onnx_runner(path, threads, precision)
+        return self.open(path, RunOptions(precision=precision, threads=threads))
+
+
+def is_onnx_file(path: Path) -> bool:
+    """Whether ``path`` names an ONNX file (by its suffix)."""
+    return Path(path).suffix.lower() == ".onnx"
+
+
+def _load(path: Path, device: str, model: Any) -> Any:
+    if model is not None:
+        return model
+    from tode.models import load_checkpoint
+
+    return load_checkpoint(path, device)
+
+
+def checkpoint_header(path: Path) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """(model config, preprocessing ``data``) of a ``.safetensors`` checkpoint of ours,
+    read from its metadata without torch or the weights; None for other formats (their
+    metadata is inside a torch pickle) or a file without our metadata."""
+    if Path(path).suffix != ".safetensors":
+        return None
+    from safetensors import SafetensorError, safe_open
+
+    from tode.names import META_DATA, META_MODEL
+
+    try:
+        with safe_open(str(path), framework="numpy") as fh:
+            metadata = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable safetensors file ({err})") from err
+    if META_MODEL not in metadata:
+        return None
+    return json.loads(metadata[META_MODEL]), json.loads(metadata.get(META_DATA, "{}"))
+
+
+def _build_torch(path: Path, options: RunOptions, model: Any) -> Runner:
+    if is_onnx_file(path) or options.onnx is not None:
+        raise InputError(f"{options.onnx or path}: the torch engine runs checkpoints, not ONNX "
+                         "files (engine 'onnxruntime' or 'openvino' runs them)")
+    return TorchRunner(_load(path, options.device, model), options.device, options.precision)
+
+
+@contextlib.contextmanager
+def _onnx_file(path: Path, options: RunOptions, model: Any) -> Iterator[Path]:
+    """The ONNX file an ONNX engine runs for ``path``: the file itself, ``options.onnx``,
+    or the checkpoint exported at ``options.size`` (default its recorded size) once and
+    kept in :func:`~tode.deploy.cache.cache_dir` (written atomically; a temporary folder,
+    gone after the block, when the cache is not writable or ``options.cache`` is off);
+    for ``int8`` that file quantized (:func:`tode.deploy.quantize.quantized_export`)."""
+    from tode.deploy.cache import cache_dir, export_name
+
+    source = options.onnx if options.onnx is not None else path
+    with contextlib.ExitStack() as stack:
+        def scratch() -> Path:
+            return Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="tode-export-")))
+
+        if is_onnx_file(source) or options.onnx is not None:
+            if not Path(source).is_file():
+                raise InputError(f"{source}: ONNX file not found")
+            onnx_path = Path(source)
+        else:
+            from tode.data.preprocess import Preprocessing
+
+            header = None if model is not None else checkpoint_header(path)
+            if header is None:  # the checkpoint's preprocessing is inside its pickle
+                model = _load(path, "cpu", model)
+            data = header[1] if header is not None else model.checkpoint_info.get("data")
+            size = tuple(options.size or Preprocessing.from_dict(data or {}).size)
+            onnx_path = cache_dir() / "onnx" / export_name(path, size)
+            if not (options.cache and onnx_path.is_file()):
+                from tode.deploy.export import export_onnx
+
+                net = _load(path, "cpu", model)
+                try:
+                    if not options.cache:
+                        raise OSError("cache off")
+                    onnx_path.parent.mkdir(parents=True, exist_ok=True)
+                    export_onnx(net, onnx_path, size)
+                except OSError:  # a read-only or full cache: export for this run only
+                    onnx_path = scratch() / _EXPORT_NAME
+                    export_onnx(net, onnx_path, size)
+        if options.precision == INT8:
+            from tode.deploy.quantize import quantized_export
+
+            onnx_path = quantized_export(onnx_path, path, options.cache, scratch)
+        yield onnx_path
+
+
+def _compiled_cache(options: RunOptions) -> Path | None:
+    """Where compiled OpenVINO networks are kept (None with the cache off)."""
+    from tode.deploy.cache import cache_dir
+
+    return cache_dir() / "openvino" if options.cache else None
+
+
+def _build_onnxruntime(path: Path, options: RunOptions, model: Any) -> Runner:
+    with _onnx_file(path, options, model) as onnx_path:
+        return OnnxRuntimeRunner(onnx_path, options.threads, options.precision)
+
+
+def _build_openvino(path: Path, options: RunOptions, model: Any) -> Runner:
+    with _onnx_file(path, options, model) as onnx_path:
+        return OpenVinoRunner(onnx_path, options.threads, options.precision,
+                              _compiled_cache(options))
 
 
 #: engine name -> :class:`Engine`
 ENGINE_REGISTRY: dict[str, Engine] = {
-    "torch": Engine("torch", TORCH_PRECISIONS),
-    "onnxruntime": Engine("onnxruntime", ONNXRUNTIME_PRECISIONS, OnnxRuntimeRunner),
-    "openvino": Engine("openvino", OPENVINO_PRECISIONS, OpenVinoRunner),
+    "torch": Engine("torch", TORCH_PRECISIONS, "the checkpoint in PyTorch (f16 on CUDA only)",
+                    _build_torch, runs_onnx=False, cuda_only=CUDA_ONLY_PRECISIONS),
+    "onnxruntime": Engine("onnxruntime", ONNXRUNTIME_PRECISIONS,
+                          "an ONNX export in ONNX Runtime on the CPU", _build_onnxruntime,
+                          runs_onnx=True),
+    "openvino": Engine("openvino", OPENVINO_PRECISIONS,
+                       "an ONNX export in OpenVINO on the CPU (compiled once, cached)",
+                       _build_openvino, runs_onnx=True),
 }
 ENGINES = tuple(ENGINE_REGISTRY)
 #: every precision some engine supports, in order
 PRECISIONS = tuple(dict.fromkeys(p for e in ENGINE_REGISTRY.values() for p in e.precisions))
+
+
+def engines_help() -> str:
+    """Each engine with its precisions, for ``--help`` (read from the registry)."""
+    return "; ".join(f"{e.name} {'|'.join(e.precisions)}: {e.summary}"
+                     for e in ENGINE_REGISTRY.values())
 
 
 def check_engine(engine: str, precision: str = DEFAULT_PRECISION, device: str | None = None
@@ -230,8 +514,8 @@ def check_engine(engine: str, precision: str = DEFAULT_PRECISION, device: str | 
     if precision not in spec.precisions:
         raise InputError(f"precision {precision!r} is not supported by the {engine} engine "
                          f"(choose from {', '.join(spec.precisions)})")
-    if (engine == "torch" and precision in CUDA_ONLY_PRECISIONS and device is not None
+    if (precision in spec.cuda_only and device is not None
             and not str(device).startswith("cuda")):
-        raise InputError(f"precision {precision!r} of the torch engine needs a CUDA device, "
+        raise InputError(f"precision {precision!r} of the {engine} engine needs a CUDA device, "
                          f"got device {device!r}")
     return spec

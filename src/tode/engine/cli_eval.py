@@ -8,14 +8,18 @@ import argparse
 import os
 from pathlib import Path
 
-from tode.cli_args import EXIT_OK, parse_dataset_spec, parse_key_value, parse_size
-from tode.engine.names import FILLS
+from tode.cli_args import (
+    EXIT_OK,
+    add_dataset_option_argument,
+    parse_dataset_options,
+    parse_dataset_spec,
+    parse_size,
+)
 from tode.errors import InputError
-from tode.names import MASK_HEAD_OPTION
+from tode.names import FILLS, MASK_HEAD_OPTION
 from tode.protocols import PROTOCOLS, get_protocol
 
 DEFAULT_REPORT_FRAMES = 12
-DATASET_OPTION_FLAG = "--dataset-option"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,8 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--checkpoint", help="our .ckpt or .safetensors, or the authors' .tar")
     what.add_argument("--model", choices=FILLS, help="a non-learned floor instead")
     parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
-    parser.add_argument(DATASET_OPTION_FLAG, action="append", default=[], metavar="KEY=VALUE",
-                        help="reader option, e.g. camera=d435 (see docs/data.md)")
+    add_dataset_option_argument(parser)
     parser.add_argument("--protocol", required=True, choices=tuple(PROTOCOLS))
     parser.add_argument("--size", metavar="WxH", help="input size for the model (default: "
                         "the size it was trained at, else the protocol's)")
@@ -91,8 +94,7 @@ def main(argv: list[str]) -> int:
         described = f"non-learned fill {args.model!r}"
     # GT is not range-limited here: the protocol decides which GT pixels count
     dataset = open_dataset(kind, root, split, size=size, depth_range=None, rgb_resize=rgb_resize,
-                           **dict(parse_key_value(text, DATASET_OPTION_FLAG)
-                                  for text in args.dataset_option))
+                           **parse_dataset_options(args.dataset_option))
     count = min(args.report_frames, len(dataset)) if args.report else 0
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
     result = evaluate(method, dataset, protocol.name, batch_size=args.batch_size,

@@ -30,7 +30,9 @@ from tode.errors import InputError
 from tode.names import DEPTH_LOSSES, MASK_HEAD_OPTION
 from tode.protocols import PROTOCOLS
 
-PRECISIONS = ("32", "bf16-mixed", "16-mixed")
+#: ``trainer.precision``: Lightning's precision strings for training (the inference modes of
+#: ``tode complete`` are :data:`tode.deploy.runners.PRECISIONS`, another vocabulary)
+TRAINER_PRECISIONS = ("32", "bf16-mixed", "16-mixed")
 ROOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 ENV_PREFIX = "TODE_"
 ENV_SUFFIX = "_ROOT"
@@ -264,9 +266,9 @@ def _validate(config: TrainConfig) -> None:
                 raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
                           "(lower-case letters, digits, '_'), not a path; give the path "
                           f"with {DATA_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
-    if trainer.precision not in PRECISIONS:
+    if trainer.precision not in TRAINER_PRECISIONS:
         raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
-                                       f"{', '.join(PRECISIONS)}")
+                                       f"{', '.join(TRAINER_PRECISIONS)}")
     if config.eval.protocol not in PROTOCOLS:
         raise bad("eval.protocol", f"{config.eval.protocol!r} is not one of "
                                    f"{', '.join(PROTOCOLS)}")

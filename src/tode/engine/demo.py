@@ -1,22 +1,19 @@
-"""``tode demo``: render a small synthetic set (cached), train a small TODE-Trans on the
-CPU, evaluate it on held-out frames of novel shapes against the raw depth and inpainting,
-and write a report, a point cloud and the trained weights to ``demo-output/``."""
+"""What ``tode demo`` (:mod:`tode.engine.cli_demo`) runs: render a small synthetic set
+(cached), train a small TODE-Trans on the CPU, evaluate it on held-out frames of novel
+shapes against the raw depth and inpainting, and write a report, a point cloud and the
+trained weights to ``demo-output/``."""
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
-import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tode.cli_args import EXIT_OK
+from tode.deploy.cache import cache_dir as tode_cache_dir
 
 DEFAULT_OUT = "demo-output"
-CACHE_ENV = "TODE_CACHE_DIR"
 PROTOCOL = "transcg"
 DEPTH_RANGE = (0.3, 1.5)
 #: shown in the report (evenly spaced over the test frames)
@@ -67,16 +64,16 @@ QUICK = Budget(frames=10, width=64, height=48, spp=1, views_per_scene=2, epochs=
 
 
 def cache_dir(budget: Budget, seed: int) -> Path:
-    """Where the rendered set of ``budget`` is cached: ``$TODE_CACHE_DIR`` or
-    ``~/.cache/tode``, then ``demo-<hash of the render settings>``."""
+    """Where the rendered set of ``budget`` is cached: ``demo-<hash of the render
+    settings>`` in tode's cache folder (:func:`tode.deploy.cache.cache_dir`:
+    ``$TODE_CACHE_DIR``, else ``$XDG_CACHE_HOME/tode``, else ``~/.cache/tode``)."""
     from tode.synth.render import RENDERER_VERSION
 
     key = json.dumps({"frames": budget.frames, "w": budget.width, "h": budget.height,
                       "spp": budget.spp, "views": budget.views_per_scene, "seed": seed,
                       "renderer": RENDERER_VERSION}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
-    base = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "tode")
-    return base / f"demo-{digest}"
+    return tode_cache_dir() / f"demo-{digest}"
 
 
 def demo_config(budget: Budget, run_dir: Path, seed: int = 0) -> Any:
@@ -101,100 +98,15 @@ def demo_config(budget: Budget, run_dir: Path, seed: int = 0) -> Any:
     })
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``tode demo``."""
-    parser = argparse.ArgumentParser(
-        prog="tode demo", description="Render a small synthetic set, train TODE-Trans on "
-        "the CPU, evaluate it against raw depth and inpainting, and write a report.")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")
-    parser.add_argument("--data-dir", help="rendered-set folder (default: a cache folder "
-                        f"under ${CACHE_ENV} or ~/.cache/tode, reused by the next run)")
-    parser.add_argument("--quick", action="store_true",
-                        help="tiny run in seconds (checks the pipeline; the model is untrained)")
-    parser.add_argument("--frames", type=int, help="frames to render")
-    parser.add_argument("--epochs", type=int, help="training epochs")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-progress", action="store_true")
-    return parser
-
-
-def _render(data_dir: Path, budget: Budget, seed: int, progress: bool) -> dict[str, Any]:
+def render_set(data_dir: Path, budget: Budget, seed: int, progress: bool) -> dict[str, Any]:
+    """Render ``budget``'s frames into ``data_dir`` (frames already there are reused);
+    :func:`tode.synth.render_dataset`'s summary."""
     from tode.synth import render_dataset
 
     return render_dataset(data_dir, frames=budget.frames, width=budget.width,
                           height=budget.height, spp=budget.spp, seed=seed,
                           views_per_scene=budget.views_per_scene, workers=RENDER_WORKERS,
                           progress=progress)
-
-
-def main(argv: list[str]) -> int:
-    """Entry point of ``tode demo``; returns the exit code."""
-    args = build_parser().parse_args(argv)
-    from dataclasses import replace
-
-    from tode.errors import InputError
-
-    budget = QUICK if args.quick else FULL
-    if args.frames is not None:
-        if args.frames < MIN_SCENES * budget.views_per_scene:
-            raise InputError(f"--frames must be at least {MIN_SCENES * budget.views_per_scene}"
-                             f" ({MIN_SCENES} scenes, so every split has one), got "
-                             f"{args.frames}")
-        budget = replace(budget, frames=args.frames)
-    if args.epochs is not None:
-        if args.epochs < 1:
-            raise InputError(f"--epochs must be >= 1, got {args.epochs}")
-        budget = replace(budget, epochs=args.epochs,
-                         milestones=tuple(m for m in budget.milestones if m < args.epochs)
-                         or (args.epochs,))
-    out = Path(args.out)
-    data_dir = Path(args.data_dir) if args.data_dir else cache_dir(budget, args.seed)
-    progress = not args.no_progress
-    started = time.monotonic()
-    timings: dict[str, float] = {}
-
-    print(f"[1/4] rendering {budget.frames} synthetic frames at {budget.width}x{budget.height}"
-          f", {budget.spp} spp into {data_dir} (cached: frames already there are reused)",
-          flush=True)
-    t0 = time.monotonic()
-    rendered = _render(data_dir, budget, args.seed, progress)
-    timings["render_s"] = time.monotonic() - t0
-    print(f"      {rendered['frames_rendered']} rendered, {rendered['frames_skipped']} reused; "
-          f"splits {rendered['samples']}", flush=True)
-    if any(rendered["samples"].get(s, 0) == 0 for s in (TRAIN_SPLIT, VAL_SPLIT, TEST_SPLIT)):
-        raise InputError(f"{data_dir}: the rendered set lacks a {TRAIN_SPLIT}, {VAL_SPLIT} or "
-                         f"{TEST_SPLIT} frame ({rendered['samples']}); render more --frames")
-
-    from tode.engine.train import train
-
-    print(f"[2/4] training TODE-Trans for {budget.epochs} epochs on the CPU "
-          f"(batch {budget.batch_size}, AdamW lr {budget.lr:g}); run folder {out / 'run'}",
-          flush=True)
-    t0 = time.monotonic()
-    config = demo_config(budget, out / "run", args.seed)
-    result = train(config, {SYNTH_ROOT: data_dir}, progress=progress)
-    timings["train_s"] = time.monotonic() - t0
-    checkpoint = result.best_checkpoint or result.last_checkpoint
-
-    print(f"[3/4] evaluating {checkpoint.name} and the floors on the {TEST_SPLIT} split "
-          "(shapes never seen in training)", flush=True)
-    t0 = time.monotonic()
-    summaries, samples, results = _evaluate(checkpoint, data_dir, budget, progress)
-    timings["eval_s"] = time.monotonic() - t0
-
-    print(f"[4/4] writing {out}", flush=True)
-    timings["total_s"] = time.monotonic() - started
-    written = _write_outputs(out, checkpoint, summaries, samples, results, budget, timings,
-                             data_dir)
-    from tode.engine.evaluate import format_table
-
-    print(format_table(summaries, PROTOCOL))
-    for line in verdict_lines(summaries):
-        print(line)
-    print(f"{timings['total_s']:.0f} s in all")
-    for path in written:
-        print(f"  {path}")
-    return EXIT_OK
 
 
 def verdict_lines(summaries: dict[str, Any]) -> list[str]:
@@ -213,8 +125,10 @@ def verdict_lines(summaries: dict[str, Any]) -> list[str]:
             f"other {100 - summaries['raw']['coverage']:.1f}%)."]
 
 
-def _evaluate(checkpoint: Path, data_dir: Path, budget: Budget, progress: bool
-              ) -> tuple[dict[str, Any], dict[str, Any], list[Any]]:
+def evaluate_demo(checkpoint: Path, data_dir: Path, budget: Budget, progress: bool
+                  ) -> tuple[dict[str, Any], dict[str, Any], list[Any]]:
+    """Score ``checkpoint``, the model on the raw depth's pixels and the floors on the
+    test split of ``data_dir``: (summaries, kept samples, results), each by method."""
     from tode.data import open_dataset
     from tode.engine.evaluate import Method, evaluate, fill_method, model_method
     from tode.models import load_checkpoint
@@ -236,9 +150,11 @@ def _evaluate(checkpoint: Path, data_dir: Path, budget: Budget, progress: bool
     return summaries, samples, results
 
 
-def _write_outputs(out: Path, checkpoint: Path, summaries: dict[str, Any],
-                   samples: dict[str, Any], results: list[Any], budget: Budget,
-                   timings: dict[str, float], data_dir: Path) -> list[Path]:
+def write_outputs(out: Path, checkpoint: Path, summaries: dict[str, Any],
+                  samples: dict[str, Any], results: list[Any], budget: Budget,
+                  timings: dict[str, float], data_dir: Path) -> list[Path]:
+    """Write the metrics, the report, a point cloud of one frame and the weights (as
+    safetensors) into ``out``; the paths written."""
     from tode.engine.evaluate import format_table, write_frames_csv, write_metrics_json
     from tode.engine.report import write_report
     from tode.fileio import write_text_atomic

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from tode.engine.names import FILLS
+from tode.names import FILLS
 
 #: neighbourhood radius of cv2.inpaint (pixels)
 INPAINT_RADIUS_PX = 5

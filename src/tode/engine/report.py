@@ -31,7 +31,7 @@ MIN_TILE_HEIGHT_PX = 192
 RAW_METHOD = "raw"
 CM_PER_M = 100
 #: grey level of probability 1 (and of the dataset's mask) in the mask tiles
-GREY_MAX = 255
+GREY_MAX = viz.PROBABILITY_GREY_MAX
 
 
 def error_title(name: str, error_lim: float) -> str:
@@ -40,8 +40,9 @@ def error_title(name: str, error_lim: float) -> str:
 
 
 def probability_tile(prob: np.ndarray) -> np.ndarray:
-    """(H,W) probabilities (or a bool mask) -> (H,W) uint8 grey, 0 black to 1 white."""
-    return np.round(np.clip(np.asarray(prob, np.float32), 0.0, 1.0) * GREY_MAX).astype(np.uint8)
+    """(H,W) probabilities (or a bool mask) -> (H,W) uint8 grey, 0 black to 1 white
+    (:func:`tode.viz.probability_grey`)."""
+    return viz.probability_grey(prob)
 
 
 def frame_panel(frames: Mapping[str, FrameSample],

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import errno
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import timedelta
@@ -32,7 +31,7 @@ from tode.engine.config import TrainConfig, config_to_dict
 from tode.engine.datamodule import TodeDataModule
 from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
-from tode.fileio import atomic_path, write_text_atomic
+from tode.fileio import atomic_path, check_writable, write_text_atomic
 from tode.models import load_checkpoint
 from tode.names import MASK_HEAD_OPTION
 from tode.pretrained import BUNDLED, pretrained_path
@@ -43,8 +42,6 @@ BEST = "best"
 MONITOR = "val/rmse"
 #: validation batches run before training as a smoke test of the validation code
 SANITY_VAL_STEPS = 1
-#: name prefix of the file :func:`check_writable` writes and removes in the run folder
-WRITE_PROBE_PREFIX = ".write-test."
 
 
 class TrainingError(RuntimeError):
@@ -109,24 +106,6 @@ class TrainResult:
 def print_rank_zero(text: str) -> None:
     """Print ``text`` from the first process only, so a DDP run says it once."""
     print(text, flush=True)
-
-
-def check_writable(folder: Path) -> None:
-    """Create ``folder`` and prove a file can be written there, else InputError.
-
-    Every process of a DDP run calls this at once on the same folder, so each writes and
-    removes a probe file of its own (a unique temporary name), never a shared one.
-    """
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=WRITE_PROBE_PREFIX, dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(b"ok")
-        finally:
-            os.unlink(probe)
-    except OSError as err:
-        raise InputError(f"{folder}: run folder is not writable ({err.strerror or err})") from err
 
 
 def resume_path(run_dir: Path, resume: str | None) -> Path | None:
@@ -237,7 +216,7 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
             checkpoint is kept and named in the message.
     """
     run_dir = Path(config.run_dir)
-    check_writable(run_dir)
+    check_writable(run_dir, "run folder")
     ckpt_path = resume_path(run_dir, resume)
     L.seed_everything(config.seed, workers=True, verbose=False)
     datamodule = TodeDataModule(config.data, roots, seed=config.seed)

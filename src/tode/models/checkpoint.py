@@ -22,6 +22,7 @@ from tode.data.preprocess import AUTHORS_PREPROCESSING
 from tode.errors import InputError
 from tode.fileio import atomic_path
 from tode.models.registry import build_model
+from tode.names import META_DATA, META_MODEL, META_VERSION
 
 #: keys of the authors' module that our network does not have: Swin's final norm and its
 #: 1000-class head (unused by TODE-Trans), and the relative position index, which timm
@@ -31,9 +32,6 @@ OFFICIAL_BUFFER_SUFFIX = ".attn.relative_position_index"
 #: the authors' network with their BatchNorm eps slip, which their weights were trained with
 OFFICIAL_MODEL_CONFIG: dict[str, Any] = {"name": "tode", "bn_eps": "official"}
 
-META_MODEL = "tode.model"
-META_DATA = "tode.data"
-META_VERSION = "tode.version"
 LIGHTNING_PREFIX = "model."
 
 

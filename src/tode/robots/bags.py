@@ -365,9 +365,7 @@ class BagInput:
             colour = colour_array(rgb[0], rgb[1], f"{self.topics['rgb']} at {name}")
             depth_image, encoding = depth_array(depth_msg, depth_type,
                                                 f"{self.topics['depth']} at {name}")
-            if colour.shape[:2] != depth_image.shape:
-                raise InputError(f"colour is {colour.shape[1]}x{colour.shape[0]} but depth is "
-                                 f"{depth_image.shape[1]}x{depth_image.shape[0]} pixels")
+            # colour against depth: the completer compares them (a failed frame as well)
             if (info.width, info.height) != (colour.shape[1], colour.shape[0]):
                 raise InputError(f"camera info is {info.width}x{info.height} but the images "
                                  f"are {colour.shape[1]}x{colour.shape[0]} pixels")

@@ -34,8 +34,8 @@ OUT_NAME_DIGITS = 6
 
 
 class FolderSink:
-    """``--out DIR``: per frame the files ``tode complete`` writes (depth PNG, picture,
-    PLY), named by the frame's index."""
+    """``--out DIR``: per frame the files ``tode complete`` writes (depth PNG, the mask PNG
+    of a model with a mask head, picture, PLY), named by the frame's index."""
 
     stage = "files"
 
@@ -53,7 +53,8 @@ class FolderSink:
 
         name = f"{frame.index:0{OUT_NAME_DIGITS}d}"
         scale = frame.depth_scale or 1000.0
-        paths = _output_paths(self.out, name, False, False, self.viz, frame.K is not None)
+        paths = _output_paths(self.out, name, False, False, self.viz, frame.K is not None,
+                              completion.mask is not None)
         write_outputs(paths, Capture(frame.rgb, completion.raw, scale, None, frame.K),
                       completion, self.depth_range)
 

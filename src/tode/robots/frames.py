@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from tode.errors import InputError
+from tode.viz import probability_grey
 
 #: nanoseconds per second (ROS stamps are seconds + nanoseconds)
 NS_PER_S = 1_000_000_000
@@ -187,9 +188,10 @@ class TimedRunner:
 
 
 def completion_mask(completion: Any) -> np.ndarray | None:
-    """The completion's transparency mask as (H,W) uint8 0-255 (probability x 255) at the
-    completed depth's size (resized bilinearly if the model gives it at another), or None
-    when the model has no mask head (``completion.mask`` absent or None)."""
+    """The completion's transparency mask as (H,W) uint8 0-255 (probability x 255,
+    :func:`tode.viz.probability_grey`) at the completed depth's size (resized bilinearly if
+    the model gives it at another), or None when the model has no mask head
+    (``completion.mask`` absent or None)."""
     mask = getattr(completion, "mask", None)
     if mask is None:
         return None
@@ -199,7 +201,7 @@ def completion_mask(completion: Any) -> np.ndarray | None:
         import cv2
 
         mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_LINEAR)
-    return np.clip(np.round(mask * 255), 0, 255).astype(np.uint8)
+    return probability_grey(mask)
 
 
 def complete_frame(completer: Any, frame: RgbdFrame, timer: StageTimer) -> Any:

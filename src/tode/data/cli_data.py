@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import argparse
 
-from tode.cli_args import EXIT_BAD_INPUT, EXIT_OK, parse_key_value
+from tode.cli_args import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    add_dataset_option_argument,
+    parse_dataset_options,
+)
 from tode.data.kinds import kind_names
-
-OPTION_FLAG = "-o/--option"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,8 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "); without a split, of every split the kind has there. Exit 0 when "
                     "clean, 2 when a file is missing or unreadable or no frame was found.")
     check.add_argument("spec", help="KIND:ROOT[:SPLIT], e.g. transcg:/data/transcg:test")
-    check.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
-                       help="a dataset option (YAML value), e.g. -o camera=d435; repeatable")
+    add_dataset_option_argument(check)
     check.add_argument("--limit", type=int, default=None, metavar="N",
                        help="read only the first N frames of each split")
     check.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -36,7 +38,7 @@ def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     from tode.data.check import check_dataset
 
-    options = dict(parse_key_value(text, OPTION_FLAG) for text in args.option)
-    report = check_dataset(args.spec, options, limit=args.limit, progress=not args.no_progress)
+    report = check_dataset(args.spec, parse_dataset_options(args.dataset_option),
+                           limit=args.limit, progress=not args.no_progress)
     print(report.format())
     return EXIT_OK if report.clean else EXIT_BAD_INPUT

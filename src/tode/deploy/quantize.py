@@ -1,0 +1,241 @@
+"""INT8: post-training quantization of an ONNX export with ONNX Runtime's quantizer
+(``onnxruntime.quantization.quantize_static``, QDQ format), run by the ``int8`` precision
+of the onnxruntime and openvino engines (:mod:`tode.deploy.runners`).
+
+ONNX Runtime's quantizer rather than NNCF: it ships with onnxruntime (NNCF is one more
+large dependency) and its QDQ files run in both engines (OpenVINO executes a QDQ ONNX
+file's quantized operators in int8).
+
+What is quantized (:func:`float_nodes` keeps the rest in float), chosen by what the
+bundled model loses on the novel-shape synthetic split (``benchmarks/speed.py`` judges the
+result like every mode):
+
+- int8: the convolutions of the decoder's first three upsampling stages (``up1``-``up3``);
+  weights per output channel, signed, activations unsigned, ranges by min/max over the
+  calibration frames.
+- float: the Swin encoder (every matrix product: quantizing its linear layers, with or
+  without the attention products, moved the masked RMSE by +23% on 200 frames of
+  ``data/mix160``'s test_novel split), the patch embedding that reads the raw colour and
+  depth, the last upsampling stage (``up4``, at the output's resolution) and the final
+  head that turns features into metres: with ``up4`` quantized as well the RMSE moved by
+  +3.0% and delta 1.05 by -2.2 points (120 frames), without it +0.13% and -0.09 points.
+The calibration (each quantized tensor's range) is computed once from frames of a
+``tode synth`` set (:func:`calibrate`, ``python -m tode.deploy.quantize``) and kept beside
+the checkpoint as ``<stem>.int8-calibration.json`` (:func:`calibration_path`; the bundled
+models ship theirs), so that quantizing at run time needs no data: the first int8 run of a
+checkpoint quantizes its export and keeps the result in the cache folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+import tempfile
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tode.deploy.onnx_format import META_PRECISION, ONNX_INPUTS
+from tode.errors import InputError
+
+#: beside a checkpoint ``x.safetensors``: ``x.int8-calibration.json``
+CALIBRATION_SUFFIX = ".int8-calibration.json"
+#: the operators quantized (those of :func:`float_nodes` excepted)
+QUANTIZED_OPS = ("Conv",)
+#: node-name prefixes kept in float: the patch embedding, the last upsampling stage and the
+#: final head
+FLOAT_PREFIXES = ("/encoder/patch_embed/", "/decoder/up4/", "/final")
+#: frames of the ``fit`` split used to calibrate by default
+DEFAULT_CALIBRATION_FRAMES = 200
+CALIBRATION_SPLIT = "fit"
+
+
+def calibration_path(model_file: Path) -> Path:
+    """Where the int8 calibration of a checkpoint (or ONNX file) is kept: beside it."""
+    model_file = Path(model_file)
+    return model_file.with_name(model_file.stem + CALIBRATION_SUFFIX)
+
+
+def float_nodes(graph: Any) -> list[str]:
+    """Names of the nodes of :data:`QUANTIZED_OPS` in the ONNX ``graph`` of a TODE export
+    that stay in float: those under :data:`FLOAT_PREFIXES`."""
+    return [node.name for node in graph.node
+            if node.op_type in QUANTIZED_OPS and node.name.startswith(FLOAT_PREFIXES)]
+
+
+def _quantize(onnx_path: Path, out_path: Path, calibration: Path,
+              reader: Any | None = None) -> None:
+    """ORT's static quantization of ``onnx_path`` into ``out_path`` with the calibration
+    cache ``calibration`` (computed from ``reader``'s frames and written there when
+    ``reader`` is given), then marked int8 in its metadata."""
+    import logging
+
+    import onnx
+    from onnxruntime.quantization import (
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
+
+    proto = onnx.load(str(onnx_path))
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)  # ORT logs advice (pre-processing) on the root logger
+    try:
+        quantize_static(str(onnx_path), str(out_path), reader, quant_format=QuantFormat.QDQ,
+                        op_types_to_quantize=list(QUANTIZED_OPS),
+                        nodes_to_exclude=float_nodes(proto.graph), per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        calibrate_method=CalibrationMethod.MinMax,
+                        calibration_cache_path=str(calibration))
+    finally:
+        root.setLevel(level)
+    quantized = onnx.load(str(out_path))
+    if not any(node.op_type == "QuantizeLinear" for node in quantized.graph.node):
+        raise InputError(f"{calibration}: the calibration does not match {onnx_path} "
+                         "(nothing was quantized): calibrate again (python -m "
+                         "tode.deploy.quantize)")
+    metadata = {prop.key: prop.value for prop in proto.metadata_props}
+    metadata[META_PRECISION] = "int8"
+    onnx.helper.set_model_props(quantized, metadata)
+    onnx.save(quantized, str(out_path))
+
+
+def _calibration_tensors(calibration: Path) -> set[str]:
+    try:
+        record = json.loads(calibration.read_text(encoding="utf-8"))
+        return set(record["data"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise InputError(f"{calibration}: not an int8 calibration ({err})") from None
+
+
+def quantize_onnx(onnx_path: Path, out_path: Path, calibration: Path) -> None:
+    """Quantize the float export ``onnx_path`` into ``out_path`` (atomically) with the
+    ranges of the calibration file ``calibration``; InputError when it is missing, not a
+    calibration, or made for another export."""
+    from tode.fileio import atomic_path
+
+    if not calibration.is_file():
+        raise InputError(f"{calibration}: no int8 calibration for this model (make one with "
+                         "python -m tode.deploy.quantize CHECKPOINT DATA)")
+    _calibration_tensors(calibration)
+    with atomic_path(out_path) as tmp:
+        _quantize(onnx_path, tmp, calibration)
+
+
+def quantized_export(onnx_path: Path, model_file: Path, cache: bool,
+                     scratch: Callable[[], Path]) -> Path:
+    """The int8 version of the float export ``onnx_path`` of ``model_file`` (a checkpoint
+    or ONNX file whose calibration lies beside it, :func:`calibration_path`): made once
+    and kept in the cache folder beside the float export (the name holds both files'
+    hashes), or in the folder ``scratch()`` gives when the cache is off or not writable.
+    An ONNX file that is already quantized is returned as it is."""
+    from tode.deploy.cache import cache_dir, file_digest
+
+    calibration = next((c for c in (calibration_path(model_file), calibration_path(onnx_path))
+                        if c.is_file()), None)
+    name = (None if calibration is None
+            else f"{file_digest(onnx_path)}-{file_digest(calibration)}-int8.onnx")
+    if cache and name is not None and (cache_dir() / "onnx" / name).is_file():
+        return cache_dir() / "onnx" / name
+    import onnx
+
+    header = onnx.load(str(onnx_path), load_external_data=False)
+    if any(prop.key == META_PRECISION for prop in header.metadata_props):
+        return onnx_path
+    if calibration is None or name is None:
+        raise InputError(f"{calibration_path(model_file)}: no int8 calibration for this model "
+                         "(make one with python -m tode.deploy.quantize CHECKPOINT DATA)")
+    path = cache_dir() / "onnx" / name
+    if cache:
+        with contextlib.suppress(OSError):
+            quantize_onnx(onnx_path, path, calibration)
+            return path
+    path = scratch() / name
+    quantize_onnx(onnx_path, path, calibration)
+    return path
+
+
+class _Frames:
+    """ORT's calibration data reader over (rgb (1,3,h,w), depth (1,1,h,w)) float32 pairs."""
+
+    def __init__(self, frames: Iterable[tuple[np.ndarray, np.ndarray]]) -> None:
+        self._frames: Iterator[tuple[np.ndarray, np.ndarray]] = iter(frames)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        frame = next(self._frames, None)
+        return None if frame is None else dict(zip(ONNX_INPUTS, frame, strict=True))
+
+
+def calibrate(onnx_path: Path, frames: Iterable[tuple[np.ndarray, np.ndarray]],
+              calibration: Path) -> None:
+    """Compute the int8 calibration of the float export ``onnx_path`` from ``frames``
+    (network inputs: rgb (1,3,h,w) in [0, 1] and depth (1,1,h,w) metres, at the export's
+    size and the checkpoint's preprocessing) and write it to ``calibration``."""
+    from tode.fileio import atomic_path
+
+    with tempfile.TemporaryDirectory(prefix="tode-calibrate-") as folder:
+        cache = Path(folder) / "calibration.json"
+        _quantize(onnx_path, Path(folder) / "int8.onnx", cache, _Frames(frames))
+        with atomic_path(calibration) as tmp:
+            tmp.write_bytes(cache.read_bytes())
+
+
+def dataset_frames(model: Any, data: Path, split: str, count: int
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to ``count`` frames (evenly spaced) of ``split`` of the ``tode synth`` set at
+    ``data``, as the network inputs of ``model`` (its recorded size and preprocessing,
+    raw depth outside its depth range missing)."""
+    from tode.data import open_dataset
+    from tode.data.preprocess import Preprocessing, limit_depth
+
+    recorded = Preprocessing.from_dict((model.checkpoint_info or {}).get("data") or {})
+    dataset = open_dataset("transcg", data, split, size=recorded.size, depth_range=None,
+                           rgb_resize=recorded.rgb_resize, camera="d435")
+    picks = np.unique(np.linspace(0, len(dataset) - 1, min(count, len(dataset)))
+                      .round().astype(int))
+    frames = []
+    for i in picks:
+        item = dataset[int(i)]
+        frames.append((item["rgb"][None].numpy(),
+                       limit_depth(item["depth"].numpy(), recorded.depth_range)[None]))
+    return frames
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tode.deploy.quantize CHECKPOINT DATA``: calibrate a checkpoint's int8
+    mode on frames of a ``tode synth`` set and write the calibration beside it."""
+    parser = argparse.ArgumentParser(prog="python -m tode.deploy.quantize",
+                                     description=main.__doc__)
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("data", type=Path, help="a `tode synth` folder")
+    parser.add_argument("--split", default=CALIBRATION_SPLIT,
+                        help=f"its split to calibrate on (default {CALIBRATION_SPLIT}: never a "
+                        "test split)")
+    parser.add_argument("--frames", type=int, default=DEFAULT_CALIBRATION_FRAMES)
+    parser.add_argument("--out", type=Path, default=None,
+                        help="calibration file (default: beside the checkpoint)")
+    args = parser.parse_args(argv)
+    from tode.data.preprocess import Preprocessing
+    from tode.deploy.export import export_onnx
+    from tode.models import load_checkpoint
+
+    model = load_checkpoint(args.checkpoint, "cpu")
+    size = Preprocessing.from_dict(model.checkpoint_info.get("data") or {}).size
+    out = args.out or calibration_path(args.checkpoint)
+    with tempfile.TemporaryDirectory(prefix="tode-calibrate-") as folder:
+        onnx_path = Path(folder) / "model.onnx"
+        export_onnx(model, onnx_path, size)
+        frames = dataset_frames(model, args.data, args.split, args.frames)
+        calibrate(onnx_path, frames, out)
+    print(f"wrote {out} ({len(frames)} frames of {args.data}:{args.split})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
