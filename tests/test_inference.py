@@ -361,6 +361,29 @@ def test_cli_writes_the_mask_of_a_mask_head_model(tmp_path, head_checkpoint, cap
     assert viz.shape[1] >= 5 * 57  # RGB, raw, completed, change and the mask tile
 
 
+def test_write_outputs_removes_the_visualisation_of_a_failed_frame(tmp_path) -> None:
+    """The visualisation is written in a second thread: when another output of the frame
+    fails, the frame leaves no file, the visualisation included."""
+    from tode.data.capture import Capture
+    from tode.deploy import cli_complete
+
+    rgb, depth_mm = _frame(32, 24)
+    depth = depth_mm.astype(np.float32) / 1000
+
+    class Broken:
+        def __init__(self) -> None:
+            self.depth, self.raw, self.mask = depth, depth, None
+
+        def pointcloud(self, rgb: np.ndarray):
+            raise OSError("disk full")
+
+    paths = cli_complete._output_paths(tmp_path, "cap", False, False, True, True)
+    capture = Capture(rgb, depth, 1000.0, None, np.eye(3))
+    with pytest.raises(OSError, match="disk full"):
+        cli_complete.write_outputs(paths, capture, Broken(), (0.1, 10.0))
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, capsys) -> None:
     rgb_path, depth_path, _, _ = _write_pair(tmp_path, "x")
     code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",

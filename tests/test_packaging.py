@@ -51,7 +51,8 @@ def test_the_wheel_holds_every_module(wheel: zipfile.ZipFile) -> None:
 
 
 def test_the_wheel_holds_the_bundled_models_and_modes_json(wheel: zipfile.ZipFile) -> None:
-    data = [f"tode/pretrained/{file}" for file, _ in BUNDLED.values()] + ["tode/deploy/modes.json"]
+    data = [f"tode/pretrained/{file}" for file, _ in BUNDLED.values()] + [
+        "tode/deploy/modes.json", "tode/colormaps.npz"]
     for name in data:
         assert wheel.read(name) == (SRC / name).read_bytes(), name
 

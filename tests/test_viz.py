@@ -95,6 +95,37 @@ def test_save_png_round_trip_and_atomic(tmp_path) -> None:
     assert not (tmp_path / "y.png").exists()
 
 
+def test_save_png_levels_give_the_same_pixels_and_smaller_files_at_higher_levels(
+        tmp_path) -> None:
+    ramp = np.tile(np.arange(256, dtype=np.uint8), (64, 1))
+    image = np.stack([ramp, ramp[:, ::-1], np.full_like(ramp, 7)], axis=-1)
+    viz.save_png(tmp_path / "fast.png", image, viz.FAST_PNG_LEVEL)
+    viz.save_png(tmp_path / "small.png", image)
+    for name in ("fast.png", "small.png"):
+        np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / name)), image)
+    assert (tmp_path / "small.png").stat().st_size < (tmp_path / "fast.png").stat().st_size
+
+
+def test_bundled_colormaps_equal_matplotlibs() -> None:
+    with np.load(viz.BUNDLED_COLORMAPS_FILE) as tables:
+        assert sorted(tables.files) == sorted(viz.BUNDLED_COLORMAPS)
+        for name in viz.BUNDLED_COLORMAPS:
+            expected = np.round(colormaps[name](np.linspace(0, 1, viz.LUT_SIZE))[:, :3] * 255)
+            np.testing.assert_array_equal(tables[name], expected.astype(np.uint8))
+
+
+def test_a_panel_with_the_bundled_colormaps_imports_no_matplotlib() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from tode import viz; d = np.ones((8, 8), np.float32); "
+            "viz.panel([viz.colorize(d, 0, 2), viz.error_colorize(d - 1, 0.1)], ['a', 'b'], "
+            "colorbar=(0.0, 2.0, 'm')); print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "False"
+
+
 def test_depth_range_uses_valid_pixels_only() -> None:
     a = np.array([[0.0, 0.5, np.nan]], np.float32)
     b = np.array([[2.0, 0.0, np.inf]], np.float32)

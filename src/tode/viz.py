@@ -3,7 +3,11 @@
 Every function takes and returns numpy arrays; images are (H,W,3) uint8 RGB. Depth is in
 metres with 0 (or NaN/inf) meaning missing, which is drawn black so holes stand out.
 Text is drawn with PIL using the DejaVu Sans font that matplotlib ships, so nothing depends
-on the system's fonts.
+on the system's fonts. The colormaps the package draws with (:data:`BUNDLED_COLORMAPS`) are
+read from ``colormaps.npz`` beside this module, matplotlib's own tables stored once
+(tests/test_viz.py checks that they equal matplotlib's), so that a picture costs no
+matplotlib import (a third of a second of ``tode complete``'s start); other colormaps come
+from matplotlib.
 
 The conventions of the pictures drawn against a ground truth (the ``tode synth preview``
 contact sheet, the ``tode eval`` / ``tode demo`` report):
@@ -21,6 +25,8 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from functools import lru_cache
+from importlib.util import find_spec
+from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFilter, ImageFont
@@ -29,6 +35,17 @@ from tode.fileio import atomic_path
 
 #: entries of the colour look-up tables taken from matplotlib's colormaps
 LUT_SIZE = 256
+#: matplotlib's colormaps stored with the package, (LUT_SIZE, 3) uint8 each, by name
+BUNDLED_COLORMAPS_FILE = Path(__file__).with_name("colormaps.npz")
+BUNDLED_COLORMAPS = ("turbo", "RdBu_r")
+#: matplotlib's copy of DejaVu Sans, relative to its package folder
+MATPLOTLIB_FONT = Path("mpl-data", "fonts", "ttf", "DejaVuSans.ttf")
+#: zlib level of :func:`save_png`: 6 (PIL's default, smallest files) for figures kept in
+#: docs and reports; FAST_PNG_LEVEL for per-frame outputs, where the encoding of a
+#: full-size panel was the largest stage of ``tode complete`` (benchmarks/cold_start.py):
+#: several times faster for somewhat larger files
+PNG_LEVEL = 6
+FAST_PNG_LEVEL = 1
 #: diverging colormap of :func:`error_colorize` (blue = negative, white = 0, red = positive)
 ERROR_CMAP = "RdBu_r"
 #: colour of missing / non-finite pixels
@@ -69,9 +86,8 @@ COLORBAR_TICKS = 5
 TICK_LENGTH_PX = 4
 
 
-@lru_cache(maxsize=8)
-def _lut(cmap: str) -> np.ndarray:
-    """(LUT_SIZE, 3) uint8 colours of a matplotlib colormap."""
+def matplotlib_lut(cmap: str) -> np.ndarray:
+    """(LUT_SIZE, 3) uint8 colours of a matplotlib colormap, computed by matplotlib."""
     from matplotlib import colormaps
 
     colors = colormaps[cmap](np.linspace(0.0, 1.0, LUT_SIZE))[:, :3]
@@ -79,10 +95,30 @@ def _lut(cmap: str) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _font(size_px: int) -> ImageFont.FreeTypeFont:
+def _lut(cmap: str) -> np.ndarray:
+    """(LUT_SIZE, 3) uint8 colours of a matplotlib colormap (the bundled copy when it is
+    one of :data:`BUNDLED_COLORMAPS`)."""
+    if cmap in BUNDLED_COLORMAPS:
+        with np.load(BUNDLED_COLORMAPS_FILE) as tables:
+            return tables[cmap]
+    return matplotlib_lut(cmap)
+
+
+def _font_file() -> str:
+    """Path of matplotlib's DejaVu Sans, found without importing matplotlib."""
+    spec = find_spec("matplotlib")
+    if spec is not None and spec.origin is not None:
+        path = Path(spec.origin).parent / MATPLOTLIB_FONT
+        if path.is_file():
+            return str(path)
     from matplotlib import font_manager
 
-    return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size_px)
+    return font_manager.findfont("DejaVu Sans")
+
+
+@lru_cache(maxsize=8)
+def _font(size_px: int) -> ImageFont.FreeTypeFont:
+    return ImageFont.truetype(_font_file(), size_px)
 
 
 def _map(values: np.ndarray, lo: float, hi: float, cmap: str, valid: np.ndarray) -> np.ndarray:
@@ -273,13 +309,15 @@ def panel(images: list[np.ndarray], titles: list[str],
     return np.ascontiguousarray(out)
 
 
-def save_png(path: str | os.PathLike[str], image_rgb_uint8: np.ndarray) -> None:
-    """Write an (H,W,3) uint8 RGB image (or (H,W) grey) as PNG, atomically."""
+def save_png(path: str | os.PathLike[str], image_rgb_uint8: np.ndarray,
+             level: int = PNG_LEVEL) -> None:
+    """Write an (H,W,3) uint8 RGB image (or (H,W) grey) as PNG, atomically, compressed at
+    zlib ``level`` (0-9)."""
     image = np.asarray(image_rgb_uint8)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
         raise ValueError(f"expected (H,W,3) or (H,W) uint8, got {image.shape} {image.dtype}")
     with atomic_path(path) as tmp:
-        Image.fromarray(image).save(tmp, format="PNG")
+        Image.fromarray(image).save(tmp, format="PNG", compress_level=level)
 
 
 def depth_range(depths: Sequence[np.ndarray], percentile: float = 99.0) -> tuple[float, float]:

@@ -163,43 +163,61 @@ def _write_exr(path: Path, depth: np.ndarray) -> None:
 
 def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
                   depth_range: tuple[float, float]) -> None:
-    """Write one frame's outputs atomically; if any fails, remove the ones already written."""
+    """Write one frame's outputs atomically; if any fails, remove the ones already written.
+
+    The visualisation is drawn and encoded in a second thread while the other files are
+    written: its PNG encoding (zlib, which releases the GIL) was the largest stage of a
+    cached ``tode complete`` (benchmarks/cold_start.py)."""
+    from concurrent.futures import Future, ThreadPoolExecutor
+
     import cv2
 
     from tode.fileio import atomic_path
     from tode.geometry import write_ply
-    from tode.viz import probability_grey, save_png
+    from tode.viz import FAST_PNG_LEVEL, probability_grey, save_png
+
+    def write_viz() -> None:
+        save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range,
+                                             completion.mask), FAST_PNG_LEVEL)
 
     depth = completion.depth
     written: list[Path] = []
-    try:
-        units = np.clip(np.round(depth * capture.depth_scale), 0, UINT16_MAX).astype(np.uint16)
-        with atomic_path(paths["png"]) as tmp:
-            if not cv2.imwrite(str(tmp), units):
-                raise OSError(f"{paths['png']}: cannot write the PNG")
-        written.append(paths["png"])
-        if "mask" in paths:
-            save_png(paths["mask"], probability_grey(completion.mask))
-            written.append(paths["mask"])
-        if "exr" in paths:
-            _write_exr(paths["exr"], depth)
-            written.append(paths["exr"])
-        if "npy" in paths:
-            with atomic_path(paths["npy"]) as tmp, open(tmp, "wb") as fh:
-                np.save(fh, depth.astype(np.float32))
-            written.append(paths["npy"])
-        if "viz" in paths:
-            save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range,
-                                                 completion.mask))
-            written.append(paths["viz"])
-        if "ply" in paths:
-            points, colors = completion.pointcloud(capture.rgb)
-            write_ply(paths["ply"], points, colors)
-            written.append(paths["ply"])
-    except BaseException:
-        for path in written:
-            path.unlink(missing_ok=True)
-        raise
+    viz: Future[None] | None = None
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        try:
+            if "viz" in paths:
+                viz = pool.submit(write_viz)
+            units = np.clip(np.round(depth * capture.depth_scale), 0,
+                            UINT16_MAX).astype(np.uint16)
+            with atomic_path(paths["png"]) as tmp:
+                if not cv2.imwrite(str(tmp), units):
+                    raise OSError(f"{paths['png']}: cannot write the PNG")
+            written.append(paths["png"])
+            if "mask" in paths:
+                save_png(paths["mask"], probability_grey(completion.mask), FAST_PNG_LEVEL)
+                written.append(paths["mask"])
+            if "exr" in paths:
+                _write_exr(paths["exr"], depth)
+                written.append(paths["exr"])
+            if "npy" in paths:
+                with atomic_path(paths["npy"]) as tmp, open(tmp, "wb") as fh:
+                    np.save(fh, depth.astype(np.float32))
+                written.append(paths["npy"])
+            if "ply" in paths:
+                points, colors = completion.pointcloud(capture.rgb)
+                write_ply(paths["ply"], points, colors)
+                written.append(paths["ply"])
+            if viz is not None:
+                viz.result()
+                written.append(paths["viz"])
+        except BaseException:
+            if viz is not None and paths["viz"] not in written:
+                with contextlib.suppress(BaseException):  # its own error is not the news
+                    viz.result()
+                    written.append(paths["viz"])
+            for path in written:
+                path.unlink(missing_ok=True)
+            raise
 
 
 def _build_parser() -> argparse.ArgumentParser:
