@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         first_cache, cold_cache = base / "cache-first", base / "cache-stages"
         first, _, stderr = run([*tode, *command_args(base / "out0", args.threads, extra)],
                                first_cache, args.cores)
-        mode_line = next((line for line in stderr.splitlines() if ": mode " in line), "")
+        mode_line = next((line for line in stderr.splitlines() if "mode " in line), "")
         cached = [run([*tode, *command_args(base / f"out{i + 1}", args.threads, extra)],
                       first_cache, args.cores)[0] for i in range(args.repeats)]
         stage_args = command_args(base / "stages", args.threads, extra)

@@ -769,7 +769,8 @@ def model_section(rows: list[str], rounds: int, device: str) -> str:
                    else "growth of the peak resident set during a batch-1 forward")
     return "\n".join([
         f"Latency: median (min-max) of {rounds} interleaved rounds, each call right after an "
-        f"untimed one; throughput at batch {THROUGHPUT_BATCH} (median of up to {THROUGHPUT_ROUNDS}); "
+        f"untimed one; throughput at batch {THROUGHPUT_BATCH} (median of up to "
+        f"{THROUGHPUT_ROUNDS}); "
         f"memory: {memory_note} (measured in a separate process). "
         f"Random weights (speed does not depend on them). {AUTHORS}: the plain re-statement of "
         "the authors' network in tests/official_reference.py (their module, head included).",
