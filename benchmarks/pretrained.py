@@ -113,11 +113,9 @@ def fixture_figures(checkpoint: Path, fixture: Path = FIXTURE) -> dict[str, floa
     """The model's masked metrics on the committed fixture (what test_pretrained.py
     recomputes)."""
     model = load_checkpoint(checkpoint)
-    info = model.checkpoint_info["data"]
-    dataset = open_dataset("transcg", fixture, FIXTURE_SPLIT, size=tuple(info["size"]),
-                           depth_range=None, rgb_resize=info.get("rgb_resize", "area"),
-                           camera="d435")
-    method = model_method(model, "tode", depth_range=tuple(info["depth_range"]))
+    dataset = open_dataset("transcg", fixture, FIXTURE_SPLIT,
+                           preprocessing=model.preprocessing, limit_gt=False, camera="d435")
+    method = model_method(model, "tode")
     summary = evaluate(method, dataset, PROTOCOL, batch_size=len(dataset),
                        progress=False).summary
     return {"frames": len(dataset), **{k: float(summary[k]) for k in SHOWN}}
@@ -207,14 +205,14 @@ def synthetic_profiles(completers: dict[str, DepthCompleter], data: Path) -> dic
 def synthetic(checkpoint: Path, data: Path, batch_size: int) -> dict[str, Any]:
     """Masked metrics of the model and the floors on each test split of ``data``."""
     model = load_checkpoint(checkpoint)
-    info = model.checkpoint_info["data"]
-    size, depth_range = tuple(info["size"]), tuple(info["depth_range"])
+    size = model.preprocessing.size
     out: dict[str, Any] = {}
     for split in SPLITS:
-        dataset = open_dataset("transcg", data, split, size=size, depth_range=None,
-                               rgb_resize=info.get("rgb_resize", "area"), camera="d435")
-        methods = {"tode": model_method(model, "tode", depth_range=depth_range)}
-        methods.update({f: fill_method(f, depth_range=depth_range) for f in FLOORS})
+        # the input depth limited once, by the reader; GT left to the protocol
+        dataset = open_dataset("transcg", data, split, preprocessing=model.preprocessing,
+                               limit_gt=False, camera="d435")
+        methods = {"tode": model_method(model, "tode")}
+        methods.update({f: fill_method(f) for f in FLOORS})
         summaries = {name: evaluate(m, dataset, PROTOCOL, batch_size=batch_size,
                                     progress=False).summary for name, m in methods.items()}
         # the model scored on the raw depth's own pixels, beside the raw floor

@@ -343,10 +343,9 @@ def accuracy_set(model: torch.nn.Module, data: Path | None, max_frames: int) -> 
     ``max_frames``, evenly spaced), or, without ``data``, of a set rendered here; loaded at
     the model's recorded size and preprocessing, raw depth limited to its depth range."""
     from tode.data import open_dataset
-    from tode.data.preprocess import Preprocessing, limit_depth
+    from tode.data.preprocess import preprocessing_of
 
-    recorded = Preprocessing.from_dict((getattr(model, "checkpoint_info", None) or {})
-                                       .get("data") or {})
+    recorded = preprocessing_of(model)
     with contextlib.ExitStack() as stack:
         if data is None:
             from tode.synth import render_dataset
@@ -360,15 +359,15 @@ def accuracy_set(model: torch.nn.Module, data: Path | None, max_frames: int) -> 
                       f"{ACCURACY_SEED}, {ACCURACY_SPP} spp)")
         else:
             origin = f"`{data}`"
-        dataset = open_dataset("transcg", data, ACCURACY_SPLIT, size=recorded.size,
-                               depth_range=None, rgb_resize=recorded.rgb_resize, camera="d435")
+        # the input depth limited by the reader; GT left to the protocol
+        dataset = open_dataset("transcg", data, ACCURACY_SPLIT, preprocessing=recorded,
+                               limit_gt=False, camera="d435")
         picks = np.unique(np.linspace(0, len(dataset) - 1, min(max_frames, len(dataset)))
                           .round().astype(int))
         frames = []
         for i in picks:
             item = dataset[int(i)]
-            depth = limit_depth(item["depth"].numpy(), recorded.depth_range)
-            frames.append({"rgb": item["rgb"][None], "depth": torch.from_numpy(depth)[None],
+            frames.append({"rgb": item["rgb"][None], "depth": item["depth"][None],
                            "depth_gt": item["depth_gt"][None], "mask": item["mask"][None]})
     return AccuracySet(f"{len(frames)} frames of the {ACCURACY_SPLIT} split of {origin} at "
                        f"{recorded.size[0]}x{recorded.size[1]}", frames, recorded.size,
@@ -470,11 +469,9 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
     model's own size (skipped without ``time_them``), and the accuracy each loses on the
     novel-shape synthetic set and on the real D435 frame. Also the summary lines (the
     issue's targets), a description of the accuracy set and the per-mode records."""
-    from tode.data.preprocess import Preprocessing
-
     torch.manual_seed(0)
     model = load_checkpoint(checkpoint, device).eval()
-    recorded = Preprocessing.from_dict(model.checkpoint_info.get("data") or {})
+    recorded = model.preprocessing
     acc = accuracy_set(model, data, max_frames)
     args = inputs(size, 1, device)
     own_args = inputs(acc.size, 1, device)

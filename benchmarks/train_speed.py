@@ -67,8 +67,8 @@ def _collate(items: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _module(model: str, size: tuple[int, int]) -> TodeModule:
     torch.manual_seed(0)
-    return TodeModule(model={"name": model}, data_info={"size": list(size),
-                                                         "depth_range": [0.3, 1.5]},
+    return TodeModule(model={"name": model},
+                      preprocessing={"size": list(size), "depth_range": [0.3, 1.5]},
                       loss={"depth_loss": "l1", "beta": 0.1},
                       optim={"lr": 1e-3, "weight_decay": 0.05},
                       schedule={"milestones": [20, 30, 35], "gamma": 0.1})

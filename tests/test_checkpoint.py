@@ -1,6 +1,7 @@
 """Import of the authors' weights, checked against an independent re-statement of their
 network (tests/official_reference.py), and our safetensors round trip."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -8,8 +9,10 @@ import torch
 from official_reference import OfficialTode, randomise
 
 from tode.cli import main as cli
+from tode.data.preprocess import Preprocessing
 from tode.errors import InputError
 from tode.models import build_model, load_checkpoint, load_official_checkpoint, save_checkpoint
+from tode.names import META_DATA, META_MODEL
 
 #: the issue's import tolerance, metres
 IMPORT_TOLERANCE = 1e-4
@@ -101,10 +104,12 @@ def test_pickled_code_is_refused(tmp_path: Path) -> None:
 def test_safetensors_round_trip_rebuilds_the_network(tmp_path: Path) -> None:
     model = build_model("tode", fusion=False).eval()
     path = tmp_path / "model.safetensors"
-    save_checkpoint(model, path, data={"size": [320, 240], "depth_range": [0.3, 1.5]})
+    recorded = Preprocessing(size=(160, 120), depth_range=(0.3, 1.5), rgb_resize="bilinear")
+    save_checkpoint(model, path, recorded)
     loaded = load_checkpoint(path)
     assert loaded.model_config == {"name": "tode", "fusion": False}
-    assert loaded.checkpoint_info["data"] == {"size": [320, 240], "depth_range": [0.3, 1.5]}
+    assert loaded.preprocessing == recorded
+    assert "data" not in loaded.checkpoint_info  # one owner: the network
     rgb, depth = torch.rand(1, 3, 32, 32), torch.rand(1, 1, 32, 32)
     with torch.no_grad():
         torch.testing.assert_close(loaded(rgb, depth), model(rgb, depth))
@@ -118,10 +123,10 @@ def test_convert_command_writes_safetensors_matching_the_authors(official: tuple
     model = load_checkpoint(out)
     assert model.model_config["bn_eps"] == "official"
     # both files record the authors' preprocessing, so they score the same
-    authors = {"size": [320, 240], "depth_range": [0.0, 10.0], "rgb_resize": "bilinear"}
-    assert load_official_checkpoint(path).checkpoint_info["data"] == authors
-    assert load_checkpoint(path).checkpoint_info["data"] == authors
-    assert model.checkpoint_info["data"] == {**authors, "source": "official"}
+    authors = Preprocessing(size=(320, 240), depth_range=(0.0, 10.0), rgb_resize="bilinear")
+    assert load_official_checkpoint(path).preprocessing == authors
+    assert load_checkpoint(path).preprocessing == authors
+    assert model.preprocessing == authors
     rgb, depth = _inputs()
     with torch.no_grad():
         assert (model(rgb, depth) - ref(rgb, depth)).abs().max() < IMPORT_TOLERANCE
@@ -136,3 +141,57 @@ def test_convert_command_bad_input_exits_2_without_output(tmp_path: Path,
     assert not out.exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.tar" in err[0]
+
+
+def _write_safetensors(path: Path, model: torch.nn.Module, metadata: dict[str, str]) -> None:
+    """``model``'s weights with exactly ``metadata`` (as an older tode wrote them)."""
+    from safetensors.torch import save_file
+
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(path),
+              metadata=metadata)
+
+
+def test_load_checkpoint_sets_the_recorded_preprocessing_by_the_one_rule(
+        tmp_path: Path) -> None:
+    model = build_model("dfnet")
+    config = json.dumps(model.model_config)
+    cases = {  # the file's tode.data (None: no entry) -> the network's preprocessing
+        None: Preprocessing(),
+        '{"size": [64, 48], "depth_range": [0.3, 1.5]}':  # predates rgb_resize: area
+            Preprocessing(size=(64, 48), depth_range=(0.3, 1.5), rgb_resize="area"),
+        '{"size": [96, 72], "depth_range": [0.1, 4.0], "rgb_resize": "bilinear"}':
+            Preprocessing(size=(96, 72), depth_range=(0.1, 4.0), rgb_resize="bilinear"),
+    }
+    for i, (data, expected) in enumerate(cases.items()):
+        path = tmp_path / f"m{i}.safetensors"
+        _write_safetensors(path, model, {META_MODEL: config}
+                           | ({} if data is None else {META_DATA: data}))
+        assert load_checkpoint(path).preprocessing == expected, data
+    bad = tmp_path / "bad.safetensors"
+    _write_safetensors(bad, model, {META_MODEL: config, META_DATA: '{"size": [0, 48]}'})
+    with pytest.raises(InputError, match=r"bad\.safetensors: recorded preprocessing: size must"):
+        load_checkpoint(bad)
+
+
+def test_lightning_checkpoints_record_it_under_one_name_and_old_ones_still_load(
+        tmp_path: Path) -> None:
+    model = build_model("dfnet")
+    state = {f"model.{k}": v for k, v in model.state_dict().items()}
+    recorded = {"size": [64, 48], "depth_range": [0.3, 1.5], "rgb_resize": "bilinear"}
+    for name in ("preprocessing", "data_info"):  # today's hyperparameter, and the old one
+        path = tmp_path / f"{name}.ckpt"
+        torch.save({"state_dict": state,
+                    "hyper_parameters": {"model": model.model_config, name: recorded}}, path)
+        assert load_checkpoint(path).preprocessing.to_dict() == recorded, name
+    path = tmp_path / "none.ckpt"
+    torch.save({"state_dict": state, "hyper_parameters": {"model": model.model_config}}, path)
+    assert load_checkpoint(path).preprocessing == Preprocessing()
+
+
+def test_a_built_network_carries_the_default_and_save_checkpoint_writes_its_own(
+        tmp_path: Path) -> None:
+    model = build_model("dfnet")
+    assert model.preprocessing == Preprocessing()
+    model.preprocessing = Preprocessing(size=(48, 32), depth_range=(0.2, 2.0))
+    save_checkpoint(model, tmp_path / "own.safetensors")
+    assert load_checkpoint(tmp_path / "own.safetensors").preprocessing == model.preprocessing

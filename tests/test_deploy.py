@@ -12,6 +12,7 @@ import pytest
 import torch
 from torch import nn
 
+from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy.export import example_inputs, export_onnx, fold_batchnorm
 from tode.deploy.onnx_format import ONNX_MASK_OUTPUTS, ONNX_OUTPUTS, read_onnx_info
@@ -38,7 +39,7 @@ def checkpoint(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("deploy") / "tiny.safetensors"
     save_checkpoint(build_model("tode").eval(), path,
-                    {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+                    Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE))
     return path
 
 
@@ -48,7 +49,7 @@ def head_checkpoint(tmp_path_factory) -> Path:
     torch.manual_seed(1)
     path = tmp_path_factory.mktemp("deploy-head") / "head.safetensors"
     save_checkpoint(build_model("tode", residual="filled", mask_head=True).eval(), path,
-                    {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+                    Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE))
     return path
 
 
@@ -93,7 +94,7 @@ def test_torch_runner_follows_the_interface_and_bf16_returns_float32(checkpoint)
     bf16 = DepthCompleter.from_checkpoint(checkpoint, precision="bf16")
     runner = bf16.runner
     assert isinstance(runner, TorchRunner) and runner.model_config["name"] == "tode"
-    assert runner.data["size"] == [NET_W, NET_H]
+    assert runner.preprocessing == Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE)
     rgb, depth = example_inputs((NET_W, NET_H), batch=2)
     out = runner(rgb.numpy(), depth.numpy())
     assert out.shape == (2, 1, NET_H, NET_W) and out.dtype == np.float32
@@ -115,7 +116,8 @@ def test_onnx_engine_exports_a_checkpoint_itself(checkpoint, tmp_path, monkeypat
     assert list(scratch.iterdir()) == []  # the temporary export is gone once loaded
     assert completer.size == (NET_W, NET_H) and completer.depth_range == DEPTH_RANGE
     assert completer.model_config["name"] == "tode"
-    assert completer.runner.data["size"] == [NET_W, NET_H]
+    # the export records the checkpoint's preprocessing, which its runner exposes
+    assert completer.runner.preprocessing == load_checkpoint(checkpoint).preprocessing
     reference = DepthCompleter.from_checkpoint(checkpoint)
     for seed in (2, 3):
         frame = _frame(seed)

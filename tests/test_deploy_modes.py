@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from tode.cli import main as tode_main
+from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy import cache as cache_module
 from tode.deploy.cli_complete import mode_line, resolve_mode
@@ -185,7 +186,7 @@ def _tiny_checkpoint(folder: Path) -> Path:
     torch.manual_seed(0)
     checkpoint = folder / "net.safetensors"
     save_checkpoint(build_model("tode"), checkpoint,
-                    {"size": list(NET_SIZE), "depth_range": [0.3, 1.5]})
+                    Preprocessing(size=NET_SIZE, depth_range=(0.3, 1.5)))
     return checkpoint
 
 

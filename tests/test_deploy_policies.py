@@ -102,7 +102,6 @@ class _KnownRunner:
     def __init__(self) -> None:
         self.mask_head = True
         self.model_config: dict = {}
-        self.data: dict = {}
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         out = np.full((len(rgb), 2, H, W), NETWORK_M, np.float32)

@@ -104,7 +104,6 @@ class _StepRunner:
 
     def __init__(self) -> None:
         self.model_config: dict = {}
-        self.data: dict = {}
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         return np.repeat(_step_frame()[2][None, None], len(rgb), axis=0)

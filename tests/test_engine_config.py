@@ -8,9 +8,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tode.data.preprocess import Preprocessing
 from tode.engine.config import (
     apply_overrides,
     config_from_dict,
+    config_to_dict,
     env_var,
     load_config,
     parse_data_args,
@@ -33,8 +35,8 @@ def test_defaults_are_the_papers_setting() -> None:
     config = config_from_dict(MINIMAL)
     assert (config.optim.lr, config.optim.weight_decay) == (1e-3, 0.05)
     assert (config.schedule.milestones, config.schedule.gamma) == ([20, 30, 35], 0.1)
-    assert (config.trainer.epochs, config.data.batch_size, config.data.size) == (40, 16,
-                                                                               [320, 240])
+    assert (config.trainer.epochs, config.data.batch_size) == (40, 16)
+    assert config.data.preprocessing == Preprocessing()  # the package's one default
     assert config.data.augment is True
 
 
@@ -82,6 +84,33 @@ def test_overrides_parse_yaml_values_and_create_mappings(tmp_path: Path) -> None
         apply_overrides({}, ["optim.lr"])
 
 
+def test_data_holds_one_preprocessing_and_round_trips(tmp_path: Path) -> None:
+    data = {**MINIMAL["data"], "size": [160, 120], "depth_range": [0.3, 1.5],
+            "rgb_resize": "bilinear"}
+    config = load_config(_write(tmp_path, {"data": data}), ["data.size=[96, 72]"])
+    assert config.data.preprocessing == Preprocessing(size=(96, 72), depth_range=(0.3, 1.5),
+                                                      rgb_resize="bilinear")
+    plain = config_to_dict(config)
+    # written as the YAML keys it was read from, plain lists (safe_dump refuses tuples)
+    assert {k: plain["data"][k] for k in ("size", "depth_range", "rgb_resize")} == {
+        "size": [96, 72], "depth_range": [0.3, 1.5], "rgb_resize": "bilinear"}
+    assert "preprocessing" not in plain["data"]
+    again = tmp_path / "again.yaml"
+    again.write_text(yaml.safe_dump(plain, sort_keys=False))
+    assert load_config(again) == config
+    # one key alone changes one field; the others keep the package default
+    only = config_from_dict({"data": {**MINIMAL["data"], "depth_range": [0.5, 2.0]}})
+    assert only.data.preprocessing == Preprocessing(depth_range=(0.5, 2.0))
+    with pytest.raises(InputError, match=r"config key 'data\.depth_range': depth_range must "
+                                         r"be \(lo, hi\) metres with 0 <= lo < hi"):
+        config_from_dict({"data": {"depth_range": [1.5, 0.3]}})
+    with pytest.raises(InputError, match=r"config key 'data\.size': size must be"):
+        config_from_dict({"data": {"size": [320, 0]}})
+    with pytest.raises(InputError, match=r"unknown config key 'data\.preprocessing' \(known "
+                                         r"here: train, val, size, depth_range, rgb_resize, "):
+        config_from_dict({"data": {"preprocessing": {"size": [320, 240]}}})
+
+
 def test_bad_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="not found"):
         load_config(tmp_path / "nope.yaml")
@@ -125,7 +154,7 @@ def test_paper_configs_are_the_papers_setting(name: str) -> None:
     assert (config.optim.lr, config.optim.weight_decay) == (1e-3, 0.05)
     assert (config.schedule.milestones, config.schedule.gamma) == ([20, 30, 35], 0.1)
     assert (config.trainer.epochs, config.data.batch_size) == (40, 16)
-    assert config.data.size == [320, 240] and config.data.augment
+    assert config.data.preprocessing.size == (320, 240) and config.data.augment
     assert config.model.name == "tode"
 
 

@@ -37,7 +37,7 @@ def test_quick_demo_writes_everything_and_reuses_its_render(
     assert points.shape[1] == 3 and colors is not None and len(colors) == len(points) > 0
     assert np.isfinite(points).all()
     model = load_checkpoint(out / "tode-demo.safetensors")
-    assert model.checkpoint_info["data"]["size"] == [64, 48]
+    assert model.preprocessing.size == (64, 48)
     # the rendered set is cached: a second render of the same budget reuses every frame
     again = demo.render_set(data, demo.QUICK, 0, progress=False)
     assert again["frames_rendered"] == 0 and again["frames_skipped"] == demo.QUICK.frames

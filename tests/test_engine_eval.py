@@ -18,8 +18,9 @@ import torch
 from test_engine_fixtures import OBJECT_M, PLANE_M, RAW_ERROR_M, SIZE, write_transcg
 
 from tode.data import open_dataset
+from tode.data.preprocess import Preprocessing
 from tode.engine import cli_eval
-from tode.engine.evaluate import Method, evaluate, fill_method, format_table
+from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import inpaint_fill, nearest_fill
 from tode.errors import InputError
 from tode.models import build_model, save_checkpoint
@@ -107,7 +108,7 @@ def test_tode_eval_reads_a_safetensors_checkpoint(root: Path, tmp_path: Path) ->
     weights = tmp_path / "m.safetensors"
     torch.manual_seed(0)
     save_checkpoint(build_model("tode"), weights,
-                    data={"size": list(SIZE), "depth_range": [0.3, 1.5]})
+                    Preprocessing(size=SIZE, depth_range=(0.3, 1.5)))
     out = tmp_path / "out"
     assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
                           "--dataset-option", "camera=d435", "--protocol", "tode",
@@ -117,6 +118,48 @@ def test_tode_eval_reads_a_safetensors_checkpoint(root: Path, tmp_path: Path) ->
     assert doc["methods"]["m"]["frames"] == 4
     assert not any(k.startswith("mask_") for k in doc["methods"]["m"])  # no head, no scores
     assert "mask_iou" not in (out / "frames.csv").read_text()
+
+
+def test_tode_eval_limits_the_input_depth_once(root: Path, tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The reader limits each frame's input depth to the model's range and GT to its
+    finite values, and nothing limits either again; the scores are those of the model on
+    the input depth limited to that range."""
+    from tode.data import preprocess
+    from tode.engine import evaluate as evaluate_module
+    from tode.models import load_checkpoint
+
+    weights = tmp_path / "m.safetensors"
+    torch.manual_seed(0)
+    depth_range = (0.75, 1.5)  # cuts the fixture's raw depth
+    save_checkpoint(build_model("tode"), weights,
+                    Preprocessing(size=SIZE, depth_range=depth_range))
+    calls: list[tuple[float, float] | None] = []
+    limit_depth = preprocess.limit_depth
+
+    def counted(depth: np.ndarray, limits: tuple[float, float] | None) -> np.ndarray:
+        calls.append(limits)
+        return limit_depth(depth, limits)
+
+    monkeypatch.setattr(preprocess, "limit_depth", counted)
+    monkeypatch.setattr(evaluate_module, "limit_depth", counted)
+    out = tmp_path / "out"
+    assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
+                          "--dataset-option", "camera=d435", "--protocol", "transcg",
+                          "--batch-size", "1", "--out", str(out), "--no-progress"]) == 0
+    frames = 4
+    assert calls.count(depth_range) == frames  # each frame's input depth, once
+    assert calls.count(None) == frames  # each frame's GT: finite values only
+    assert len(calls) == 2 * frames
+    monkeypatch.undo()
+    unlimited = open_dataset("transcg", root, "test", camera="d435", size=SIZE,
+                             depth_range=None)
+    expected = evaluate(model_method(load_checkpoint(weights), "m", depth_range=depth_range),
+                        unlimited, "transcg", batch_size=1, progress=False).summary
+    got = json.loads((out / "metrics.json").read_text())["methods"]["m"]
+    assert got["frames"] == expected["frames"] == frames
+    for key in ("rmse", "rel", "mae"):
+        assert got[key] == pytest.approx(expected[key], rel=1e-6), key
 
 
 def test_bad_dataset_argument_is_named(root: Path) -> None:
@@ -185,7 +228,7 @@ def test_tode_eval_of_a_mask_head_checkpoint_writes_mask_scores_and_panels(
         root: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     weights = tmp_path / "head.safetensors"
     save_checkpoint(build_model("tode", residual="filled", mask_head=True), weights,
-                    data={"size": list(SIZE), "depth_range": [0.3, 1.5]})
+                    Preprocessing(size=SIZE, depth_range=(0.3, 1.5)))
     out = tmp_path / "out"
     assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
                           "--dataset-option", "camera=d435", "--protocol", "transcg",

@@ -33,7 +33,8 @@ def tiny_config(run_dir: Path, **trainer: object) -> dict:
         "run_dir": str(run_dir), "seed": 0,
         "model": {"name": "tode", "options": {}},
         "data": {"train": [{**source, "split": "train"}], "val": [{**source, "split": "test"}],
-                 "size": list(SIZE), "batch_size": 4, "workers": 0, "augment": True},
+                 "size": list(SIZE), "depth_range": [0.3, 1.5], "batch_size": 4, "workers": 0,
+                 "augment": True},
         "schedule": {"milestones": [1], "gamma": 0.1},
         "trainer": {"epochs": 2, "accelerator": "cpu", "devices": 1, "log_every_n_steps": 1,
                     **trainer},
@@ -57,9 +58,8 @@ def test_two_epochs_write_loadable_checkpoints_and_logs(tmp_path: Path,
     last = _ckpt(result.last_checkpoint)  # weights_only=True must succeed
     assert last["global_step"] == 4
     assert last["hyper_parameters"]["model"] == {"name": "tode"}
-    assert last["hyper_parameters"]["data_info"] == {"size": [64, 48],
-                                                     "depth_range": [0.3, 1.5],
-                                                     "rgb_resize": "area"}
+    recorded = {"size": [64, 48], "depth_range": [0.3, 1.5], "rgb_resize": "area"}
+    assert last["hyper_parameters"]["preprocessing"] == recorded
     # MultiStepLR actually stepped once per epoch: milestone 1 -> lr 1e-4 after epoch 1
     scheduler = last["lr_schedulers"][0]
     assert scheduler["last_epoch"] == 2
@@ -68,6 +68,7 @@ def test_two_epochs_write_loadable_checkpoints_and_logs(tmp_path: Path,
     assert result.best_rmse is not None and result.best_rmse > 0
     model = load_checkpoint(result.best_checkpoint)
     assert model.checkpoint_info["format"] == "lightning"
+    assert model.preprocessing.to_dict() == recorded
     out = model(torch.rand(1, 3, 48, 64), torch.rand(1, 1, 48, 64))
     assert out.shape == (1, 1, 48, 64)
     run = tmp_path / "run"
@@ -169,7 +170,7 @@ def test_training_learns_the_frames_it_sees(tmp_path: Path, fixture_root: Path) 
     raw["schedule"] = {"milestones": [LEARN_STEPS], "gamma": 0.1}
     config = config_from_dict(raw)
     frames = open_dataset("transcg", fixture_root, "train", size=SIZE, camera="d435",
-                          depth_range=tuple(config.data.depth_range))
+                          depth_range=config.data.preprocessing.depth_range)
 
     def masked_rmse(model: torch.nn.Module) -> float:
         return evaluate(model_method(model), frames, "transcg", progress=False).summary["rmse"]
@@ -244,7 +245,7 @@ def test_training_with_the_mask_head_logs_it_and_saves_a_head_checkpoint(
         out = model(rgb, depth)
     assert out.shape == (1, 2, 48, 64) and torch.isfinite(out).all()
     # the safetensors export round-trips the head as well
-    save_checkpoint(model, tmp_path / "head.safetensors", data=model.checkpoint_info["data"])
+    save_checkpoint(model, tmp_path / "head.safetensors")
     exported = load_checkpoint(tmp_path / "head.safetensors")
     assert exported.model_config == model.model_config
     with torch.no_grad():

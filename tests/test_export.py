@@ -12,8 +12,10 @@ import torch
 
 from tode.cli import main as tode_main
 from tode.cli_args import parse_size
+from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy.export import example_inputs
+from tode.deploy.runners import ENGINE_REGISTRY, TorchRunner
 from tode.errors import InputError
 from tode.models import build_model, load_checkpoint, save_checkpoint
 
@@ -29,7 +31,7 @@ def exported(tmp_path_factory) -> tuple[Path, Path, Path]:
     folder = tmp_path_factory.mktemp("export")
     checkpoint = folder / "tiny.safetensors"
     save_checkpoint(build_model("tode").eval(), checkpoint,
-                    {"size": [NET_W, NET_H], "depth_range": [0.1, 5.0]})
+                    Preprocessing(size=(NET_W, NET_H), depth_range=(0.1, 5.0)))
     onnx_path, ts_path = folder / "tiny.onnx", folder / "tiny.pt"
     assert tode_main(["export", "--checkpoint", str(checkpoint), "--format", "onnx",
                       "--out", str(onnx_path)]) == 0
@@ -57,7 +59,32 @@ def test_onnx_matches_pytorch_with_dynamic_batch(exported) -> None:
         assert np.abs(out - expected).max() < TOLERANCE_M
     meta = session.get_modelmeta().custom_metadata_map
     assert json.loads(meta["tode.model"])["name"] == "tode"
-    assert json.loads(meta["tode.data"]) == {"size": [NET_W, NET_H], "depth_range": [0.1, 5.0]}
+    assert json.loads(meta["tode.data"]) == {"size": [NET_W, NET_H], "depth_range": [0.1, 5.0],
+                                             "rgb_resize": "area"}
+
+
+def test_runners_of_an_export_expose_the_checkpoints_preprocessing(exported,
+                                                                    tmp_path) -> None:
+    checkpoint, _, _ = exported
+    model = load_checkpoint(checkpoint)
+    model.preprocessing = Preprocessing(size=(NET_W, NET_H), depth_range=(0.2, 3.0),
+                                        rgb_resize="bilinear")  # no field at its default
+    trained = tmp_path / "bilinear.safetensors"
+    save_checkpoint(model, trained)
+    recorded = load_checkpoint(trained).preprocessing
+    assert recorded == model.preprocessing
+    onnx_path, ts_path = tmp_path / "bilinear.onnx", tmp_path / "bilinear.pt"
+    for fmt, out in (("onnx", onnx_path), ("torchscript", ts_path)):
+        assert tode_main(["export", "--checkpoint", str(trained), "--format", fmt,
+                          "--out", str(out)]) == 0
+    for engine in ("onnxruntime", "openvino"):
+        assert ENGINE_REGISTRY[engine].open_onnx(onnx_path, threads=1).preprocessing == recorded
+    assert TorchRunner(load_checkpoint(trained)).preprocessing == recorded
+    extra = {"tode.json": ""}
+    torch.jit.load(str(ts_path), _extra_files=extra)
+    assert json.loads(json.loads(extra["tode.json"])["tode.data"]) == recorded.to_dict()
+    completer = DepthCompleter.from_checkpoint(onnx_path)
+    assert completer.preprocessing == recorded == completer.runner.preprocessing
 
 
 def test_torchscript_matches_pytorch(exported) -> None:

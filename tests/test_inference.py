@@ -14,6 +14,7 @@ import torch
 
 import tode
 from tode.cli import main as tode_main
+from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy import completer as completer_module
 from tode.deploy.cli_complete import default_choice
@@ -32,7 +33,7 @@ def checkpoint(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     model = build_model("tode").eval()
     path = tmp_path_factory.mktemp("ckpt") / "tiny.safetensors"
-    save_checkpoint(model, path, {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    save_checkpoint(model, path, Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE))
     return path
 
 
@@ -48,7 +49,7 @@ def head_checkpoint(tmp_path_factory) -> Path:
                       torch.from_numpy(depth_mm.astype(np.float32) / 1000)[None, None])[0, 1]
         model.mask_final[3].bias -= logit.median()
     path = tmp_path_factory.mktemp("ckpt-head") / "head.safetensors"
-    save_checkpoint(model, path, {"size": [NET_W, NET_H], "depth_range": list(DEPTH_RANGE)})
+    save_checkpoint(model, path, Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE))
     return path
 
 

@@ -20,6 +20,7 @@ from data_fixtures import TRANSCG_K, TRANSCG_SCALE, write_transcg
 
 from tode.data import open_dataset
 from tode.data import transforms as T
+from tode.data.preprocess import AUTHORS_PREPROCESSING, Preprocessing
 from tode.engine import config as engine_config
 from tode.losses import TodeLoss
 from tode.metrics import compute_metrics
@@ -204,8 +205,7 @@ def test_paper_configs_are_the_authors(name: str, depth_aug: bool) -> None:
     raw = _yaml(name)
     config = engine_config.config_from_dict(raw)
     data, optim, schedule = config.data, config.optim, config.schedule
-    assert data.size == [320, 240] and data.depth_range == [0.0, 10.0]
-    assert data.rgb_resize == "bilinear" and data.augment
+    assert data.preprocessing == AUTHORS_PREPROCESSING and data.augment
     assert data.depth_augmentation is depth_aug and data.batch_size == 16
     assert (config.loss.depth_loss, config.loss.beta) == ("l1", 0.1)
     assert (optim.lr, optim.weight_decay) == (1e-3, 0.05)
@@ -230,14 +230,15 @@ def test_readers_eval_and_completer_feed_the_network_the_same_inputs(
         transcg_full: Path, rgb_resize: str) -> None:
     from tode.data.io import read_depth_png_units, read_rgb
     from tode.deploy import DepthCompleter
-    from tode.engine.evaluate import _limit
 
     size, depth_range = (320, 240), (0.55, 1.2)  # a range that cuts both ends
     dataset = open_dataset("transcg", transcg_full, "train", size=size, camera="d435",
                            depth_range=depth_range, rgb_resize=rgb_resize)
     item = dataset[0]
     folder = Path(item["meta"]["source"]).parent
-    # tode eval: GT unlimited, the input depth limited by the same rule afterwards
+    # tode eval: the reader limits the input depth by the same rule, GT is left unlimited
+    evaluated = open_dataset("transcg", transcg_full, "train", camera="d435", limit_gt=False,
+                             preprocessing=Preprocessing(size, depth_range, rgb_resize))[0]
     unlimited = open_dataset("transcg", transcg_full, "train", size=size, camera="d435",
                              depth_range=None, rgb_resize=rgb_resize)[0]
     runner = _Recorder()
@@ -247,7 +248,9 @@ def test_readers_eval_and_completer_feed_the_network_the_same_inputs(
     rgb_net, depth_net = runner.inputs[0]
     assert np.array_equal(rgb_net[0], item["rgb"].numpy())
     assert np.array_equal(depth_net[0], item["depth"].numpy())
-    assert torch.equal(_limit(unlimited["depth"], depth_range), item["depth"])
-    assert torch.equal(unlimited["rgb"], item["rgb"])
+    assert torch.equal(evaluated["depth"], item["depth"])
+    assert torch.equal(evaluated["depth_gt"], unlimited["depth_gt"])
+    assert not torch.equal(unlimited["depth_gt"], item["depth_gt"])  # the range cut GT too
+    assert torch.equal(evaluated["rgb"], item["rgb"])
     kept = item["depth"][item["depth"] > 0]
     assert kept.min() >= depth_range[0] and kept.max() <= depth_range[1]

@@ -113,12 +113,10 @@ def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
     results = _results()
     fixture = results["fixture"]
     model = load_checkpoint(ROOT / results["checkpoint"])
-    info = model.checkpoint_info["data"]
     dataset = open_dataset("transcg", ROOT / fixture["dir"], fixture["split"],
-                           size=tuple(info["size"]), depth_range=None,
-                           rgb_resize=info["rgb_resize"], camera="d435")
+                           preprocessing=model.preprocessing, limit_gt=False, camera="d435")
     assert len(dataset) == fixture["frames"] == 4
-    method = model_method(model, "tode", depth_range=tuple(info["depth_range"]))
+    method = model_method(model, "tode")
     summary = evaluate(method, dataset, "transcg", batch_size=4, progress=False).summary
     assert summary["rmse"] == pytest.approx(fixture["rmse"], rel=1e-3)
     assert f"{fixture['rmse']:.4f}" in CARD.read_text()

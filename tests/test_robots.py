@@ -165,7 +165,6 @@ class _ConstantRunner:
     def __init__(self, seconds: float = 0.0) -> None:
         self.seconds = seconds
         self.model_config: dict = {}
-        self.data: dict = {}
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         time.sleep(self.seconds)

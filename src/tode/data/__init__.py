@@ -26,6 +26,7 @@ from tode.data.kinds import (
 #: public name -> the module defining it, imported when the name is first read
 _LAZY = {
     "DEFAULT_DEPTH_RANGE": "tode.data.preprocess",
+    "Preprocessing": "tode.data.preprocess",
     "RGB_RESIZES": "tode.data.preprocess",
     "TENSOR_KEYS": "tode.data.sample",
     "Item": "tode.data.sample",

@@ -14,8 +14,11 @@ from tode.data.kinds import ON_ERROR_CHOICES
 from tode.data.preprocess import (
     DEFAULT_DEPTH_RANGE,
     DEFAULT_RGB_RESIZE,
+    Preprocessing,
     RgbResize,
+    check_depth_range,
     check_rgb_resize,
+    check_size,
 )
 from tode.data.sample import Item, RawFrame, finalize
 from tode.errors import InputError
@@ -39,36 +42,66 @@ class FrameRef:
         return str(self.files.get("rgb", next(iter(self.files.values()), "")))
 
 
-def check_common_options(size: Sequence[int] | None, depth_range: Sequence[float] | None,
-                         transform: Callable[[Item], Item] | None, on_error: str,
-                         rgb_resize: str = DEFAULT_RGB_RESIZE
-                         ) -> tuple[tuple[int, int] | None, tuple[float, float] | None]:
-    """Validate the options every kind takes; returns normalised size and depth range."""
-    try:
-        check_rgb_resize(rgb_resize)
-    except ValueError as err:
-        raise InputError(str(err)) from None
-    if size is not None:
-        if len(size) != 2 or any(int(s) != s or s <= 0 for s in size):
-            raise InputError(f"size must be (width, height) in positive pixels, got {size!r}")
-        size = (int(size[0]), int(size[1]))
-    if depth_range is not None:
-        if len(depth_range) != 2 or not depth_range[0] < depth_range[1]:
-            raise InputError(f"depth_range must be (lo, hi) metres with lo < hi, "
-                             f"got {depth_range!r}")
-        depth_range = (float(depth_range[0]), float(depth_range[1]))
+class Unset:
+    """The type of :data:`UNSET`."""
+
+    def __repr__(self) -> str:
+        return "UNSET"
+
+
+#: a preprocessing option left out (``size``, ``depth_range``, ``rgb_resize``): its
+#: default, or the value of ``preprocessing=``
+UNSET = Unset()
+
+
+def resolve_preprocessing(size: Sequence[int] | Unset | None,
+                          depth_range: Sequence[float] | Unset | None,
+                          rgb_resize: str | Unset, preprocessing: Preprocessing | None
+                          ) -> tuple[tuple[int, int] | None, tuple[float, float] | None,
+                                     RgbResize]:
+    """(size, depth_range, rgb_resize) of a reader: ``preprocessing``'s, or the options one
+    by one (checked by :class:`~tode.data.preprocess.Preprocessing`'s validator; a left-out
+    size is native, a left-out range :data:`DEFAULT_DEPTH_RANGE`, None keeps every finite
+    depth; a left-out colour resizing :data:`DEFAULT_RGB_RESIZE`). InputError for both at
+    once."""
+    if preprocessing is not None:
+        if not isinstance(preprocessing, Preprocessing):
+            raise InputError("preprocessing must be a tode.data.preprocess.Preprocessing, got "
+                             f"{type(preprocessing).__name__}")
+        given = [name for name, value in (("size", size), ("depth_range", depth_range),
+                                          ("rgb_resize", rgb_resize)) if value is not UNSET]
+        if given:
+            raise InputError(f"give preprocessing= or {', '.join(f'{n}=' for n in given)}, "
+                             "not both")
+        return preprocessing.size, preprocessing.depth_range, preprocessing.rgb_resize
+    size = None if isinstance(size, Unset) or size is None else check_size(size)
+    if isinstance(depth_range, Unset):
+        depth_range = DEFAULT_DEPTH_RANGE
+    depth_range = None if depth_range is None else check_depth_range(depth_range)
+    rgb_resize = check_rgb_resize(DEFAULT_RGB_RESIZE if isinstance(rgb_resize, Unset)
+                                  else rgb_resize)
+    return size, depth_range, rgb_resize
+
+
+def check_common_options(transform: Callable[[Item], Item] | None, on_error: str) -> None:
+    """Validate the options every kind takes besides the preprocessing."""
     if transform is not None and not callable(transform):
         raise InputError(f"transform must be callable, got {type(transform).__name__}")
     if on_error not in ON_ERROR_CHOICES:
         raise InputError(f"on_error must be one of {', '.join(ON_ERROR_CHOICES)}, "
                          f"got {on_error!r}")
-    return size, depth_range
 
 
 class FrameDataset(Dataset):
     """Base of every reader: subclasses list :class:`FrameRef` s and implement
     :meth:`read_frame`; this class resizes, range-limits, transforms and applies the error
     policy.
+
+    The preprocessing is ``preprocessing=`` (a :class:`~tode.data.preprocess.Preprocessing`,
+    e.g. a network's ``model.preprocessing``) or the options ``size`` (None: native),
+    ``depth_range`` (None: every finite depth) and ``rgb_resize``
+    (:func:`resolve_preprocessing`). GT is range-limited like the raw depth unless
+    ``limit_gt`` is False (evaluation: the protocol decides which GT counts).
 
     With ``on_error="raise"`` a bad frame raises :class:`InputError`. With ``"skip"`` it is
     logged (logger ``tode.data``), recorded in :attr:`skipped` (path, reason) and the next
@@ -87,13 +120,15 @@ class FrameDataset(Dataset):
     has_masks = True
 
     def __init__(self, root: Path, frames: list[FrameRef], *,
-                 size: tuple[int, int] | None = None,
-                 depth_range: tuple[float, float] | None = DEFAULT_DEPTH_RANGE,
+                 size: tuple[int, int] | Unset | None = UNSET,
+                 depth_range: tuple[float, float] | Unset | None = UNSET,
                  transform: Callable[[Item], Item] | None = None, on_error: str = "raise",
-                 rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> None:
-        self.size, self.depth_range = check_common_options(size, depth_range, transform,
-                                                           on_error, rgb_resize)
-        self.rgb_resize = rgb_resize
+                 rgb_resize: RgbResize | Unset = UNSET,
+                 preprocessing: Preprocessing | None = None, limit_gt: bool = True) -> None:
+        self.size, self.depth_range, self.rgb_resize = resolve_preprocessing(
+            size, depth_range, rgb_resize, preprocessing)
+        check_common_options(transform, on_error)
+        self.limit_gt = bool(limit_gt)
         self.root = Path(root)
         self.frames = frames
         self.transform = transform
@@ -125,7 +160,8 @@ class FrameDataset(Dataset):
 
     def load(self, index: int) -> Item:
         """Item ``index`` resized and range-limited, without the transform; errors raise."""
-        return finalize(self.read_raw(index), self.size, self.depth_range, self.rgb_resize)
+        return finalize(self.read_raw(index), self.size, self.depth_range, self.rgb_resize,
+                        self.limit_gt)
 
     def __getitem__(self, index: int) -> Item:
         if not 0 <= index < len(self):
@@ -150,4 +186,4 @@ class FrameDataset(Dataset):
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(root={str(self.root)!r}, frames={len(self)}, "
                 f"size={self.size}, depth_range={self.depth_range}, "
-                f"rgb_resize={self.rgb_resize!r})")
+                f"rgb_resize={self.rgb_resize!r}, limit_gt={self.limit_gt})")

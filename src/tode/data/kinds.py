@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 #: ``splits(root)`` -> the split names a kind has at ``root``
 SplitLister = Callable[[Path], list[str]]
 #: options every kind takes (see :class:`~tode.data.base.FrameDataset`)
-COMMON_OPTIONS = ("size", "depth_range", "rgb_resize", "transform", "on_error")
+COMMON_OPTIONS = ("preprocessing", "size", "depth_range", "rgb_resize", "limit_gt", "transform",
+                  "on_error")
 #: values of the common ``on_error`` option: a bad frame raises, or is logged and skipped
 ON_ERROR_CHOICES = ("raise", "skip")
 REFERENCE_SEPARATOR = ":"
@@ -115,12 +116,15 @@ def open_dataset(kind: str, root: str | Path, split: str | None = None,
         split: one of the kind's splits (:meth:`DatasetKind.splits_at`): ``omniverse``
             ``train``/``val``; ``transcg`` any split list of its metadata.json (``train``,
             ``test``, ...); None = everything.
-        options: common ``size=(width, height)`` (None = native), ``depth_range=(lo, hi)``
-            metres (default (0, 10); None = keep all finite), ``rgb_resize``
-            (``"bilinear"``, the authors' loaders, or ``"area"``, the default; see
-            :mod:`tode.data.preprocess`), ``transform`` (callable on items), ``on_error``
-            (one of :data:`ON_ERROR_CHOICES`), plus the kind's own (for example
-            ``camera``, ``mask_policy``, ``depth_scale``).
+        options: common ``preprocessing`` (a :class:`~tode.data.preprocess.Preprocessing`,
+            e.g. a network's ``model.preprocessing``), or instead of it ``size=(width,
+            height)`` (None = native), ``depth_range=(lo, hi)`` metres (default (0, 10);
+            None = keep all finite) and ``rgb_resize`` (``"bilinear"``, the authors'
+            loaders, or ``"area"``, the default; see :mod:`tode.data.preprocess`);
+            ``limit_gt`` (default True: GT outside the depth range is 0 too; False for
+            evaluation, where the protocol decides), ``transform`` (callable on items),
+            ``on_error`` (one of :data:`ON_ERROR_CHOICES`), plus the kind's own (for
+            example ``camera``, ``mask_policy``, ``depth_scale``).
 
     Raises:
         InputError: missing or empty root, unknown kind or option, bad files.

@@ -3,8 +3,10 @@
 Training readers (:func:`tode.data.sample.finalize`), ``tode eval`` and
 :class:`tode.DepthCompleter` all call :func:`network_inputs` (or its two halves
 :func:`prepare_colour` and :func:`prepare_depth`), so a frame gives the network the same
-tensors whichever way it arrives. What a network was trained with is a
-:class:`Preprocessing`, recorded in every checkpoint under ``data``.
+tensors whichever way it arrives. What a network was trained with is one
+:class:`Preprocessing` value: the training config holds it, checkpoints and exports
+record it (metadata ``tode.data``), a loaded network and every runner carry it as
+``.preprocessing``, and readers, ``tode eval`` and ``DepthCompleter`` take it from there.
 
 The rules, in the authors' order:
 
@@ -18,13 +20,17 @@ The rules, in the authors' order:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from numbers import Real
 from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
 
 from tode.data.io import units_to_metres
+from tode.errors import InputError
 
 RgbResize = Literal["bilinear", "area"]
 RGB_RESIZES: tuple[str, ...] = get_args(RgbResize)
@@ -39,43 +45,119 @@ DEFAULT_DEPTH_RANGE = (0.0, 10.0)
 RGB_MAX = 255.0
 
 
-def check_rgb_resize(rgb_resize: str) -> RgbResize:
-    """``rgb_resize`` if it is one of :data:`RGB_RESIZES`, else ValueError."""
-    if rgb_resize not in RGB_RESIZES:
-        raise ValueError(f"rgb_resize must be one of {', '.join(RGB_RESIZES)}, "
-                         f"got {rgb_resize!r}")
+class PreprocessingError(InputError):
+    """A preprocessing value that breaks the contract; ``field`` names it (``size``,
+    ``depth_range`` or ``rgb_resize``), so a config can name its key."""
+
+    def __init__(self, message: str, field: str = "") -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def _pair(value: Any) -> tuple[Any, Any] | None:
+    """``value`` as a pair when it is a sequence (or 1-D array) of two numbers, not bools,
+    else None."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist() if value.ndim == 1 else None
+    if not isinstance(value, Sequence) or isinstance(value, str | bytes) or len(value) != 2:
+        return None
+    if not all(isinstance(v, Real) and not isinstance(v, bool) for v in value):
+        return None
+    return value[0], value[1]
+
+
+def check_size(size: Any) -> tuple[int, int]:
+    """``size`` as (width, height) ints if it is two positive whole numbers of pixels, else
+    :class:`PreprocessingError`."""
+    pair = _pair(size)
+    if pair is None or not all(float(v).is_integer() and v > 0 for v in pair):
+        raise PreprocessingError("size must be (width, height) in positive whole pixels, "
+                                 f"got {size!r}", "size")
+    return int(pair[0]), int(pair[1])
+
+
+def check_depth_range(depth_range: Any) -> tuple[float, float]:
+    """``depth_range`` as (lo, hi) floats if it is two numbers of metres with
+    ``0 <= lo < hi`` (hi may be infinite), else :class:`PreprocessingError`."""
+    pair = _pair(depth_range)
+    if pair is None or not 0 <= pair[0] < pair[1]:  # False for NaN
+        raise PreprocessingError("depth_range must be (lo, hi) metres with 0 <= lo < hi, "
+                                 f"got {depth_range!r}", "depth_range")
+    return float(pair[0]), float(pair[1])
+
+
+def check_rgb_resize(rgb_resize: Any) -> RgbResize:
+    """``rgb_resize`` if it is one of :data:`RGB_RESIZES`, else
+    :class:`PreprocessingError`."""
+    if not isinstance(rgb_resize, str) or rgb_resize not in RGB_RESIZES:
+        raise PreprocessingError(f"rgb_resize {rgb_resize!r} is not one of "
+                                 f"{', '.join(RGB_RESIZES)}", "rgb_resize")
     return rgb_resize  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
 class Preprocessing:
-    """What a network's inputs went through: ``size`` (width, height) pixels,
-    ``depth_range`` (lo, hi) metres, ``rgb_resize`` (see :data:`RGB_RESIZES`)."""
+    """What a network's inputs go through, the one contract between training, checkpoints,
+    exports and every consumer (as timm's ``pretrained_cfg``): ``size`` (width, height)
+    pixels, ``depth_range`` (lo, hi) metres, ``rgb_resize`` (see :data:`RGB_RESIZES`).
+
+    Checked when made (:func:`check_size`, :func:`check_depth_range`,
+    :func:`check_rgb_resize`: the one validator; a bad value raises
+    :class:`PreprocessingError`, an :class:`~tode.errors.InputError`) and normalised to
+    tuples of int and float, so ``Preprocessing(size=[320, 240])`` equals the default.
+    A network carries its own as ``model.preprocessing``
+    (:func:`tode.models.load_checkpoint`), a runner as ``runner.preprocessing``."""
 
     size: tuple[int, int] = DEFAULT_SIZE
     depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE
     rgb_resize: RgbResize = DEFAULT_RGB_RESIZE
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "size", check_size(self.size))
+        object.__setattr__(self, "depth_range", check_depth_range(self.depth_range))
+        check_rgb_resize(self.rgb_resize)
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able form, as checkpoints store it under ``data``."""
+        """JSON-able form, as checkpoints and exports record it (``tode.data``)."""
         return {"size": list(self.size), "depth_range": list(self.depth_range),
                 "rgb_resize": self.rgb_resize}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any] | None) -> Preprocessing:
-        """From a checkpoint's ``data`` dict; keys it lacks take the defaults (files that
-        predate ``rgb_resize`` were trained on area-resized colour)."""
-        data = data or {}
-        size = data.get("size") or DEFAULT_SIZE
-        depth_range = data.get("depth_range") or DEFAULT_DEPTH_RANGE
-        return cls(size=(int(size[0]), int(size[1])),
-                   depth_range=(float(depth_range[0]), float(depth_range[1])),
-                   rgb_resize=check_rgb_resize(data.get("rgb_resize") or DEFAULT_RGB_RESIZE))
+    def from_dict(cls, data: Mapping[str, Any] | None, source: str | os.PathLike[str] | None
+                  = None) -> Preprocessing:
+        """The one fallback rule: from a recorded dict (a checkpoint's or an export's
+        ``tode.data``, a Lightning checkpoint's hyperparameter), a key it lacks (or holds
+        as null) takes the package default (:data:`DEFAULT_SIZE`,
+        :data:`DEFAULT_DEPTH_RANGE`, :data:`DEFAULT_RGB_RESIZE`: files that predate
+        ``rgb_resize`` were trained on area-resized colour); other keys are ignored. A bad
+        value raises :class:`PreprocessingError`, prefixed with ``source`` (the file)."""
+        try:
+            if data is not None and not isinstance(data, Mapping):
+                raise PreprocessingError("recorded preprocessing must be a mapping, got "
+                                         f"{type(data).__name__}")
+            data = data or {}
+            defaults = cls()
+            return cls(**{name: getattr(defaults, name) if data.get(name) is None
+                          else data[name] for name in PREPROCESSING_FIELDS})
+        except PreprocessingError as err:
+            if source is None:
+                raise
+            raise PreprocessingError(f"{source}: recorded preprocessing: {err}",
+                                     err.field) from None
 
 
+#: the fields of :class:`Preprocessing`, the keys of its recorded form
+PREPROCESSING_FIELDS = tuple(f.name for f in fields(Preprocessing))
 #: the authors' loaders for TransCG, ClearGrasp and OOD (what their weights expect)
 AUTHORS_PREPROCESSING = Preprocessing(size=(320, 240), depth_range=(0.0, 10.0),
                                       rgb_resize=AUTHORS_RGB_RESIZE)
+
+
+def preprocessing_of(carrier: Any) -> Preprocessing:
+    """The :class:`Preprocessing` a network or runner carries (``.preprocessing``), the
+    package default (``Preprocessing()``) when it carries none."""
+    found = getattr(carrier, "preprocessing", None)
+    return found if isinstance(found, Preprocessing) else Preprocessing()
 
 
 def in_depth_range(depth: np.ndarray, depth_range: tuple[float, float] | None) -> np.ndarray:

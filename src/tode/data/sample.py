@@ -74,14 +74,16 @@ class RawFrame:
 
 def finalize(raw: RawFrame, size: tuple[int, int] | None,
              depth_range: tuple[float, float] | None,
-             rgb_resize: RgbResize = DEFAULT_RGB_RESIZE) -> Item:
+             rgb_resize: RgbResize = DEFAULT_RGB_RESIZE, limit_gt: bool = True) -> Item:
     """Turn a decoded frame into an item: check sizes, then colour and raw depth through
     :func:`tode.data.preprocess.network_inputs`, GT and mask nearest-resized the same way
-    (GT range-limited like the depth), K scaled exactly; make tensors."""
+    (GT range-limited like the depth when ``limit_gt``, else only its non-finite values
+    are 0), K scaled exactly; make tensors."""
     raw.check_sizes()
     rgb, depth = network_inputs(raw.rgb, raw.depth, size, depth_range, rgb_resize,
                                 raw.depth_scale)
-    depth_gt = prepare_depth(raw.depth_gt, size, depth_range, raw.depth_scale)
+    depth_gt = prepare_depth(raw.depth_gt, size, depth_range if limit_gt else None,
+                             raw.depth_scale)
     mask, K = raw.mask, raw.K
     if size is not None and tuple(size) != raw.size:
         K = scale_intrinsics(K, raw.size, size)

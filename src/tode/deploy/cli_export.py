@@ -30,13 +30,12 @@ def main(argv: list[str]) -> int:
                          f"(e.g. model{SUFFIXES[args.format]})")
     if args.out.parent.exists() and not args.out.parent.is_dir():
         raise InputError(f"{args.out.parent}: is a file, not a folder")
-    from tode.data.preprocess import Preprocessing
     from tode.deploy.export import export_onnx, export_torchscript
     from tode.models import load_checkpoint
 
     size = parse_size(args.size) if args.size else None
     model = load_checkpoint(args.checkpoint, "cpu")
-    size = size or Preprocessing.from_dict(model.checkpoint_info.get("data")).size
+    size = size or model.preprocessing.size
     if args.format == "onnx":
         export_onnx(model, args.out, size)
     else:

@@ -10,8 +10,9 @@ steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
    metre) or float metres; the same H, W; no NaN/inf (unless ``nonfinite="missing"``); at
    least one pixel inside the depth range. Failures raise :class:`tode.errors.InputError`.
 2. Colour and raw depth become the network's inputs exactly as the training loaders make
-   them (:func:`tode.data.preprocess.network_inputs`, with the checkpoint's recorded
-   :class:`~tode.data.preprocess.Preprocessing`): resized to the network size (default
+   them (:func:`tode.data.preprocess.network_inputs`, with the runner's
+   :class:`~tode.data.preprocess.Preprocessing`, the one the checkpoint or export
+   records: :attr:`DepthCompleter.preprocessing`): resized to the network size (default
    320x240; aspect ratio NOT kept, as the public datasets' tools resize 1280x720 to
    320x240), colour bilinear or area-averaged as the network was trained, depth with
    nearest neighbour so that holes and edges are not blurred into fake depths, and raw
@@ -35,7 +36,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,14 +44,10 @@ import numpy as np
 
 from tode.data.io import NonFinite, depth_to_metres
 from tode.data.preprocess import (
-    DEFAULT_DEPTH_RANGE,
-    DEFAULT_RGB_RESIZE,
-    DEFAULT_SIZE,
-    Preprocessing,
     RgbResize,
-    check_rgb_resize,
     in_depth_range,
     network_inputs,
+    preprocessing_of,
 )
 from tode.deploy.policies import (
     Policy,
@@ -160,45 +157,59 @@ class DepthCompleter:
     Args:
         runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32
             metres, or (N,2,h,w) depth and transparency logit when its ``mask_head`` is
-            true (:mod:`tode.deploy.runners`).
-        size: the network input size (width, height) in pixels.
+            true (:mod:`tode.deploy.runners`); its ``preprocessing`` (the package default
+            when it has none) is the completer's, but for what the next three arguments
+            give instead.
+        size: the network input size (width, height) in pixels (None: the runner's).
         depth_range: valid depth (lo, hi) in metres: raw depth outside is missing and the
-            output is clipped to it.
+            output is clipped to it (None: the runner's).
         policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`);
             None: "auto" when the runner has a mask head, else "replace"
             (:func:`~tode.deploy.policies.default_policy`).
         model_config: the network's config, for information.
-        rgb_resize: colour resizing, as the network was trained ("bilinear" or "area").
+        rgb_resize: colour resizing, as the network was trained ("bilinear" or "area";
+            None: the runner's).
         batch_size: frames per forward pass of :meth:`complete_batch` and
             :meth:`complete_prepared` (default :data:`DEFAULT_BATCH_SIZE`).
         upsample: how the network's output is enlarged to the capture's size, "guided"
             (default) or "bilinear" (:mod:`tode.deploy.upsample`).
     """
 
-    def __init__(self, runner: Runner, size: tuple[int, int] = DEFAULT_SIZE,
-                 depth_range: tuple[float, float] = DEFAULT_DEPTH_RANGE,
+    def __init__(self, runner: Runner, size: tuple[int, int] | None = None,
+                 depth_range: tuple[float, float] | None = None,
                  policy: Policy | None = None, model_config: dict[str, Any] | None = None,
-                 rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
+                 rgb_resize: RgbResize | None = None,
                  batch_size: int = DEFAULT_BATCH_SIZE,
                  upsample: Upsample = DEFAULT_UPSAMPLE) -> None:
         #: whether the network predicts the transparency mask (``Completion.mask``)
         self.mask_head = bool(getattr(runner, "mask_head", False))
         policy = check_policy(policy or default_policy(self.mask_head), mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
-        lo, hi = (float(v) for v in depth_range)
-        if not (0 <= lo < hi):
-            raise InputError(f"depth_range must be 0 <= lo < hi metres, got {depth_range}")
-        try:
-            self.rgb_resize = check_rgb_resize(rgb_resize)
-        except ValueError as err:
-            raise InputError(str(err)) from None
+        given = {"size": size, "depth_range": depth_range, "rgb_resize": rgb_resize}
+        #: what a frame goes through on its way to the network (checked by
+        #: :class:`~tode.data.preprocess.Preprocessing`)
+        self.preprocessing = replace(preprocessing_of(runner),
+                                     **{k: v for k, v in given.items() if v is not None})
         self.runner = runner
-        self.size = (int(size[0]), int(size[1]))
-        self.depth_range = (lo, hi)
         self.policy = policy
         self.model_config = dict(model_config or {})
         self.batch_size = int(batch_size)
         self.upsample = check_upsample(upsample)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The network input size (width, height) in pixels."""
+        return self.preprocessing.size
+
+    @property
+    def depth_range(self) -> tuple[float, float]:
+        """The valid raw depth (lo, hi) in metres; the output is clipped to it."""
+        return self.preprocessing.depth_range
+
+    @property
+    def rgb_resize(self) -> RgbResize:
+        """The colour resizing ("bilinear" or "area")."""
+        return self.preprocessing.rgb_resize
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
@@ -228,11 +239,13 @@ class DepthCompleter:
             policy: the default policy (see :data:`tode.deploy.policies.POLICIES`); None:
                 "auto" for a network with a mask head, else "replace". "auto" for a
                 network without the head raises InputError.
-            size: network input size (width, height) in pixels; default the checkpoint's
-                ``data["size"]``, else 320x240. An ONNX file fixes its own size.
+            size: network input size (width, height) in pixels; default the size of the
+                runner's preprocessing (the checkpoint's or export's record, else
+                320x240). An ONNX file fixes its own size.
             threads: CPU threads of ONNX Runtime / OpenVINO (default: their own choice).
             onnx: the .onnx file exported from this checkpoint, for the ONNX engines when
-                ``path`` is not one (size and range then come from the checkpoint).
+                ``path`` is not one (the preprocessing then comes from the file, which
+                recorded the checkpoint's when it was exported).
             batch_size: frames per forward pass of :meth:`complete_batch` and
                 :meth:`complete_prepared` (default :data:`DEFAULT_BATCH_SIZE`).
             upsample: "guided" (default) or "bilinear", see :mod:`tode.deploy.upsample`.
@@ -260,29 +273,25 @@ class DepthCompleter:
         # the ONNX engines read a safetensors checkpoint's header only: with its export
         # cached, neither torch nor the weights are loaded
         header = checkpoint_header(path) if spec.runs_onnx and not is_onnx else None
-        recorded_data: dict[str, Any] = {}
         if header is not None:
-            config, recorded_data = header
+            config = header[0]
             mask_head = bool(config.get("mask_head", False))
         elif not is_onnx:
             from tode.models import load_checkpoint
 
             model = load_checkpoint(path, "cpu" if spec.runs_onnx else device)
-            config, recorded_data = model.model_config, model.checkpoint_info.get("data") or {}
+            config = model.model_config
             mask_head = has_mask_head(model)
         if policy is not None and spec.runs_onnx and not is_onnx:  # before an export (seconds)
             check_policy(policy, mask_head=mask_head)
         runner = spec.open(path, options, model)
-        data = {**recorded_data, **runner.data}
         if is_onnx:
             config = runner.model_config
-        onnx_size = runner.data.get("size") if spec.runs_onnx else None
-        if onnx_size and size and tuple(size) != tuple(onnx_size):
+        onnx_size = runner.preprocessing.size if spec.runs_onnx else None
+        if onnx_size and size and tuple(size) != onnx_size:
             raise InputError(f"{onnx or path}: exported for {onnx_size[0]}x{onnx_size[1]}, "
                              f"not {size[0]}x{size[1]}")
-        recorded = Preprocessing.from_dict(data)
-        return cls(runner, tuple(size or recorded.size), recorded.depth_range, policy, config,
-                   recorded.rgb_resize, batch_size, upsample)
+        return cls(runner, size, None, policy, config, None, batch_size, upsample)
 
     @classmethod
     def from_pretrained(cls, name: str | None = None, device: str = "cpu", **options: Any

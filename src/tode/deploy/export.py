@@ -6,7 +6,8 @@ file has a second output, the (N,1,H,W) transparency logit, and the TorchScript 
 returns the network's (N,2,H,W) (names and metadata: :mod:`tode.deploy.onnx_format`).
 The batch is dynamic; H and W are fixed at export time, because the shifted-window
 attention masks are built for one padded size. The ONNX file
-carries the model config and the preprocessing (size, depth range) in its metadata, so
+carries the model config and the network's preprocessing (``model.preprocessing`` at the
+export's size: size, depth range, colour resizing) in its metadata, so
 ``tode complete --checkpoint model.onnx`` needs nothing else.
 
 The ONNX path uses the TorchScript-based exporter (``dynamo=False``) on a copy of the network
@@ -27,7 +28,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from tode.data.preprocess import DEFAULT_SIZE
+from tode.data.preprocess import preprocessing_of
 from tode.deploy.onnx_format import ONNX_INPUTS, onnx_metadata, onnx_outputs
 from tode.deploy.runners import has_mask_head
 from tode.errors import InputError
@@ -127,14 +128,13 @@ class SplitOutputs(nn.Module):
 
 
 def _metadata(model: Any, size: tuple[int, int]) -> dict[str, str]:
-    info = getattr(model, "checkpoint_info", None) or {}
-    return onnx_metadata(getattr(model, "model_config", {}), info.get("data") or {}, size)
+    return onnx_metadata(getattr(model, "model_config", {}), preprocessing_of(model), size)
 
 
-def export_onnx(model: Any, path: str | os.PathLike[str], size: tuple[int, int] = DEFAULT_SIZE,
+def export_onnx(model: Any, path: str | os.PathLike[str], size: tuple[int, int] | None = None,
                 opset: int = ONNX_OPSET) -> None:
-    """Export ``model`` (a tode network) to ONNX at ``size`` (width, height) pixels, batch
-    dynamic.
+    """Export ``model`` (a tode network) to ONNX at ``size`` (width, height) pixels (None:
+    its ``preprocessing``'s), batch dynamic.
 
     Inputs ``rgb`` (N,3,H,W) and ``depth`` (N,1,H,W), output ``depth_completed`` (N,1,H,W)
     metres, and for a network with a mask head (:func:`has_mask_head`) a second output
@@ -144,7 +144,7 @@ def export_onnx(model: Any, path: str | os.PathLike[str], size: tuple[int, int] 
     """
     import onnx
 
-    size = check_size(size)
+    size = check_size(size or preprocessing_of(model).size)
     net = inference_copy(model)
     outputs = onnx_outputs(has_mask_head(model))
     if has_mask_head(model):
@@ -165,12 +165,12 @@ def export_onnx(model: Any, path: str | os.PathLike[str], size: tuple[int, int] 
 
 
 def export_torchscript(model: Any, path: str | os.PathLike[str],
-                       size: tuple[int, int] = DEFAULT_SIZE) -> None:
-    """Trace ``model`` at ``size`` (width, height) pixels to TorchScript and save it
-    atomically; the batch size may vary, H and W may not. The metadata is stored as the
-    extra file ``tode.json``
+                       size: tuple[int, int] | None = None) -> None:
+    """Trace ``model`` at ``size`` (width, height) pixels (None: its ``preprocessing``'s)
+    to TorchScript and save it atomically; the batch size may vary, H and W may not. The
+    metadata is stored as the extra file ``tode.json``
     (``torch.jit.load(path, _extra_files={"tode.json": ""})``)."""
-    size = check_size(size)
+    size = check_size(size or preprocessing_of(model).size)
     net = inference_copy(model)
     inputs = example_inputs(size)
     with torch.no_grad(), _quiet_tracing():

@@ -6,19 +6,21 @@ missing); output ``depth_completed`` (N,1,H,W) metres (an ONNX graph cannot give
 the name of an input), and for a network with a mask head a second output
 ``transparency_logit`` (N,1,H,W), the logit of the probability that a pixel belongs to a
 transparent object. Metadata: ``tode.model`` (the network's config, JSON), ``tode.data``
-(the preprocessing: size in pixels, depth range in metres, colour resizing; JSON) and
-``tode.version``, and in a quantized export (:mod:`tode.deploy.quantize`)
-``tode.precision`` = ``int8``. No torch import.
+(the network's :class:`~tode.data.preprocess.Preprocessing` at the export's size, as
+:meth:`~tode.data.preprocess.Preprocessing.to_dict` writes it: size in pixels, depth range
+in metres, colour resizing; JSON) and ``tode.version``, and in a quantized export
+(:mod:`tode.deploy.quantize`) ``tode.precision`` = ``int8``. No torch import.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from tode.data.preprocess import Preprocessing
 from tode.errors import InputError
 from tode.names import META_DATA, META_MODEL, META_VERSION
 
@@ -40,10 +42,11 @@ META_PRECISION = "tode.precision"
 @dataclass(frozen=True)
 class OnnxInfo:
     """What an ONNX file of ours says about its network: the model config, the
-    preprocessing ``data`` and whether it has the mask output."""
+    preprocessing (:meth:`Preprocessing.from_dict` of its record) and whether it has the
+    mask output."""
 
     model_config: dict[str, Any]
-    data: dict[str, Any]
+    preprocessing: Preprocessing
     mask_head: bool
 
 
@@ -53,14 +56,14 @@ def onnx_outputs(mask_head: bool) -> tuple[str, ...]:
     return ONNX_MASK_OUTPUTS if mask_head else ONNX_OUTPUTS
 
 
-def onnx_metadata(model_config: Mapping[str, Any], data: Mapping[str, Any],
+def onnx_metadata(model_config: Mapping[str, Any], preprocessing: Preprocessing,
                   size: tuple[int, int]) -> dict[str, str]:
     """The metadata entries of an export at ``size`` (width, height) pixels: the model
-    config and the checkpoint's ``data`` with that size."""
+    config and the network's ``preprocessing`` with that size."""
     from tode import __version__
 
     return {META_MODEL: json.dumps(dict(model_config)),
-            META_DATA: json.dumps({**data, "size": list(size)}),
+            META_DATA: json.dumps(replace(preprocessing, size=size).to_dict()),
             META_VERSION: __version__}
 
 
@@ -77,4 +80,5 @@ def read_onnx_info(path: Path, input_names: Sequence[str], output_names: Sequenc
         raise InputError(f"{path}: ONNX outputs are {outputs}, expected {ONNX_OUTPUTS} or "
                          f"{ONNX_MASK_OUTPUTS}")
     return OnnxInfo(json.loads(metadata.get(META_MODEL, "{}")),
-                    json.loads(metadata.get(META_DATA, "{}")), outputs == ONNX_MASK_OUTPUTS)
+                    Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")), path),
+                    outputs == ONNX_MASK_OUTPUTS)

@@ -189,21 +189,18 @@ def calibrate(onnx_path: Path, frames: Iterable[tuple[np.ndarray, np.ndarray]],
 def dataset_frames(model: Any, data: Path, split: str, count: int
                    ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to ``count`` frames (evenly spaced) of ``split`` of the ``tode synth`` set at
-    ``data``, as the network inputs of ``model`` (its recorded size and preprocessing,
-    raw depth outside its depth range missing)."""
+    ``data``, as the network inputs of ``model`` (its ``preprocessing``: size, colour
+    resizing, raw depth outside its depth range missing)."""
     from tode.data import open_dataset
-    from tode.data.preprocess import Preprocessing, limit_depth
 
-    recorded = Preprocessing.from_dict((model.checkpoint_info or {}).get("data") or {})
-    dataset = open_dataset("transcg", data, split, size=recorded.size, depth_range=None,
-                           rgb_resize=recorded.rgb_resize, camera="d435")
+    dataset = open_dataset("transcg", data, split, preprocessing=model.preprocessing,
+                           camera="d435")
     picks = np.unique(np.linspace(0, len(dataset) - 1, min(count, len(dataset)))
                       .round().astype(int))
     frames = []
     for i in picks:
         item = dataset[int(i)]
-        frames.append((item["rgb"][None].numpy(),
-                       limit_depth(item["depth"].numpy(), recorded.depth_range)[None]))
+        frames.append((item["rgb"][None].numpy(), item["depth"][None].numpy()))
     return frames
 
 
@@ -221,12 +218,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None,
                         help="calibration file (default: beside the checkpoint)")
     args = parser.parse_args(argv)
-    from tode.data.preprocess import Preprocessing
     from tode.deploy.export import export_onnx
     from tode.models import load_checkpoint
 
     model = load_checkpoint(args.checkpoint, "cpu")
-    size = Preprocessing.from_dict(model.checkpoint_info.get("data") or {}).size
+    size = model.preprocessing.size
     out = args.out or calibration_path(args.checkpoint)
     with tempfile.TemporaryDirectory(prefix="tode-calibrate-") as folder:
         onnx_path = Path(folder) / "model.onnx"

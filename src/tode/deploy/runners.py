@@ -9,8 +9,9 @@ A runner is called on a batch: ``rgb`` (N,3,h,w) float32 in [0, 1] and ``depth``
 h x w pixels, or, for a network with a mask head (``mask_head``), (N,2,h,w): channel 0
 depth in metres, channel 1 the logit of the probability that the pixel belongs to a
 transparent object (the network's own layout, :func:`tode.models.split_output`). It
-carries the network's ``model_config``, its preprocessing ``data`` (size, depth range,
-colour resizing) as the checkpoint or ONNX file recorded them, ``mask_head``, and
+carries the network's ``model_config``, its ``preprocessing`` (a
+:class:`~tode.data.preprocess.Preprocessing`: size, depth range, colour resizing; the
+network's own for torch, the ONNX file's record for the ONNX engines), ``mask_head``, and
 ``precision_ran``: the precision the engine really computes in, which can differ from the
 one asked for (OpenVINO compiles f16 at f32 on a CPU without f16 units, and bf16 at f32 on
 an AVX2-only CPU).
@@ -48,6 +49,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from tode.data.preprocess import Preprocessing, preprocessing_of
 from tode.deploy.onnx_format import (
     META_PRECISION,
     ONNX_INPUTS,
@@ -85,10 +87,12 @@ class Runner(Protocol):
     """The interface of every engine: ``runner(rgb (N,3,h,w), depth (N,1,h,w))`` float32
     (colour in [0, 1], depth in metres) -> (N,1,h,w) float32 metres, or (N,2,h,w) depth and
     transparency logit when ``mask_head`` (a runner without the attribute has no head);
+    ``preprocessing``: what its inputs must go through (a runner without the attribute
+    takes the package default, :func:`~tode.data.preprocess.preprocessing_of`);
     ``precision_ran``: the precision it really computes in."""
 
     model_config: dict[str, Any]
-    data: dict[str, Any]
+    preprocessing: Preprocessing
     mask_head: bool
     precision_ran: str
 
@@ -119,8 +123,7 @@ class TorchRunner:
         #: autocast computes in the precision asked for (emulated on a CPU without units)
         self.precision_ran = precision
         self.model_config: dict[str, Any] = dict(getattr(model, "model_config", {}) or {})
-        info = getattr(model, "checkpoint_info", None) or {}
-        self.data: dict[str, Any] = dict(info.get("data") or {})
+        self.preprocessing = preprocessing_of(model)
         self.mask_head = has_mask_head(model)
 
     def _autocast(self) -> contextlib.AbstractContextManager[Any]:
@@ -179,7 +182,8 @@ class OnnxRuntimeRunner:
         metadata = self.session.get_modelmeta().custom_metadata_map
         info = read_onnx_info(path, [i.name for i in self.session.get_inputs()],
                               [o.name for o in self.session.get_outputs()], metadata)
-        self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
+        self.model_config, self.preprocessing = info.model_config, info.preprocessing
+        self.mask_head = info.mask_head
         self.precision_ran = _file_precision(path, metadata, precision)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -223,7 +227,8 @@ class OpenVinoRunner:
         info = read_onnx_info(self.path, header["inputs"], header["outputs"],
                               header["metadata"])
         _file_precision(self.path, header["metadata"], precision)
-        self.model_config, self.data, self.mask_head = info.model_config, info.data, info.mask_head
+        self.model_config, self.preprocessing = info.model_config, info.preprocessing
+        self.mask_head = info.mask_head
         self.precision = precision
         self.threads = threads
         self.config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": OPENVINO_HINTS[precision],
@@ -391,10 +396,11 @@ def _load(path: Path, device: str, model: Any) -> Any:
     return load_checkpoint(path, device)
 
 
-def checkpoint_header(path: Path) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """(model config, preprocessing ``data``) of a ``.safetensors`` checkpoint of ours,
-    read from its metadata without torch or the weights; None for other formats (their
-    metadata is inside a torch pickle) or a file without our metadata."""
+def checkpoint_header(path: Path) -> tuple[dict[str, Any], Preprocessing] | None:
+    """(model config, preprocessing) of a ``.safetensors`` checkpoint of ours, read from
+    its metadata without torch or the weights (the preprocessing as
+    :func:`tode.models.load_checkpoint` reads it); None for other formats (their metadata
+    is inside a torch pickle) or a file without our metadata."""
     if Path(path).suffix != ".safetensors":
         return None
     from safetensors import SafetensorError, safe_open
@@ -408,7 +414,8 @@ def checkpoint_header(path: Path) -> tuple[dict[str, Any], dict[str, Any]] | Non
         raise InputError(f"{path}: not a readable safetensors file ({err})") from err
     if META_MODEL not in metadata:
         return None
-    return json.loads(metadata[META_MODEL]), json.loads(metadata.get(META_DATA, "{}"))
+    return (json.loads(metadata[META_MODEL]),
+            Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")), path))
 
 
 def _build_torch(path: Path, options: RunOptions, model: Any) -> Runner:
@@ -437,13 +444,11 @@ def _onnx_file(path: Path, options: RunOptions, model: Any) -> Iterator[Path]:
                 raise InputError(f"{source}: ONNX file not found")
             onnx_path = Path(source)
         else:
-            from tode.data.preprocess import Preprocessing
-
             header = None if model is not None else checkpoint_header(path)
             if header is None:  # the checkpoint's preprocessing is inside its pickle
                 model = _load(path, "cpu", model)
-            data = header[1] if header is not None else model.checkpoint_info.get("data")
-            size = tuple(options.size or Preprocessing.from_dict(data or {}).size)
+            recorded = header[1] if header is not None else preprocessing_of(model)
+            size = tuple(options.size or recorded.size)
             onnx_path = cache_dir() / "onnx" / export_name(path, size)
             if not (options.cache and onnx_path.is_file()):
                 from tode.deploy.export import export_onnx

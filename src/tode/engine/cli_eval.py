@@ -33,8 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
     add_dataset_option_argument(parser)
     parser.add_argument("--protocol", required=True, choices=tuple(PROTOCOLS))
-    parser.add_argument("--size", metavar="WxH", help="input size for the model (default: "
-                        "the size it was trained at, else the protocol's)")
+    parser.add_argument("--size", metavar="WxH", help="input size (default: a checkpoint's "
+                        "recorded size, a fill's the protocol's)")
     parser.add_argument("--out", help="folder for metrics.json, frames.csv (and the report)")
     parser.add_argument("--report", action="store_true", help="also write report.html")
     parser.add_argument("--report-frames", type=int, default=DEFAULT_REPORT_FRAMES,
@@ -53,8 +53,10 @@ def main(argv: list[str]) -> int:
         raise InputError("--report needs --out DIR")
     if args.report_frames < 0 or args.batch_size < 1:
         raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
+    from dataclasses import replace
+
     from tode.data import open_dataset
-    from tode.data.preprocess import DEFAULT_RGB_RESIZE, Preprocessing
+    from tode.data.preprocess import Preprocessing
     from tode.engine.distributed import launched_world
     from tode.engine.evaluate import (
         evaluate,
@@ -70,30 +72,28 @@ def main(argv: list[str]) -> int:
     if device == "cuda" and world.size > 1:  # one GPU per process under torchrun
         device = f"cuda:{os.environ.get('LOCAL_RANK', '0')}"
     kind, root, split = parse_dataset_spec(args.dataset)
-    rgb_resize = DEFAULT_RGB_RESIZE
     mask_head = False
     if args.checkpoint:
         from tode.models import load_checkpoint
 
         model = load_checkpoint(args.checkpoint, device)
-        data_info = model.checkpoint_info.get("data") or {}
-        size = (parse_size(args.size) if args.size
-                else tuple(data_info.get("size") or protocol.size))
-        depth_range = data_info.get("depth_range") or protocol.depth_range
-        # the authors' .tar records their bilinear colour, as its converted copy does
-        rgb_resize = Preprocessing.from_dict(data_info).rgb_resize
+        # the network's own (the authors' .tar and its converted copy: their bilinear
+        # colour at 320x240, [0, 10] m)
+        preprocessing = model.preprocessing
         name = Path(args.checkpoint).stem
         mask_head = bool(model.model_config.get(MASK_HEAD_OPTION, False))
-        method = model_method(model, name, depth_range=depth_range, device=device)
+        method = model_method(model, name, device=device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
                      f"model {model.model_config.get('name')})")
-    else:
-        size = parse_size(args.size) if args.size else protocol.size
-        depth_range = protocol.depth_range
-        method = fill_method(args.model, depth_range=depth_range)
+    else:  # a fill has no preprocessing of its own: the protocol's size and range
+        preprocessing = Preprocessing(size=protocol.size, depth_range=protocol.depth_range)
+        method = fill_method(args.model)
         described = f"non-learned fill {args.model!r}"
-    # GT is not range-limited here: the protocol decides which GT pixels count
-    dataset = open_dataset(kind, root, split, size=size, depth_range=None, rgb_resize=rgb_resize,
+    if args.size:
+        preprocessing = replace(preprocessing, size=parse_size(args.size))
+    # the reader limits the input depth (once); GT is not range-limited: the protocol
+    # decides which GT pixels count
+    dataset = open_dataset(kind, root, split, preprocessing=preprocessing, limit_gt=False,
                            **parse_dataset_options(args.dataset_option))
     count = min(args.report_frames, len(dataset)) if args.report else 0
     keep = {round(i * (len(dataset) - 1) / max(count - 1, 1)) for i in range(count)}
@@ -103,9 +103,10 @@ def main(argv: list[str]) -> int:
     if not world.is_main:  # the main process prints and writes every frame's result
         return EXIT_OK
     processes = f" by {world.size} processes" if world.size > 1 else ""
+    (width, height), (lo, hi) = preprocessing.size, preprocessing.depth_range
     print(f"{described} on {args.dataset}: {len(dataset)} frames{processes} at "
-          f"{size[0]}x{size[1]} ({rgb_resize} colour), input depth limited to [{depth_range[0]:g}, "
-          f"{depth_range[1]:g}] m")
+          f"{width}x{height} ({preprocessing.rgb_resize} colour), input depth limited to "
+          f"[{lo:g}, {hi:g}] m")
     if mask_head and not dataset.has_masks:
         print("the model has a transparency head, but the dataset has no masks: its mask "
               "is not scored (shown in the report only)")
@@ -114,7 +115,8 @@ def main(argv: list[str]) -> int:
         out = Path(args.out)
         write_metrics_json(out / "metrics.json", protocol.name, {method.name: result.summary},
                            {"dataset": args.dataset, "what": described,
-                            "size": list(size), "rgb_resize": rgb_resize})
+                            "size": list(preprocessing.size),
+                            "rgb_resize": preprocessing.rgb_resize})
         write_frames_csv(out / "frames.csv", [result])
         written = [out / "metrics.json", out / "frames.csv"]
         if args.report:

@@ -16,7 +16,7 @@ import os
 import re
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ import yaml
 
 from tode.cli_args import parse_key_value
 from tode.data.kinds import ON_ERROR_CHOICES, kind_names
-from tode.data.preprocess import RGB_RESIZES
+from tode.data.preprocess import Preprocessing, PreprocessingError
 from tode.errors import InputError
 from tode.names import DEPTH_LOSSES, MASK_HEAD_OPTION
 from tode.protocols import PROTOCOLS
@@ -86,12 +86,12 @@ class DataConfig:
 
     train: list[DatasetConfig] = field(default_factory=list)
     val: list[DatasetConfig] = field(default_factory=list)
-    #: (width, height) pixels every frame is resized to
-    size: list[int] = field(default_factory=lambda: [320, 240])
-    #: depths (metres) outside [lo, hi] are treated as missing, in input and GT
-    depth_range: list[float] = field(default_factory=lambda: [0.3, 1.5])
-    #: colour resizing: "bilinear" (the authors' loaders) or "area" (anti-aliased)
-    rgb_resize: str = "area"
+    #: every frame's preprocessing, written in YAML as three keys of ``data``
+    #: (:data:`PREPROCESSING_KEYS`): ``size`` [width, height] pixels every frame is
+    #: resized to, ``depth_range`` [lo, hi] metres outside which depths are missing (in
+    #: input and GT), ``rgb_resize`` "bilinear" (the authors' loaders) or "area"; a key
+    #: left out takes the package default (:class:`~tode.data.preprocess.Preprocessing`)
+    preprocessing: Preprocessing = field(default_factory=Preprocessing)
     #: the default training augmentation (colour jitter, noise/blur, flips)
     augment: bool = True
     #: with ``augment``, also the authors' inpaint-and-ellipse depth augmentation (on in
@@ -167,6 +167,11 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
 
+#: the YAML keys of ``data`` that make :attr:`DataConfig.preprocessing`, with their types
+PREPROCESSING_KEYS: dict[str, Any] = {"size": list[int], "depth_range": list[float],
+                                      "rgb_resize": str}
+
+
 def _type_name(tp: Any) -> str:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         return " or ".join(_type_name(a) for a in typing.get_args(tp))
@@ -226,18 +231,42 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     raise InputError(f"config key {key!r}: expected {_type_name(tp)}, got {value!r}")
 
 
+def _preprocessing(data: Mapping[str, Any], prefix: str) -> Preprocessing:
+    """The :class:`Preprocessing` of a ``data`` mapping's :data:`PREPROCESSING_KEYS` (type
+    errors, then the validator's, name the key)."""
+    given = {key: _convert(data[key], tp, f"{prefix}.{key}")
+             for key, tp in PREPROCESSING_KEYS.items() if key in data}
+    try:
+        return Preprocessing.from_dict(given)
+    except PreprocessingError as err:
+        raise InputError(f"config key {prefix + '.' + err.field!r}: {err}") from None
+
+
+def _spelled(items: Mapping[str, Any], name: str, keys: Iterable[str]) -> dict[str, Any]:
+    """``items`` with the entry ``name`` replaced, in place, by one entry per key of
+    ``keys`` holding the same value."""
+    spelled: dict[str, Any] = {}
+    for item, value in items.items():
+        spelled.update(dict.fromkeys(keys, value) if item == name else {item: value})
+    return spelled
+
+
 def _build(cls: type, data: Any, prefix: str) -> Any:
     if not isinstance(data, Mapping):
         raise InputError(f"config key {prefix or '<top>'!r}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs = {}
+    if cls is DataConfig:  # its preprocessing is written as three keys of its own
+        kwargs["preprocessing"] = _preprocessing(data, prefix)
+        fields = _spelled(fields, "preprocessing", PREPROCESSING_KEYS)
     for key, value in data.items():
         dotted = f"{prefix}.{key}" if prefix else str(key)
         if key not in fields:
             raise InputError(f"unknown config key {dotted!r} (known here: "
                              f"{', '.join(fields)})")
-        kwargs[key] = _convert(value, hints[key], dotted)
+        if not (cls is DataConfig and key in PREPROCESSING_KEYS):  # made above
+            kwargs[key] = _convert(value, hints[key], dotted)
     for name, f in fields.items():
         if (name not in kwargs and f.default is dataclasses.MISSING
                 and f.default_factory is dataclasses.MISSING):
@@ -252,11 +281,6 @@ def _validate(config: TrainConfig) -> None:
         return InputError(f"config key {key!r}: {why}")
 
     data, trainer = config.data, config.trainer
-    if len(data.size) != 2 or min(data.size) < 1:
-        raise bad("data.size", f"expected [width, height] in positive pixels, got {data.size}")
-    if len(data.depth_range) != 2 or not data.depth_range[0] < data.depth_range[1]:
-        raise bad("data.depth_range", f"expected [lo, hi] metres, lo < hi, got "
-                                      f"{data.depth_range}")
     for group in ("train", "val"):
         for i, ds in enumerate(getattr(data, group)):
             if ds.kind not in kind_names():
@@ -275,9 +299,6 @@ def _validate(config: TrainConfig) -> None:
     if config.loss.depth_loss not in DEPTH_LOSSES:
         raise bad("loss.depth_loss", f"{config.loss.depth_loss!r} is not one of "
                                      f"{', '.join(DEPTH_LOSSES)}")
-    if data.rgb_resize not in RGB_RESIZES:
-        raise bad("data.rgb_resize", f"{data.rgb_resize!r} is not one of "
-                                     f"{', '.join(RGB_RESIZES)}")
     if data.on_error not in ON_ERROR_CHOICES:
         raise bad("data.on_error", f"{data.on_error!r} is not one of "
                                    f"{', '.join(ON_ERROR_CHOICES)}")
@@ -358,8 +379,16 @@ def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> 
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:
-    """The config as plain dicts/lists/scalars (YAML- and weights-only-checkpoint-safe)."""
-    return dataclasses.asdict(config)
+    """The config as plain dicts/lists/scalars (YAML- and weights-only-checkpoint-safe), in
+    the form :func:`config_from_dict` reads: the preprocessing as the three keys of
+    ``data`` (:meth:`Preprocessing.to_dict`)."""
+    plain = dataclasses.asdict(config)
+    data: dict[str, Any] = {}
+    for name, value in plain["data"].items():
+        data.update(config.data.preprocessing.to_dict() if name == "preprocessing"
+                    else {name: value})
+    plain["data"] = data
+    return plain
 
 
 def env_var(name: str) -> str:

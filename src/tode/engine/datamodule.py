@@ -23,17 +23,16 @@ EPOCH_SEED_STRIDE = 1_000_003
 
 def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConfig,
                     train: bool, seed: int) -> Dataset:
-    """Open one config dataset at the config's size, depth range and colour resizing; the
-    training sets get the default augmentation when ``data.augment`` (with the depth
-    augmentation when ``data.depth_augmentation``). ``max_frames`` keeps that many evenly
-    spaced frames."""
+    """Open one config dataset with the config's preprocessing (size, depth range and colour
+    resizing; input and GT range-limited alike); the training sets get the default
+    augmentation when ``data.augment`` (with the depth augmentation when
+    ``data.depth_augmentation``). ``max_frames`` keeps that many evenly spaced frames."""
     transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation)
                  if (train and data.augment) else None)
     try:
         dataset: Dataset = open_dataset(
-            ds.kind, roots[ds.root], ds.split, size=tuple(data.size),
-            depth_range=tuple(data.depth_range), rgb_resize=data.rgb_resize, transform=transform,
-            on_error=data.on_error, **ds.options)
+            ds.kind, roots[ds.root], ds.split, preprocessing=data.preprocessing,
+            transform=transform, on_error=data.on_error, **ds.options)
     except InputError as err:
         raise InputError(f"dataset {ds.kind}:{ds.root}{':' + ds.split if ds.split else ''}: "
                          f"{err}") from err

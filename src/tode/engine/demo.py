@@ -182,5 +182,5 @@ def write_outputs(out: Path, checkpoint: Path, summaries: dict[str, Any],
     write_ply(ply, points, colors)
     weights = out / "tode-demo.safetensors"
     model = load_checkpoint(checkpoint)
-    save_checkpoint(model, weights, data=model.checkpoint_info["data"])
+    save_checkpoint(model, weights)
     return [out / "metrics.txt", out / "metrics.json", out / "frames.csv", report, ply, weights]

@@ -65,8 +65,11 @@ class Method:
 
 def _limit(depth: torch.Tensor, depth_range: Sequence[float] | None) -> torch.Tensor:
     """Zero input depths outside [lo, hi] metres (and non-finite) by the training loaders'
-    rule (:func:`tode.data.preprocess.limit_depth`)."""
-    limits = None if depth_range is None else (float(depth_range[0]), float(depth_range[1]))
+    rule (:func:`tode.data.preprocess.limit_depth`); None: ``depth`` as it is (a reader
+    opened with the network's preprocessing has limited it)."""
+    if depth_range is None:
+        return depth
+    limits = (float(depth_range[0]), float(depth_range[1]))
     return torch.from_numpy(limit_depth(depth.detach().cpu().numpy(), limits))
 
 
@@ -74,7 +77,8 @@ def model_method(model: nn.Module, name: str = "model", *,
                  depth_range: Sequence[float] | None = None,
                  device: str | torch.device = "cpu") -> Method:
     """A network as a :class:`Method`; the input depth is limited to ``depth_range``
-    (the range it was trained with) first."""
+    first when one is given (None: the batches come from a reader opened with the
+    network's ``preprocessing``, which has limited it, as ``tode eval`` opens it)."""
     model = model.to(device).eval()
 
     def predict(batch: dict[str, Any]) -> torch.Tensor:
@@ -87,7 +91,8 @@ def model_method(model: nn.Module, name: str = "model", *,
 
 
 def fill_method(fill: str, *, depth_range: Sequence[float] | None = None) -> Method:
-    """A non-learned fill (``raw``, ``nearest``, ``inpaint``) as a :class:`Method`."""
+    """A non-learned fill (``raw``, ``nearest``, ``inpaint``) as a :class:`Method`; the
+    input depth is limited to ``depth_range`` first when one is given."""
     def predict(batch: dict[str, Any]) -> torch.Tensor:
         return fill_batch(fill, _limit(batch["depth"], depth_range), batch["mask"])
 

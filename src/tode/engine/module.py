@@ -1,10 +1,12 @@
 """The LightningModule: one training and one validation step around any registry model.
 
 Checkpoint contract (read by :func:`tode.models.load_checkpoint`): ``hparams['model']`` is
-the model config ({"name": ..., **options}), ``hparams['data_info']`` is {"size": [w, h],
-"depth_range": [lo, hi], "rgb_resize": "bilinear"|"area"} (a
-:class:`tode.data.preprocess.Preprocessing`), and the network is ``self.model``
-(state-dict keys ``model.*``).
+the model config ({"name": ..., **options}), ``hparams['preprocessing']`` the
+preprocessing trained with as :meth:`tode.data.preprocess.Preprocessing.to_dict` writes it
+({"size": [w, h], "depth_range": [lo, hi], "rgb_resize": "bilinear"|"area"}; checkpoints
+written before it was named so hold it as ``hparams['data_info']``), and the network is
+``self.model`` (state-dict keys ``model.*``), which carries the value as
+``self.model.preprocessing``.
 Every hyperparameter is a plain dict/list/str/number, so checkpoints load with
 ``torch.load(weights_only=True)``.
 """
@@ -17,6 +19,7 @@ from typing import Any
 import lightning as L
 import torch
 
+from tode.data.preprocess import Preprocessing
 from tode.losses import TodeLoss
 from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics
 from tode.models import build_model, split_output
@@ -34,8 +37,8 @@ class TodeModule(L.LightningModule):
 
     Args:
         model: model config, ``{"name": "tode", **options}`` (see ``build_model``).
-        data_info: {"size": [w, h], "depth_range": [lo, hi], "rgb_resize": ...}: the
-            preprocessing trained with.
+        preprocessing: the preprocessing trained with, as
+            :meth:`~tode.data.preprocess.Preprocessing.to_dict` writes it (checked here).
         loss: TodeLoss options (``depth_loss``, ``beta``, ``mask_weight``).
         optim: {"lr", "weight_decay"}.
         schedule: {"milestones", "gamma"}.
@@ -43,12 +46,13 @@ class TodeModule(L.LightningModule):
         config: the whole run config, kept in the checkpoint for reference.
     """
 
-    def __init__(self, model: dict[str, Any], data_info: dict[str, Any], loss: dict[str, Any],
-                 optim: dict[str, Any], schedule: dict[str, Any], protocol: str = "transcg",
-                 config: dict[str, Any] | None = None) -> None:
+    def __init__(self, model: dict[str, Any], preprocessing: dict[str, Any],
+                 loss: dict[str, Any], optim: dict[str, Any], schedule: dict[str, Any],
+                 protocol: str = "transcg", config: dict[str, Any] | None = None) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.model = build_model(**model)
+        self.model.preprocessing = Preprocessing.from_dict(preprocessing)
         self.loss_fn = TodeLoss(**loss)
         self.val_metrics = DepthMetrics(protocol)
         self.has_mask_head = bool(getattr(self.model, "mask_head", False))

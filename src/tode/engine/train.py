@@ -133,8 +133,7 @@ def build_module(config: TrainConfig) -> TodeModule:
     plain = config_to_dict(config)
     return TodeModule(
         model={"name": config.model.name, **config.model.options},
-        data_info={"size": list(config.data.size), "depth_range": list(config.data.depth_range),
-                   "rgb_resize": config.data.rgb_resize},
+        preprocessing=config.data.preprocessing.to_dict(),
         loss=plain["loss"], optim=plain["optim"], schedule=plain["schedule"],
         protocol=config.eval.protocol, config=plain)
 

@@ -18,7 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open, save_file
 from torch import nn
 
-from tode.data.preprocess import AUTHORS_PREPROCESSING
+from tode.data.preprocess import AUTHORS_PREPROCESSING, Preprocessing
 from tode.errors import InputError
 from tode.fileio import atomic_path
 from tode.models.registry import build_model
@@ -33,6 +33,9 @@ OFFICIAL_BUFFER_SUFFIX = ".attn.relative_position_index"
 OFFICIAL_MODEL_CONFIG: dict[str, Any] = {"name": "tode", "bn_eps": "official"}
 
 LIGHTNING_PREFIX = "model."
+#: the hyperparameter that held the preprocessing in Lightning checkpoints written before
+#: it was called ``preprocessing``
+LEGACY_PREPROCESSING_HPARAM = "data_info"
 
 
 def _torch_load(path: Path) -> Any:
@@ -109,26 +112,30 @@ def load_official_checkpoint(path: str | os.PathLike[str], device: str | torch.d
 
 def _official_model(path: Path, obj: Any) -> nn.Module:
     """Our network holding the authors' weights from the loaded ``obj``, with their
-    preprocessing recorded (320x240, [0, 10] m, bilinear colour)."""
+    preprocessing (320x240, [0, 10] m, bilinear colour)."""
     model = build_model(**OFFICIAL_MODEL_CONFIG)
     model.load_state_dict(convert_official_state_dict(official_state_dict(obj, path), model, path))
-    model.checkpoint_info = {"format": "official", "path": str(path),
-                             "data": AUTHORS_PREPROCESSING.to_dict()}
+    model.checkpoint_info = {"format": "official", "path": str(path)}
+    model.preprocessing = AUTHORS_PREPROCESSING
     return model
 
 
 def save_checkpoint(model: nn.Module, path: str | os.PathLike[str],
-                    data: dict[str, Any] | None = None) -> None:
+                    preprocessing: Preprocessing | None = None) -> None:
     """Save ``model`` (built by ``build_model``) as safetensors, atomically, with its model
-    config and ``data`` (e.g. ``{"size": [320, 240], "depth_range": [0.3, 1.5]}``, the
-    preprocessing it was trained with) in the metadata."""
+    config and its preprocessing (``preprocessing``, default ``model.preprocessing``: what
+    it was trained with) in the metadata (:meth:`Preprocessing.to_dict`)."""
     from tode import __version__
 
     config = getattr(model, "model_config", None)
     if not config:
         raise ValueError("model has no model_config; build it with tode.models.build_model")
-    metadata = {META_MODEL: json.dumps(config), META_DATA: json.dumps(data or {}),
-                META_VERSION: __version__}
+    preprocessing = preprocessing or getattr(model, "preprocessing", None)
+    if not isinstance(preprocessing, Preprocessing):
+        raise ValueError("model has no preprocessing; build it with tode.models.build_model "
+                         "or pass preprocessing=")
+    metadata = {META_MODEL: json.dumps(config),
+                META_DATA: json.dumps(preprocessing.to_dict()), META_VERSION: __version__}
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=metadata)
@@ -147,8 +154,9 @@ def _load_safetensors(path: Path) -> nn.Module:
     config = json.loads(metadata[META_MODEL])
     model = build_model(**config)
     _load_strict(model, state, path)
-    model.checkpoint_info = {"format": "safetensors", "path": str(path),
-                             "data": json.loads(metadata.get(META_DATA, "{}"))}
+    model.checkpoint_info = {"format": "safetensors", "path": str(path)}
+    model.preprocessing = Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")),
+                                                  path)
     return model
 
 
@@ -170,8 +178,9 @@ def _load_lightning(path: Path, obj: dict[str, Any]) -> nn.Module:
              if k.startswith(LIGHTNING_PREFIX)}
     model = build_model(**config)
     _load_strict(model, state, path)
-    model.checkpoint_info = {"format": "lightning", "path": str(path),
-                             "data": dict(hparams.get("data_info") or {})}
+    model.checkpoint_info = {"format": "lightning", "path": str(path)}
+    recorded = hparams.get("preprocessing", hparams.get(LEGACY_PREPROCESSING_HPARAM))
+    model.preprocessing = Preprocessing.from_dict(recorded, path)
     return model
 
 
@@ -181,8 +190,12 @@ def load_checkpoint(path: str | os.PathLike[str], device: str | torch.device = "
 
     Formats: our ``.safetensors`` (config in its metadata), our Lightning ``.ckpt``
     (``hyper_parameters['model']``), and the authors' ``.tar``/``.pth``. The returned
-    module has ``model_config`` and ``checkpoint_info`` = {"format", "path", "data"}, where
-    ``data`` holds the preprocessing it was trained with when the file records it.
+    module has ``model_config``, ``checkpoint_info`` = {"format", "path"} and
+    ``preprocessing``, the :class:`~tode.data.preprocess.Preprocessing` it was trained
+    with: the file's record through :meth:`Preprocessing.from_dict` (the one fallback
+    rule: what a file does not record takes the package default), the authors'
+    (:data:`~tode.data.preprocess.AUTHORS_PREPROCESSING`) for their ``.tar``/``.pth``.
+    A record that breaks the contract raises InputError naming the file.
     """
     path = Path(path)
     if not path.is_file():

@@ -24,9 +24,9 @@ def main(argv: list[str]) -> int:
     if not args.out.endswith(".safetensors"):
         raise InputError(f"{args.out}: output must end in .safetensors")
     model = load_official_checkpoint(args.official)
-    # the authors' preprocessing (320x240, [0, 10] m, bilinear colour), as loading the
-    # .tar itself records it, so both files score the same
-    save_checkpoint(model, args.out, data={**model.checkpoint_info["data"], "source": "official"})
+    # with the authors' preprocessing (320x240, [0, 10] m, bilinear colour), which loading
+    # the .tar itself gives the network, so both files score the same
+    save_checkpoint(model, args.out)
     print(f"wrote {args.out} ({sum(p.numel() for p in model.parameters()):,} parameters, "
           "bn_eps=official)")
     return EXIT_OK

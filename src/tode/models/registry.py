@@ -19,6 +19,8 @@ from typing import Any
 
 from torch import nn
 
+from tode.data.preprocess import Preprocessing
+
 ModelBuilder = Callable[..., nn.Module]
 
 _REGISTRY: dict[str, ModelBuilder] = {}
@@ -70,7 +72,10 @@ def build_model(name: str, **options: Any) -> nn.Module:
 
     An option the model does not take raises ``ValueError`` naming it and the accepted
     ones. The returned module carries ``model_config`` = {"name": name, **options}, which
-    is what our checkpoints store so that a file alone rebuilds its network.
+    is what our checkpoints store so that a file alone rebuilds its network, and
+    ``preprocessing``, the package default :class:`~tode.data.preprocess.Preprocessing`
+    until training (:class:`tode.engine.module.TodeModule`) or a checkpoint
+    (:func:`tode.models.load_checkpoint`) sets the one it was trained with.
     """
     signature = model_options(name)
     try:
@@ -83,4 +88,5 @@ def build_model(name: str, **options: Any) -> nn.Module:
     except TypeError as err:
         raise ValueError(f"bad options for model {name!r}: {err}") from err
     model.model_config = {"name": name, **options}
+    model.preprocessing = Preprocessing()
     return model

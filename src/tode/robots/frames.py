@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from tode.data.preprocess import preprocessing_of
 from tode.errors import InputError
 from tode.viz import probability_grey
 
@@ -180,7 +181,7 @@ class TimedRunner:
         self.runner = runner
         self.timer = timer
         self.model_config = runner.model_config
-        self.data = runner.data
+        self.preprocessing = preprocessing_of(runner)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         with self.timer.stage("network", within=COMPLETE_STAGE):
