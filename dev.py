@@ -2,8 +2,7 @@
 """Bootstrap and run tode from a fresh clone with nothing but Python 3.11 and pip.
 
     python3 dev.py demo [options]   # the main job (`tode demo`)
-    python3 dev.py test [pytest options]   # lint + the whole test suite (without options:
-                                           # each test file in a pytest process of its own)
+    python3 dev.py test [pytest options]   # lint + the whole test suite
     python3 dev.py tode <command> ...      # any other tode command
 
 Creates ``.venv/`` from the pinned ``requirements.txt`` when it is missing (or when the
@@ -94,19 +93,7 @@ def main(argv: list[str]) -> int:
         lint = subprocess.run([str(BIN / "ruff"), "check", "."], cwd=ROOT)
         if lint.returncode:
             return lint.returncode
-        pytest = [str(BIN / "python"), "-m", "pytest"]
-        if rest:
-            return subprocess.run([*pytest, *rest], cwd=ROOT).returncode
-        # each test file in a pytest process of its own: in fresh-clone runs of the whole
-        # suite in one process, the process died with SIGSEGV (exit 245) in a later
-        # training test once the OpenVINO tests had run before it; every file passes alone
-        files = sorted((ROOT / "tests").glob("test_*.py"))
-        failed = [f.name for f in files
-                  if subprocess.run([*pytest, str(f.relative_to(ROOT))], cwd=ROOT).returncode]
-        if failed:
-            print(f"dev.py test: failed test files: {', '.join(failed)}")
-        print(f"files: {len(files) - len(failed)} passed, {len(failed)} failed")
-        return 1 if failed else 0
+        return subprocess.run([str(BIN / "python"), "-m", "pytest", *rest], cwd=ROOT).returncode
     if what == "tode":
         return subprocess.run([str(BIN / "tode"), *rest], cwd=ROOT).returncode
     return subprocess.run([str(BIN / "tode"), what, *rest], cwd=ROOT).returncode

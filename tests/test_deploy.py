@@ -173,6 +173,20 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
     assert not no_head.mask_head and no_head.complete(rgb, depth, depth_scale=1000.0).mask is None
 
 
+def test_openvino_networks_freed_in_any_order_leave_a_valid_signal_stack(checkpoint,
+                                                                          tmp_path) -> None:
+    """OpenVINO swaps the thread's signal stack as it makes and frees its objects; freed
+    in creation order they left an unmapped one, and the next SIGCHLD killed the process
+    (the whole test suite died so after the OpenVINO tests): tode.deploy.signal_stack."""
+    onnx_path = tmp_path / "tiny.onnx"
+    export_onnx(load_checkpoint(checkpoint), onnx_path, (NET_W, NET_H))
+    done = subprocess.run([sys.executable, str(Path(__file__).with_name("signal_stack_worker.py")),
+                           str(onnx_path), str(NET_W), str(NET_H)],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split("\n")[:2] == ["stack kept: True", "survived"]
+
+
 def test_onnx_outputs_must_be_ours(tmp_path) -> None:
     inputs = ("rgb", "depth")
     assert not read_onnx_info(tmp_path, inputs, ONNX_OUTPUTS, {}).mask_head

@@ -81,7 +81,10 @@ def openvino_capabilities() -> tuple[str, ...] | None:
         import openvino
     except ImportError:
         return None
-    return tuple(openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+    from tode.deploy.signal_stack import keep_signal_stack
+
+    with keep_signal_stack():
+        return tuple(openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
 
 
 @functools.cache

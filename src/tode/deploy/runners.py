@@ -56,6 +56,7 @@ from tode.deploy.onnx_format import (
     onnx_outputs,
     read_onnx_info,
 )
+from tode.deploy.signal_stack import keep_signal_stack
 from tode.errors import InputError
 
 TORCH_PRECISIONS = ("f32", "bf16", "f16")
@@ -214,6 +215,7 @@ class OpenVinoRunner:
     inference threads (None: its own choice); ``compiled_cache``: a folder where compiled
     networks are kept between runs (None: compile every time)."""
 
+    @keep_signal_stack()
     def __init__(self, path: Path, threads: int | None = None,
                  precision: str = DEFAULT_PRECISION, compiled_cache: Path | None = None
                  ) -> None:
@@ -316,6 +318,7 @@ class OpenVinoRunner:
             self._requests[key] = self._compile(key).create_infer_request()
         return self._requests[key]
 
+    @keep_signal_stack()
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         request = self._request(rgb.shape, depth.shape)
         request.infer(dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
