@@ -130,6 +130,11 @@ class RealSenseSource:
             config.enable_stream(rs.stream.color, width, height, rs.format.rgb8, self.fps)
         self._pipeline = rs.pipeline()
         try:
+            if self.from_file is not None:
+                # the playback's mode set before it plays: switched after the start, the
+                # first frames were played in real time and some were lost
+                config.resolve(rs.pipeline_wrapper(self._pipeline)).get_device(
+                ).as_playback().set_real_time(self.real_time)
             profile = self._pipeline.start(config)
         except RuntimeError as err:
             hint = "" if self.from_file else " (is it connected, by USB 3, and free?)"
