@@ -131,16 +131,15 @@ class RealSenseSource:
         self._pipeline = rs.pipeline()
         try:
             if self.from_file is not None:
-                # the playback's mode set before it plays: switched after the start, the
-                # first frames were played in real time and some were lost
+                # the playback's mode set before it plays (the device the pipeline then
+                # starts): switched after the start, the first frames were played in real
+                # time and some were lost
                 config.resolve(rs.pipeline_wrapper(self._pipeline)).get_device(
                 ).as_playback().set_real_time(self.real_time)
             profile = self._pipeline.start(config)
         except RuntimeError as err:
             hint = "" if self.from_file else " (is it connected, by USB 3, and free?)"
             raise InputError(f"{self._what()}: cannot start{hint}: {err}") from None
-        if self.from_file is not None:
-            profile.get_device().as_playback().set_real_time(self.real_time)
         return profile
 
     def __enter__(self) -> RealSenseSource:
