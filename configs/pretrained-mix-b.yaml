@@ -4,6 +4,11 @@
 # reached a validation mask IoU of 0.11). Same renders, same fit/val splits. After stage 4a:
 #   tode train --config configs/pretrained-mix-b.yaml --data synthetic=data/mix160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
+# Stages 4a and 4b ran before a transparency head's target had to be the objects' masks:
+# they read the renders with TransCG's reference mask rule (an isolated scene's mask is the
+# whole frame), which `tode train` now refuses for a head, so the options below say
+# mask_policy: objects and a rerun gives other weights than the ones stage 5
+# (configs/pretrained-mix-c.yaml) started from, which are kept in git (its header says how).
 run_dir: runs/pretrained-mix-b
 seed: 5
 deterministic: false
@@ -17,9 +22,9 @@ loss:
   mask_weight: 0.5
 data:
   train:
-    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435}}
+    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435, mask_policy: objects}}
   val:
-    - {kind: transcg, root: synthetic, split: val, options: {camera: d435}}
+    - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
   size: [160, 120]
   depth_range: [0.3, 1.5]
   rgb_resize: area

@@ -158,15 +158,37 @@ def test_paper_configs_are_the_papers_setting(name: str) -> None:
     assert config.model.name == "tode"
 
 
+#: MINIMAL with the objects' masks, which a trained or scored transparency head needs
+OBJECTS = {"data": {group: [{**ds, "options": {"mask_policy": "objects"}}]
+                    for group, (ds,) in MINIMAL["data"].items()}}
+
+
 def test_mask_weight_needs_the_transparency_head() -> None:
     assert config_from_dict(MINIMAL).loss.mask_weight == 0.0
     head = {"model": {"options": {"mask_head": True}}}
     assert config_from_dict({**MINIMAL, **head}).loss.mask_weight == 0.0  # allowed
-    config = config_from_dict({**MINIMAL, **head, "loss": {"mask_weight": 0.5}})
+    config = config_from_dict({**OBJECTS, **head, "loss": {"mask_weight": 0.5}})
     assert config.loss.mask_weight == 0.5
     with pytest.raises(InputError, match=r"config key 'loss\.mask_weight'.*mask_head: true"):
         config_from_dict({**MINIMAL, "loss": {"mask_weight": 0.5}})
     with pytest.raises(InputError, match=r"config key 'loss\.mask_weight': must be >= 0"):
         config_from_dict({**MINIMAL, **head, "loss": {"mask_weight": -0.1}})
+    # TransCG's reference rule (an isolated scene's mask is the whole frame) is refused as
+    # the head's target, in training and validation alike
+    for group in ("train", "val"):
+        reference = {"data": {**OBJECTS["data"], group: MINIMAL["data"][group]}}
+        with pytest.raises(InputError, match=rf"config key 'data\.{group}\[0\]\.options\."
+                                             r"mask_policy': .*set mask_policy: objects"):
+            config_from_dict({**reference, **head, "loss": {"mask_weight": 0.5}})
+    with pytest.raises(InputError, match=r"'data\.train\[0\]\.options\.mask_policy'"):
+        config_from_dict({**MINIMAL, **head, "trainer": {"monitor": "val/mask_iou"}})
     with pytest.raises(InputError, match=r"config key 'model\.options\.mask_head': expected bool"):
         config_from_dict({**MINIMAL, "model": {"options": {"mask_head": "yes"}}})
+
+
+def test_every_monitor_has_a_name_in_the_done_line() -> None:
+    from tode.engine.cli_train import SCORE_NAMES
+    from tode.engine.config import MONITORS
+
+    assert set(SCORE_NAMES) == set(MONITORS)
+    assert MONITORS == {"val/rmse": "min", "val/mask_iou": "max"}

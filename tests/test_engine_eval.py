@@ -234,7 +234,11 @@ def test_tode_eval_of_a_mask_head_checkpoint_writes_mask_scores_and_panels(
                           "--dataset-option", "camera=d435", "--protocol", "transcg",
                           "--out", str(out), "--report", "--report-frames", "1",
                           "--no-progress"]) == 0
-    assert "Transparency mask" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "Transparency mask" in printed
+    # TransCG's default (reference) mask rule is named, with the option that scores objects
+    assert "scored against TransCG's reference mask" in printed
+    assert "--dataset-option mask_policy=objects" in printed
     summary = json.loads((out / "metrics.json").read_text())["methods"]["head"]
     assert all(k in summary for k in ("mask_iou", "mask_f1", "mask_precision", "mask_recall"))
     assert summary["mask_iou"] is None or 0.0 <= summary["mask_iou"] <= 1.0
@@ -244,3 +248,7 @@ def test_tode_eval_of_a_mask_head_checkpoint_writes_mask_scores_and_panels(
     assert "Transparency mask" in page and "P(transparent)" not in page  # titles are in the PNG
     assert "predicted probability of transparency" in page
     assert len(list((out / "panels").glob("*.png"))) == 1
+    assert cli_eval.main(["--checkpoint", str(weights), "--dataset", f"transcg:{root}:test",
+                          "--dataset-option", "camera=d435", "--dataset-option",
+                          "mask_policy=objects", "--protocol", "transcg", "--no-progress"]) == 0
+    assert "reference mask" not in capsys.readouterr().out

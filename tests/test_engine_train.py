@@ -65,7 +65,8 @@ def test_two_epochs_write_loadable_checkpoints_and_logs(tmp_path: Path,
     assert scheduler["last_epoch"] == 2
     assert last["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(1e-4)
     assert result.best_checkpoint is not None and result.best_checkpoint.name == "best.ckpt"
-    assert result.best_rmse is not None and result.best_rmse > 0
+    assert result.best_score is not None and result.best_score > 0
+    assert result.monitor == "val/rmse"
     model = load_checkpoint(result.best_checkpoint)
     assert model.checkpoint_info["format"] == "lightning"
     assert model.preprocessing.to_dict() == recorded
@@ -215,6 +216,9 @@ def _head_config(run_dir: Path) -> dict:
     raw = tiny_config(run_dir, epochs=1)
     raw["model"] = {"name": "tode", "options": {"residual": "filled", "mask_head": True}}
     raw["loss"] = {"mask_weight": 1.0}
+    for group in ("train", "val"):  # the head learns the objects' masks (not TransCG's rule)
+        for ds in raw["data"][group]:
+            ds["options"] = {**ds["options"], "mask_policy": "objects"}
     return raw
 
 
@@ -304,3 +308,54 @@ def test_model_init_from_the_bundled_model_into_a_head(tmp_path: Path) -> None:
     bundled = load_checkpoint(pretrained_path("tode-synth-160")).state_dict()
     loaded = module.model.state_dict()
     assert all(torch.equal(loaded[k], v) for k, v in bundled.items())
+
+
+def test_train_only_the_head_leaves_every_other_weight_and_statistic_as_it_was(
+        tmp_path: Path, fixture_root: Path) -> None:
+    from tode.models import save_checkpoint
+
+    torch.manual_seed(7)
+    source = _random_head_model()
+    save_checkpoint(source, tmp_path / "source.safetensors")
+    raw = _head_config(tmp_path / "run")
+    raw["model"]["init"] = str(tmp_path / "source.safetensors")
+    raw["model"]["train_only"] = ["mask_final"]
+    raw["trainer"]["monitor"] = "val/mask_iou"
+    result = train(config_from_dict(raw), {"fixture": fixture_root}, progress=False)
+    assert result.global_step == 2 and result.monitor == "val/mask_iou"
+    assert result.best_score is not None and 0.0 <= result.best_score <= 1.0
+    trained = load_checkpoint(result.last_checkpoint).state_dict()
+    before = source.state_dict()
+    head = [k for k in before if k.startswith("mask_final.")]
+    for key, value in before.items():
+        if key not in head:  # weights and BatchNorm running statistics alike
+            assert torch.equal(trained[key], value), key
+    moved = [k for k in head if k.endswith("weight") and not torch.equal(trained[k], before[k])]
+    assert moved, "the head was not trained"
+    assert any(k.endswith("running_mean") and not torch.equal(trained[k], before[k])
+               for k in head), "the head's BatchNorm statistics did not move"
+
+
+def _random_head_model() -> torch.nn.Module:
+    """A random network with the head, as a checkpoint to start from."""
+    from tode.models import build_model
+
+    return build_model("tode", residual="filled", mask_head=True)
+
+
+def test_train_only_and_monitor_are_checked_before_training(tmp_path: Path) -> None:
+    from tode.engine.train import build_module
+
+    raw = _head_config(tmp_path / "run")
+    raw["model"]["train_only"] = ["mask_head_typo"]
+    with pytest.raises(InputError, match=r"'model\.train_only': 'mask_head_typo' is not a "
+                                         r"submodule of the network \(encoder, "):
+        build_module(config_from_dict(raw))
+    raw["model"]["train_only"] = []
+    with pytest.raises(InputError, match=r"'model\.train_only': is empty: name the"):
+        config_from_dict(raw)
+    with pytest.raises(InputError, match=r"'trainer\.monitor': 'val/iou' is not one of "):
+        config_from_dict(tiny_config(tmp_path / "run", monitor="val/iou"))
+    with pytest.raises(InputError, match=r"'trainer\.monitor': 'val/mask_iou' scores a "
+                                         r"transparency head"):
+        config_from_dict(tiny_config(tmp_path / "run", monitor="val/mask_iou"))

@@ -110,6 +110,10 @@ def main(argv: list[str]) -> int:
     if mask_head and not dataset.has_masks:
         print("the model has a transparency head, but the dataset has no masks: its mask "
               "is not scored (shown in the report only)")
+    if mask_head and getattr(dataset, "mask_policy", None) == "reference":
+        print("note: the mask IoU and F1 are scored against TransCG's reference mask, which "
+              "is the whole frame in isolated scenes; --dataset-option mask_policy=objects "
+              "scores the objects' masks (the depth metrics then use them too)")
     print(format_table({method.name: result.summary}, protocol.name))
     if args.out:
         out = Path(args.out)

@@ -7,6 +7,9 @@ import sys
 
 from tode.cli_args import EXIT_INTERNAL, EXIT_OK
 
+#: how the done line names each ``trainer.monitor`` score
+SCORE_NAMES = {"val/rmse": "val masked RMSE (m)", "val/mask_iou": "val mask IoU"}
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tode train``."""
@@ -44,8 +47,8 @@ def main(argv: list[str]) -> int:
     except TrainingError as err:
         print(f"tode train: error: {err}", file=sys.stderr)
         return EXIT_INTERNAL
-    best = (f"{result.best_checkpoint} (val masked RMSE {result.best_rmse:.4f} m, protocol "
-            f"{config.eval.protocol})" if result.best_checkpoint else "none")
+    best = (f"{result.best_checkpoint} ({SCORE_NAMES[result.monitor]} {result.best_score:.4f}, "
+            f"protocol {config.eval.protocol})" if result.best_checkpoint else "none")
     print_rank_zero(f"done: epoch {result.epoch}, global step {result.global_step}\n"
                     f"  last checkpoint: {result.last_checkpoint}\n  best checkpoint: {best}\n"
                     f"  logs: {result.run_dir / 'tensorboard'} (tensorboard --logdir), "

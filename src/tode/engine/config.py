@@ -16,7 +16,7 @@ import os
 import re
 import types
 import typing
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,6 +66,10 @@ class ModelConfig:
     #: (``tode-synth-160``); its network must be this one, or this one without the
     #: transparency head (``mask_head``, then freshly initialised). Not used when resuming.
     init: str | None = None
+    #: train only these top-level submodules of the network (e.g. ``[mask_final]``, the
+    #: transparency head); every other weight and BatchNorm statistic stays as ``init``
+    #: left it. None (the default) trains the whole network
+    train_only: list[str] | None = None
 
 
 @dataclass
@@ -141,6 +145,9 @@ class TrainerConfig:
     checkpoint_every_n_steps: int | None = None
     #: run validation every N epochs
     val_every_n_epochs: int = 1
+    #: the validation score that chooses ``best.ckpt``: one of :data:`MONITORS`
+    #: ("val/mask_iou" needs a transparency head)
+    monitor: str = "val/rmse"
 
 
 @dataclass
@@ -166,6 +173,9 @@ class TrainConfig:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
+
+#: the validation scores ``trainer.monitor`` may name, each with the direction that is better
+MONITORS: dict[str, str] = {"val/rmse": "min", "val/mask_iou": "max"}
 
 #: the YAML keys of ``data`` that make :attr:`DataConfig.preprocessing`, with their types
 PREPROCESSING_KEYS: dict[str, Any] = {"size": list[int], "depth_range": list[float],
@@ -321,6 +331,36 @@ def _validate(config: TrainConfig) -> None:
     if config.loss.mask_weight > 0 and not mask_head:
         raise bad("loss.mask_weight", f"{config.loss.mask_weight} trains a transparency head, "
                   f"but the model has none (set model.options.{MASK_HEAD_OPTION}: true)")
+    if trainer.monitor not in MONITORS:
+        raise bad("trainer.monitor", f"{trainer.monitor!r} is not one of {', '.join(MONITORS)}")
+    if trainer.monitor == "val/mask_iou" and not mask_head:
+        raise bad("trainer.monitor", f"{trainer.monitor!r} scores a transparency head, but the "
+                  f"model has none (set model.options.{MASK_HEAD_OPTION}: true)")
+    if config.loss.mask_weight > 0 or trainer.monitor == "val/mask_iou":
+        _check_object_masks(config.data, bad)
+    if config.model.train_only is not None and not config.model.train_only:
+        raise bad("model.train_only", "is empty: name the submodules to train, or leave "
+                  "the key out to train the whole network")
+
+
+#: TransCG's mask policy that gives the annotated objects' masks (its "reference" rule marks
+#: every valid pixel of an isolated scene, one object alone, as transparent)
+OBJECT_MASK_POLICY = "objects"
+
+
+def _check_object_masks(data: DataConfig, bad: Callable[[str, str], InputError]) -> None:
+    """Refuse a TransCG dataset read with the reference mask rule where a transparency head
+    is trained or scored: that rule's isolated-scene masks are the whole frame, not the
+    object, and would teach (or score) the head that everything is transparent."""
+    for group in ("train", "val"):
+        for i, ds in enumerate(getattr(data, group)):
+            policy = ds.options.get("mask_policy", "reference")
+            if ds.kind == "transcg" and policy != OBJECT_MASK_POLICY:
+                raise bad(f"data.{group}[{i}].options.mask_policy",
+                          f"the transparency head is trained or scored on this dataset, so it "
+                          f"needs the objects' masks: set mask_policy: {OBJECT_MASK_POLICY} "
+                          f"(TransCG's {policy!r} rule marks every valid pixel of an isolated "
+                          "scene as transparent)")
 
 
 def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:

@@ -20,6 +20,7 @@ import lightning as L
 import torch
 
 from tode.data.preprocess import Preprocessing
+from tode.errors import InputError
 from tode.losses import TodeLoss
 from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics
 from tode.models import build_model, split_output
@@ -44,11 +45,18 @@ class TodeModule(L.LightningModule):
         schedule: {"milestones", "gamma"}.
         protocol: validation metrics protocol (``transcg``, ``cleargrasp``, ``tode``).
         config: the whole run config, kept in the checkpoint for reference.
+        train_only: names of the network's submodules to train (e.g. ``["mask_final"]``);
+            the rest is frozen: no gradient, no weight decay, and its BatchNorm layers
+            stay in eval mode, so their running statistics do not move. None trains all.
+
+    Raises:
+        InputError: a ``train_only`` name is not a submodule of the network.
     """
 
     def __init__(self, model: dict[str, Any], preprocessing: dict[str, Any],
                  loss: dict[str, Any], optim: dict[str, Any], schedule: dict[str, Any],
-                 protocol: str = "transcg", config: dict[str, Any] | None = None) -> None:
+                 protocol: str = "transcg", config: dict[str, Any] | None = None,
+                 train_only: list[str] | None = None) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.model = build_model(**model)
@@ -61,6 +69,28 @@ class TodeModule(L.LightningModule):
             # no loss term reaches the head: freeze it, so that DDP (every trainable
             # parameter must get a gradient) runs and AdamW's weight decay leaves it as it is
             self.model.get_submodule(MASK_HEAD_MODULE).requires_grad_(False)
+        self.frozen: list[torch.nn.Module] = []
+        if train_only is not None:
+            self._freeze_all_but(train_only)
+
+    def _freeze_all_but(self, names: list[str]) -> None:
+        """Freeze every parameter and BatchNorm of the network but those of ``names``."""
+        children = dict(self.model.named_children())
+        unknown = [name for name in names if name not in children]
+        if unknown:
+            raise InputError(f"config key 'model.train_only': {', '.join(map(repr, unknown))} "
+                             f"is not a submodule of the network ({', '.join(children)})")
+        self.frozen = [child for name, child in children.items() if name not in names]
+        for child in self.frozen:
+            child.requires_grad_(False)
+        self.train(self.training)
+
+    def train(self, mode: bool = True) -> TodeModule:
+        """As nn.Module.train, but the frozen submodules stay in eval mode."""
+        super().train(mode)
+        for child in getattr(self, "frozen", ()):
+            child.eval()
+        return self
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """rgb (N,3,H,W) [0,1], depth (N,1,H,W) metres -> (N,1,H,W) metres, or (N,2,H,W)
@@ -118,6 +148,8 @@ class TodeModule(L.LightningModule):
 
     def configure_optimizers(self) -> dict[str, Any]:
         optim, schedule = self.hparams["optim"], self.hparams["schedule"]
+        # frozen parameters (train_only, a head without a loss term) get no gradient, which
+        # AdamW skips: no step, no weight decay
         optimizer = torch.optim.AdamW(self.model.parameters(), lr=optim["lr"],
                                       weight_decay=optim["weight_decay"])
         scheduler = torch.optim.lr_scheduler.MultiStepLR(

@@ -27,7 +27,7 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 from lightning.pytorch.utilities import rank_zero_only
 
-from tode.engine.config import TrainConfig, config_to_dict
+from tode.engine.config import MONITORS, TrainConfig, config_to_dict
 from tode.engine.datamodule import TodeDataModule
 from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
@@ -39,7 +39,6 @@ from tode.pretrained import BUNDLED, pretrained_path
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last"
 BEST = "best"
-MONITOR = "val/rmse"
 #: validation batches run before training as a smoke test of the validation code
 SANITY_VAL_STEPS = 1
 
@@ -97,7 +96,9 @@ class TrainResult:
     run_dir: Path
     last_checkpoint: Path
     best_checkpoint: Path | None
-    best_rmse: float | None
+    #: the best checkpoint's validation score, ``monitor`` (``trainer.monitor``)
+    best_score: float | None
+    monitor: str
     global_step: int
     epoch: int
 
@@ -135,7 +136,7 @@ def build_module(config: TrainConfig) -> TodeModule:
         model={"name": config.model.name, **config.model.options},
         preprocessing=config.data.preprocessing.to_dict(),
         loss=plain["loss"], optim=plain["optim"], schedule=plain["schedule"],
-        protocol=config.eval.protocol, config=plain)
+        protocol=config.eval.protocol, config=plain, train_only=config.model.train_only)
 
 
 def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
@@ -183,7 +184,8 @@ def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,
     t = config.trainer
     ckpt_dir = run_dir / CHECKPOINT_DIR
     checkpoints: list[Callback] = [
-        ModelCheckpoint(dirpath=ckpt_dir, filename=BEST, monitor=MONITOR, mode="min",
+        ModelCheckpoint(dirpath=ckpt_dir, filename=BEST, monitor=t.monitor,
+                        mode=MONITORS[t.monitor],
                         save_top_k=1, auto_insert_metric_name=False,
                         enable_version_counter=False),
         LastCheckpoint(ckpt_dir / f"{LAST}.ckpt", t.checkpoint_every_n_steps)]
@@ -241,5 +243,6 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
     best_score = (float(best_cb.best_model_score) if best_cb and best_cb.best_model_score
                   is not None else None)
     return TrainResult(run_dir=run_dir, last_checkpoint=last, best_checkpoint=best_path,
-                       best_rmse=best_score, global_step=trainer.global_step,
+                       best_score=best_score, monitor=config.trainer.monitor,
+                       global_step=trainer.global_step,
                        epoch=trainer.current_epoch)
