@@ -20,8 +20,9 @@ BUNDLED: dict[str, tuple[str, str]] = {
     "tode-synth-160-mask": ("tode-synth-160-mask.safetensors",
                             "experimental: tode-synth-160 fine-tuned with a transparency head "
                             "on renders of every simulated camera (D435, D415, L515, "
-                            "heuristic); policy auto by default; worse than tode-synth-160 "
-                            "on the real D435 frame (docs/pretrained.md)"),
+                            "heuristic); policy auto by default; mask IoU 0.40-0.51 on "
+                            "synthetic tests, worse than tode-synth-160 on the real D435 "
+                            "frame (docs/pretrained.md)"),
 }
 #: what ``from_pretrained()`` and ``tode complete`` load when no name is given
 DEFAULT_PRETRAINED = "tode-synth-160"
