@@ -196,10 +196,13 @@ def test_openvino_names_the_precision_it_compiled(tmp_path: Path,
     checkpoint = _tiny_checkpoint(tmp_path)
     f32 = DepthCompleter.from_checkpoint(checkpoint, engine="openvino", threads=1)
     assert f32.runner.precision_ran == "f32"
-    if "f16" not in native_precisions(current_cpu()):  # f16 falls back to f32 here
+    native = native_precisions(current_cpu())
+    if "f16" not in native:
+        # f16 falls back to a precision the CPU has: f32, or bf16 where it has bf16 units
+        # (seen on an AMD EPYC with AVX-512 bf16); never reported as f16
         f16 = DepthCompleter.from_checkpoint(checkpoint, engine="openvino", precision="f16",
                                              threads=1)
-        assert f16.runner.precision_ran == "f32"
+        assert f16.runner.precision_ran == ("bf16" if "bf16" in native else "f32")
 
 
 def test_compiled_networks_are_cached_per_precision(tmp_path: Path,
