@@ -14,6 +14,13 @@ DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
 #: the model option that adds TODE-Trans's transparency head (:class:`tode.models.TodeTrans`)
 MASK_HEAD_OPTION = "mask_head"
 
+#: the TransCG reader's ``mask_policy``: "reference", TransCG's training rule (gt-mask AND
+#: valid GT in cluttered scenes, every valid GT pixel in isolated ones; the default), or
+#: "objects", the annotated objects' mask as stored (what a transparency head must learn)
+MASK_POLICY_REFERENCE = "reference"
+MASK_POLICY_OBJECTS = "objects"
+MASK_POLICIES = (MASK_POLICY_REFERENCE, MASK_POLICY_OBJECTS)
+
 #: the non-learned fills of :mod:`tode.engine.fills` (``tode eval --model``)
 FILLS = ("raw", "nearest", "inpaint")
 

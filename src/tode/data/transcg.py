@@ -18,6 +18,7 @@ from tode.data.base import FrameDataset, FrameRef
 from tode.data.io import read_depth_png_units, read_intrinsics, read_json, read_mask, read_rgb
 from tode.data.sample import RawFrame
 from tode.errors import InputError
+from tode.names import MASK_POLICIES, MASK_POLICY_REFERENCE
 
 
 class TransCGCamera:
@@ -39,9 +40,6 @@ CAMERAS = {
 }
 CAMERA_CHOICES = (*CAMERAS, "both")
 ROOT_METADATA = "metadata.json"
-#: ``mask_policy`` choices: "reference" = TransCG's training rule (gt-mask AND valid GT in
-#: cluttered scenes, all valid GT in isolated ones); "objects" = the annotated object mask
-MASK_POLICIES = ("reference", "objects")
 
 
 def available_splits(root: str | Path) -> list[str]:
@@ -80,7 +78,7 @@ class TransCG(FrameDataset):
     kind = "transcg"
 
     def __init__(self, root: str | Path, split: str | None = None, *, camera: str = "both",
-                 mask_policy: str = "reference", **common: Any) -> None:
+                 mask_policy: str = MASK_POLICY_REFERENCE, **common: Any) -> None:
         if camera not in CAMERA_CHOICES:
             raise InputError(f"camera must be one of {', '.join(CAMERA_CHOICES)}, "
                              f"got {camera!r}")
@@ -132,7 +130,7 @@ class TransCG(FrameDataset):
         rgb = read_rgb(ref.files["rgb"])
         depth = read_depth_png_units(ref.files["depth"])
         gt = read_depth_png_units(ref.files["depth_gt"])
-        if self.mask_policy == "reference" and ref.extra["scene_type"] == "isolated":
+        if self.mask_policy == MASK_POLICY_REFERENCE and ref.extra["scene_type"] == "isolated":
             # the rule needs only valid GT here; finalize() ANDs with the range-limited GT
             mask = np.ones(gt.shape, dtype=bool)
         else:
@@ -141,6 +139,6 @@ class TransCG(FrameDataset):
 
     def load(self, index: int) -> dict[str, Any]:
         item = super().load(index)
-        if self.mask_policy == "reference":
+        if self.mask_policy == MASK_POLICY_REFERENCE:
             item["mask"] &= item["depth_gt"] > 0
         return item

@@ -16,7 +16,7 @@ from tode.cli_args import (
     parse_size,
 )
 from tode.errors import InputError
-from tode.names import FILLS, MASK_HEAD_OPTION
+from tode.names import FILLS, MASK_HEAD_OPTION, MASK_POLICY_OBJECTS, MASK_POLICY_REFERENCE
 from tode.protocols import PROTOCOLS, get_protocol
 
 DEFAULT_REPORT_FRAMES = 12
@@ -110,10 +110,11 @@ def main(argv: list[str]) -> int:
     if mask_head and not dataset.has_masks:
         print("the model has a transparency head, but the dataset has no masks: its mask "
               "is not scored (shown in the report only)")
-    if mask_head and getattr(dataset, "mask_policy", None) == "reference":
+    if mask_head and getattr(dataset, "mask_policy", None) == MASK_POLICY_REFERENCE:
         print("note: the mask IoU and F1 are scored against TransCG's reference mask, which "
-              "is the whole frame in isolated scenes; --dataset-option mask_policy=objects "
-              "scores the objects' masks (the depth metrics then use them too)")
+              "is the whole frame in isolated scenes; --dataset-option "
+              f"mask_policy={MASK_POLICY_OBJECTS} scores the objects' masks (the depth "
+              "metrics then use them too)")
     print(format_table({method.name: result.summary}, protocol.name))
     if args.out:
         out = Path(args.out)

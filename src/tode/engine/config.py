@@ -27,7 +27,12 @@ from tode.cli_args import parse_key_value
 from tode.data.kinds import ON_ERROR_CHOICES, kind_names
 from tode.data.preprocess import Preprocessing, PreprocessingError
 from tode.errors import InputError
-from tode.names import DEPTH_LOSSES, MASK_HEAD_OPTION
+from tode.names import (
+    DEPTH_LOSSES,
+    MASK_HEAD_OPTION,
+    MASK_POLICY_OBJECTS,
+    MASK_POLICY_REFERENCE,
+)
 from tode.protocols import PROTOCOLS
 
 #: ``trainer.precision``: Lightning's precision strings for training (the inference modes of
@@ -343,22 +348,17 @@ def _validate(config: TrainConfig) -> None:
                   "the key out to train the whole network")
 
 
-#: TransCG's mask policy that gives the annotated objects' masks (its "reference" rule marks
-#: every valid pixel of an isolated scene, one object alone, as transparent)
-OBJECT_MASK_POLICY = "objects"
-
-
 def _check_object_masks(data: DataConfig, bad: Callable[[str, str], InputError]) -> None:
     """Refuse a TransCG dataset read with the reference mask rule where a transparency head
     is trained or scored: that rule's isolated-scene masks are the whole frame, not the
     object, and would teach (or score) the head that everything is transparent."""
     for group in ("train", "val"):
         for i, ds in enumerate(getattr(data, group)):
-            policy = ds.options.get("mask_policy", "reference")
-            if ds.kind == "transcg" and policy != OBJECT_MASK_POLICY:
+            policy = ds.options.get("mask_policy", MASK_POLICY_REFERENCE)
+            if ds.kind == "transcg" and policy != MASK_POLICY_OBJECTS:
                 raise bad(f"data.{group}[{i}].options.mask_policy",
                           f"the transparency head is trained or scored on this dataset, so it "
-                          f"needs the objects' masks: set mask_policy: {OBJECT_MASK_POLICY} "
+                          f"needs the objects' masks: set mask_policy: {MASK_POLICY_OBJECTS} "
                           f"(TransCG's {policy!r} rule marks every valid pixel of an isolated "
                           "scene as transparent)")
 
