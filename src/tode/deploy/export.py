@@ -113,10 +113,16 @@ def _quiet_tracing() -> Iterator[None]:
         yield
 
 
+#: what :class:`SplitOutputs` puts before the network's node names in an ONNX export
+#: (``/net/encoder/...``), as its attribute ``net``
+SPLIT_OUTPUTS_PREFIX = "/net"
+
+
 class SplitOutputs(nn.Module):
     """A network with a mask head, its (N,2,H,W) output split into the two ONNX outputs
     (depth (N,1,H,W) metres, transparency logit (N,1,H,W)) by
-    :func:`tode.models.split_output`."""
+    :func:`tode.models.split_output`. Its node names start with
+    :data:`SPLIT_OUTPUTS_PREFIX`."""
 
     def __init__(self, net: nn.Module) -> None:
         super().__init__()

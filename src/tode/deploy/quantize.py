@@ -18,7 +18,9 @@ result like every mode):
   ``data/mix160``'s test_novel split), the patch embedding that reads the raw colour and
   depth, the last upsampling stage (``up4``, at the output's resolution) and the final
   head that turns features into metres: with ``up4`` quantized as well the RMSE moved by
-  +3.0% and delta 1.05 by -2.2 points (120 frames), without it +0.13% and -0.09 points.
+  +3.0% and delta 1.05 by -2.2 points (120 frames), without it +0.13% and -0.09 points;
+  the transparency head of a model with ``mask_head`` (its probability is thresholded, and
+  its quantization was never measured).
 The calibration (each quantized tensor's range) is computed once from frames of a
 ``tode synth`` set (:func:`calibrate`, ``python -m tode.deploy.quantize``) and kept beside
 the checkpoint as ``<stem>.int8-calibration.json`` (:func:`calibration_path`; the bundled
@@ -46,9 +48,9 @@ from tode.errors import InputError
 CALIBRATION_SUFFIX = ".int8-calibration.json"
 #: the operators quantized (those of :func:`float_nodes` excepted)
 QUANTIZED_OPS = ("Conv",)
-#: node-name prefixes kept in float: the patch embedding, the last upsampling stage and the
-#: final head
-FLOAT_PREFIXES = ("/encoder/patch_embed/", "/decoder/up4/", "/final")
+#: node-name prefixes kept in float: the patch embedding, the last upsampling stage, the
+#: final head and the transparency head (``mask_final``, a model with ``mask_head``)
+FLOAT_PREFIXES = ("/encoder/patch_embed/", "/decoder/up4/", "/final", "/mask_final")
 #: frames of the ``fit`` split used to calibrate by default
 DEFAULT_CALIBRATION_FRAMES = 200
 CALIBRATION_SPLIT = "fit"
@@ -62,9 +64,14 @@ def calibration_path(model_file: Path) -> Path:
 
 def float_nodes(graph: Any) -> list[str]:
     """Names of the nodes of :data:`QUANTIZED_OPS` in the ONNX ``graph`` of a TODE export
-    that stay in float: those under :data:`FLOAT_PREFIXES`."""
-    return [node.name for node in graph.node
-            if node.op_type in QUANTIZED_OPS and node.name.startswith(FLOAT_PREFIXES)]
+    that stay in float: those under :data:`FLOAT_PREFIXES`, also where the export of a
+    model with the transparency head wraps every name in
+    :data:`tode.deploy.export.SPLIT_OUTPUTS_PREFIX`."""
+    from tode.deploy.export import SPLIT_OUTPUTS_PREFIX
+
+    wrapped = tuple(SPLIT_OUTPUTS_PREFIX + prefix for prefix in FLOAT_PREFIXES)
+    return [node.name for node in graph.node if node.op_type in QUANTIZED_OPS
+            and node.name.startswith(FLOAT_PREFIXES + wrapped)]
 
 
 def _quantize(onnx_path: Path, out_path: Path, calibration: Path,
