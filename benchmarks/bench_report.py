@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shlex
 import sys
 from pathlib import Path
 
@@ -33,10 +34,31 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def cpu_details() -> str:
+    """The CPU's family and model numbers (/proc/cpuinfo) and the units tode's modes
+    depend on (:func:`tode.deploy.cpu.describe`'s flags), e.g. ``family 25 model 1, avx2;
+    no bf16 units``: CPUs of one model name differ (AVX2-only and AVX-512 AMD EPYCs)."""
+    from tode.deploy.cpu import current_cpu, describe
+
+    numbers = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("cpu family", "model") and key.strip() not in numbers:
+                numbers[key.strip()] = value.strip()
+    except OSError:
+        pass
+    cpu = current_cpu()
+    units = describe(cpu)[len(cpu.model):].strip(" ()")
+    family = (f"family {numbers['cpu family']} model {numbers['model']}, "
+              if len(numbers) == 2 else "")
+    return family + units
+
+
 def machine_line(device: str = "cpu") -> str:
     """One line naming the machine, thread count, torch version and GPU (if used)."""
     parts = [f"CPU: {cpu_name()} ({os.cpu_count()} logical CPUs, torch threads "
-             f"{torch.get_num_threads()})", f"torch {torch.__version__}",
+             f"{torch.get_num_threads()}; {cpu_details()})", f"torch {torch.__version__}",
              f"load average {os.getloadavg()[0]:.1f}"]
     if device.startswith("cuda") and torch.cuda.is_available():
         parts.insert(1, f"GPU: {torch.cuda.get_device_name()}")
@@ -48,7 +70,7 @@ def command_line() -> str:
     script = Path(sys.argv[0]).resolve()
     if script.is_relative_to(ROOT):
         script = script.relative_to(ROOT)
-    return " ".join(["python", str(script), *sys.argv[1:]])
+    return shlex.join(["python", str(script), *sys.argv[1:]])
 
 
 def update_section(name: str, body: str, path: Path = BENCHMARKS_MD) -> None:
