@@ -41,7 +41,7 @@ from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
 from tode.deploy import DepthCompleter
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
-from tode.metrics import MASK_THRESHOLD, compute_metrics, pooled_mask_scores, valid_gt
+from tode.metrics import MASK_KEYS, MASK_THRESHOLD, compute_metrics, pooled_mask_scores, valid_gt
 from tode.models import load_checkpoint
 from tode.names import FILLS
 from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path
@@ -118,7 +118,8 @@ def fixture_figures(checkpoint: Path, fixture: Path = FIXTURE) -> dict[str, floa
     method = model_method(model, "tode")
     summary = evaluate(method, dataset, PROTOCOL, batch_size=len(dataset),
                        progress=False).summary
-    return {"frames": len(dataset), **{k: float(summary[k]) for k in SHOWN}}
+    return {"frames": len(dataset),
+            **{k: float(summary[k]) for k in (*SHOWN, *MASK_KEYS) if k in summary}}
 
 
 #: targets of issue #20 (model card): mask IoU, RMSE outside the mask against the raw
@@ -383,7 +384,9 @@ def markdown(results: dict[str, Any]) -> str:
              "float32 (not `tode complete`'s default engine mode; BENCHMARKS' Speed section "
              "has what the other modes change).", "",
              f"Checkpoint: `{results['checkpoint']}` (SHA-256 "
-             f"`{results['weights_sha256'][:16]}...`); before: `{results['before']}`.", ""]
+             f"`{results['weights_sha256'][:16]}...`); before: `{results['before']}`"
+             + "".join(f"; {label}: `{path}`" for label, path in results.get("also", {}).items())
+             + ".", ""]
     lines += profile_markdown(results["profiles"])
     header = "| method | RMSE | REL | MAE | d1.05 | d1.10 | d1.25 |\n|---|---|---|---|---|---|---|"
     for split, entry in results["synthetic"].items():
@@ -412,13 +415,22 @@ def markdown(results: dict[str, Any]) -> str:
     fx = results["fixture"]
     lines += ["", f"Committed fixture `{fx['dir']}` ({fx['frames']} frames, "
               f"`tests/test_pretrained.py` recomputes it): masked RMSE {fx['rmse']:.4f} m "
-              "(the network's output, no policy)."]
+              "(the network's output, no policy)"
+              + (f", mask IoU {fx['mask_iou']:.4f}" if "mask_iou" in fx else "") + "."]
     lat = results["latency"]
     lines += ["", f"Latency (`DepthCompleter`, torch, CPU, {lat['threads']} threads, a "
               f"1280x720 frame at {lat['size'][0]}x{lat['size'][1]}, {LATENCY_CALLS} warm "
               f"calls): min {1000 * lat['min_s']:.0f} ms, median {1000 * lat['median_s']:.0f} "
               f"ms, max {1000 * lat['max_s']:.0f} ms per frame."]
     return "\n".join(lines)
+
+
+def _labelled(item: str) -> tuple[str, Path]:
+    """``LABEL=PATH`` of ``--also``, the file checked."""
+    label, sep, path = item.partition("=")
+    if not sep or not label or not Path(path).is_file():
+        raise SystemExit(f"--also {item!r}: expected LABEL=PATH with an existing file")
+    return label, Path(path)
 
 
 def main() -> None:
@@ -430,6 +442,8 @@ def main() -> None:
     parser.add_argument("--before", type=Path, default=BEFORE,
                         help="the previous bundled weights, scored beside it where the file "
                         "exists (default: stage 3's, see configs/pretrained-mix.yaml)")
+    parser.add_argument("--also", action="append", default=[], metavar="LABEL=PATH",
+                        help="another checkpoint scored beside them under LABEL (repeatable)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/pretrained")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--write-fixture", action="store_true",
@@ -447,8 +461,12 @@ def main() -> None:
     before = args.before if args.before is not None and args.before.is_file() else None
     if before is not None:
         completers[OLD] = DepthCompleter.from_checkpoint(before)
+    also = dict(_labelled(item) for item in args.also)
+    completers.update({label: DepthCompleter.from_checkpoint(path)
+                       for label, path in also.items()})
     results = {"checkpoint": _shown(checkpoint), "weights_sha256": sha256(checkpoint),
                "before": None if before is None else _shown(before),
+               "also": {label: _shown(path) for label, path in also.items()},
                "data": str(args.data),
                "profiles": synthetic_profiles(completers, args.data),
                "synthetic": ({} if args.no_full_splits

@@ -1,9 +1,11 @@
 """The low-precision modes against float32, on trained weights and realistic frames.
 
 Random weights give near-constant outputs that hide low-precision errors, and noise frames
-say nothing about accuracy, so these tests run the bundled ``tode-synth-160`` on the
-committed fixture ``tests/fixtures/pretrained-card`` (four 160x120 ``tode synth`` frames
-with ground truth and mask) and compare each mode's output with the float32 output of
+say nothing about accuracy, so these tests run the bundled default (``tode-synth-160``'s
+network with the transparency head; its depth, scored here under policy ``replace``, is
+``tode-synth-160``'s, which ``modes.json`` measured) on the committed fixture
+``tests/fixtures/pretrained-card`` (four 160x120 ``tode synth`` frames with ground truth
+and mask) and compare each mode's output with the float32 output of
 the same frames.
 
 The check a mode must pass is derived from what ``benchmarks/speed.py`` recorded in

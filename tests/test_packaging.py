@@ -51,7 +51,10 @@ def test_the_wheel_holds_every_module(wheel: zipfile.ZipFile) -> None:
 
 
 def test_the_wheel_holds_the_bundled_models_and_modes_json(wheel: zipfile.ZipFile) -> None:
-    data = [f"tode/pretrained/{file}" for file, _ in BUNDLED.values()] + [
+    # every bundled model ships its int8 calibration (tode.deploy.quantize.calibration_path)
+    calibrations = [f"tode/pretrained/{Path(file).stem}.int8-calibration.json"
+                    for file, _ in BUNDLED.values()]
+    data = [f"tode/pretrained/{file}" for file, _ in BUNDLED.values()] + calibrations + [
         "tode/deploy/modes.json", "tode/colormaps.npz"]
     for name in data:
         assert wheel.read(name) == (SRC / name).read_bytes(), name

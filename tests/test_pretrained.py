@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 
 import tode
 from tode.deploy import DepthCompleter
@@ -39,6 +40,20 @@ def test_the_default_is_listed_first_and_within_the_size_limit() -> None:
     for name in BUNDLED:
         path = pretrained_path(name)
         assert path.suffix == ".safetensors" and path.stat().st_size <= MAX_BUNDLED_BYTES
+
+
+def test_the_default_is_tode_synth_160_with_a_head_and_its_depth_network_unchanged() -> None:
+    """The card's claim: the default's depth is tode-synth-160's bit for bit, because every
+    weight and BatchNorm statistic but the transparency head's is tode-synth-160's."""
+    from safetensors.torch import load_file
+
+    from tode.models.tode_trans import MASK_HEAD_MODULE
+
+    default = load_file(pretrained_path())
+    plain = load_file(pretrained_path("tode-synth-160"))
+    head = {k for k in default if k.startswith(MASK_HEAD_MODULE + ".")}
+    assert head and set(default) - head == set(plain)
+    assert all(torch.equal(default[k], plain[k]) for k in plain)
 
 
 def test_an_unknown_name_names_the_bundled_ones() -> None:
@@ -71,6 +86,8 @@ def test_tode_complete_without_checkpoint_uses_the_bundled_model(tmp_path: Path)
     assert f"using the bundled model {DEFAULT_PRETRAINED}" in run.stderr
     completed = cv2.imread(str(out / "c_depth.png"), cv2.IMREAD_UNCHANGED)
     assert completed.dtype == np.uint16 and (completed[45:75, 65:95] > 300).all()
+    # the default has the transparency head: its mask is written beside the depth
+    assert (out / "c_mask.png").is_file()
     # a bundled name given to --checkpoint works the same
     run = subprocess.run([sys.executable, "-m", "tode.cli", "complete", "--checkpoint",
                           DEFAULT_PRETRAINED, "--rgb", str(tmp_path / "c_Color.png"), "--depth",
@@ -120,3 +137,9 @@ def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
     summary = evaluate(method, dataset, "transcg", batch_size=4, progress=False).summary
     assert summary["rmse"] == pytest.approx(fixture["rmse"], rel=1e-3)
     assert f"{fixture['rmse']:.4f}" in CARD.read_text()
+    # a model with the head: its mask figure too (the depth alone does not tie the head's
+    # weights when the rest of the network is another model's, frozen)
+    assert ("mask_iou" in fixture) == ("mask_iou" in summary)
+    if "mask_iou" in fixture:
+        assert summary["mask_iou"] == pytest.approx(fixture["mask_iou"], abs=1e-3)
+        assert f"{fixture['mask_iou']:.4f}" in CARD.read_text()

@@ -14,18 +14,18 @@ from tode.errors import InputError
 
 #: name -> file in this folder, and what it is (shown by ``tode complete --help``)
 BUNDLED: dict[str, tuple[str, str]] = {
+    "tode-synth-160-mask": ("tode-synth-160-mask.safetensors",
+                            "the default: tode-synth-160's network unchanged (its depth bit "
+                            "for bit) with a transparency head trained on renders of every "
+                            "simulated camera (D435, D415, L515, heuristic); policy auto by "
+                            "default: the raw depth kept exactly outside the transparent "
+                            "objects it finds (docs/pretrained.md)"),
     "tode-synth-160": ("tode-synth-160.safetensors",
                        "TODE-Trans (residual on the hole-filled raw depth), trained only on "
-                       "`tode synth` renders at 160x120"),
-    "tode-synth-160-mask": ("tode-synth-160-mask.safetensors",
-                            "experimental: tode-synth-160 fine-tuned with a transparency head "
-                            "on renders of every simulated camera (D435, D415, L515, "
-                            "heuristic); policy auto by default; mask IoU 0.40-0.51 on "
-                            "synthetic tests, worse than tode-synth-160 on the real D435 "
-                            "frame (docs/pretrained.md)"),
+                       "`tode synth` renders at 160x120; no head, policy replace by default"),
 }
 #: what ``from_pretrained()`` and ``tode complete`` load when no name is given
-DEFAULT_PRETRAINED = "tode-synth-160"
+DEFAULT_PRETRAINED = "tode-synth-160-mask"
 FOLDER = Path(__file__).resolve().parent
 
 
