@@ -359,3 +359,14 @@ def test_train_only_and_monitor_are_checked_before_training(tmp_path: Path) -> N
     with pytest.raises(InputError, match=r"'trainer\.monitor': 'val/mask_iou' scores a "
                                          r"transparency head"):
         config_from_dict(tiny_config(tmp_path / "run", monitor="val/mask_iou"))
+
+
+def test_fine_tuning_into_a_head_allows_the_heads_own_options_only() -> None:
+    from tode.engine.train import adds_mask_head
+
+    source = {"name": "tode", "residual": "filled"}
+    assert adds_mask_head(source, {**source, "mask_head": True})
+    assert adds_mask_head(source, {**source, "mask_head": True,
+                                   "mask_head_inputs": "features+input"})
+    assert not adds_mask_head(source, {**source, "mask_head_inputs": "features+input"})
+    assert not adds_mask_head(source, {"name": "tode", "residual": "raw", "mask_head": True})

@@ -233,6 +233,30 @@ def test_mask_head_adds_a_logit_channel_and_leaves_the_depth_network_alone(
     assert sum(p.numel() for p in plain.parameters()) == EXPECTED_PARAMS
 
 
+def test_a_mask_head_on_the_input_reads_features_colour_depth_and_the_correction() -> None:
+    """mask_head_inputs="features+input": the head's first conv reads the decoder's last
+    features, the network's input (colour, raw depth) and the depth head's output before
+    the residual add; recomputed here from the parts, its logit is the model's."""
+    from tode.models import split_output
+
+    torch.manual_seed(0)
+    model = build_model("tode", residual="filled", mask_head=True,
+                        mask_head_inputs="features+input").eval()
+    plain = build_model("tode", residual="filled", mask_head=True).eval()
+    assert model.mask_final[0].in_channels == plain.mask_final[0].in_channels + 4 + 1
+    seen: dict[str, torch.Tensor] = {}
+    model.decoder.register_forward_hook(lambda m, i, o: seen.update(features=o))
+    model.final[3].register_forward_hook(lambda m, i, o: seen.update(correction=o))
+    rgb, depth = _inputs(2, 32, 48)  # multiples of 16: no padding
+    with torch.no_grad():
+        _, logit = split_output(model(rgb, depth))
+        expected = model.mask_final(torch.cat([seen["features"], rgb, depth,
+                                               seen["correction"]], dim=1))
+    torch.testing.assert_close(logit, expected)
+    with pytest.raises(ValueError, match="mask_head_inputs must be one of"):
+        build_model("tode", mask_head=True, mask_head_inputs="rgb")
+
+
 def test_split_output_takes_one_or_two_channels_only() -> None:
     from tode.models import split_output
 

@@ -13,6 +13,8 @@ DEPTH_LOSSES: tuple[str, ...] = get_args(DepthLoss)
 
 #: the model option that adds TODE-Trans's transparency head (:class:`tode.models.TodeTrans`)
 MASK_HEAD_OPTION = "mask_head"
+#: the option of what that head reads (``tode.models.tode_trans.MASK_HEAD_INPUTS``)
+MASK_HEAD_INPUTS_OPTION = "mask_head_inputs"
 
 #: the TransCG reader's ``mask_policy``: "reference", TransCG's training rule (gt-mask AND
 #: valid GT in cluttered scenes, every valid GT pixel in isolated ones; the default), or

@@ -33,7 +33,7 @@ from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
 from tode.fileio import atomic_path, check_writable, write_text_atomic
 from tode.models import load_checkpoint
-from tode.names import MASK_HEAD_OPTION
+from tode.names import MASK_HEAD_INPUTS_OPTION, MASK_HEAD_OPTION
 from tode.pretrained import BUNDLED, pretrained_path
 
 CHECKPOINT_DIR = "checkpoints"
@@ -142,9 +142,10 @@ def build_module(config: TrainConfig) -> TodeModule:
 def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
     """Whether model config ``wanted`` is ``source`` plus the transparency head: the same
     name and other options, ``mask_head`` true in ``wanted`` and absent or false in
-    ``source``."""
+    ``source`` (the head's own options, such as ``mask_head_inputs``, may differ)."""
     def others(config: Mapping[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in config.items() if k != MASK_HEAD_OPTION}
+        return {k: v for k, v in config.items()
+                if k not in (MASK_HEAD_OPTION, MASK_HEAD_INPUTS_OPTION)}
 
     return (wanted.get(MASK_HEAD_OPTION) is True and not source.get(MASK_HEAD_OPTION, False)
             and others(source) == others(wanted))

@@ -46,6 +46,10 @@ Residual = bool | Literal["raw", "filled"]
 RESIDUAL_MODES = (False, True, "raw", "filled")
 Inputs = Literal["rgbd", "rgb", "depth"]
 INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
+#: what the transparency head reads: the decoder's last features, or those with the
+#: network's input (padded) and the depth head's correction beside them
+MaskHeadInputs = Literal["features", "features+input"]
+MASK_HEAD_INPUTS = ("features", "features+input")
 
 
 def _eps(bn_eps: BnEps, slip_channels: int | None = None) -> float:
@@ -154,6 +158,11 @@ class TodeTrans(nn.Module):
             on the decoder's last features, giving the logit of the probability that each
             pixel belongs to a transparent object. The output is then (N,2,H,W): depth
             in metres and that logit (:func:`~tode.models.common.split_output`).
+        mask_head_inputs: what the transparency head reads: "features" (the decoder's
+            last features) or "features+input": those, the network's input (colour and
+            raw depth) and the depth head's output before the residual add, concatenated,
+            so that a head trained on a frozen network sees the colour edges and where
+            the depth head changes the raw depth.
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -162,12 +171,16 @@ class TodeTrans(nn.Module):
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
                  drop_path_rate: float = 0.1, pad_mode: str = "replicate",
                  init_depth: float | None = 1.0, residual: Residual = False,
-                 mask_head: bool = False) -> None:
+                 mask_head: bool = False, mask_head_inputs: MaskHeadInputs = "features"
+                 ) -> None:
         super().__init__()
         if residual not in RESIDUAL_MODES:
             raise ValueError(f"residual must be one of {RESIDUAL_MODES}, got {residual!r}")
         if inputs not in INPUT_CHANNELS:
             raise ValueError(f"inputs must be one of {sorted(INPUT_CHANNELS)}, got {inputs!r}")
+        if mask_head_inputs not in MASK_HEAD_INPUTS:
+            raise ValueError(f"mask_head_inputs must be one of {MASK_HEAD_INPUTS}, got "
+                             f"{mask_head_inputs!r}")
         _eps(bn_eps)  # validates bn_eps before anything is built
         if residual and inputs == "rgb":
             raise ValueError(f"residual={residual!r} adds the raw depth, so it needs inputs "
@@ -187,9 +200,12 @@ class TodeTrans(nn.Module):
             nn.ReLU(),
         )
         self.mask_head = bool(mask_head)
+        self.mask_head_inputs = mask_head_inputs
         if self.mask_head:
+            # the input's channels and the one of the depth head's output
+            extra = INPUT_CHANNELS[inputs] + 1 if mask_head_inputs == "features+input" else 0
             self.mask_final = nn.Sequential(
-                nn.Conv2d(DECODER_CHANNELS[-1], MASK_HEAD_CHANNELS, 3, padding=1),
+                nn.Conv2d(DECODER_CHANNELS[-1] + extra, MASK_HEAD_CHANNELS, 3, padding=1),
                 nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
                 nn.ReLU(),
                 nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
@@ -223,13 +239,17 @@ class TodeTrans(nn.Module):
         features = self.decoder(f1, f2, f3, f4)
         hidden = self.final[:3](features)
         # the output conv, the residual add and the ReLU run in float32 under autocast
-        correction = crop_to(float32_layer(self.final[3], hidden), size)
+        head_out = float32_layer(self.final[3], hidden)
+        correction = crop_to(head_out, size)
         if self.residual:
             base = fill_missing_depth(depth) if self.residual == "filled" else depth
             correction = correction + base.to(correction.dtype)
         out = self.final[4](correction)
         if not self.mask_head:
             return out
+        if self.mask_head_inputs == "features+input":
+            features = torch.cat([features, x.to(features.dtype), head_out.to(features.dtype)],
+                                 dim=1)
         logit = crop_to(float32_layer(self.mask_final[3], self.mask_final[:3](features)), size)
         return torch.cat([out, logit], dim=1)
 
