@@ -36,6 +36,8 @@ pytest.importorskip("rosbags", reason="rosbags (the 'ros' extra) is not installe
 ENGINE = ["--engine", "torch", "--precision", "f32"]
 OUT_DEPTH = "/tode/depth/image_raw"
 OUT_INFO = "/tode/depth/camera_info"
+#: written beside them because the bundled default has a transparency head
+OUT_MASK = "/tode/mask/image_raw"
 COUNT = 3
 #: 32FC1 input is metres computed by the test in float64: within a millimetre of the
 #: uint16 run (the network sees depths that differ in the last float32 bit)
@@ -58,8 +60,9 @@ def _stamp(msg) -> int:
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
-def _complete_folder(tmp: Path, items) -> list[np.ndarray]:
-    """What ``tode complete --folder`` writes for ``items``: uint16 mm per frame."""
+def _complete_folder(tmp: Path, items) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """What ``tode complete --folder`` writes for ``items``: uint16 mm per frame, and the
+    uint8 transparency mask of each (the bundled default has the head)."""
     folder, out = tmp / "in", tmp / "out"
     (folder / "color").mkdir(parents=True)
     (folder / "depth").mkdir()
@@ -71,15 +74,17 @@ def _complete_folder(tmp: Path, items) -> list[np.ndarray]:
         f'{{"fx": {K[0, 0]}, "fy": {K[1, 1]}, "cx": {K[0, 2]}, "cy": {K[1, 2]}}}')
     assert tode_main(["complete", "--folder", str(folder), "--out", str(out), "--no-viz",
                       *ENGINE]) == EXIT_OK
-    return [cv2.imread(str(out / f"{i}_depth.png"), cv2.IMREAD_UNCHANGED)
+    read = [(cv2.imread(str(out / f"{i}_depth.png"), cv2.IMREAD_UNCHANGED),
+             cv2.imread(str(out / f"{i}_mask.png"), cv2.IMREAD_UNCHANGED))
             for i in range(len(items))]
+    return [depth for depth, _ in read], [mask for _, mask in read]
 
 
 @pytest.fixture(scope="module")
-def d415(tmp_path_factory) -> tuple[list, list[np.ndarray]]:
-    """The 640x360 test frames and tode complete's completed depth of each."""
+def d415(tmp_path_factory) -> tuple[list, list[np.ndarray], list[np.ndarray]]:
+    """The 640x360 test frames, and tode complete's completed depth and mask of each."""
     items = frames(COUNT)
-    return items, _complete_folder(tmp_path_factory.mktemp("d415"), items)
+    return items, *_complete_folder(tmp_path_factory.mktemp("d415"), items)
 
 
 def test_pairing_takes_the_nearest_stamps_once_within_the_bound() -> None:
@@ -128,7 +133,7 @@ def test_wrapper_encodings_and_compressed_images_decode() -> None:
 ])
 def test_bag_round_trip(d415, tmp_path, capsys, storage, depth_encoding, rgb_encoding,
                         out_name) -> None:
-    items, reference = d415
+    items, reference, masks = d415
     bag = tmp_path / "in"
     stamps = write_bag(bag, storage, items, depth_encoding, rgb_encoding)
     out = tmp_path / out_name
@@ -139,16 +144,18 @@ def test_bag_round_trip(d415, tmp_path, capsys, storage, depth_encoding, rgb_enc
     assert out.is_file() == out_name.endswith(".mcap")
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
     got, given = read_topics(out), read_topics(bag)
-    # the input topics are copied as they were, beside the completion's two
-    assert set(got) == set(given) | {OUT_DEPTH, OUT_INFO}
+    # the input topics are copied as they were, beside the completion's three
+    assert set(got) == set(given) | {OUT_DEPTH, OUT_INFO, OUT_MASK}
     for topic, messages in given.items():
         assert [t for t, _ in got[topic]] == [t for t, _ in messages]
     depth_log_times = [t for t, _ in given[DEPTH_TOPIC]]
     assert [t for t, _ in got[OUT_DEPTH]] == depth_log_times
     assert len(got[OUT_INFO]) == COUNT
-    for n, ((_, msg), (_, info)) in enumerate(zip(got[OUT_DEPTH], got[OUT_INFO], strict=True)):
-        assert _stamp(msg) == _stamp(info) == stamps[n]
+    for n, ((_, msg), (_, info), (_, mask)) in enumerate(zip(
+            got[OUT_DEPTH], got[OUT_INFO], got[OUT_MASK], strict=True)):
+        assert _stamp(msg) == _stamp(info) == _stamp(mask) == stamps[n]
         assert msg.header.frame_id == info.header.frame_id == FRAME_ID
+        assert mask.encoding == "mono8" and np.array_equal(_pixels(mask), masks[n])
         assert msg.encoding == depth_encoding
         assert np.allclose(info.k.reshape(3, 3), items[n][2])
         depth = _pixels(msg)
@@ -253,7 +260,7 @@ def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
     code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, "--no-copy",
                         "--rerun", rrd)
     assert code == EXIT_OK, err
-    (_, mask), = read_topics(out)["/tode/mask/image_raw"]
+    (_, mask), = read_topics(out)[OUT_MASK]
     assert mask.encoding == "mono8" and (mask.width, mask.height) == (640, 360)
     assert np.all(_pixels(mask) == 128)
     entities = {chunk.entity_path for chunk in RrdReader(rrd).store().stream()}
@@ -265,7 +272,7 @@ def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
 
 def test_1280x720_frames_complete_from_a_bag(tmp_path, capsys) -> None:
     items = frames(1, D435)
-    reference = _complete_folder(tmp_path / "files", items)
+    reference, _ = _complete_folder(tmp_path / "files", items)
     bag, out = tmp_path / "in", tmp_path / "out.mcap"
     write_bag(bag, "mcap", items, extra_topic=False)
     code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, *ENGINE)
@@ -324,7 +331,7 @@ def _recording(path: Path, items) -> Path:
 
 def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tmp_path,
                                                                           capsys) -> None:
-    items, reference = d415
+    items, reference, masks = d415
     recording = _recording(tmp_path / "rec.db3", items)
     record, files = tmp_path / "live.mcap", tmp_path / "files"
     code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",
@@ -332,12 +339,13 @@ def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tm
     assert code == EXIT_OK, err
     assert f"completed {COUNT} frame(s)" in stdout and "0 dropped" in stdout
     topics = read_topics(record)
-    assert set(topics) == {RGB_TOPIC, DEPTH_TOPIC, INFO_TOPIC, OUT_DEPTH, OUT_INFO}
+    assert set(topics) == {RGB_TOPIC, DEPTH_TOPIC, INFO_TOPIC, OUT_DEPTH, OUT_INFO, OUT_MASK}
     for n, (rgb, depth, _) in enumerate(items):
         # the recording played back bit for bit, and completed as tode complete does
         assert np.array_equal(_pixels(topics[RGB_TOPIC][n][1]), rgb)
         assert np.array_equal(_pixels(topics[DEPTH_TOPIC][n][1]), depth)
         assert np.array_equal(_pixels(topics[OUT_DEPTH][n][1]), reference[n])
+        assert np.array_equal(_pixels(topics[OUT_MASK][n][1]), masks[n])
         written = cv2.imread(str(files / f"{n:06d}_depth.png"), cv2.IMREAD_UNCHANGED)
         assert np.array_equal(written, reference[n])
 
