@@ -51,8 +51,10 @@ def test_the_wheel_holds_every_module(wheel: zipfile.ZipFile) -> None:
 
 
 def test_the_wheel_holds_the_bundled_models_and_modes_json(wheel: zipfile.ZipFile) -> None:
-    # every bundled model ships its int8 calibration (tode.deploy.quantize.calibration_path)
-    calibrations = [f"tode/pretrained/{Path(file).stem}.int8-calibration.json"
+    from tode.deploy.quantize import calibration_path
+
+    # every bundled model ships its int8 calibration, where tode looks for it
+    calibrations = [calibration_path(Path("tode/pretrained") / file).as_posix()
                     for file, _ in BUNDLED.values()]
     data = [f"tode/pretrained/{file}" for file, _ in BUNDLED.values()] + calibrations + [
         "tode/deploy/modes.json", "tode/colormaps.npz"]
