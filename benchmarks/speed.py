@@ -431,8 +431,9 @@ def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
                       ) -> dict[str, dict[str, float]]:
     """Masked metrics of each engine (at the model's size) on the real D435 frame of
     ``../shared/real`` as ``tode complete`` completes it (1280x720 in, network output
-    resized back, default policy), on benchmarks/pretrained.py's transparent mask; empty
-    when the frame is missing."""
+    resized back) under policy ``replace`` (the network's depth everywhere, also for a
+    model with the transparency head), on benchmarks/pretrained.py's transparent mask;
+    empty when the frame is missing."""
     from pretrained import D435, MM_PER_M, REAL, _d435_mask
 
     from tode.data.io import read_depth_png_units, read_rgb
@@ -450,7 +451,10 @@ def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
     for name, engine in engines.items():
         def runner(rgb_net: np.ndarray, depth_net: np.ndarray, engine: Engine = engine
                    ) -> np.ndarray:
-            return engine(torch.from_numpy(rgb_net), torch.from_numpy(depth_net)).numpy()
+            # the depth channel alone (policy replace), also for a model with the head:
+            # the mode's accuracy is that of the network's depth
+            out = engine(torch.from_numpy(rgb_net), torch.from_numpy(depth_net))
+            return split_output(out)[0].numpy()
 
         runner.mask_head = False  # type: ignore[attr-defined]
         completer = DepthCompleter(runner, size, depth_range, rgb_resize=rgb_resize)
