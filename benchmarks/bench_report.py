@@ -36,23 +36,20 @@ def cpu_name() -> str:
 
 def cpu_details() -> str:
     """The CPU's family and model numbers (/proc/cpuinfo) and the units tode's modes
-    depend on (:func:`tode.deploy.cpu.describe`'s flags), e.g. ``family 25 model 1, avx2;
+    depend on (:func:`tode.deploy.cpu.describe_units`), e.g. ``family 25 model 1, avx2;
     no bf16 units``: CPUs of one model name differ (AVX2-only and AVX-512 AMD EPYCs)."""
-    from tode.deploy.cpu import current_cpu, describe
+    from tode.deploy.cpu import CPUINFO, current_cpu, describe_units
 
-    numbers = {}
+    numbers: dict[str, str] = {}
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() in ("cpu family", "model") and key.strip() not in numbers:
-                numbers[key.strip()] = value.strip()
+        for line in CPUINFO.read_text(encoding="utf-8", errors="replace").splitlines():
+            key, _, value = (part.strip() for part in line.partition(":"))
+            numbers.setdefault(key, value)
     except OSError:
         pass
-    cpu = current_cpu()
-    units = describe(cpu)[len(cpu.model):].strip(" ()")
     family = (f"family {numbers['cpu family']} model {numbers['model']}, "
-              if len(numbers) == 2 else "")
-    return family + units
+              if "cpu family" in numbers and "model" in numbers else "")
+    return family + describe_units(current_cpu())
 
 
 def machine_line(device: str = "cpu") -> str:

@@ -124,9 +124,15 @@ def family_key(cpu: CpuInfo) -> str | None:
     return f"{cpu.model} [{' '.join(cpu.flags) or 'no relevant flags'}]"
 
 
-def describe(cpu: CpuInfo) -> str:
-    """One line for people: the model and what it has units for."""
+def describe_units(cpu: CpuInfo) -> str:
+    """Its relevant flags and the low-precision units it lacks, e.g. ``avx2; no bf16
+    units``."""
     flags = "flags unknown" if cpu.flags is None else (" ".join(cpu.flags) or "no AVX2")
     missing = [p for p in ("bf16", "int8") if p not in native_precisions(cpu)]
     lacks = f"; no {'/'.join(missing)} units" if missing else ""
-    return f"{cpu.model} ({flags}{lacks})"
+    return flags + lacks
+
+
+def describe(cpu: CpuInfo) -> str:
+    """One line for people: the model and what it has units for."""
+    return f"{cpu.model} ({describe_units(cpu)})"
