@@ -29,9 +29,12 @@ def test_the_best_shift_is_the_one_that_reproduces_the_mask() -> None:
     assert best_logit_shift(logits, masks, gts)[0] == pytest.approx(-1.0)
 
 
-def test_calibrating_moves_only_the_head_bias_and_reaches_the_best_iou() -> None:
+@pytest.mark.parametrize(("inputs", "bias"), [("features", "mask_final.3.bias"),
+                                               ("pyramid", "mask_final.fine.3.bias")])
+def test_calibrating_moves_only_the_head_bias_and_reaches_the_best_iou(inputs: str,
+                                                                         bias: str) -> None:
     torch.manual_seed(0)
-    model = build_model("tode", mask_head=True).eval()
+    model = build_model("tode", mask_head=True, mask_head_inputs=inputs).eval()
     generator = torch.Generator().manual_seed(1)
     items = []
     for _ in range(4):
@@ -45,8 +48,8 @@ def test_calibrating_moves_only_the_head_bias_and_reaches_the_best_iou() -> None
     shift, table = calibrate_mask_head(model, items, batch_size=2)
     after = model.state_dict()
     changed = [k for k in before if not torch.equal(before[k], after[k])]
-    assert changed == ["mask_final.3.bias"]
-    assert torch.allclose(after["mask_final.3.bias"], before["mask_final.3.bias"] + shift)
+    assert changed == [bias]
+    assert torch.allclose(after[bias], before[bias] + shift)
     with torch.no_grad():
         logit = torch.cat([model(i["rgb"][None], i["depth"][None])[:, 1:] for i in items])
     masks = torch.stack([i["mask"] for i in items])

@@ -213,13 +213,15 @@ def test_filled_residual_starts_as_the_hole_filled_raw_depth() -> None:
     assert (out - filled).abs().max() < 0.1
 
 
+@pytest.mark.parametrize("inputs", ["features", "features+input", "pyramid"])
 @pytest.mark.parametrize("hw", [(32, 32), (37, 53)])
 def test_mask_head_adds_a_logit_channel_and_leaves_the_depth_network_alone(
-        hw: tuple[int, int]) -> None:
+        hw: tuple[int, int], inputs: str) -> None:
     from tode.models import split_output
 
     plain = build_model("tode", residual="filled").eval()
-    head = build_model("tode", residual="filled", mask_head=True).eval()
+    head = build_model("tode", residual="filled", mask_head=True,
+                       mask_head_inputs=inputs).eval()
     missing, unexpected = head.load_state_dict(plain.state_dict(), strict=False)
     assert not unexpected and missing and all(k.startswith("mask_final.") for k in missing)
     rgb, depth = _inputs(2, *hw)
@@ -255,6 +257,51 @@ def test_a_mask_head_on_the_input_reads_features_colour_depth_and_the_correction
     torch.testing.assert_close(logit, expected)
     with pytest.raises(ValueError, match="mask_head_inputs must be one of"):
         build_model("tode", mask_head=True, mask_head_inputs="rgb")
+
+
+def test_a_pyramid_mask_head_reads_the_fused_stage_features_top_down() -> None:
+    """mask_head_inputs="pyramid": restated from its layers' weights, the logit is the
+    1x1 laterals of the fused stage features summed top-down (nearest 2x), conv-BN-ReLU,
+    bilinear 2x, concatenated with the decoder's features, conv-BN-ReLU, 1x1 conv."""
+    import torch.nn.functional as F
+
+    from tode.models import split_output
+    from tode.models.tode_trans import mask_logit_conv
+
+    torch.manual_seed(0)
+    model = build_model("tode", residual="filled", mask_head=True,
+                        mask_head_inputs="pyramid").eval()
+    head = model.mask_final
+    assert mask_logit_conv(model) is head.fine[3]
+    seen: dict[str, object] = {}
+    model.encoder.register_forward_hook(lambda m, i, o: seen.update(stages=list(o)))
+    model.decoder.register_forward_hook(lambda m, i, o: seen.update(features=o))
+    rgb, depth = _inputs(2, 32, 48)  # multiples of 16: no padding
+    with torch.no_grad():
+        _, logit = split_output(model(rgb, depth))
+        f1, f2, f3, f4 = seen["stages"]
+        f2 = model.fuse(f1, f2)
+        f3 = model.fuse(f2, f3)
+        f4 = model.fuse(f3, f4)
+
+        def bn_relu(x: torch.Tensor, bn: torch.nn.BatchNorm2d) -> torch.Tensor:
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            shifted = (x - bn.running_mean[:, None, None]) * scale[:, None, None]
+            return torch.clamp(shifted + bn.bias[:, None, None], min=0.0)
+
+        def conv(x: torch.Tensor, layer: torch.nn.Conv2d) -> torch.Tensor:
+            return F.conv2d(x, layer.weight, layer.bias, padding=layer.padding)
+
+        top = conv(f4, head.lateral[3])
+        for level, stage in ((2, f3), (1, f2), (0, f1)):
+            top = conv(stage, head.lateral[level]) + top.repeat_interleave(
+                2, dim=2).repeat_interleave(2, dim=3)
+        mid = F.interpolate(bn_relu(conv(top, head.mid[0]), head.mid[1]), scale_factor=2,
+                            mode="bilinear", align_corners=False)
+        hidden = bn_relu(conv(torch.cat([mid, seen["features"]], dim=1), head.fine[0]),
+                         head.fine[1])
+        expected = conv(hidden, head.fine[3])
+    torch.testing.assert_close(logit, expected)
 
 
 def test_split_output_takes_one_or_two_channels_only() -> None:

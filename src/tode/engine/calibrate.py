@@ -25,7 +25,7 @@ from torch.utils.data import DataLoader, Dataset
 from tode.data import collate
 from tode.metrics import mask_counts, pooled_mask_scores
 from tode.models.common import split_output
-from tode.models.tode_trans import MASK_HEAD_MODULE
+from tode.models.tode_trans import mask_logit_conv
 
 #: the shifts of the logit tried (logit units: +1 multiplies the odds by e), finest near 0
 SHIFTS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(-30, 31))
@@ -65,9 +65,10 @@ def best_logit_shift(logits: torch.Tensor, masks: torch.Tensor, gts: torch.Tenso
 def calibrate_mask_head(model: nn.Module, dataset: Dataset, protocol: str = "transcg",
                         batch_size: int = 8) -> tuple[float, dict[float, float]]:
     """Add :func:`best_logit_shift` on ``dataset`` to the bias of the head's last layer
-    (``mask_final``), in place; returns the shift and the IoU table."""
+    (:func:`~tode.models.tode_trans.mask_logit_conv`), in place; returns the shift and
+    the IoU table."""
     shift, table = best_logit_shift(*collect_mask_logits(model, dataset, batch_size),
                                     protocol)
     with torch.no_grad():
-        getattr(model, MASK_HEAD_MODULE)[-1].bias += shift
+        mask_logit_conv(model).bias += shift
     return shift, table

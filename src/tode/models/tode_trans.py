@@ -46,10 +46,13 @@ Residual = bool | Literal["raw", "filled"]
 RESIDUAL_MODES = (False, True, "raw", "filled")
 Inputs = Literal["rgbd", "rgb", "depth"]
 INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
-#: what the transparency head reads: the decoder's last features, or those with the
-#: network's input (padded) and the depth head's correction beside them
-MaskHeadInputs = Literal["features", "features+input"]
-MASK_HEAD_INPUTS = ("features", "features+input")
+#: what the transparency head reads: the decoder's last features, those with the
+#: network's input (padded) and the depth head's correction beside them, or those with the
+#: encoder's four stage features (:class:`MaskPyramidHead`)
+MaskHeadInputs = Literal["features", "features+input", "pyramid"]
+MASK_HEAD_INPUTS = ("features", "features+input", "pyramid")
+#: channels of :class:`MaskPyramidHead`'s top-down path
+PYRAMID_CHANNELS = 64
 
 
 def _eps(bn_eps: BnEps, slip_channels: int | None = None) -> float:
@@ -126,6 +129,53 @@ class Decoder(nn.Module):
         return self.up4(torch.cat([x, f1], dim=1))
 
 
+class MaskPyramidHead(nn.Module):
+    """The transparency head of ``mask_head_inputs="pyramid"``: a feature-pyramid
+    (top-down) path over the encoder's four stage features, so the head sees the deep,
+    object-level features directly rather than only through the depth decoder.
+
+    Each stage feature goes through a 1x1 conv to :data:`PYRAMID_CHANNELS`; from the
+    deepest, each level is upsampled 2x (nearest) and added to the next; the result at the
+    first stage's resolution (half the input) goes through conv3x3-BN-ReLU, is upsampled 2x
+    (bilinear) and concatenated with the decoder's last features; conv3x3-BN-ReLU and a 1x1
+    conv give the logit. timm's and torchvision's FPNs expect a backbone of their own, so the
+    few layers are written here.
+    """
+
+    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps) -> None:
+        super().__init__()
+        self.lateral = nn.ModuleList(nn.Conv2d(dim, PYRAMID_CHANNELS, 1) for dim in encoder_dims)
+        self.mid = nn.Sequential(
+            nn.Conv2d(PYRAMID_CHANNELS, MASK_HEAD_CHANNELS, 3, padding=1),
+            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+            nn.ReLU(),
+        )
+        self.fine = nn.Sequential(
+            nn.Conv2d(MASK_HEAD_CHANNELS + DECODER_CHANNELS[-1], MASK_HEAD_CHANNELS, 3,
+                      padding=1),
+            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+            nn.ReLU(),
+            nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
+        )
+
+    @property
+    def logit_conv(self) -> nn.Conv2d:
+        """The last layer, whose output is the logit."""
+        return self.fine[-1]
+
+    def forward(self, features: torch.Tensor, stages: tuple[torch.Tensor, ...]
+                ) -> torch.Tensor:
+        """features (N,64,H,W) the decoder's last; stages the encoder's (fused) stage
+        features, (N,C_i,H/2^i,W/2^i) for i = 1..4 -> the logit (N,1,H,W)."""
+        top = self.lateral[-1](stages[-1])
+        for lateral, stage in zip(self.lateral[-2::-1], stages[-2::-1], strict=True):
+            top = lateral(stage) + F.interpolate(top, size=stage.shape[-2:], mode="nearest")
+        mid = F.interpolate(self.mid(top), size=features.shape[-2:], mode="bilinear",
+                            align_corners=False)
+        hidden = self.fine[:-1](torch.cat([mid, features], dim=1))
+        return float32_layer(self.logit_conv, hidden)
+
+
 class TodeTrans(nn.Module):
     """The TODE-Trans network; see ``docs/model.md`` and the reference architecture note.
 
@@ -162,7 +212,9 @@ class TodeTrans(nn.Module):
             last features) or "features+input": those, the network's input (colour and
             raw depth) and the depth head's output before the residual add, concatenated,
             so that a head trained on a frozen network sees the colour edges and where
-            the depth head changes the raw depth.
+            the depth head changes the raw depth; or "pyramid": a feature-pyramid path
+            over the encoder's four stage features beside the decoder's last features
+            (:class:`MaskPyramidHead`).
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -201,7 +253,9 @@ class TodeTrans(nn.Module):
         )
         self.mask_head = bool(mask_head)
         self.mask_head_inputs = mask_head_inputs
-        if self.mask_head:
+        if self.mask_head and mask_head_inputs == "pyramid":
+            self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps)
+        elif self.mask_head:
             # the input's channels and the one of the depth head's output
             extra = INPUT_CHANNELS[inputs] + 1 if mask_head_inputs == "features+input" else 0
             self.mask_final = nn.Sequential(
@@ -247,11 +301,23 @@ class TodeTrans(nn.Module):
         out = self.final[4](correction)
         if not self.mask_head:
             return out
+        if self.mask_head_inputs == "pyramid":
+            logit = crop_to(self.mask_final(features, (f1, f2, f3, f4)), size)
+            return torch.cat([out, logit], dim=1)
         if self.mask_head_inputs == "features+input":
             features = torch.cat([features, x.to(features.dtype), head_out.to(features.dtype)],
                                  dim=1)
         logit = crop_to(float32_layer(self.mask_final[3], self.mask_final[:3](features)), size)
         return torch.cat([out, logit], dim=1)
+
+
+def mask_logit_conv(model: TodeTrans) -> nn.Conv2d:
+    """The last layer of ``model``'s transparency head, whose output is the logit (its
+    bias moves the threshold, :mod:`tode.engine.calibrate`). ValueError without the head."""
+    head = getattr(model, MASK_HEAD_MODULE, None)
+    if head is None:
+        raise ValueError("the model has no transparency head (mask_head)")
+    return head.logit_conv if isinstance(head, MaskPyramidHead) else head[-1]
 
 
 def _init_weights(module: nn.Module) -> None:
