@@ -1,9 +1,11 @@
-# The bundled default tode-synth-160-mask (docs/pretrained.md): tode-synth-160's network,
-# frozen (every weight and BatchNorm statistic as shipped, so its depth is tode-synth-160's
-# bit for bit), with a fresh transparency head trained on the mix renders' objects' masks.
-# Stages 4-5 (configs/pretrained-mix*.yaml) fine-tuned the whole network on these renders
-# instead; the card says why the default does not. Checkpoint chosen by the validation
-# mask IoU on `val` (never a test split).
+# The transparency head bundled with tode-synth-160-mask before its pyramid head
+# (docs/pretrained.md, "previous head"): tode-synth-160's network, frozen (every weight and
+# BatchNorm statistic as shipped, so its depth is tode-synth-160's bit for bit), with a
+# conv3x3-BN-ReLU-conv1x1 head on the decoder's last features trained on the mix renders'
+# objects' masks. configs/pretrained-mask-pyramid.yaml trains the bundled head the same
+# way. Stages 4-5 (configs/pretrained-mix*.yaml) fine-tuned the whole network on these
+# renders instead; the card says why the default does not. Checkpoint chosen by the
+# validation mask IoU on `val` (never a test split).
 #   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
 #       --seed 0 --sensor mix --workers 2
 #   tode train --config configs/pretrained-mask-head.yaml --data synthetic=data/mix160

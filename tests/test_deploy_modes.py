@@ -300,23 +300,27 @@ def test_int8_is_a_default_only_for_a_checkpoint_with_its_calibration(tmp_path: 
     assert default_choice(EPYC, checkpoint).mode == here
 
 
-def test_int8_of_a_model_with_the_head_keeps_the_same_nodes_in_float(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("inputs", "head_convs"), [("features", 2), ("pyramid", 7)])
+def test_int8_of_a_model_with_the_head_keeps_the_same_nodes_in_float(
+        tmp_path: Path, inputs: str, head_convs: int) -> None:
     """The export of a model with the transparency head names its nodes under a wrapper
-    (``/net/...``): the encoder's patch embedding, ``up4`` and both heads stay in float
-    there too, and the decoder's other convolutions are quantized."""
+    (``/net/...``): the encoder's patch embedding, ``up4`` and both heads (every conv of
+    the pyramid head: four laterals, three more) stay in float there too, and the
+    decoder's other convolutions are quantized."""
     import onnx
 
     from tode.deploy.export import export_onnx
     from tode.deploy.quantize import float_nodes
 
     torch.manual_seed(0)
-    export_onnx(build_model("tode", mask_head=True).eval(), tmp_path / "net.onnx", NET_SIZE)
+    export_onnx(build_model("tode", mask_head=True, mask_head_inputs=inputs).eval(),
+                tmp_path / "net.onnx", NET_SIZE)
     graph = onnx.load(str(tmp_path / "net.onnx")).graph
     convs = {n.name for n in graph.node if n.op_type == "Conv"}
     kept = set(float_nodes(graph))
     expected = {n for n in convs if n.startswith(("/net/encoder/patch_embed/",
                                                   "/net/decoder/up4/", "/net/final",
                                                   "/net/mask_final"))}
-    assert len({n for n in expected if n.startswith("/net/mask_final")}) == 2
+    assert len({n for n in expected if n.startswith("/net/mask_final")}) == head_convs
     assert kept == expected
     assert any(n.startswith("/net/decoder/up1/") for n in convs - kept)

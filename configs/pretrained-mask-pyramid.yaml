@@ -1,0 +1,52 @@
+# tode-synth-160's network, frozen (every weight and BatchNorm statistic as shipped, so its
+# depth is tode-synth-160's bit for bit), with a feature-pyramid transparency head
+# (mask_head_inputs: pyramid, docs/model.md) trained on the mix renders' objects' masks:
+# as configs/pretrained-mask-head.yaml but for the head and a longer schedule
+# (docs/pretrained.md says which of the two is bundled). Checkpoint chosen by the
+# validation mask IoU on `val` (never a test split).
+#   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
+#       --seed 0 --sensor mix --workers 2
+#   tode train --config configs/pretrained-mask-pyramid.yaml --data synthetic=data/mix160
+# (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
+run_dir: runs/pretrained-mask-pyramid
+seed: 7
+deterministic: false
+model:
+  name: tode
+  options: {residual: filled, mask_head: true, mask_head_inputs: pyramid}
+  init: tode-synth-160
+  train_only: [mask_final]
+loss:
+  depth_loss: rmse
+  beta: 0.1
+  mask_weight: 1.0
+data:
+  train:
+    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435, mask_policy: objects}}
+  val:
+    - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
+  size: [160, 120]
+  depth_range: [0.3, 1.5]
+  rgb_resize: area
+  augment: true
+  batch_size: 8
+  workers: 1
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.05
+schedule:
+  milestones: [7]
+  gamma: 0.1
+trainer:
+  # seven epochs of the 1,120 fit frames at lr 1e-3, then lr 1e-4, until the time limit
+  epochs: 10
+  max_minutes: 60
+  val_every_n_epochs: 1
+  monitor: val/mask_iou
+  precision: "32"
+  accelerator: cpu
+  devices: 1
+  log_every_n_steps: 20
+  checkpoint_every_n_steps: 50
+eval:
+  protocol: transcg
