@@ -143,3 +143,32 @@ def test_a_model_card_figure_recomputed_on_the_committed_fixture() -> None:
     if "mask_iou" in fixture:
         assert summary["mask_iou"] == pytest.approx(fixture["mask_iou"], abs=1e-3)
         assert f"{fixture['mask_iou']:.4f}" in CARD.read_text()
+
+
+def test_a_checkpoint_argument_takes_a_bundled_name(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from tode.pretrained import checkpoint_path
+
+    assert checkpoint_path("tode-synth-160") == pretrained_path("tode-synth-160")
+    assert checkpoint_path("runs/x/best.ckpt") == Path("runs/x/best.ckpt")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tode-synth-160").write_bytes(b"")  # a file of that name wins
+    assert checkpoint_path("tode-synth-160") == Path("tode-synth-160")
+
+
+def test_tode_eval_scores_the_bundled_default_by_name(tmp_path: Path) -> None:
+    """``tode eval --checkpoint tode-synth-160-mask`` on the committed fixture: the card's
+    fixture figures (depth and mask) in its metrics.json."""
+    import json
+
+    from tode.engine import cli_eval
+
+    fixture = _results()["fixture"]
+    assert cli_eval.main(["--checkpoint", DEFAULT_PRETRAINED, "--dataset",
+                          f"transcg:{ROOT / fixture['dir']}:{fixture['split']}",
+                          "-o", "camera=d435", "--protocol", "transcg", "--out",
+                          str(tmp_path), "--no-progress"]) == 0
+    written = json.loads((tmp_path / "metrics.json").read_text())
+    scores = written["methods"][DEFAULT_PRETRAINED]
+    assert scores["rmse"] == pytest.approx(fixture["rmse"], rel=1e-3)
+    assert scores["mask_iou"] == pytest.approx(fixture["mask_iou"], abs=1e-3)

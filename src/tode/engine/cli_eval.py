@@ -17,6 +17,7 @@ from tode.cli_args import (
 )
 from tode.errors import InputError
 from tode.names import FILLS, MASK_HEAD_OPTION, MASK_POLICY_OBJECTS, MASK_POLICY_REFERENCE
+from tode.pretrained import checkpoint_path, list_pretrained
 from tode.protocols import PROTOCOLS, get_protocol
 
 DEFAULT_REPORT_FRAMES = 12
@@ -28,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="tode eval", description="Evaluate a checkpoint or a non-learned fill on a "
         "dataset: the paper's masked metrics under a named protocol (docs/evaluation.md).")
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--checkpoint", help="our .ckpt or .safetensors, or the authors' .tar")
+    what.add_argument("--checkpoint", help="our .ckpt or .safetensors, the authors' .tar, or "
+                      f"a bundled model's name ({', '.join(list_pretrained())})")
     what.add_argument("--model", choices=FILLS, help="a non-learned floor instead")
     parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
     add_dataset_option_argument(parser)
@@ -76,7 +78,7 @@ def main(argv: list[str]) -> int:
     if args.checkpoint:
         from tode.models import load_checkpoint
 
-        model = load_checkpoint(args.checkpoint, device)
+        model = load_checkpoint(checkpoint_path(args.checkpoint), device)
         # the network's own (the authors' .tar and its converted copy: their bilinear
         # colour at 320x240, [0, 10] m)
         preprocessing = model.preprocessing

@@ -34,7 +34,7 @@ from tode.errors import InputError
 from tode.fileio import atomic_path, check_writable, write_text_atomic
 from tode.models import load_checkpoint
 from tode.names import MASK_HEAD_INPUTS_OPTION, MASK_HEAD_OPTION
-from tode.pretrained import BUNDLED, pretrained_path
+from tode.pretrained import checkpoint_path
 
 CHECKPOINT_DIR = "checkpoints"
 LAST = "last"
@@ -161,7 +161,7 @@ def init_weights(module: TodeModule, init: str) -> None:
     Raises:
         InputError: no such file or name, or its network is not the config's.
     """
-    path = pretrained_path(init) if init in BUNDLED else Path(init)
+    path = checkpoint_path(init)
     source = load_checkpoint(path)
     wanted = module.hparams["model"]
     if source.model_config == wanted:

@@ -3,7 +3,8 @@
 Each bundled model is a safetensors file in this folder (package data), with its network
 config and preprocessing in the file's metadata like any checkpoint of ours.
 :func:`pretrained_path` turns a name into that file; ``DepthCompleter.from_pretrained``
-and ``tode complete`` (without ``--checkpoint``, or with ``--checkpoint NAME``) use it.
+and ``tode complete`` (without ``--checkpoint``, or with ``--checkpoint NAME``) use it, and
+:func:`checkpoint_path` lets ``tode eval --checkpoint`` and ``model.init`` take a name too.
 """
 
 from __future__ import annotations
@@ -45,3 +46,12 @@ def pretrained_path(name: str | None = None) -> Path:
         raise InputError(f"{path}: the bundled model {name!r} is missing from this install "
                          "(reinstall tode)")
     return path
+
+
+def checkpoint_path(name_or_path: str | Path) -> Path:
+    """A checkpoint argument as a file: a bundled model's name (when no file of that name
+    exists) is that model's file (:func:`pretrained_path`), anything else the path as
+    given (not checked here)."""
+    if str(name_or_path) in BUNDLED and not Path(name_or_path).exists():
+        return pretrained_path(str(name_or_path))
+    return Path(name_or_path)
