@@ -387,20 +387,19 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
     the line is appended there instead (for the caller to print once the inputs are
     checked, so that a bad input stays a one-line error)."""
     from tode.deploy.completer import DEFAULT_BATCH_SIZE, DepthCompleter
-    from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, pretrained_path
+    from tode.pretrained import DEFAULT_PRETRAINED, checkpoint_path, pretrained_path
 
-    checkpoint = args.checkpoint
+    name = args.checkpoint or DEFAULT_PRETRAINED
+    checkpoint = pretrained_path() if args.checkpoint is None else checkpoint_path(name)
     bundled = ""
-    if checkpoint is None or (checkpoint in BUNDLED and not Path(checkpoint).exists()):
-        name = checkpoint or DEFAULT_PRETRAINED
-        checkpoint = pretrained_path(name)
+    if checkpoint != Path(name):
         bundled = (f"using the bundled model {name} ({checkpoint.name}; --checkpoint to "
                    "choose another); ")
     engine, precision = resolve_mode(args.engine, args.precision, args.device,
-                                     checkpoint=Path(checkpoint))
+                                     checkpoint=checkpoint)
     chosen = None
     if args.engine is None and not str(args.device).startswith("cuda"):
-        chosen = default_choice(checkpoint=Path(checkpoint)).reason
+        chosen = default_choice(checkpoint=checkpoint).reason
     if args.threads and engine == "torch":  # the ONNX engines take their threads themselves
         import torch
 
