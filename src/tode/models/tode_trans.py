@@ -8,7 +8,7 @@ Module and parameter names follow the authors' checkpoints (``encoder.``,
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -50,7 +50,7 @@ INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
 #: network's input (padded) and the depth head's correction beside them, or those with the
 #: encoder's four stage features (:class:`MaskPyramidHead`)
 MaskHeadInputs = Literal["features", "features+input", "pyramid"]
-MASK_HEAD_INPUTS = ("features", "features+input", "pyramid")
+MASK_HEAD_INPUTS: tuple[str, ...] = get_args(MaskHeadInputs)
 #: channels of :class:`MaskPyramidHead`'s top-down path
 PYRAMID_CHANNELS = 64
 
@@ -307,7 +307,8 @@ class TodeTrans(nn.Module):
         if self.mask_head_inputs == "features+input":
             features = torch.cat([features, x.to(features.dtype), head_out.to(features.dtype)],
                                  dim=1)
-        logit = crop_to(float32_layer(self.mask_final[3], self.mask_final[:3](features)), size)
+        logit = crop_to(float32_layer(mask_logit_conv(self), self.mask_final[:-1](features)),
+                        size)
         return torch.cat([out, logit], dim=1)
 
 
