@@ -81,7 +81,8 @@ def test_bad_arguments_of_from_checkpoint_are_input_errors(checkpoint, tmp_path)
     cases = [(dict(engine="torch", onnx=tmp_path / "x.onnx"), "onnx=<file.onnx> goes with"),
              (dict(threads=0), "threads must be a whole number >= 1"),
              (dict(batch_size=0), "batch_size must be a whole number >= 1"),
-             (dict(policy="keep"), "policy must be one of auto, replace, fill-mask, fill-missing"),
+             (dict(policy="keep"),
+              "policy must be one of auto, auto-anchored, replace, fill-mask, fill-missing"),
              (dict(precision="f16"), "needs a CUDA device"),
              (dict(engine="onnxruntime", onnx=tmp_path / "none.onnx"), "ONNX file not found")]
     for options, message in cases:

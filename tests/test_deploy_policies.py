@@ -1,16 +1,24 @@
 """tode.deploy.policies: the ``auto`` policy against expectations computed here (the distance
-to a rectangle in closed form), and the completer's ``auto`` with a runner whose output is
-known exactly."""
+to a rectangle in closed form), ``auto-anchored`` against offsets it must take out exactly,
+and the completer's ``auto`` and ``auto-anchored`` with a runner whose output is known
+exactly."""
 
+import cv2
 import numpy as np
 import pytest
 
 from tode.deploy import DepthCompleter
 from tode.deploy.policies import (
+    ANCHOR_FULL_SIZE_SIGMA_PX,
+    ANCHOR_MIN_PIXELS,
+    ANCHOR_PRIOR_SHARE,
+    ANCHOR_SIGMA_PX,
     AUTO_FEATHER_PX,
     AUTO_GROW_PX,
     AUTO_REFERENCE_SIDE_PX,
     AUTO_THRESHOLD,
+    anchor_sigma_px,
+    anchor_to_raw,
     apply_policy,
     auto_weight,
     check_policy,
@@ -130,3 +138,115 @@ def test_the_completer_applies_auto_by_default_to_a_mask_head_runner() -> None:
     assert (result.depth[filled] == NETWORK_M).all()
     replaced = completer.complete(rgb, raw_mm, depth_scale=1000.0, policy="replace")
     assert (replaced.depth == NETWORK_M).all()
+
+
+def _plane() -> np.ndarray:
+    """(H,W) float32 metres: a slanted plane, 0.6 m at the top to about 0.9 m at the
+    bottom, with a hole outside the rectangle's band."""
+    rows = np.arange(H, dtype=np.float32)[:, None] * np.ones((1, W), np.float32)
+    plane = (np.float32(0.6) + rows * np.float32(0.3 / H)).astype(np.float32)
+    plane[10:20, 10:30] = 0
+    return plane
+
+
+def test_anchor_to_raw_takes_out_a_constant_offset_and_keeps_its_span() -> None:
+    raw = _plane()
+    kept = raw > 0
+    kept[TOP:BOTTOM, LEFT:RIGHT] = False  # the transparent region keeps nothing
+    network = np.where(raw > 0, raw, np.float32(0.7)) + np.float32(0.04)
+    got = anchor_to_raw(network, raw, kept, sigma_px=6.0)
+    # the kept pixels' residual is -0.04 everywhere: the network moves by exactly that
+    np.testing.assert_allclose(got, network - 0.04, atol=1e-5)
+    assert got.dtype == np.float32
+    # fewer kept pixels than ANCHOR_MIN_PIXELS: the network is left as it is
+    few = np.zeros((H, W), bool)
+    few[0, :ANCHOR_MIN_PIXELS - 1] = True
+    assert np.array_equal(anchor_to_raw(network, raw, few, 6.0), network)
+    # the shift never leaves the span of the network's and the kept raw depths
+    wild = raw.copy()
+    wild[kept] = np.where(np.arange(kept.sum()) % 2, 0.3, 1.5)
+    moved = anchor_to_raw(network, wild, kept, 6.0)
+    assert moved.min() >= min(network.min(), 0.3) - 1e-6
+    assert moved.max() <= max(network.max(), 1.5) + 1e-6
+
+
+def test_anchor_to_raw_is_local() -> None:
+    """Two halves with different offsets: each half's pixels move by their own offset when
+    the Gaussian is small against the distance to the other half."""
+    raw = np.full((H, W), 0.8, np.float32)
+    network = raw.copy()
+    network[:, : W // 2] += np.float32(0.02)
+    network[:, W // 2:] += np.float32(0.06)
+    kept = np.ones((H, W), bool)
+    kept[TOP:BOTTOM, LEFT:RIGHT] = False
+    got = anchor_to_raw(network, raw, kept, sigma_px=4.0)
+    columns = np.arange(W)[None, :] * np.ones((H, 1), int)
+    far = kept & (np.abs(columns - W // 2) > 20)  # more than 5 sigma from the other half
+    np.testing.assert_allclose(got[far], 0.8, atol=1e-5)
+    # across the middle the shift goes from one offset to the other, within their span
+    assert (got >= 0.8 - 1e-5).all() and (got <= 0.84 + 1e-5).all()
+
+
+def test_auto_anchored_fills_with_the_anchored_network_and_keeps_raw_outside() -> None:
+    raw = _plane()
+    valid = raw > 0
+    network = np.where(valid, raw, np.float32(0.65)) + np.float32(0.03)
+    out = apply_policy("auto-anchored", network, raw, None, valid, _probability())
+    weight = _expected_weight()
+    outside = (weight == 0) & valid
+    assert np.array_equal(out[outside].view(np.uint32), raw[outside].view(np.uint32))
+    # inside the region the network moved by the kept pixels' offset: the plane itself
+    inside = (weight == 1) & valid
+    np.testing.assert_allclose(out[inside], raw[inside], atol=1e-5)
+    # the hole (raw missing) is filled with the moved network: 0.65 m
+    np.testing.assert_allclose(out[10:20, 10:30], 0.65, atol=1e-5)
+    # plain auto fills the region with the network's own depth, 3 cm off
+    plain = apply_policy("auto", network, raw, None, valid, _probability())
+    np.testing.assert_allclose(plain[inside], raw[inside] + 0.03, atol=1e-5)
+
+
+def test_auto_anchored_needs_a_mask_head_and_scales_its_sigma() -> None:
+    assert check_policy("auto-anchored", mask_head=True) == "auto-anchored"
+    with pytest.raises(InputError, match="policy 'auto-anchored' needs a network with a mask"):
+        check_policy("auto-anchored", mask_head=False)
+    assert anchor_sigma_px((AUTO_REFERENCE_SIDE_PX, 640)) == ANCHOR_SIGMA_PX
+    assert anchor_sigma_px((720, 1280)) == ANCHOR_SIGMA_PX * 720 / AUTO_REFERENCE_SIDE_PX
+
+
+def test_the_completer_applies_auto_anchored_when_asked() -> None:
+    """The known runner's depth is 0.75 m everywhere; the camera reads 0.8 m: inside the
+    rectangle (and in the hole) auto-anchored gives the camera's 0.8 m, auto 0.75 m."""
+    completer = DepthCompleter(_KnownRunner(), (W, H), DEPTH_RANGE)
+    rgb = np.zeros((H, W, 3), np.uint8)
+    raw_mm = np.full((H, W), 800, np.uint16)
+    raw_mm[10:20, 10:30] = 0
+    anchored = completer.complete(rgb, raw_mm, depth_scale=1000.0, policy="auto-anchored")
+    inside = np.zeros((H, W), bool)
+    inside[TOP:BOTTOM, LEFT:RIGHT] = True
+    np.testing.assert_allclose(anchored.depth[inside], 0.8, atol=1e-5)
+    np.testing.assert_allclose(anchored.depth[10:20, 10:30], 0.8, atol=1e-5)
+    keep = (_expected_weight() == 0) & (raw_mm > 0)
+    assert (anchored.depth[keep] == np.float32(800) / np.float32(1000.0)).all()
+    plain = completer.complete(rgb, raw_mm, depth_scale=1000.0)
+    assert (plain.depth[inside] == NETWORK_M).all()
+
+
+def test_anchor_to_raw_at_a_reduced_size_matches_the_full_size_average() -> None:
+    """A large sigma is averaged at a reduced size: on a smoothly varying offset it agrees
+    with the normalised convolution computed here at full size to a fraction of a mm."""
+    sigma = 4 * ANCHOR_FULL_SIZE_SIGMA_PX  # averaged at a quarter of the size
+    columns = np.arange(W, dtype=np.float32)[None, :] * np.ones((H, 1), np.float32)
+    raw = np.full((H, W), 0.8, np.float32)
+    network = raw + np.float32(0.02) + np.float32(0.02) * np.sin(columns / 50).astype(np.float32)
+    kept = np.ones((H, W), bool)
+    kept[TOP:BOTTOM, LEFT:RIGHT] = False
+    residual = np.where(kept, raw - network, 0).astype(np.float32)
+    prior = np.median(residual[kept]) * ANCHOR_PRIOR_SHARE
+    blur = cv2.GaussianBlur(residual, (0, 0), sigma)
+    share = cv2.GaussianBlur(kept.astype(np.float32), (0, 0), sigma)
+    expected = np.clip(network + (blur + prior) / (share + ANCHOR_PRIOR_SHARE),
+                       min(network.min(), raw[kept].min()), max(network.max(), raw[kept].max()))
+    got = anchor_to_raw(network, raw, kept, sigma)
+    np.testing.assert_allclose(got, expected, atol=5e-4)
+    # and the offset is mostly taken out inside the region (it was 2-4 cm)
+    assert np.abs(got[TOP:BOTTOM, LEFT:RIGHT] - 0.8).max() < 0.01

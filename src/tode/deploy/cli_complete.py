@@ -354,8 +354,10 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_MASK_HEAD_POLICY} for a model with a mask head: the network "
                         "on the transparent objects it finds and where the raw depth is "
                         f"missing, the raw depth exactly elsewhere; {DEFAULT_POLICY} for a "
-                        "model without one: the network everywhere). auto needs a mask head; "
-                        "fill-mask needs --mask")
+                        "model without one: the network everywhere). auto-anchored: auto with "
+                        "the network's depth first shifted onto the raw depth it keeps around "
+                        "the objects. auto and auto-anchored need a mask head; fill-mask needs "
+                        "--mask")
     parser.add_argument("--upsample", choices=UPSAMPLERS, default=DEFAULT_UPSAMPLE,
                         help="how the network's output is enlarged to the capture's size "
                         f"(default {DEFAULT_UPSAMPLE}: bilinear, then a guided filter on the "

@@ -7,6 +7,12 @@
   pixels on its shorter side and in proportion at other sizes) and wherever the raw depth
   is missing or outside the depth range; elsewhere the raw depth exactly, the very float
   that was read;
+- ``auto-anchored`` (opt-in; needs a mask head): ``auto`` with the network's depth first
+  moved onto the raw depth it keeps: the raw - network residual of the kept pixels,
+  averaged by a Gaussian of :data:`ANCHOR_SIGMA_PX` (normalised convolution), is added to
+  the network's depth, so that an offset of the network against the camera around the
+  objects is taken out before the network fills them. The same pixels keep the raw depth
+  bit for bit; ``benchmarks/auto_variants.py`` measured it (docs/inference.md);
 - ``replace``: the network's output everywhere (what the paper evaluates; the default for
   a network without a mask head);
 - ``fill-mask``: the network inside ``mask`` (e.g. the transparent objects), the raw depth
@@ -24,7 +30,7 @@ import numpy as np
 
 from tode.errors import InputError
 
-Policy = Literal["auto", "replace", "fill-mask", "fill-missing"]
+Policy = Literal["auto", "auto-anchored", "replace", "fill-mask", "fill-missing"]
 POLICIES: tuple[Policy, ...] = get_args(Policy)
 #: the default policy of a network without a mask head ...
 DEFAULT_POLICY: Policy = "replace"
@@ -42,6 +48,25 @@ AUTO_GROW_PX = 4.0
 AUTO_FEATHER_PX = 4.0
 AUTO_REFERENCE_SIDE_PX = 480
 AUTO_MIN_BAND_PX = 1.0
+#: the policies that use the network's transparency mask (they need a mask head)
+MASK_HEAD_POLICIES: tuple[Policy, ...] = ("auto", "auto-anchored")
+#: ``auto-anchored``: sigma of the Gaussian that averages the kept pixels' residual, at a
+#: capture of AUTO_REFERENCE_SIDE_PX pixels on its shorter side (8 pixels of a 160x120
+#: network; the larger of the two sigmas benchmarks/auto_variants.py tried, chosen by the
+#: validation split's masked RMSE), scaled with the shorter side as the band is
+ANCHOR_SIGMA_PX = 32.0
+#: ``auto-anchored``: with fewer kept pixels than this the network's depth is not moved
+ANCHOR_MIN_PIXELS = 20
+#: ``auto-anchored``: the median residual of all kept pixels enters the local average with
+#: this weight (a share of one fully kept neighbourhood), so that far from every kept pixel
+#: (beyond the Gaussian's reach) the shift tends smoothly to that median instead of 0
+ANCHOR_PRIOR_SHARE = 1e-3
+#: ``auto-anchored``: the residual is averaged at 1/f of the capture's size, f the whole
+#: number of times sigma holds this many pixels (1 at the 160x120 network's own size, 2
+#: at 640x480, 3 at 1280x720), and the smooth shift enlarged bilinearly: a Gaussian of 48
+#: pixels at full size took 200 ms a 1280x720 frame on one core of an AMD EPYC, at a third
+#: of the size 24 ms for the whole function
+ANCHOR_FULL_SIZE_SIGMA_PX = 16.0
 
 
 def default_policy(mask_head: bool) -> Policy:
@@ -58,15 +83,15 @@ def check_mask_given(policy: str, has_mask: bool) -> None:
 
 def check_policy(policy: str, has_mask: bool = True, mask_head: bool = True) -> Policy:
     """``policy`` if it is one of :data:`POLICIES` (and, for "fill-mask", ``has_mask``: a
-    mask is given, :func:`check_mask_given`; for "auto", ``mask_head``: the network
-    predicts the mask), else InputError."""
+    mask is given, :func:`check_mask_given`; for "auto" and "auto-anchored",
+    ``mask_head``: the network predicts the mask), else InputError."""
     if policy not in POLICIES:
         raise InputError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
     check_mask_given(policy, has_mask)
-    if policy == "auto" and not mask_head:
-        others = ", ".join(p for p in POLICIES if p != "auto")
-        raise InputError(f"policy 'auto' needs a network with a mask head, and this one has "
-                         f"none (choose {others})")
+    if policy in MASK_HEAD_POLICIES and not mask_head:
+        others = ", ".join(p for p in POLICIES if p not in MASK_HEAD_POLICIES)
+        raise InputError(f"policy {policy!r} needs a network with a mask head, and this one "
+                         f"has none (choose {others})")
     return policy  # type: ignore[return-value]
 
 
@@ -76,6 +101,44 @@ def auto_band_px(shape: tuple[int, ...]) -> tuple[float, float]:
     scale = min(shape[0], shape[1]) / AUTO_REFERENCE_SIDE_PX
     return (max(AUTO_MIN_BAND_PX, AUTO_GROW_PX * scale),
             max(AUTO_MIN_BAND_PX, AUTO_FEATHER_PX * scale))
+
+
+def anchor_sigma_px(shape: tuple[int, ...]) -> float:
+    """``auto-anchored``'s Gaussian sigma in pixels for a capture of ``shape`` (H, W, ...):
+    :data:`ANCHOR_SIGMA_PX` scaled with the shorter side, at least AUTO_MIN_BAND_PX."""
+    return max(AUTO_MIN_BAND_PX,
+               ANCHOR_SIGMA_PX * min(shape[0], shape[1]) / AUTO_REFERENCE_SIDE_PX)
+
+
+def anchor_to_raw(network: np.ndarray, raw: np.ndarray, kept: np.ndarray, sigma_px: float
+                  ) -> np.ndarray:
+    """(H,W) float32 metres: ``network`` (H,W) metres plus the residual ``raw - network``
+    of the ``kept`` (H,W) bool pixels, averaged by a Gaussian of ``sigma_px`` pixels
+    (normalised convolution: the blurred residual over the blurred share of kept pixels,
+    with the kept pixels' median residual as a prior of weight
+    :data:`ANCHOR_PRIOR_SHARE`; for a large sigma computed at a reduced size,
+    :data:`ANCHOR_FULL_SIZE_SIGMA_PX`), clipped to the span of the depths it is made of.
+    Unchanged when fewer than :data:`ANCHOR_MIN_PIXELS` pixels are kept."""
+    network = np.asarray(network, np.float32)
+    if kept.sum() < ANCHOR_MIN_PIXELS:
+        return network
+    residual = np.where(kept, raw - network, 0).astype(np.float32)
+    prior = float(np.median(residual[kept])) * ANCHOR_PRIOR_SHARE
+    share = kept.astype(np.float32)
+    factor = max(1, int(sigma_px // ANCHOR_FULL_SIZE_SIGMA_PX))
+    shape = network.shape
+    if factor > 1:
+        small = (max(1, round(shape[1] / factor)), max(1, round(shape[0] / factor)))
+        residual = cv2.resize(residual, small, interpolation=cv2.INTER_AREA)
+        share = cv2.resize(share, small, interpolation=cv2.INTER_AREA)
+    blurred = cv2.GaussianBlur(residual, (0, 0), sigma_px / factor)
+    share = cv2.GaussianBlur(share, (0, 0), sigma_px / factor)
+    shift = (blurred + prior) / (share + ANCHOR_PRIOR_SHARE)
+    if factor > 1:
+        shift = cv2.resize(shift, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+    lo = min(float(network.min()), float(raw[kept].min()))
+    hi = max(float(network.max()), float(raw[kept].max()))
+    return np.clip(network + shift, lo, hi).astype(np.float32)
 
 
 def auto_weight(probability: np.ndarray) -> np.ndarray:
@@ -100,16 +163,19 @@ def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
     (H,W) metres by ``policy``; ``mask`` (H,W) bool is needed by "fill-mask",
     ``raw_valid`` (H,W) bool marks the raw depths "fill-missing" and "auto" may keep, and
     ``probability`` (H,W) in [0, 1], the network's transparency mask, is needed by "auto"
-    (checked beforehand by :func:`check_policy`). Where a policy keeps the raw depth the
-    output is ``raw``'s value exactly."""
+    and "auto-anchored" (checked beforehand by :func:`check_policy`). Where a policy keeps
+    the raw depth the output is ``raw``'s value exactly."""
     if policy == "fill-mask":
         return np.where(mask, network, raw)
     if policy == "fill-missing":
         return np.where(raw_valid, raw, network)
-    if policy == "auto":
+    if policy in MASK_HEAD_POLICIES:
         if probability is None:
-            raise ValueError("policy 'auto' needs the network's transparency probability")
+            raise ValueError(f"policy {policy!r} needs the network's transparency probability")
         weight = np.where(raw_valid, auto_weight(probability), np.float32(1))
+        if policy == "auto-anchored":
+            network = anchor_to_raw(network, raw, raw_valid & (weight <= 0),
+                                    anchor_sigma_px(raw.shape))
         blend = weight * network + (1 - weight) * raw
         return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
     return network
