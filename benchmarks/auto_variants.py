@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 from bench_report import command_line, machine_line, update_section
-from pretrained import D435, MM_PER_M, REAL, _d435_mask, _read_frame
+from pretrained import D435, MM_PER_M, REAL, d435_mask, read_synth_frame
 
 from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
 from tode.deploy import DepthCompleter
@@ -107,7 +107,7 @@ def profile_scores(completer: DepthCompleter, data: Path, split: str) -> dict[st
     for scene_id in meta[split]:
         scene = data / f"scene{scene_id}"
         sensor = json.loads((scene / "metadata.json").read_text())["sensor"]
-        frames[sensor] += [_read_frame(f) for f in sorted(scene.iterdir())
+        frames[sensor] += [read_synth_frame(f) for f in sorted(scene.iterdir())
                            if f.is_dir() and f.name.isdigit()]
     out: dict[str, Any] = {}
     for profile, items in frames.items():
@@ -141,7 +141,7 @@ def real_d435(completer: DepthCompleter) -> dict[str, Any]:
     folder = REAL / D435
     raw_mm = read_depth_png_units(folder / "depth.png")
     gt_mm = read_depth_png_units(folder / "depth-gt.png")
-    gt, mask = gt_mm.astype(np.float32) / MM_PER_M, _d435_mask(raw_mm, gt_mm)
+    gt, mask = gt_mm.astype(np.float32) / MM_PER_M, d435_mask(raw_mm, gt_mm)
     K, _ = read_intrinsics(folder / "intrinsics.json")
     completion = completer.complete(read_rgb(folder / "rgb.png"), raw_mm, K=K,
                                     depth_scale=MM_PER_M, policy="replace")

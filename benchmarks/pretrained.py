@@ -129,7 +129,7 @@ OUTSIDE_RATIO_TARGET = 1.1
 L515_BELOW_RAW_TARGET = 0.4
 
 
-def _read_frame(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def read_synth_frame(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """rgb (H,W,3) uint8, raw (uint16 mm), GT (metres) and mask (bool) of a synth frame."""
     rgb = read_rgb(folder / "rgb1.png")
     raw_mm = read_depth_png_units(folder / "depth1.png")
@@ -161,7 +161,7 @@ def profile_split(completers: dict[str, DepthCompleter], data: Path, split: str
     K = np.load(data / "camera_intrinsics" / "1-camIntrinsics-D435.npy")
     folders = [f for sid in meta[split] for f in sorted((data / f"scene{sid}").iterdir())
                if f.is_dir() and f.name.isdigit()]
-    frames = [_read_frame(f) for f in folders]
+    frames = [read_synth_frame(f) for f in folders]
     gts = np.stack([f[2] for f in frames])
     masks = np.stack([f[3] for f in frames])
     raws = np.stack([f[1] for f in frames]).astype(np.float32) / MM_PER_M
@@ -226,7 +226,9 @@ def synthetic(checkpoint: Path, data: Path, batch_size: int) -> dict[str, Any]:
     return out
 
 
-def _d435_mask(raw_mm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
+def d435_mask(raw_mm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
+    """(H,W) bool: the real D435 frame's transparent mask from its raw and GT depth (uint16
+    mm): where GT differs from the raw depth, closed MASK_CLOSE_PX x MASK_CLOSE_PX."""
     kernel = np.ones((MASK_CLOSE_PX, MASK_CLOSE_PX), np.uint8)
     differs = ((gt_mm > 0) & (gt_mm != raw_mm)).astype(np.uint8)
     return (cv2.morphologyEx(differs, cv2.MORPH_CLOSE, kernel) > 0) & (gt_mm > 0)
@@ -274,7 +276,7 @@ def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
         if (folder / "depth-gt.png").is_file():
             gt_mm = read_depth_png_units(folder / "depth-gt.png")
             gt = gt_mm.astype(np.float32) / MM_PER_M
-            mask = _d435_mask(raw_mm, gt_mm)
+            mask = d435_mask(raw_mm, gt_mm)
             scored = {m: compute_metrics(c.depth, gt, mask, PROTOCOL) for m, c in done.items()}
             for m, c in completers.items():
                 kept = c.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M,

@@ -434,7 +434,7 @@ def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
     resized back) under policy ``replace`` (the network's depth everywhere, also for a
     model with the transparency head), on benchmarks/pretrained.py's transparent mask;
     empty when the frame is missing."""
-    from pretrained import D435, MM_PER_M, REAL, _d435_mask
+    from pretrained import D435, MM_PER_M, REAL, d435_mask
 
     from tode.data.io import read_depth_png_units, read_rgb
     from tode.deploy.completer import DepthCompleter
@@ -445,7 +445,7 @@ def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
     rgb = read_rgb(folder / "rgb.png")
     raw_mm = read_depth_png_units(folder / "depth.png")
     gt_mm = read_depth_png_units(folder / "depth-gt.png")
-    mask = _d435_mask(raw_mm, gt_mm)
+    mask = d435_mask(raw_mm, gt_mm)
     gt = gt_mm.astype(np.float32) / MM_PER_M
     scores = {}
     for name, engine in engines.items():
