@@ -300,13 +300,14 @@ def test_int8_is_a_default_only_for_a_checkpoint_with_its_calibration(tmp_path: 
     assert default_choice(EPYC, checkpoint).mode == here
 
 
-@pytest.mark.parametrize(("inputs", "head_convs"), [("features", 2), ("pyramid", 7)])
+@pytest.mark.parametrize(("inputs", "head_convs"),
+                         [("features", 2), ("pyramid", 7), ("pyramid+input", 11)])
 def test_int8_of_a_model_with_the_head_keeps_the_same_nodes_in_float(
         tmp_path: Path, inputs: str, head_convs: int) -> None:
     """The export of a model with the transparency head names its nodes under a wrapper
     (``/net/...``): the encoder's patch embedding, ``up4`` and both heads (every conv of
-    the pyramid head: four laterals, three more) stay in float there too, and the
-    decoder's other convolutions are quantized."""
+    the pyramid head: four laterals, three more; and its input branch's four) stay in
+    float there too, and the decoder's other convolutions are quantized."""
     import onnx
 
     from tode.deploy.export import export_onnx

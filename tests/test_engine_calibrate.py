@@ -30,7 +30,8 @@ def test_the_best_shift_is_the_one_that_reproduces_the_mask() -> None:
 
 
 @pytest.mark.parametrize(("inputs", "bias"), [("features", "mask_final.3.bias"),
-                                               ("pyramid", "mask_final.fine.3.bias")])
+                                               ("pyramid", "mask_final.fine.3.bias"),
+                                               ("pyramid+input", "mask_final.fine.3.bias")])
 def test_calibrating_moves_only_the_head_bias_and_reaches_the_best_iou(inputs: str,
                                                                          bias: str) -> None:
     torch.manual_seed(0)

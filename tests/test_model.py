@@ -213,7 +213,7 @@ def test_filled_residual_starts_as_the_hole_filled_raw_depth() -> None:
     assert (out - filled).abs().max() < 0.1
 
 
-@pytest.mark.parametrize("inputs", ["features", "features+input", "pyramid"])
+@pytest.mark.parametrize("inputs", ["features", "features+input", "pyramid", "pyramid+input"])
 @pytest.mark.parametrize("hw", [(32, 32), (37, 53)])
 def test_mask_head_adds_a_logit_channel_and_leaves_the_depth_network_alone(
         hw: tuple[int, int], inputs: str) -> None:
@@ -259,10 +259,14 @@ def test_a_mask_head_on_the_input_reads_features_colour_depth_and_the_correction
         build_model("tode", mask_head=True, mask_head_inputs="rgb")
 
 
-def test_a_pyramid_mask_head_reads_the_fused_stage_features_top_down() -> None:
+@pytest.mark.parametrize("inputs", ["pyramid", "pyramid+input"])
+def test_a_pyramid_mask_head_reads_the_fused_stage_features_top_down(inputs: str) -> None:
     """mask_head_inputs="pyramid": restated from its layers' weights, the logit is the
     1x1 laterals of the fused stage features summed top-down (nearest 2x), conv-BN-ReLU,
-    bilinear 2x, concatenated with the decoder's features, conv-BN-ReLU, 1x1 conv."""
+    bilinear 2x, concatenated with the decoder's features, conv-BN-ReLU, 1x1 conv;
+    "pyramid+input" also concatenates its input branch (two conv-BN-ReLU on colour and
+    raw depth at full size; two more, the first of stride 2, at half size) beside the
+    pyramid at half size and beside the decoder's features at full size."""
     import torch.nn.functional as F
 
     from tode.models import split_output
@@ -270,9 +274,10 @@ def test_a_pyramid_mask_head_reads_the_fused_stage_features_top_down() -> None:
 
     torch.manual_seed(0)
     model = build_model("tode", residual="filled", mask_head=True,
-                        mask_head_inputs="pyramid").eval()
+                        mask_head_inputs=inputs).eval()
     head = model.mask_final
     assert mask_logit_conv(model) is head.fine[3]
+    assert (head.branch_full is None) == (inputs == "pyramid")
     seen: dict[str, object] = {}
     model.encoder.register_forward_hook(lambda m, i, o: seen.update(stages=list(o)))
     model.decoder.register_forward_hook(lambda m, i, o: seen.update(features=o))
@@ -290,15 +295,26 @@ def test_a_pyramid_mask_head_reads_the_fused_stage_features_top_down() -> None:
             return torch.clamp(shifted + bn.bias[:, None, None], min=0.0)
 
         def conv(x: torch.Tensor, layer: torch.nn.Conv2d) -> torch.Tensor:
-            return F.conv2d(x, layer.weight, layer.bias, padding=layer.padding)
+            return F.conv2d(x, layer.weight, layer.bias, stride=layer.stride,
+                            padding=layer.padding)
+
+        def block(x: torch.Tensor, layers: torch.nn.Sequential) -> torch.Tensor:
+            for conv_bn_relu in layers:
+                x = bn_relu(conv(x, conv_bn_relu[0]), conv_bn_relu[1])
+            return x
 
         top = conv(f4, head.lateral[3])
         for level, stage in ((2, f3), (1, f2), (0, f1)):
             top = conv(stage, head.lateral[level]) + top.repeat_interleave(
                 2, dim=2).repeat_interleave(2, dim=3)
+        fine_in = [seen["features"]]
+        if inputs == "pyramid+input":
+            full = block(torch.cat([rgb, depth], dim=1), head.branch_full)
+            top = torch.cat([top, block(full, head.branch_half)], dim=1)  # both at H/2
+            fine_in.append(full)
         mid = F.interpolate(bn_relu(conv(top, head.mid[0]), head.mid[1]), scale_factor=2,
                             mode="bilinear", align_corners=False)
-        hidden = bn_relu(conv(torch.cat([mid, seen["features"]], dim=1), head.fine[0]),
+        hidden = bn_relu(conv(torch.cat([mid, *fine_in], dim=1), head.fine[0]),
                          head.fine[1])
         expected = conv(hidden, head.fine[3])
     torch.testing.assert_close(logit, expected)

@@ -49,10 +49,12 @@ INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
 #: what the transparency head reads: the decoder's last features, those with the
 #: network's input (padded) and the depth head's correction beside them, or those with the
 #: encoder's four stage features (:class:`MaskPyramidHead`)
-MaskHeadInputs = Literal["features", "features+input", "pyramid"]
+MaskHeadInputs = Literal["features", "features+input", "pyramid", "pyramid+input"]
 MASK_HEAD_INPUTS: tuple[str, ...] = get_args(MaskHeadInputs)
 #: channels of :class:`MaskPyramidHead`'s top-down path
 PYRAMID_CHANNELS = 64
+#: ``pyramid+input``: channels of the input branch's convs at full and at half size
+INPUT_BRANCH_CHANNELS = (16, 32)
 
 
 def _eps(bn_eps: BnEps, slip_channels: int | None = None) -> float:
@@ -142,18 +144,30 @@ class MaskPyramidHead(nn.Module):
     few layers are written here.
     """
 
-    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps) -> None:
+    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps,
+                 input_channels: int = 0) -> None:
         super().__init__()
+        eps = _eps(bn_eps)
         self.lateral = nn.ModuleList(nn.Conv2d(dim, PYRAMID_CHANNELS, 1) for dim in encoder_dims)
+        # the optional input branch: colour and raw depth through convs of its own, at full
+        # and half size, for the low-level cues (refraction, highlights, the raw depth's
+        # holes) that features trained for depth may not keep
+        full, half = INPUT_BRANCH_CHANNELS if input_channels else (0, 0)
+        self.branch_full = (nn.Sequential(_conv_bn_relu(input_channels, full, eps, 1),
+                                          _conv_bn_relu(full, full, eps, 1))
+                            if input_channels else None)
+        self.branch_half = (nn.Sequential(_conv_bn_relu(full, half, eps, 2),
+                                          _conv_bn_relu(half, half, eps, 1))
+                            if input_channels else None)
         self.mid = nn.Sequential(
-            nn.Conv2d(PYRAMID_CHANNELS, MASK_HEAD_CHANNELS, 3, padding=1),
-            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+            nn.Conv2d(PYRAMID_CHANNELS + half, MASK_HEAD_CHANNELS, 3, padding=1),
+            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=eps),
             nn.ReLU(),
         )
         self.fine = nn.Sequential(
-            nn.Conv2d(MASK_HEAD_CHANNELS + DECODER_CHANNELS[-1], MASK_HEAD_CHANNELS, 3,
+            nn.Conv2d(MASK_HEAD_CHANNELS + DECODER_CHANNELS[-1] + full, MASK_HEAD_CHANNELS, 3,
                       padding=1),
-            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=eps),
             nn.ReLU(),
             nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
         )
@@ -163,17 +177,37 @@ class MaskPyramidHead(nn.Module):
         """The last layer, whose output is the logit."""
         return self.fine[-1]
 
-    def forward(self, features: torch.Tensor, stages: tuple[torch.Tensor, ...]
-                ) -> torch.Tensor:
+    def forward(self, features: torch.Tensor, stages: tuple[torch.Tensor, ...],
+                x: torch.Tensor | None = None) -> torch.Tensor:
         """features (N,64,H,W) the decoder's last; stages the encoder's (fused) stage
-        features, (N,C_i,H/2^i,W/2^i) for i = 1..4 -> the logit (N,1,H,W)."""
+        features, (N,C_i,H/2^i,W/2^i) for i = 1..4; x (N,C,H,W) the network's input, read
+        by the input branch (when built with ``input_channels``) -> the logit (N,1,H,W)."""
         top = self.lateral[-1](stages[-1])
         for lateral, stage in zip(self.lateral[-2::-1], stages[-2::-1], strict=True):
             top = lateral(stage) + F.interpolate(top, size=stage.shape[-2:], mode="nearest")
+        fine_inputs = [features]
+        if self.branch_full is not None and self.branch_half is not None:
+            if x is None:
+                raise ValueError("this transparency head reads the network's input: pass x")
+            full = self.branch_full(x.to(features.dtype))
+            half = self.branch_half(full)
+            top = torch.cat([top, F.interpolate(half, size=top.shape[-2:], mode="nearest")],
+                            dim=1)
+            fine_inputs.append(full)
         mid = F.interpolate(self.mid(top), size=features.shape[-2:], mode="bilinear",
                             align_corners=False)
-        hidden = self.fine[:-1](torch.cat([mid, features], dim=1))
+        hidden = self.fine[:-1](torch.cat([mid, *fine_inputs], dim=1))
         return float32_layer(self.logit_conv, hidden)
+
+
+def _conv_bn_relu(in_channels: int, out_channels: int, eps: float, stride: int
+                  ) -> nn.Sequential:
+    """conv3x3 (``stride``) - BatchNorm - ReLU."""
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, 3, stride=stride, padding=1),
+        nn.BatchNorm2d(out_channels, eps=eps),
+        nn.ReLU(),
+    )
 
 
 class TodeTrans(nn.Module):
@@ -214,7 +248,9 @@ class TodeTrans(nn.Module):
             so that a head trained on a frozen network sees the colour edges and where
             the depth head changes the raw depth; or "pyramid": a feature-pyramid path
             over the encoder's four stage features beside the decoder's last features
-            (:class:`MaskPyramidHead`).
+            (:class:`MaskPyramidHead`); or "pyramid+input": that head with an input branch
+            of its own (two conv-BN-ReLU on the network's input at full size, two more at
+            half size, concatenated into the head at those sizes).
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -253,8 +289,9 @@ class TodeTrans(nn.Module):
         )
         self.mask_head = bool(mask_head)
         self.mask_head_inputs = mask_head_inputs
-        if self.mask_head and mask_head_inputs == "pyramid":
-            self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps)
+        if self.mask_head and mask_head_inputs in ("pyramid", "pyramid+input"):
+            branch = INPUT_CHANNELS[inputs] if mask_head_inputs == "pyramid+input" else 0
+            self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps, branch)
         elif self.mask_head:
             # the input's channels and the one of the depth head's output
             extra = INPUT_CHANNELS[inputs] + 1 if mask_head_inputs == "features+input" else 0
@@ -301,8 +338,8 @@ class TodeTrans(nn.Module):
         out = self.final[4](correction)
         if not self.mask_head:
             return out
-        if self.mask_head_inputs == "pyramid":
-            logit = crop_to(self.mask_final(features, (f1, f2, f3, f4)), size)
+        if isinstance(self.mask_final, MaskPyramidHead):
+            logit = crop_to(self.mask_final(features, (f1, f2, f3, f4), x), size)
             return torch.cat([out, logit], dim=1)
         if self.mask_head_inputs == "features+input":
             features = torch.cat([features, x.to(features.dtype), head_out.to(features.dtype)],
