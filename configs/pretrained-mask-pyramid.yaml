@@ -2,7 +2,7 @@
 # depth is tode-synth-160's bit for bit), with a feature-pyramid transparency head
 # (mask_head_inputs: pyramid, docs/model.md) trained on the mix renders' objects' masks:
 # as configs/pretrained-mask-head.yaml but for the head and a longer schedule
-# (docs/pretrained.md says which of the two is bundled). Checkpoint chosen by the
+# (docs/pretrained.md says which head is bundled). Checkpoint chosen by the
 # validation mask IoU on `val` (never a test split).
 #   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
 #       --seed 0 --sensor mix --workers 2
