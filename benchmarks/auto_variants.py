@@ -44,7 +44,8 @@ from tode.deploy.policies import (
     AUTO_REFERENCE_SIDE_PX,
     anchor_to_raw,
     apply_policy,
-    auto_weight,
+    blend_by_weight,
+    network_weight,
 )
 from tode.pretrained import DEFAULT_PRETRAINED, checkpoint_path
 
@@ -72,13 +73,12 @@ def combine(network: np.ndarray, raw: np.ndarray, valid: np.ndarray, probability
     tau); ``scale`` capture pixels per network pixel."""
     if "policy" in variant:
         return apply_policy(variant["policy"], network, raw, None, valid, probability)
-    weight = np.where(valid, auto_weight(probability), np.float32(1))
+    weight = network_weight(probability, valid)
     if "sigma" in variant:
         network = anchor_to_raw(network, raw, valid & (weight <= 0), variant["sigma"] * scale)
     if "tau" in variant:
         weight = gated(weight, network, raw, valid, variant["tau"])
-    blend = weight * network + (1 - weight) * raw
-    return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
+    return blend_by_weight(network, raw, weight)
 
 
 VARIANTS: dict[str, dict[str, Any]] = {

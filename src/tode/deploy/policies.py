@@ -156,6 +156,20 @@ def auto_weight(probability: np.ndarray) -> np.ndarray:
     return np.clip((grow + feather - distance) / feather, 0.0, 1.0).astype(np.float32)
 
 
+def network_weight(probability: np.ndarray, raw_valid: np.ndarray) -> np.ndarray:
+    """(H,W) float32 in [0, 1]: the weight ``auto`` gives the network: :func:`auto_weight`
+    of the transparency ``probability`` where the raw depth is valid (``raw_valid``), 1
+    where it is not."""
+    return np.where(raw_valid, auto_weight(probability), np.float32(1))
+
+
+def blend_by_weight(network: np.ndarray, raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(H,W) metres: ``weight`` x ``network`` + (1 - ``weight``) x ``raw``, with the
+    network's value itself where the weight is 1 and the raw depth's exactly where it is 0."""
+    blend = weight * network + (1 - weight) * raw
+    return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
+
+
 def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
                  mask: np.ndarray | None, raw_valid: np.ndarray,
                  probability: np.ndarray | None = None) -> np.ndarray:
@@ -172,10 +186,9 @@ def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
     if policy in MASK_HEAD_POLICIES:
         if probability is None:
             raise ValueError(f"policy {policy!r} needs the network's transparency probability")
-        weight = np.where(raw_valid, auto_weight(probability), np.float32(1))
+        weight = network_weight(probability, raw_valid)
         if policy == "auto-anchored":
             network = anchor_to_raw(network, raw, raw_valid & (weight <= 0),
                                     anchor_sigma_px(raw.shape))
-        blend = weight * network + (1 - weight) * raw
-        return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
+        return blend_by_weight(network, raw, weight)
     return network

@@ -152,13 +152,15 @@ class MaskPyramidHead(nn.Module):
         # the optional input branch: colour and raw depth through convs of its own, at full
         # and half size, for the low-level cues (refraction, highlights, the raw depth's
         # holes) that features trained for depth may not keep
-        full, half = INPUT_BRANCH_CHANNELS if input_channels else (0, 0)
-        self.branch_full = (nn.Sequential(_conv_bn_relu(input_channels, full, eps, 1),
-                                          _conv_bn_relu(full, full, eps, 1))
-                            if input_channels else None)
-        self.branch_half = (nn.Sequential(_conv_bn_relu(full, half, eps, 2),
-                                          _conv_bn_relu(half, half, eps, 1))
-                            if input_channels else None)
+        full = half = 0
+        self.branch_full: nn.Sequential | None = None
+        self.branch_half: nn.Sequential | None = None
+        if input_channels:
+            full, half = INPUT_BRANCH_CHANNELS
+            self.branch_full = nn.Sequential(_conv_bn_relu(input_channels, full, eps, 1),
+                                             _conv_bn_relu(full, full, eps, 1))
+            self.branch_half = nn.Sequential(_conv_bn_relu(full, half, eps, 2),
+                                             _conv_bn_relu(half, half, eps, 1))
         self.mid = nn.Sequential(
             nn.Conv2d(PYRAMID_CHANNELS + half, MASK_HEAD_CHANNELS, 3, padding=1),
             nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=eps),
