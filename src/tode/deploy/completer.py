@@ -154,6 +154,14 @@ class DepthCompleter:
     frame as it is read and :meth:`complete_prepared` the stream of them (``tode
     complete``: each frame decoded and resized once).
 
+    Threads: one completer may be shared by several threads. Its calls change no state of
+    the completer, and every runner of :mod:`tode.deploy.runners` is safe to call from
+    several threads at once (OpenVINO through a pool of inference requests), so each call
+    gives, bit for bit, what it gives alone (``tests/test_deploy_threads.py``). A runner of
+    your own must be thread-safe too; a generator of :meth:`complete_prepared` is for one
+    thread at a time; setting the completer's attributes while other threads call it is
+    not safe.
+
     Args:
         runner: the engine, ``runner(rgb (N,3,h,w), depth (N,1,h,w)) -> (N,1,h,w)`` float32
             metres, or (N,2,h,w) depth and transparency logit when its ``mask_head`` is

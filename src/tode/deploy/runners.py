@@ -33,6 +33,17 @@ Engines and their precisions (:data:`ENGINE_REGISTRY`; ``Engine.summary`` says t
 The Python API defaults to torch f32 (exact); ``tode complete`` to the fastest
 accuracy-preserving mode this CPU runs (:func:`tode.deploy.modes.default_mode`).
 
+Threads: every runner here may be called from several threads at once, and gives each
+call the output a call alone would give, bit for bit (``tests/test_deploy_threads.py``).
+The torch runner computes under ``torch.inference_mode()`` on a network in eval mode,
+whose only per-call write is an idempotent memo (the Swin blocks' attention mask per
+padded size, the same tensor whichever thread makes it); autocast and inference mode are
+per-thread. ONNX Runtime's ``InferenceSession.run`` is thread-safe. An OpenVINO inference
+request is not, so the OpenVINO runner keeps a :class:`RequestPool` per input shape: a
+call borrows a free request (or makes one), runs it, copies the outputs out and gives it
+back; a new shape is compiled once, under a lock. Each call keeps the calling thread's
+own signal stack (:mod:`tode.deploy.signal_stack`), whichever thread it is.
+
 This module imports neither torch nor the engines at import time: each runner imports its
 engine when it is built.
 """
@@ -41,7 +52,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import queue
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,8 +125,10 @@ def output_channels(mask_head: bool) -> int:
 
 
 class TorchRunner:
-    """A network (an ``nn.Module``) in PyTorch on ``device`` at ``precision`` (see
-    :data:`TORCH_PRECISIONS`)."""
+    """A network (an ``nn.Module``, in eval mode) in PyTorch on ``device`` at
+    ``precision`` (see :data:`TORCH_PRECISIONS`). Safe to call from several threads: a
+    call writes no state of the runner or the network but the Swin blocks' memo of their
+    attention masks, which every thread fills with the same tensor."""
 
     def __init__(self, model: Any, device: str = "cpu", precision: str = DEFAULT_PRECISION
                  ) -> None:
@@ -162,7 +177,8 @@ class OnnxRuntimeRunner:
     """An exported ONNX file in ONNX Runtime on the CPU, inputs ``rgb`` and ``depth``;
     ``threads``: intra-op threads (None: its own choice); ``precision`` "int8" for a
     quantized file. Idle threads do not spin between calls, so that they leave the cores
-    to the rest of the frame loop (and to other engines when a benchmark interleaves them)."""
+    to the rest of the frame loop (and to other engines when a benchmark interleaves them).
+    Safe to call from several threads (``InferenceSession.run`` is thread-safe)."""
 
     def __init__(self, path: Path, threads: int | None = None,
                  precision: str = DEFAULT_PRECISION) -> None:
@@ -207,13 +223,44 @@ def openvino_ran_precision(compiled: Any) -> str:
     return DEFAULT_PRECISION
 
 
+class RequestPool:
+    """The inference requests of one compiled OpenVINO network, for callers on several
+    threads (a request serves one inference at a time): :meth:`borrow` takes a free
+    request or makes one, so the pool holds as many as calls ever ran at once, and starts
+    with one."""
+
+    def __init__(self, compiled: Any) -> None:
+        self.compiled = compiled
+        self._free: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._free.put(compiled.create_infer_request())
+
+    @contextlib.contextmanager
+    def borrow(self) -> Iterator[Any]:
+        """A request of this network, the caller's alone until the block ends; given back
+        when the block ends normally (one whose block raised is dropped, not reused)."""
+        try:
+            request = self._free.get_nowait()
+        except queue.Empty:
+            request = self.compiled.create_infer_request()
+        yield request
+        self._free.put(request)
+
+
+#: (rgb shape, depth shape) of an OpenVINO network's inputs, (N,3,h,w) and (N,1,h,w)
+InputShapes = tuple[tuple[int, ...], tuple[int, ...]]
+
+
 class OpenVinoRunner:
     """An exported ONNX file in OpenVINO on the CPU at ``precision`` (see
     :data:`OPENVINO_PRECISIONS`; "int8" for a quantized file), compiled once per input
     shape (static shapes let OpenVINO plan its kernels and memory for that shape), the
     batch-1 shape when built (so that :attr:`precision_ran` is known); ``threads``:
     inference threads (None: its own choice); ``compiled_cache``: a folder where compiled
-    networks are kept between runs (None: compile every time)."""
+    networks are kept between runs (None: compile every time).
+
+    Safe to call from several threads: each shape's network has a :class:`RequestPool`,
+    a new shape is compiled once under a lock, and each call keeps its thread's signal
+    stack (:func:`~tode.deploy.signal_stack.keep_signal_stack`)."""
 
     @keep_signal_stack()
     def __init__(self, path: Path, threads: int | None = None,
@@ -238,10 +285,12 @@ class OpenVinoRunner:
         if threads:
             self.config["INFERENCE_NUM_THREADS"] = int(threads)
         self._model: Any = None
-        self._requests: dict[tuple[tuple[int, ...], tuple[int, ...]], Any] = {}
+        self._pools: dict[InputShapes, RequestPool] = {}
+        #: held while a network is read or compiled (once per input shape)
+        self._compile_lock = threading.Lock()
         height, width = header["height"], header["width"]
-        first = self._request((1, 3, height, width), (1, 1, height, width))
-        self.precision_ran = openvino_ran_precision(first.get_compiled_model())
+        first = self._pool((1, 3, height, width), (1, 1, height, width))
+        self.precision_ran = openvino_ran_precision(first.compiled)
 
     def _header(self) -> dict[str, Any]:
         """The file's input and output names, metadata entries and static height and
@@ -275,6 +324,7 @@ class OpenVinoRunner:
         return header
 
     def _read(self) -> Any:
+        """The ONNX graph read by OpenVINO, once (called under :attr:`_compile_lock`)."""
         if self._model is None:
             try:
                 self._model = self.core.read_model(str(self.path))
@@ -282,10 +332,11 @@ class OpenVinoRunner:
                 raise _onnx_error(self.path, err) from err
         return self._model
 
-    def _compile(self, shapes: tuple[tuple[int, ...], tuple[int, ...]]) -> Any:
+    def _compile(self, shapes: InputShapes) -> Any:
         """The network compiled for ``shapes``, imported from :attr:`compiled_cache` when
         it holds this key and the import computes in the precision recorded at compile
-        time, else compiled (and kept there when the folder is writable)."""
+        time, else compiled (and kept there when the folder is writable); called under
+        :attr:`_compile_lock`."""
         from tode.deploy.cache import compiled_name
 
         def compile_now() -> Any:
@@ -312,18 +363,27 @@ class OpenVinoRunner:
                 {"precision_ran": openvino_ran_precision(compiled)}) + "\n")
         return compiled
 
-    def _request(self, rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -> Any:
+    def _pool(self, rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -> RequestPool:
+        """The request pool of the network for inputs of ``rgb_shape`` (N,3,h,w) and
+        ``depth_shape`` (N,1,h,w), compiled at the first call with them: once, however many
+        threads ask for it at the same time."""
         key = (tuple(rgb_shape), tuple(depth_shape))
-        if key not in self._requests:
-            self._requests[key] = self._compile(key).create_infer_request()
-        return self._requests[key]
+        pool = self._pools.get(key)
+        if pool is None:
+            with self._compile_lock:
+                pool = self._pools.get(key)
+                if pool is None:
+                    pool = self._pools[key] = RequestPool(self._compile(key))
+        return pool
 
     @keep_signal_stack()
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        request = self._request(rgb.shape, depth.shape)
-        request.infer(dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
-        return np.concatenate([np.array(request.get_output_tensor(i).data, dtype=np.float32)
-                               for i in range(len(onnx_outputs(self.mask_head)))], axis=1)
+        with self._pool(rgb.shape, depth.shape).borrow() as request:
+            request.infer(dict(zip(ONNX_INPUTS, (rgb, depth), strict=True)))
+            # copied out before the request goes back to the pool for another call
+            return np.concatenate([np.array(request.get_output_tensor(i).data,
+                                            dtype=np.float32)
+                                   for i in range(len(onnx_outputs(self.mask_head)))], axis=1)
 
 
 @dataclass(frozen=True)

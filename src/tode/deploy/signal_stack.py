@@ -12,6 +12,14 @@ then delivered onto it and the kernel kills the process with SIGSEGV, silently.
 puts it back after, so OpenVINO only ever records, and later restores, a stack that stays
 valid. Python has no binding for ``sigaltstack``, hence ctypes; it is a no-op where the
 layout of ``stack_t`` is not Linux's.
+
+The stack is per thread, and so is the guard: it keeps the stack of the thread that runs
+the block, so a runner called from several threads keeps each one's. A thread needs it
+for every OpenVINO call, not only when it frees objects: the stack OpenVINO installs is
+unmapped when its objects are freed on whichever thread (it puts the old stack back only
+on the freeing thread, and only if that thread is on it), so a thread that built them
+unguarded and is still running gets SIGSEGV at its next signal with a Python handler
+(``tests/threads_signal_worker.py``).
 """
 
 from __future__ import annotations

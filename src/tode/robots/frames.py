@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -114,7 +115,11 @@ class StageTimer:
     """Wall time spent per stage (seconds, summed over frames), and the frames done.
 
     A stage may run inside another (``within``): its time is then part of the outer
-    stage's and is shown beside it."""
+    stage's and is shown beside it. Thread-safe: :meth:`stage` and :meth:`lap` may run on
+    several threads at once (a frame loop and a producer thread, or workers completing
+    frames in parallel); every update is made under one lock, so the sums and the frame
+    count are those of all the threads' blocks and marks. A stage timed on several threads
+    at once sums each thread's time (its seconds can exceed the wall time)."""
 
     seconds: dict[str, float] = field(default_factory=dict)
     within: dict[str, str] = field(default_factory=dict)
@@ -122,35 +127,45 @@ class StageTimer:
     #: wall seconds from each completed frame to the next (see :meth:`lap`)
     laps: list[float] = field(default_factory=list)
     _last: float | None = None
+    #: held while any field above is read or updated
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False,
+                                  compare=False)
 
     def lap(self) -> None:
         """Mark a frame done: counts it and keeps the time since the previous mark (the
         first mark only starts the clock of the second)."""
-        now = time.perf_counter()
-        if self._last is not None:
-            self.laps.append(now - self._last)
-        self._last = now
-        self.frames += 1
+        with self._lock:
+            now = time.perf_counter()
+            if self._last is not None:
+                self.laps.append(now - self._last)
+            self._last = now
+            self.frames += 1
 
     def median_lap_ms(self) -> float | None:
         """The median time between completed frames, milliseconds (robust to a pause of
         the whole process, which a mean over the run is not); None before two frames."""
-        return 1000 * float(np.median(self.laps)) if self.laps else None
+        with self._lock:
+            laps = list(self.laps)
+        return 1000 * float(np.median(laps)) if laps else None
 
     @contextlib.contextmanager
     def stage(self, name: str, within: str | None = None) -> Iterator[None]:
         """Add the time the block takes to ``name`` (a part of the stage ``within``)."""
         if within is not None:
-            self.within[name] = within
+            with self._lock:
+                self.within[name] = within
         start = time.perf_counter()
         try:
             yield
         finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+            elapsed = time.perf_counter() - start
+            with self._lock:
+                self.seconds[name] = self.seconds.get(name, 0.0) + elapsed
 
     def per_frame_ms(self) -> dict[str, float]:
         """Milliseconds per completed frame of each stage."""
-        return {name: 1000 * s / max(self.frames, 1) for name, s in self.seconds.items()}
+        with self._lock:
+            return {name: 1000 * s / max(self.frames, 1) for name, s in self.seconds.items()}
 
     def summary(self) -> str:
         """One line: milliseconds per frame of each stage, in the order first timed,
@@ -158,11 +173,13 @@ class StageTimer:
         if not self.frames:
             return "no frame completed"
         ms = self.per_frame_ms()
+        with self._lock:
+            within = dict(self.within)
         parts = []
         for name, value in ms.items():
-            if name in self.within:
+            if name in within:
                 continue
-            inner = [f"{n} {v:.1f}" for n, v in ms.items() if self.within.get(n) == name]
+            inner = [f"{n} {v:.1f}" for n, v in ms.items() if within.get(n) == name]
             parts.append(f"{name} {value:.1f}" + (f" (of which {', '.join(inner)})"
                                                   if inner else ""))
         line = "ms per frame: " + ", ".join(parts)
