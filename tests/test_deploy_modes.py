@@ -131,7 +131,14 @@ def test_the_stderr_line_says_which_precision_ran() -> None:
     line = mode_line("tode complete", "openvino", "bf16", None, "f32")
     assert line == ("tode complete: mode openvino-bf16 (as asked; asked for bf16, computes in "
                     "f32 on this CPU)")
-    assert "computes in int8" in mode_line("tode complete", "openvino", "int8", "why", "int8")
+    int8 = mode_line("tode complete", "openvino", "int8", "why", "int8")
+    assert int8.endswith("computes in int8 in the decoder's first three stages, f32 "
+                         "elsewhere)")
+    # --precision without --engine: the engine is the default's, the precision the user's
+    asked = mode_line("tode complete", "openvino", "f16", "the fastest", "f16",
+                      precision_asked=True)
+    assert asked == ("tode complete: mode openvino-f16 (engine of the default mode, the "
+                     "fastest; precision as asked; computes in f16)")
 
 
 def test_unset_flags_resolve_to_this_cpus_default_mode() -> None:

@@ -17,12 +17,14 @@ from tode.deploy.policies import (
     AUTO_GROW_PX,
     AUTO_REFERENCE_SIDE_PX,
     AUTO_THRESHOLD,
+    RANGE_LIMIT_TOLERANCE,
     anchor_sigma_px,
     anchor_to_raw,
     apply_policy,
     auto_weight,
     check_policy,
     default_policy,
+    policy_weight,
 )
 from tode.errors import InputError
 
@@ -80,20 +82,99 @@ def test_auto_weight_is_the_grown_and_feathered_region() -> None:
 
 
 def test_auto_keeps_the_raw_depth_bit_for_bit_outside_the_region() -> None:
+    """Off the region every valid raw reading is kept exactly, those outside the model's
+    range (9 m beyond 5 m, 5 cm nearer than 10 cm) too; only the holes are filled."""
     raw = _raw()
     network = np.full((H, W), NETWORK_M, np.float32)
-    valid = (raw >= DEPTH_RANGE[0]) & (raw <= DEPTH_RANGE[1]) & (raw > 0)
-    out = apply_policy("auto", network, raw, None, valid, _probability())
+    valid = raw > 0
+    out = apply_policy("auto", network, raw, None, valid, _probability(), DEPTH_RANGE)
     weight = _expected_weight()
     outside = (weight == 0) & valid
     assert outside.sum() > H * W // 2
     assert np.array_equal(out[outside].view(np.uint32), raw[outside].view(np.uint32))
+    far, near = raw > DEPTH_RANGE[1], (raw > 0) & (raw < DEPTH_RANGE[0])
+    assert (far & outside).sum() == 100 and (near & outside).sum() == 25
     inside = (weight == 1) | ~valid
     assert np.array_equal(out[inside], network[inside])
-    assert (~valid & (weight == 0)).sum() > 100  # holes and out-of-range pixels, filled
+    assert (~valid & (weight == 0)).sum() == 200  # the hole, filled
     band = (weight > 0) & (weight < 1) & valid
     np.testing.assert_allclose(out[band], weight[band] * NETWORK_M + (1 - weight[band])
                                * raw[band], atol=1e-5)
+
+
+def _out_of_range_raw() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(raw, far, near): 0.8 m everywhere, 9 m (beyond the 5 m range) on the upper half
+    of the rectangle's left half and the band around it, 5 cm (nearer than 0.1 m) on the
+    upper half of its right half and the band around it; far and near mark those pixels
+    (the band below the rectangle stays at 0.8 m)."""
+    raw = np.full((H, W), 0.8, np.float32)
+    middle, centre = (LEFT + RIGHT) // 2, (TOP + BOTTOM) // 2
+    raw[TOP - 12:centre, LEFT - 12:middle] = 9.0
+    raw[TOP - 12:centre, middle:RIGHT + 12] = 0.05
+    return raw, raw == np.float32(9.0), raw == np.float32(0.05)
+
+
+def test_auto_replaces_out_of_range_raw_only_inside_the_grown_region() -> None:
+    """A raw reading outside the model's range is never blended: inside the grown region
+    (weight 1) the network replaces it (see-through depth behind glass), in the feather
+    band and beyond it is kept exactly."""
+    raw, far, near = _out_of_range_raw()
+    network = np.full((H, W), NETWORK_M, np.float32)
+    out = apply_policy("auto", network, raw, None, raw > 0, _probability(), DEPTH_RANGE)
+    weight = _expected_weight()
+    for beyond in (far, near):
+        core, rest = beyond & (weight == 1), beyond & (weight < 1)
+        assert core.sum() > 1000 and ((weight > 0) & rest).sum() > 50
+        assert (out[core] == NETWORK_M).all()
+        assert np.array_equal(out[rest], raw[rest])
+    band = (weight > 0) & (weight < 1) & ~far & ~near
+    assert band.any() and ((out[band] > NETWORK_M) & (out[band] < 0.8)).all()
+
+
+def test_auto_keeps_out_of_range_raw_where_the_network_sits_at_its_limit() -> None:
+    """Where the network's output is at its range limit on the raw reading's side (within
+    RANGE_LIMIT_TOLERANCE), the network saw something beyond its range: the raw reading
+    is kept; at the other limit, or inside the range, the network still wins."""
+    raw, far, near = _out_of_range_raw()
+    lo, hi = DEPTH_RANGE
+    weight = _expected_weight()
+    at_hi = np.full((H, W), hi * (1 - RANGE_LIMIT_TOLERANCE / 2), np.float32)
+    at_lo = np.full((H, W), lo * (1 + RANGE_LIMIT_TOLERANCE / 2), np.float32)
+    inside = np.full((H, W), hi * (1 - 2 * RANGE_LIMIT_TOLERANCE), np.float32)
+    core = weight == 1
+    for network, kept, replaced in ((at_hi, far, near), (at_lo, near, far),
+                                    (inside, far & ~far, far | near)):
+        out = apply_policy("auto", network, raw, None, raw > 0, _probability(), DEPTH_RANGE)
+        assert np.array_equal(out[kept], raw[kept])
+        assert (out[replaced & core] == network[replaced & core]).all()
+
+
+def test_fill_missing_keeps_every_valid_raw_value_at_any_range() -> None:
+    raw = _raw()
+    network = np.full((H, W), NETWORK_M, np.float32)
+    out = apply_policy("fill-missing", network, raw, None, raw > 0, None, DEPTH_RANGE)
+    valid = raw > 0
+    assert np.array_equal(out[valid].view(np.uint32), raw[valid].view(np.uint32))
+    assert (out[~valid] == NETWORK_M).all()
+    weight = policy_weight("fill-missing", network, raw, None, valid, None, DEPTH_RANGE)
+    assert np.array_equal(weight, (~valid).astype(np.float32))
+
+
+def test_auto_anchored_leaves_out_of_range_raw_out_of_its_residual() -> None:
+    """Out-of-range readings kept by auto-anchored (off the region) are kept exactly but
+    do not move the network: the anchored network equals the one anchored on the in-range
+    kept pixels alone."""
+    raw, far, near = _out_of_range_raw()
+    network = np.full((H, W), NETWORK_M, np.float32)
+    weight = _expected_weight()
+    out = apply_policy("auto-anchored", network, raw, None, raw > 0, _probability(),
+                       DEPTH_RANGE)
+    kept = (weight <= 0) & ~far & ~near
+    expected = anchor_to_raw(network, raw, kept, anchor_sigma_px(raw.shape))
+    core = (weight == 1) & ~far & ~near
+    np.testing.assert_array_equal(out[core], expected[core])
+    rest = (far | near) & (weight < 1)
+    assert np.array_equal(out[rest], raw[rest])
 
 
 def test_auto_needs_a_mask_head_and_is_its_default() -> None:
@@ -132,10 +213,12 @@ def test_the_completer_applies_auto_by_default_to_a_mask_head_runner() -> None:
     np.testing.assert_allclose(result.mask[inside], 1 / (1 + np.exp(-8.0)), rtol=1e-6)
     np.testing.assert_allclose(result.mask[~inside], 1 / (1 + np.exp(8.0)), rtol=1e-6)
     weight = _expected_weight()
-    keep = (weight == 0) & (raw_mm > 0) & (raw_mm <= 5000)
+    keep = (weight == 0) & (raw_mm > 0)  # the 9 m pixels beyond the 5 m range included
+    assert (keep & (raw_mm > 5000)).sum() == 100
     assert np.array_equal(result.depth[keep].view(np.uint32), raw[keep].view(np.uint32))
-    filled = (weight == 1) | (raw_mm == 0) | (raw_mm > 5000)
+    filled = (weight == 1) | (raw_mm == 0)
     assert (result.depth[filled] == NETWORK_M).all()
+    np.testing.assert_allclose(result.weight, np.where(raw_mm > 0, weight, 1), atol=1e-5)
     replaced = completer.complete(rgb, raw_mm, depth_scale=1000.0, policy="replace")
     assert (replaced.depth == NETWORK_M).all()
 

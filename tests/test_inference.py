@@ -19,6 +19,7 @@ from tode.deploy import DepthCompleter
 from tode.deploy import completer as completer_module
 from tode.deploy.cli_complete import default_choice
 from tode.deploy.completer import DEFAULT_BATCH_SIZE
+from tode.deploy.outputs import MANIFEST_NAME
 from tode.deploy.policies import auto_weight
 from tode.errors import InputError
 from tode.geometry import read_ply
@@ -159,12 +160,17 @@ def test_auto_is_the_default_of_a_mask_head_and_keeps_the_raw_depth_exactly(
     replaced = completer(rgb, depth_mm, depth_scale=1000.0, policy="replace")
     raw = depth_mm.astype(np.float32) / np.float32(1000.0)  # what the reader decodes
     weight = auto_weight(auto.mask)
-    valid = (depth_mm > 0) & (depth_mm <= 5000)
-    keep, network = (weight == 0) & valid, (weight == 1) | ~valid
-    assert keep.sum() > 100 and (network & valid).sum() > 100
+    valid = depth_mm > 0  # the readings beyond the model's 5 m range are valid too
+    beyond = depth_mm > 5000
+    keep = (weight == 0) & valid
+    network = ((weight == 1) & ~beyond) | ~valid
+    assert keep.sum() > 100 and (network & valid).sum() > 100 and (keep & beyond).any()
     assert np.array_equal(auto.depth[keep].view(np.uint32), raw[keep].view(np.uint32))
     assert np.array_equal(auto.depth[network], replaced[network])
     assert (~valid).sum() > 100 and np.array_equal(auto.depth[~valid], replaced[~valid])
+    # a reading beyond the range is never blended: the network's or the raw depth's
+    assert np.isin(auto.weight[beyond], (0, 1)).all()
+    np.testing.assert_allclose(auto.weight[valid & ~beyond], weight[valid & ~beyond])
 
 
 def test_auto_needs_a_mask_head(completer, checkpoint, tmp_path, capsys) -> None:
@@ -268,11 +274,13 @@ def test_bad_inputs_raise_input_error(completer) -> None:
     cases = [
         (dict(rgb=rgb, depth=depth_mm), "depth scale"),
         (dict(rgb=rgb, depth=nan), "NaN"),
-        (dict(rgb=rgb, depth=np.zeros_like(metres)), "no value inside"),
+        (dict(rgb=rgb, depth=np.zeros_like(metres)), "no valid value"),
         (dict(rgb=rgb[:30], depth=metres), "colour is 40x30 but depth is 40x40"),
         (dict(rgb=rgb.astype(np.float32), depth=metres), "uint8"),
         (dict(rgb=rgb, depth=metres, mask=np.ones((3, 3), bool)),
          "mask is 3x3 but depth is 40x40 pixels"),
+        (dict(rgb=rgb, depth=metres, K=[[40.0, 0, 1e308], [0, 40.0, 20], [0, 0, 1]]),
+         "beyond any camera's"),
     ]
     for kwargs, message in cases:
         with pytest.raises(InputError, match=message):
@@ -315,7 +323,8 @@ def test_cli_single_pair_outputs(tmp_path, checkpoint, capsys) -> None:
                            "--out", str(out), "--npy", "--exr"], capsys)
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == [
-        "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png"]
+        "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png",
+        MANIFEST_NAME]
     # the command's default mode, through the API
     mode = default_choice(checkpoint=Path(checkpoint)).mode
     default = DepthCompleter.from_checkpoint(checkpoint, engine=mode.engine,
@@ -349,7 +358,7 @@ def test_cli_writes_the_mask_of_a_mask_head_model(tmp_path, head_checkpoint, cap
                           capsys)
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == ["cap_depth.png", "cap_mask.png",
-                                                     "cap_viz.png"]
+                                                     "cap_viz.png", MANIFEST_NAME]
     expected = DepthCompleter.from_checkpoint(head_checkpoint).complete(
         rgb, depth_mm, depth_scale=1000.0)
     png = cv2.imread(str(out / "cap_mask.png"), cv2.IMREAD_UNCHANGED)
@@ -390,7 +399,8 @@ def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, caps
     code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",
                            str(depth_path), "--out", str(tmp_path / "o"), "--no-viz"], capsys)
     assert code == 0, err
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["x_depth.png"]
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(["x_depth.png",
+                                                                         MANIFEST_NAME])
 
 
 def test_cli_folder_modes(tmp_path, checkpoint, capsys) -> None:
@@ -403,7 +413,7 @@ def test_cli_folder_modes(tmp_path, checkpoint, capsys) -> None:
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "o1").iterdir()) == [
         "frame0.ply", "frame0_depth.png", "frame0_viz.png",
-        "frame1.ply", "frame1_depth.png", "frame1_viz.png"]
+        "frame1.ply", "frame1_depth.png", "frame1_viz.png", MANIFEST_NAME]
     layout = tmp_path / "layout"
     (layout / "color").mkdir(parents=True)
     (layout / "depth").mkdir()
@@ -413,7 +423,8 @@ def test_cli_folder_modes(tmp_path, checkpoint, capsys) -> None:
     code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(layout), "--out",
                            str(tmp_path / "o2"), "--no-viz"], capsys)
     assert code == 0, err
-    assert sorted(p.name for p in (tmp_path / "o2").iterdir()) == ["000001_depth.png"]
+    assert sorted(p.name for p in (tmp_path / "o2").iterdir()) == ["000001_depth.png",
+                                                                   MANIFEST_NAME]
 
 
 def _bad_cases(tmp: Path) -> list[tuple[list[str], str]]:
@@ -516,7 +527,7 @@ def test_cli_folder_with_a_bad_frame(tmp_path, checkpoint, capsys) -> None:
     code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root), "--out",
                            str(out), "--on-error", "skip", "--no-viz"], capsys)
     assert code == 0 and "b_Depth.png" in err
-    assert sorted(p.name for p in out.iterdir()) == ["a_depth.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["a_depth.png", MANIFEST_NAME]
 
 
 def _folder_of(root: Path, stems: list[str]) -> None:
@@ -547,7 +558,8 @@ def test_cli_decodes_and_resizes_each_frame_once(tmp_path, checkpoint, capsys,
     assert checks == ["fill-missing"]  # once for the run (when the completer is built)
     assert len(passes) == 2  # batches of 2 + 1
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
-        "a.ply", "a_depth.png", "b.ply", "b_depth.png", "c.ply", "c_depth.png"]
+        "a.ply", "a_depth.png", "b.ply", "b_depth.png", "c.ply", "c_depth.png",
+        MANIFEST_NAME]
 
 
 def test_cli_a_bad_frame_after_completed_ones_leaves_no_output(tmp_path, checkpoint,

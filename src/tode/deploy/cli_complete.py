@@ -27,7 +27,13 @@ pair). Each frame is decoded and resized once (:meth:`Reader.prepare`, then
 
 A run gives all of its outputs or none: they are written into a temporary folder beside
 ``--out`` (:func:`tode.fileio.staged_folder`) and moved into ``--out`` when every frame is
-done; a bad input (with ``--on-error fail``), a failed write or Ctrl-C removes them.
+done; a bad input (with ``--on-error raise``), a failed write or Ctrl-C removes them.
+
+Nothing the user has is overwritten (:mod:`tode.deploy.outputs`): an output that would be
+an input (the same file, or the same name but for letter case) is refused before the model
+loads; ``--out`` keeps a record of the files tode wrote (``tode-outputs.json``), a frame
+whose outputs are recorded with the same settings is skipped, and only tode's own
+unchanged files are ever replaced (``--overwrite``, for other settings).
 """
 
 from __future__ import annotations
@@ -125,12 +131,13 @@ def _output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: bo
 
 
 def visualisation(rgb: np.ndarray, raw: np.ndarray, completed: np.ndarray,
-                  depth_range: tuple[float, float], mask: np.ndarray | None = None
-                  ) -> np.ndarray:
+                  depth_range: tuple[float, float], mask: np.ndarray | None = None,
+                  weight: np.ndarray | None = None) -> np.ndarray:
     """RGB | raw | completed | change panel (uint8 RGB), depth tiles on one colour scale;
     with the (H,W) transparency probability ``mask`` a fifth tile shows it in grey with
     the outline of the region where the ``auto`` policy uses the network (the grown and
-    feathered mask: :func:`tode.deploy.policies.auto_weight` > 0)."""
+    feathered mask: :func:`tode.deploy.policies.auto_weight` > 0, less the pixels where
+    the policy's (H,W) ``weight``, ``Completion.weight``, kept the raw depth)."""
     from tode import viz
     from tode.deploy.policies import auto_weight
 
@@ -143,7 +150,10 @@ def visualisation(rgb: np.ndarray, raw: np.ndarray, completed: np.ndarray,
              viz.error_colorize(change, vmax)]
     titles = ["RGB", "raw (black = missing)", "completed", f"change, ±{vmax:.3g} m"]
     if mask is not None:
-        tiles.append(viz.probability_colorize(mask, auto_weight(mask) > 0))
+        region = auto_weight(mask) > 0
+        if weight is not None:
+            region &= weight > 0
+        tiles.append(viz.probability_colorize(mask, region))
         titles.append("transparency 0-1; green: auto uses the network")
     factor = -(-VIZ_MIN_TILE_HEIGHT // rgb.shape[0])  # ceil: small captures are enlarged
     if factor > 1:
@@ -178,7 +188,8 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
 
     def write_viz() -> None:
         save_png(paths["viz"], visualisation(capture.rgb, completion.raw, depth, depth_range,
-                                             completion.mask), FAST_PNG_LEVEL)
+                                             completion.mask, completion.weight),
+                 FAST_PNG_LEVEL)
 
     depth = completion.depth
     written: list[Path] = []
@@ -257,6 +268,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="treat NaN/inf depth as missing instead of refusing the file")
     parser.add_argument("--on-error", type=parse_on_error, default="raise", metavar="raise|skip",
                         help="folder mode: stop at a bad frame (default) or skip and count it")
+    add_overwrite_argument(parser)
     cli_bag.add_arguments(parser)
     return parser
 
@@ -323,13 +335,25 @@ def default_choice(cpu: Any = None, checkpoint: Path | None = None) -> Any:
     return default_mode(cpu, available=available)
 
 
+#: what an int8 mode computes in: only part of the network is quantized
+#: (:mod:`tode.deploy.quantize`)
+INT8_RAN = "int8 in the decoder's first three stages, f32 elsewhere"
+
+
 def mode_line(prog: str, engine: str, precision: str, chosen: str | None,
-              precision_ran: str) -> str:
+              precision_ran: str, precision_asked: bool = False) -> str:
     """The stderr line naming the mode that runs: ``chosen`` is why it was chosen (None:
-    the user's flags), ``precision_ran`` what the engine really computes in."""
-    why = f"default: {chosen}" if chosen else "as asked"
-    ran = (f"computes in {precision_ran}" if precision_ran == precision
-           else f"asked for {precision}, computes in {precision_ran} on this CPU")
+    the user's flags), ``precision_ran`` what the engine really computes in;
+    ``precision_asked``: the user gave the precision and the engine was chosen."""
+    from tode.deploy.runners import INT8
+
+    if chosen and precision_asked:
+        why = f"engine of the default mode, {chosen}; precision as asked"
+    else:
+        why = f"default: {chosen}" if chosen else "as asked"
+    computes = INT8_RAN if precision_ran == INT8 else precision_ran
+    ran = (f"computes in {computes}" if precision_ran == precision
+           else f"asked for {precision}, computes in {computes} on this CPU")
     return f"{prog}: mode {engine}-{precision} ({why}; {ran})"
 
 
@@ -353,11 +377,14 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what to keep from the raw depth (default: "
                         f"{DEFAULT_MASK_HEAD_POLICY} for a model with a mask head: the network "
                         "on the transparent objects it finds and where the raw depth is "
-                        f"missing, the raw depth exactly elsewhere; {DEFAULT_POLICY} for a "
-                        "model without one: the network everywhere). auto-anchored: auto with "
-                        "the network's depth first shifted onto the raw depth it keeps around "
-                        "the objects. auto and auto-anchored need a mask head; fill-mask needs "
-                        "--mask")
+                        "missing, the raw depth exactly elsewhere, at any range; "
+                        f"{DEFAULT_POLICY} for a model without one: the network everywhere, "
+                        "also outside the model's depth range, where it is the network's "
+                        "guess clipped to that range). auto-anchored: auto with the network's "
+                        "depth first shifted onto the raw depth it keeps around the objects. "
+                        "fill-missing: the raw depth wherever it is valid (> 0, any range), "
+                        "the network in the holes. auto and auto-anchored need a mask head; "
+                        "fill-mask needs --mask")
     parser.add_argument("--upsample", choices=UPSAMPLERS, default=DEFAULT_UPSAMPLE,
                         help="how the network's output is enlarged to the capture's size "
                         f"(default {DEFAULT_UPSAMPLE}: bilinear, then a guided filter on the "
@@ -378,6 +405,14 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
 
 
+def model_file(args: argparse.Namespace) -> Path:
+    """The checkpoint file that ``--checkpoint`` names: a file, a bundled model's name, or
+    (unset) the bundled default (:func:`tode.pretrained.checkpoint_path`)."""
+    from tode.pretrained import checkpoint_path, pretrained_path
+
+    return pretrained_path() if args.checkpoint is None else checkpoint_path(args.checkpoint)
+
+
 def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None = None,
                    notes: list[str] | None = None) -> Any:
     """The :class:`~tode.deploy.completer.DepthCompleter` that the options of
@@ -389,10 +424,10 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
     the line is appended there instead (for the caller to print once the inputs are
     checked, so that a bad input stays a one-line error)."""
     from tode.deploy.completer import DEFAULT_BATCH_SIZE, DepthCompleter
-    from tode.pretrained import DEFAULT_PRETRAINED, checkpoint_path, pretrained_path
+    from tode.pretrained import DEFAULT_PRETRAINED
 
     name = args.checkpoint or DEFAULT_PRETRAINED
-    checkpoint = pretrained_path() if args.checkpoint is None else checkpoint_path(name)
+    checkpoint = model_file(args)
     bundled = ""
     if checkpoint != Path(name):
         bundled = (f"using the bundled model {name} ({checkpoint.name}; --checkpoint to "
@@ -413,13 +448,45 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
         upsample=args.upsample)
     ran = getattr(completer.runner, "precision_ran", precision)
     if bundled or chosen or ran != precision:  # a mode the user named and got: quiet
-        line = mode_line(prog, engine, precision, chosen, ran)
+        line = mode_line(prog, engine, precision, chosen, ran, args.precision is not None)
         line = line.replace(f"{prog}: ", f"{prog}: {bundled}", 1)
         if notes is None:
             print(line, file=sys.stderr)
         else:
             notes.append(line)
     return completer
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite``, of every command that writes per-frame files into a folder."""
+    from tode.deploy.outputs import MANIFEST_NAME
+
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the outputs an earlier run wrote into --out with other "
+                        f"settings (only tode's own files, listed in its {MANIFEST_NAME} and "
+                        "unchanged; without it such a run is refused, and frames written "
+                        "with the same settings are skipped)")
+
+
+def run_settings(args: argparse.Namespace, completer: DepthCompleter,
+                 intrinsics: Path | None) -> str:
+    """The digest of what makes ``tode complete``'s outputs
+    (:func:`tode.deploy.outputs.settings_digest`): the model file, its mode and options,
+    the reading rules and the outputs asked for."""
+    from tode.deploy.cache import file_digest
+    from tode.deploy.outputs import settings_digest
+
+    runner = completer.runner
+    model = model_file(args)
+    return settings_digest({
+        "model": file_digest(model) if model.is_file() else str(model),
+        "onnx": file_digest(args.onnx) if args.onnx else None,
+        "runner": type(runner).__name__, "precision": getattr(runner, "precision_ran", None),
+        "preprocessing": completer.preprocessing.to_dict(), "policy": completer.policy,
+        "upsample": completer.upsample, "depth_scale": args.depth_scale,
+        "nan_as_missing": args.nan_as_missing, "exr": args.exr, "npy": args.npy,
+        "viz": not args.no_viz,
+        "intrinsics": file_digest(intrinsics) if intrinsics is not None else None})
 
 
 def _check_names(frames: list[Frame]) -> None:
@@ -447,11 +514,35 @@ def main(argv: list[str]) -> int:
     from tqdm import tqdm
 
     from tode.data.io import read_intrinsics
+    from tode.deploy.outputs import MANIFEST_NAME, OutputRecord, check_inputs_kept
     from tode.fileio import staged_folder
     from tode.robots.rerun_log import open_log
 
+    def outputs(frame: Frame, folder: Path, mask: bool = True) -> dict[str, Path]:
+        return _output_paths(folder, frame.name, args.exr, args.npy, not args.no_viz,
+                             intrinsics_path is not None, mask)
+
+    # every check of the outputs before the model loads (a mask's name included)
+    inputs = [p for f in frames for p in (f.rgb, f.depth, f.mask) if p is not None]
+    check_inputs_kept([*inputs, *([intrinsics_path] if intrinsics_path else [])],
+                      [args.out / MANIFEST_NAME,
+                       *(p for f in frames for p in outputs(f, args.out).values())])
+    record = OutputRecord.load(args.out)
+    for frame in frames:
+        record.plan(outputs(frame, args.out).values(), None, args.overwrite)
     notes: list[str] = []
     completer = load_completer(args, "tode complete", args.batch_size, notes)
+    settings = run_settings(args, completer, intrinsics_path)
+    todo = [f for f in frames if record.plan(outputs(f, args.out, completer.mask_head).values(),
+                                             settings, args.overwrite)]
+    written_before = len(frames) - len(todo)
+    if not todo:
+        print(f"tode complete: every frame's outputs are in {args.out} already, with the "
+              "same settings: nothing to do (--overwrite to write them again)",
+              file=sys.stderr)
+        print(f"completed 0 frame(s) into {args.out}; {written_before} written before")
+        return EXIT_OK
+    frames = todo
     nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
     reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
                     intrinsics_path, args.depth_scale, nonfinite)
@@ -479,6 +570,7 @@ def main(argv: list[str]) -> int:
             yield item
 
     done = 0
+    published: list[tuple[str, list[Path]]] = []
     with contextlib.closing(bar), staged_folder(args.out) as stage, \
             open_log(args.rerun) as log:
         for completion in completer.complete_prepared(prepared()):
@@ -486,14 +578,25 @@ def main(argv: list[str]) -> int:
             paths = _output_paths(stage, frame.name, args.exr, args.npy, not args.no_viz,
                                   completion.K is not None, completion.mask is not None)
             write_outputs(paths, capture, completion, completer.depth_range)
+            published.append((frame.name, [args.out / p.name for p in paths.values()]))
             log.log(frame.name, capture.rgb, completion)
+            if completion.passed_through:
+                lo, hi = completer.depth_range
+                bar.write(f"tode complete: {frame.depth}: no raw depth inside the model's "
+                          f"{lo:g}-{hi:g} m: written as it was read (a wrong --depth-scale?)",
+                          file=sys.stderr)
             done += 1
             bar.update(1)
         if not done:
             raise InputError(f"no usable frame ({skipped} skipped)")
+    for name, paths in published:
+        record.add(name, paths, settings)
+    record.save()
     for note in notes:  # printed once every frame is done, so that an error stays one line
         print(note, file=sys.stderr)
     summary = f"completed {done} frame(s) into {args.out}"
+    if written_before:
+        summary += f"; {written_before} written before with the same settings, kept"
     if skipped:
         summary += f"; skipped {skipped} bad frame(s)"
     print(summary)

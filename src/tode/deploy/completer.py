@@ -8,7 +8,7 @@ steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
 
 1. Checks: rgb is (H,W,3) uint8; depth is (H,W), integer with ``depth_scale`` (units per
    metre) or float metres; the same H, W; no NaN/inf (unless ``nonfinite="missing"``); at
-   least one pixel inside the depth range. Failures raise :class:`tode.errors.InputError`.
+   least one valid (> 0) depth. Failures raise :class:`tode.errors.InputError`.
 2. Colour and raw depth become the network's inputs exactly as the training loaders make
    them (:func:`tode.data.preprocess.network_inputs`, with the runner's
    :class:`~tode.data.preprocess.Preprocessing`, the one the checkpoint or export
@@ -16,8 +16,9 @@ steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
    320x240; aspect ratio NOT kept, as the public datasets' tools resize 1280x720 to
    320x240), colour bilinear or area-averaged as the network was trained, depth with
    nearest neighbour so that holes and edges are not blurred into fake depths, and raw
-   depth outside the ``depth_range`` (default 0-10 m) set to 0 (missing). K is scaled to
-   that size with :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
+   depth outside the model's ``depth_range`` (default 0-10 m) set to 0 (missing) in the
+   network's input only. K is scaled to that size with
+   :func:`tode.geometry.scale_intrinsics` (``Completion.K_net``).
 3. The network runs on an engine (:mod:`tode.deploy.runners`: PyTorch, or ONNX Runtime or
    OpenVINO on an exported file), its output is clipped to the depth range and resized
    back to H x W (:mod:`tode.deploy.upsample`): by default bilinearly and then refined by
@@ -28,8 +29,11 @@ steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
    probability ``Completion.mask``.
 4. The policy decides what to keep from the raw depth (:mod:`tode.deploy.policies`): by
    default ``auto`` for a network with a mask head (the network on the transparent objects
-   it finds and where the raw depth is missing, the raw depth exactly elsewhere),
-   ``replace`` (the network everywhere) for one without.
+   it finds and where the raw depth is missing, the raw depth exactly elsewhere, at any
+   range), ``replace`` (the network everywhere) for one without. A raw reading is valid
+   where it is > 0, also outside the model's depth range (the camera's range is not the
+   model's). A frame with no raw depth inside the model's range is passed through: its
+   completed depth is the raw depth itself (``Completion.passed_through``).
 """
 
 from __future__ import annotations
@@ -51,9 +55,9 @@ from tode.data.preprocess import (
 )
 from tode.deploy.policies import (
     Policy,
-    apply_policy,
     check_mask_given,
     check_policy,
+    complete_by_policy,
     default_policy,
 )
 from tode.deploy.runners import (
@@ -78,6 +82,9 @@ from tode.geometry import pointcloud_from_depth, scale_intrinsics
 #: 1.90 frames/s in batches of 8) and the engine modes are measured at batch 1; on a GPU a
 #: larger ``batch_size`` may pay
 DEFAULT_BATCH_SIZE = 1
+#: the largest focal length or principal point (pixels) taken as intrinsics: a million
+#: pixels is far beyond any camera's, and larger values overflow the point cloud
+MAX_INTRINSICS_PX = 1e6
 
 
 @dataclass
@@ -109,6 +116,10 @@ class Completion:
             belongs to a transparent object as the network's mask head predicts it; None
             for a network without the head. (Not the ``mask`` argument of
             :meth:`DepthCompleter.complete`, which the caller gives.)
+        weight: (H,W) float32 in [0, 1], the network's share of each pixel of ``depth``
+            under the policy (0: the raw depth exactly, 1: the network's), or None.
+        passed_through: True when the frame had no raw depth inside the model's range:
+            ``depth`` is then the raw depth itself and ``weight`` is 0 everywhere.
     """
 
     depth: np.ndarray
@@ -117,6 +128,8 @@ class Completion:
     K: np.ndarray | None
     K_net: np.ndarray | None
     mask: np.ndarray | None = None
+    weight: np.ndarray | None = None
+    passed_through: bool = False
 
     def pointcloud(self, rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(M,3) float32 camera-frame points in metres of the completed depth's valid pixels
@@ -127,10 +140,21 @@ class Completion:
 
 
 def _check_K(K: Any) -> np.ndarray:
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+    """K as a float64 (3,3) array; InputError unless it is a finite 3x3 matrix of numbers
+    (not complex, strings or ragged lists) with positive focal lengths."""
+    try:
+        K = np.asarray(K)
+    except (TypeError, ValueError) as err:  # ragged nested sequences
+        raise InputError(f"intrinsics must be a finite 3x3 matrix, got {err}") from None
+    if K.dtype.kind in "iuf":
+        K = K.astype(np.float64)
+    if K.dtype != np.float64 or K.shape != (3, 3) or not np.all(np.isfinite(K)) \
+            or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"intrinsics must be a finite 3x3 matrix with positive focal lengths, "
-                         f"got shape {K.shape}")
+                         f"got {K.dtype} of shape {K.shape}")
+    if np.abs(K).max() > MAX_INTRINSICS_PX:
+        raise InputError(f"intrinsics hold {np.abs(K).max():.3g} pixels, beyond any camera's "
+                         f"(at most {MAX_INTRINSICS_PX:g})")
     return K
 
 
@@ -169,8 +193,10 @@ class DepthCompleter:
             when it has none) is the completer's, but for what the next three arguments
             give instead.
         size: the network input size (width, height) in pixels (None: the runner's).
-        depth_range: valid depth (lo, hi) in metres: raw depth outside is missing and the
-            output is clipped to it (None: the runner's).
+        depth_range: the model's depth (lo, hi) in metres: the network is given the raw
+            depth inside it only and its output is clipped to it (None: the runner's);
+            what a policy keeps of the raw readings outside it:
+            :mod:`tode.deploy.policies`.
         policy: default policy of the calls (see :data:`tode.deploy.policies.POLICIES`);
             None: "auto" when the runner has a mask head, else "replace"
             (:func:`~tode.deploy.policies.default_policy`).
@@ -211,7 +237,8 @@ class DepthCompleter:
 
     @property
     def depth_range(self) -> tuple[float, float]:
-        """The valid raw depth (lo, hi) in metres; the output is clipped to it."""
+        """The model's depth range (lo, hi) in metres: the network sees the raw depth
+        inside it, and its output is clipped to it."""
         return self.preprocessing.depth_range
 
     @property
@@ -311,9 +338,9 @@ class DepthCompleter:
 
         return cls.from_checkpoint(pretrained_path(name), device, **options)
 
-    def _has_depth(self, raw: np.ndarray) -> np.ndarray:
-        """Bool (H,W): the raw depths (metres) the network is given, the training
-        loaders' rule (inside the depth range, not missing)."""
+    def in_model_range(self, raw: np.ndarray) -> np.ndarray:
+        """Bool (H,W): the raw depths (H,W) metres the network is given, the training
+        loaders' rule (inside the model's depth range, not missing)."""
         return in_depth_range(raw, self.depth_range) & (raw > 0)
 
     def _call_policy(self, policy: Policy | None) -> Policy:
@@ -333,14 +360,16 @@ class DepthCompleter:
         rgb = np.asarray(rgb)
         if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
             raise InputError(f"rgb must be (H,W,3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
+        if mask is not None and (np.ndim(mask) not in (2, 3)
+                                 or np.asarray(mask).dtype.kind not in "biuf"):
+            raise InputError(f"mask must be (H,W) bool or numbers, got shape "
+                             f"{np.shape(mask)} {np.asarray(mask).dtype}")
         raw = depth_to_metres(depth, depth_scale, nonfinite)
         if raw.shape != rgb.shape[:2]:
             raise InputError(f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is "
                              f"{raw.shape[1]}x{raw.shape[0]} pixels")
-        lo, hi = self.depth_range
-        if not self._has_depth(raw).any():
-            raise InputError(f"depth has no value inside {lo:g}-{hi:g} m (all zero, or a wrong "
-                             "depth scale?)")
+        if not (raw > 0).any():
+            raise InputError("depth has no valid value (every pixel is 0: missing)")
         if mask is not None:
             mask = np.asarray(mask)
             if mask.ndim == 3 and mask.shape[2] == 1:
@@ -364,12 +393,18 @@ class DepthCompleter:
         probability = None
         if self.mask_head:
             probability = _sigmoid(resize(out_net[1].astype(np.float32)))
-        full = apply_policy(policy, np.clip(resize.depth(net), lo, hi), raw, frame.mask,
-                            self._has_depth(raw), probability)
+        passed_through = not self.in_model_range(raw).any()
+        if passed_through:  # nothing anchors the network: the user's depth as it is
+            full, weight = raw.copy(), np.zeros(raw.shape, np.float32)
+        else:
+            full, weight = complete_by_policy(policy, np.clip(resize.depth(net), lo, hi), raw,
+                                              frame.mask, raw > 0, probability,
+                                              self.depth_range)
         K_net = None if frame.K is None else scale_intrinsics(frame.K, raw.shape[::-1],
                                                               self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw,
-                          K=frame.K, K_net=K_net, mask=probability)
+                          K=frame.K, K_net=K_net, mask=probability, weight=weight,
+                          passed_through=passed_through)
 
     def check(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
               depth_scale: float | None = None, policy: Policy | None = None,

@@ -1,24 +1,41 @@
 """What a completion keeps from the raw depth (the policy). No torch import.
 
+Two ranges are kept apart: the camera's (a raw value > 0 is a reading: the camera says 0
+where it has none, and a D405 reads from 7 cm, an L515 to 9 m) and the model's
+``depth_range`` (what the network was trained on, e.g. 0.3-1.5 m: the network is given
+the raw depth inside it only, and its output is clipped to it). A valid raw reading
+outside the model's range is still the user's reading: every policy but ``replace``
+keeps it bit for bit off the transparent objects.
+
 - ``auto`` (the default for a network with a mask head; it needs one): the network's depth
   where the network's own transparency mask says transparent (probability >=
   :data:`AUTO_THRESHOLD`, the region grown by :data:`AUTO_GROW_PX` pixels and feathered
   over :data:`AUTO_FEATHER_PX` more, both at a capture of :data:`AUTO_REFERENCE_SIDE_PX`
   pixels on its shorter side and in proportion at other sizes) and wherever the raw depth
-  is missing or outside the depth range; elsewhere the raw depth exactly, the very float
-  that was read;
+  is missing; elsewhere the raw depth exactly, the very float that was read. A raw reading
+  outside the model's range is never blended: inside the grown region (weight 1) the
+  network replaces it (far raw depth behind glass is the see-through error the network
+  exists to fix) unless the network's output sits at its own range limit on the same side
+  (within :data:`RANGE_LIMIT_TOLERANCE` of it: the network saw something beyond its
+  range), and in the feather band and beyond the raw reading is kept (a clipped 1.5 m
+  feathered into a 2 m reading would invent a surface between them);
 - ``auto-anchored`` (opt-in; needs a mask head): ``auto`` with the network's depth first
-  moved onto the raw depth it keeps: the raw - network residual of the kept pixels,
-  averaged by a Gaussian of :data:`ANCHOR_SIGMA_PX` (normalised convolution), is added to
-  the network's depth, so that an offset of the network against the camera around the
-  objects is taken out before the network fills them. The same pixels keep the raw depth
-  bit for bit; ``benchmarks/auto_variants.py`` measured it (docs/inference.md);
+  moved onto the raw depth it keeps: the raw - network residual of the kept pixels inside
+  the model's range, averaged by a Gaussian of :data:`ANCHOR_SIGMA_PX` (normalised
+  convolution), is added to the network's depth, so that an offset of the network against
+  the camera around the objects is taken out before the network fills them. The same
+  pixels keep the raw depth bit for bit; ``benchmarks/auto_variants.py`` measured it
+  (docs/inference.md);
 - ``replace``: the network's output everywhere (what the paper evaluates; the default for
-  a network without a mask head);
+  a network without a mask head), so also outside the model's range: there it is the
+  network's guess clipped to that range (a wall at 2 m comes out at 1.5 m or nearer);
 - ``fill-mask``: the network inside ``mask`` (e.g. the transparent objects), the raw depth
   exactly, holes included, outside it;
-- ``fill-missing``: the raw depth where it is valid (inside the depth range), the network
+- ``fill-missing``: the raw depth wherever it is valid (> 0, at any range), the network
   where it is missing.
+
+:func:`policy_weight` gives each policy's share of the network in every pixel (0: the raw
+depth exactly), :func:`apply_policy` the depth, :func:`complete_by_policy` both.
 """
 
 from __future__ import annotations
@@ -67,6 +84,10 @@ ANCHOR_PRIOR_SHARE = 1e-3
 #: pixels at full size took 200 ms a 1280x720 frame on one core of an AMD EPYC, at a third
 #: of the size 24 ms for the whole function
 ANCHOR_FULL_SIZE_SIGMA_PX = 16.0
+#: ``auto``: the network's output "sits at its range limit" where it is within this share
+#: of the limit (2%: 3 cm at a 1.5 m limit), a margin for the guided upsampling, which
+#: smooths a clipped output slightly below the limit near edges
+RANGE_LIMIT_TOLERANCE = 0.02
 
 
 def default_policy(mask_head: bool) -> Policy:
@@ -163,6 +184,36 @@ def network_weight(probability: np.ndarray, raw_valid: np.ndarray) -> np.ndarray
     return np.where(raw_valid, auto_weight(probability), np.float32(1))
 
 
+def out_of_range(raw: np.ndarray, depth_range: tuple[float, float]) -> np.ndarray:
+    """(H,W) bool: the raw readings (> 0, metres) outside the model's ``depth_range``
+    (lo, hi) metres, nearer than lo or farther than hi."""
+    lo, hi = depth_range
+    return (raw > 0) & ((raw < lo) | (raw > hi))
+
+
+def at_range_limit(network: np.ndarray, raw: np.ndarray,
+                   depth_range: tuple[float, float]) -> np.ndarray:
+    """(H,W) bool: where the ``network`` depth (H,W) metres sits at the limit of the
+    model's ``depth_range`` on the side the ``raw`` (H,W) metres lies beyond (within
+    :data:`RANGE_LIMIT_TOLERANCE` of it): farther raw and the network at hi, or nearer raw
+    and the network at lo."""
+    lo, hi = depth_range
+    return (((raw > hi) & (network >= hi * (1 - RANGE_LIMIT_TOLERANCE)))
+            | ((raw > 0) & (raw < lo) & (network <= lo * (1 + RANGE_LIMIT_TOLERANCE))))
+
+
+def keep_out_of_range(weight: np.ndarray, network: np.ndarray, raw: np.ndarray,
+                      depth_range: tuple[float, float]) -> np.ndarray:
+    """(H,W) float32: ``auto``'s network ``weight`` with the raw readings outside the
+    model's ``depth_range`` never blended: weight 1 where it was 1 and the network is not
+    at its range limit (:func:`at_range_limit`), 0 (the raw reading) elsewhere."""
+    outside = out_of_range(raw, depth_range)
+    if not outside.any():
+        return weight
+    network_wins = (weight >= 1) & ~at_range_limit(network, raw, depth_range)
+    return np.where(outside, network_wins.astype(np.float32), weight).astype(np.float32)
+
+
 def blend_by_weight(network: np.ndarray, raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """(H,W) metres: ``weight`` x ``network`` + (1 - ``weight``) x ``raw``, with the
     network's value itself where the weight is 1 and the raw depth's exactly where it is 0."""
@@ -170,25 +221,53 @@ def blend_by_weight(network: np.ndarray, raw: np.ndarray, weight: np.ndarray) ->
     return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
 
 
-def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
-                 mask: np.ndarray | None, raw_valid: np.ndarray,
-                 probability: np.ndarray | None = None) -> np.ndarray:
-    """(H,W) metres: the network's ``network`` (H,W) metres combined with the ``raw``
-    (H,W) metres by ``policy``; ``mask`` (H,W) bool is needed by "fill-mask",
-    ``raw_valid`` (H,W) bool marks the raw depths "fill-missing" and "auto" may keep, and
-    ``probability`` (H,W) in [0, 1], the network's transparency mask, is needed by "auto"
-    and "auto-anchored" (checked beforehand by :func:`check_policy`). Where a policy keeps
-    the raw depth the output is ``raw``'s value exactly."""
+def policy_weight(policy: Policy, network: np.ndarray, raw: np.ndarray,
+                  mask: np.ndarray | None, raw_valid: np.ndarray,
+                  probability: np.ndarray | None = None,
+                  depth_range: tuple[float, float] | None = None) -> np.ndarray:
+    """(H,W) float32 in [0, 1]: the network's share of each output pixel under ``policy``
+    (0: the raw depth exactly, 1: the network's). Arguments as :func:`apply_policy`."""
     if policy == "fill-mask":
-        return np.where(mask, network, raw)
+        return np.asarray(mask, bool).astype(np.float32)
     if policy == "fill-missing":
-        return np.where(raw_valid, raw, network)
+        return (~raw_valid).astype(np.float32)
     if policy in MASK_HEAD_POLICIES:
         if probability is None:
             raise ValueError(f"policy {policy!r} needs the network's transparency probability")
         weight = network_weight(probability, raw_valid)
-        if policy == "auto-anchored":
-            network = anchor_to_raw(network, raw, raw_valid & (weight <= 0),
-                                    anchor_sigma_px(raw.shape))
-        return blend_by_weight(network, raw, weight)
-    return network
+        if depth_range is not None:
+            weight = keep_out_of_range(weight, network, raw, depth_range)
+        return weight
+    return np.ones(raw.shape, np.float32)
+
+
+def complete_by_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
+                       mask: np.ndarray | None, raw_valid: np.ndarray,
+                       probability: np.ndarray | None = None,
+                       depth_range: tuple[float, float] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(depth, weight): the (H,W) metres of :func:`apply_policy` and the (H,W) float32
+    network share of :func:`policy_weight` it was blended with."""
+    weight = policy_weight(policy, network, raw, mask, raw_valid, probability, depth_range)
+    if policy == "auto-anchored":
+        kept = raw_valid & (weight <= 0)
+        if depth_range is not None:
+            kept &= ~out_of_range(raw, depth_range)
+        network = anchor_to_raw(network, raw, kept, anchor_sigma_px(raw.shape))
+    return blend_by_weight(network, raw, weight), weight
+
+
+def apply_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
+                 mask: np.ndarray | None, raw_valid: np.ndarray,
+                 probability: np.ndarray | None = None,
+                 depth_range: tuple[float, float] | None = None) -> np.ndarray:
+    """(H,W) metres: the network's ``network`` (H,W) metres combined with the ``raw``
+    (H,W) metres by ``policy``; ``mask`` (H,W) bool is needed by "fill-mask",
+    ``raw_valid`` (H,W) bool marks the raw readings "fill-missing" and "auto" may keep (the
+    camera's: > 0 at any range), ``probability`` (H,W) in [0, 1], the network's
+    transparency mask, is needed by "auto" and "auto-anchored" (checked beforehand by
+    :func:`check_policy`), and ``depth_range`` (lo, hi) metres is the model's range, for
+    the raw readings outside it (see the module docstring; None: no reading is outside).
+    Where a policy keeps the raw depth the output is ``raw``'s value exactly."""
+    return complete_by_policy(policy, network, raw, mask, raw_valid, probability,
+                              depth_range)[0]

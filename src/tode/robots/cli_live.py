@@ -18,6 +18,7 @@ so far; a second Ctrl-C stops at once.
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 import sys
 import time
@@ -31,20 +32,41 @@ from tode.robots.frames import RgbdFrame, Sink
 
 #: frame names of ``--out``: the index in the stream, zero-padded
 OUT_NAME_DIGITS = 6
+#: the names of ``--out``'s files (index, then ``_`` or ``.``)
+OUT_NAME = re.compile(rf"\d{{{OUT_NAME_DIGITS}}}[_.]")
+#: ``--out``: the record of the files written is saved every this many frames
+RECORD_EVERY = 30
+#: the settings tag of ``--out``'s files in the record (a stream is never resumed)
+LIVE_SETTINGS = "live"
 
 
 class FolderSink:
     """``--out DIR``: per frame the files ``tode complete`` writes (depth PNG, the mask PNG
-    of a model with a mask head, picture, PLY), named by the frame's index."""
+    of a model with a mask head, picture, PLY), named by the frame's index from 0, and
+    the record of them (:class:`tode.deploy.outputs.OutputRecord`, saved every
+    :data:`RECORD_EVERY` frames and at the end). A folder holding an earlier run's
+    outputs is refused unless ``overwrite`` (then only tode's own, unchanged files are
+    replaced: a file of an output's name that tode did not write is refused)."""
 
     stage = "files"
 
-    def __init__(self, out: Path, depth_range: tuple[float, float], viz: bool = True
-                 ) -> None:
+    def __init__(self, out: Path, depth_range: tuple[float, float], viz: bool = True,
+                 overwrite: bool = False) -> None:
+        from tode.deploy.outputs import MANIFEST_NAME, OutputRecord
+
         if out.exists() and not out.is_dir():
             raise InputError(f"{out}: output folder is a file")
+        self.record = OutputRecord.load(out)
+        if self.record.files and not overwrite:
+            raise InputError(f"{out}: holds an earlier run's outputs ({MANIFEST_NAME}): "
+                             "--overwrite replaces them, or choose another --out")
+        for path in out.iterdir() if out.is_dir() else ():
+            if OUT_NAME.match(path.name) and not self.record.owns(path):
+                raise InputError(f"{path}: exists and is not an unchanged output of tode (it "
+                                 "is kept: move it away or choose another --out)")
         out.mkdir(parents=True, exist_ok=True)
         self.out, self.depth_range, self.viz = out, depth_range, viz
+        self._unsaved = 0
 
     def write(self, frame: RgbdFrame, completion: Any) -> None:
         """Write the frame's files (each atomically; none if one fails)."""
@@ -57,12 +79,19 @@ class FolderSink:
                               completion.mask is not None)
         write_outputs(paths, Capture(frame.rgb, completion.raw, scale, None, frame.K),
                       completion, self.depth_range)
+        self.record.add(name, paths.values(), LIVE_SETTINGS)
+        self._unsaved += 1
+        if self._unsaved >= RECORD_EVERY:
+            self.close()
 
     def close(self) -> None:
-        """Nothing to finish: each frame's files are complete when written."""
+        """Save the record (each frame's files are complete when written)."""
+        self.record.save()
+        self._unsaved = 0
 
     def discard(self) -> None:
-        """Frames written stay (each is complete)."""
+        """Frames written stay (each is complete), and so does their record."""
+        self.close()
 
 
 class StopFlag:
@@ -85,7 +114,7 @@ class StopFlag:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    from tode.deploy.cli_complete import add_model_arguments
+    from tode.deploy.cli_complete import add_model_arguments, add_overwrite_argument
     from tode.deploy.modes import modes_help
     from tode.robots.realsense import DEFAULT_FPS, DEFAULT_SIZE
 
@@ -115,6 +144,7 @@ def _build_parser() -> argparse.ArgumentParser:
                          help="write the files tode complete writes, per frame")
     outputs.add_argument("--no-viz", action="store_true",
                          help="with --out: skip <name>_viz.png")
+    add_overwrite_argument(outputs)
     outputs.add_argument("--rerun", type=Path, metavar="FILE.rrd",
                          help="log every frame in 3D for the Rerun viewer")
     model = parser.add_argument_group("model")
@@ -132,7 +162,8 @@ def _sinks(args: argparse.Namespace, depth_range: tuple[float, float]) -> list[S
     if args.record is not None:
         makers.append(lambda: BagSink(args.record))
     if args.out is not None:
-        makers.append(lambda: FolderSink(args.out, depth_range, not args.no_viz))
+        makers.append(lambda: FolderSink(args.out, depth_range, not args.no_viz,
+                                         args.overwrite))
     if args.rerun is not None:
         makers.append(lambda: RerunLog(args.rerun))
     if not args.no_window:
@@ -166,6 +197,7 @@ def main(argv: list[str]) -> int:
 
     source = RealSenseSource(args.serial, args.from_file,
                              True if args.real_time else None, size, args.fps)
+    source.check()  # a bad recording is refused before the model loads
     if args.no_window and not (args.record or args.out or args.rerun):
         print("tode live: no window and no output: only the frame rate is shown",
               file=sys.stderr)
@@ -176,10 +208,10 @@ def main(argv: list[str]) -> int:
     window: LiveWindow | None = None
     failed = 0
     stop = StopFlag()
+    bar = tqdm(desc="live", unit="frame", file=sys.stderr)
     try:
         with source, Sinks(_sinks(args, completer.depth_range), timer) as outputs:
             window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
-            bar = tqdm(desc="live", unit="frame", file=sys.stderr)
             start = time.perf_counter()
             frames = iter(source)
             while True:
@@ -201,8 +233,8 @@ def main(argv: list[str]) -> int:
                         args.max_frames is not None and timer.frames >= args.max_frames):
                     break
             elapsed = time.perf_counter() - start
-            bar.close()
-    finally:
+    finally:  # the bar ends its line before an error is printed
+        bar.close()
         stop.restore()
     fps = timer.frames / elapsed if elapsed > 0 else 0.0
     print(f"completed {timer.frames} frame(s) in {elapsed:.1f} s: {fps:.1f} frames per "

@@ -1,0 +1,177 @@
+"""Nothing a user has is overwritten: the rules of every output folder of ``tode complete``
+and ``tode live --out``.
+
+1. **Inputs are never outputs.** :func:`check_inputs_kept` refuses, before the model
+   loads, any output path that is an input, resolves to one (links, ``..``), is the same
+   file (hard links) or differs from one only in letter case (the same file on the
+   case-insensitive file systems of macOS and Windows). ``--out`` may be the input
+   folder where no name collides.
+2. **Only tode's own files are ever replaced.** Each output folder holds a record,
+   :data:`MANIFEST_NAME`, of the files tode wrote there: per file its SHA-256 and a digest
+   of the settings that made it (:func:`settings_digest`: checkpoint, mode, policy,
+   outputs). A file in the way that the record does not list, or whose content changed
+   since, is the user's: the run is refused, naming it (:meth:`OutputRecord.plan`).
+3. **Frames already written are skipped.** A frame whose every output is recorded with
+   the same settings and unchanged is not completed again (a run that was stopped, or one
+   that a folder's new frames extend, goes on where it was); with other settings the run
+   is refused unless ``--overwrite`` asks to replace tode's own files. Nothing else is
+   ever removed, and never the folder (it may hold the inputs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tode.errors import InputError
+from tode.fileio import write_text_atomic
+
+#: the record of the files tode wrote into an output folder
+MANIFEST_NAME = "tode-outputs.json"
+MANIFEST_VERSION = 1
+#: what the record keeps of each file
+ENTRY_KEYS = ("sha256", "settings", "frame")
+#: blocks in which output files are hashed
+HASH_BLOCK_BYTES = 1 << 20
+
+
+def _key(path: Path) -> str:
+    """``path`` made absolute, links and ``..`` resolved, letter case folded: two paths
+    with the same key may be one file."""
+    return str(Path(path).resolve()).casefold()
+
+
+def collides(a: Path, b: Path) -> bool:
+    """Whether writing ``a`` may overwrite ``b``: the same path once resolved, the same
+    path but for letter case, or the same existing file (a hard link)."""
+    if _key(a) == _key(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist
+        return False
+
+
+def check_inputs_kept(inputs: Iterable[Path], outputs: Iterable[Path]) -> None:
+    """InputError naming both files when an output path collides (:func:`collides`) with
+    an input path; nothing is read or written."""
+    given = [Path(p) for p in inputs]
+    keys = {_key(p): p for p in given}
+    for out in outputs:
+        out = Path(out)
+        hit = keys.get(_key(out)) or next((p for p in given if collides(out, p)), None)
+        if hit is not None:
+            raise InputError(f"{out}: would overwrite the input {hit} (choose another --out)")
+
+
+def file_sha256(path: Path) -> str:
+    """The hex SHA-256 of ``path``'s content."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(HASH_BLOCK_BYTES), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def settings_digest(settings: Mapping[str, Any]) -> str:
+    """A short digest of the settings (JSON-able values) that made a run's outputs."""
+    text = json.dumps(dict(settings), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+@dataclass
+class OutputRecord:
+    """The record (:data:`MANIFEST_NAME`) of the files tode wrote into ``folder``:
+    ``files`` maps each file name to its ``sha256``, ``settings`` digest and ``frame``
+    name."""
+
+    folder: Path
+    files: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def path(self) -> Path:
+        """The record's own file."""
+        return self.folder / MANIFEST_NAME
+
+    @classmethod
+    def load(cls, folder: Path) -> OutputRecord:
+        """The record of ``folder`` (empty when there is none); InputError when it is not
+        one tode wrote."""
+        record = cls(Path(folder))
+        if not record.path.is_file():
+            return record
+        try:
+            data = json.loads(record.path.read_text(encoding="utf-8"))
+            files = data["files"]
+            if data.get("version") != MANIFEST_VERSION or not isinstance(files, dict):
+                raise ValueError("unknown layout")
+            record.files = {str(k): {key: str(v[key]) for key in ENTRY_KEYS}
+                            for k, v in files.items()}
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+            raise InputError(f"{record.path}: not a record of tode's outputs ({err}); move it "
+                             "away or choose another --out") from None
+        return record
+
+    def owns(self, path: Path) -> bool:
+        """Whether ``path`` (in the folder) is a file tode wrote, unchanged since."""
+        entry = self.files.get(Path(path).name)
+        return entry is not None and Path(path).is_file() and \
+            file_sha256(path) == entry["sha256"]
+
+    def existing(self, names: Iterable[str]) -> list[Path]:
+        """The files of the folder in the way of ``names`` (the same name but for letter
+        case included), in the order of ``names``."""
+        if not self.folder.is_dir():
+            return []
+        present = {p.name.casefold(): p for p in self.folder.iterdir()}
+        return [present[n.casefold()] for n in names if n.casefold() in present]
+
+    def plan(self, paths: Iterable[Path], settings: str | None, overwrite: bool) -> bool:
+        """Whether a frame whose outputs are ``paths`` is to be written (True) or was
+        written already (False: each file recorded with ``settings`` and unchanged).
+        InputError naming the file when one in the way is not tode's (or was changed), or
+        was written with other settings and ``overwrite`` is false. ``settings`` None:
+        only the first check (before the model, and so the settings, are known)."""
+        names = [Path(p).name for p in paths]
+        existing = self.existing(names)
+        if not existing:
+            return True
+        for path in existing:
+            if path.name not in names or not self.owns(path):
+                raise InputError(f"{path}: exists and is not an unchanged output of tode (it "
+                                 "is kept: move it away or choose another --out)")
+        if settings is None or overwrite:
+            return True
+        done = len(existing) == len(names) and all(
+            self.files[n]["settings"] == settings for n in names)
+        if done:
+            return False
+        raise InputError(f"{existing[0]}: written by an earlier tode run with other settings "
+                         "or outputs (--overwrite replaces tode's own outputs)")
+
+    def add(self, frame: str, paths: Iterable[Path], settings: str) -> None:
+        """Record the files ``paths`` (in the folder) as the outputs of ``frame`` written
+        with ``settings`` (hashing them), and remove the frame's earlier outputs that
+        this run did not write again (tode's own, unchanged: stale ones of other
+        settings)."""
+        names = {Path(p).name for p in paths}
+        for name, entry in list(self.files.items()):
+            if entry["frame"] == frame and name not in names:
+                stale = self.folder / name
+                if self.owns(stale):
+                    stale.unlink()
+                del self.files[name]
+        for path in paths:
+            self.files[Path(path).name] = {"sha256": file_sha256(path), "settings": settings,
+                                           "frame": frame}
+
+    def save(self) -> None:
+        """Write the record atomically into the folder."""
+        write_text_atomic(self.path, json.dumps({"version": MANIFEST_VERSION,
+                                                 "files": self.files}, indent=1,
+                                                sort_keys=True) + "\n")
