@@ -1,10 +1,13 @@
 """Data for the robot tests, made by the tests: frames from the real captures in
-``../shared/real`` (their README) and ROS 2 / ROS 1 bags written with rosbags itself."""
+``../shared/real`` (their README), ROS 2 / ROS 1 bags written with rosbags itself,
+RealSense recordings written with pyrealsense2's software device, and a stand-in model."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -163,3 +166,40 @@ def write_ros1_bag(path: Path, items: list) -> list[int]:
             for topic, msg, kind in messages:
                 writer.write(conns[topic], stamp, store.serialize_ros1(msg, kind))
     return stamps
+
+
+def make_recording(path: Path, items: list, **options: Any) -> Path:
+    """A RealSense recording (``.db3``) of the frames, written with pyrealsense2's software
+    device and recorder (:func:`tode.robots.realsense.write_recording`, given
+    ``options``: ``extrinsics=False``, ``depth_K=...``), frame n stamped n frame periods
+    after 0. Skips the test without pyrealsense2."""
+    pytest.importorskip("pyrealsense2", reason="pyrealsense2 (the 'realsense' extra) cannot "
+                        "be imported: is the system's libusb-1.0 (Debian libusb-1.0-0) there?")
+    from tode.robots.frames import RgbdFrame
+    from tode.robots.realsense import write_recording
+
+    write_recording(path, [RgbdFrame(rgb, depth, 1000.0, K, n * PERIOD_NS, n)
+                           for n, (rgb, depth, K) in enumerate(items)], **options)
+    return path
+
+
+class ConstantRunner:
+    """A stand-in network for tests about reading and writing (1 m everywhere, after
+    ``seconds``)."""
+
+    def __init__(self, seconds: float = 0.0) -> None:
+        self.seconds = seconds
+        self.model_config: dict = {}
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        time.sleep(self.seconds)
+        return np.ones_like(depth)
+
+
+def stand_in_model(monkeypatch: pytest.MonkeyPatch, seconds: float = 0.0) -> None:
+    """Make the commands load a :class:`ConstantRunner` at 64x48 instead of a model."""
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_args, **_kw: DepthCompleter(
+        ConstantRunner(seconds), (64, 48)))

@@ -9,7 +9,6 @@ the exact torch f32 engine, so the bag's and the files' depths can be compared e
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import cv2
@@ -21,14 +20,18 @@ from robots_fixtures import (
     FRAME_ID,
     INFO_TOPIC,
     RGB_TOPIC,
+    ConstantRunner,
     frames,
+    make_recording,
     read_topics,
+    stand_in_model,
     write_bag,
     write_ros1_bag,
 )
 
 from tode.cli import main as tode_main
 from tode.cli_args import EXIT_BAD_INPUT, EXIT_OK
+from tode.deploy.outputs import MANIFEST_NAME
 
 pytest.importorskip("rosbags", reason="rosbags (the 'ros' extra) is not installed")
 
@@ -165,29 +168,8 @@ def test_bag_round_trip(d415, tmp_path, capsys, storage, depth_encoding, rgb_enc
             assert np.nanmax(np.abs(depth - reference[n] / 1000.0)) <= FLOAT_TOLERANCE_M
 
 
-class _ConstantRunner:
-    """A stand-in network for tests about reading and writing (1 m everywhere, after
-    ``seconds``)."""
-
-    def __init__(self, seconds: float = 0.0) -> None:
-        self.seconds = seconds
-        self.model_config: dict = {}
-
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        time.sleep(self.seconds)
-        return np.ones_like(depth)
-
-
-def _stand_in_model(monkeypatch, seconds: float = 0.0) -> None:
-    from tode.deploy import cli_complete
-    from tode.deploy.completer import DepthCompleter
-
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_args, **_kw: DepthCompleter(
-        _ConstantRunner(seconds), (64, 48)))
-
-
 def test_ros1_bags_are_read_and_copied_as_ros2(tmp_path, capsys, monkeypatch) -> None:
-    _stand_in_model(monkeypatch)
+    stand_in_model(monkeypatch)
     items = frames(2)
     bag, out = tmp_path / "in.bag", tmp_path / "out.mcap"
     stamps = write_ros1_bag(bag, items)
@@ -207,7 +189,7 @@ def test_no_copy_and_the_rerun_log_read_back_with_rerun(tmp_path, capsys, monkey
     pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
     from rerun.chunk import RrdReader
 
-    _stand_in_model(monkeypatch)
+    stand_in_model(monkeypatch)
     items = frames(2)
     bag = tmp_path / "in.mcap"
     write_bag(tmp_path / "bagdir", "mcap", items)
@@ -252,7 +234,7 @@ def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
             completion.mask = np.full(completion.network_depth.shape, 0.5, np.float32)
             return completion
 
-    completer = MaskingCompleter(_ConstantRunner(), (64, 48))
+    completer = MaskingCompleter(ConstantRunner(), (64, 48))
     monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: completer)
     bag, out, rrd = tmp_path / "in", tmp_path / "out.mcap", tmp_path / "m.rrd"
     items = frames(1)
@@ -296,16 +278,29 @@ def _bad_bags(tmp: Path) -> dict[str, tuple[Path, list[str], str]]:
     truncated = tmp / "truncated.mcap"
     data = (good / "good.mcap").read_bytes()
     truncated.write_bytes(data[:len(data) // 2])
+    truncated_db3 = tmp / "truncated.db3"
+    data = (unknown / "unknown.db3").read_bytes()
+    truncated_db3.write_bytes(data[:len(data) // 2])
+    not_sqlite = tmp / "not_sqlite.db3"
+    not_sqlite.write_bytes(b"not a bag\n" * 64)
+    ros1 = tmp / "ros1.bag"
+    write_ros1_bag(ros1, items)
+    truncated_ros1 = tmp / "truncated.bag"
+    data = ros1.read_bytes()
+    truncated_ros1.write_bytes(data[:len(data) // 2])
     return {
         "missing topic": (good, ["--depth-topic", "/camera/depth"], "no topic /camera/depth"),
         "unknown encoding": (unknown, [], "unknown encoding 'yuv422'"),
         "mismatched sizes": (sizes, [], "colour is 640x360 but depth is 320x180"),
         "truncated": (truncated, [], "cannot read the bag"),
+        "truncated db3": (truncated_db3, [], "cannot read the bag"),
+        "not sqlite": (not_sqlite, [], "cannot read the bag"),
+        "truncated ros1": (truncated_ros1, [], "cannot read the bag"),
     }
 
 
 def test_bad_bags_give_one_line_exit_2_and_no_output(tmp_path, capsys, monkeypatch) -> None:
-    _stand_in_model(monkeypatch)
+    stand_in_model(monkeypatch)
     for name, (bag, options, message) in _bad_bags(tmp_path / "bags").items():
         out = tmp_path / f"{name.replace(' ', '_')}.mcap"
         code, _, err = _run(capsys, "complete", "--bag", bag, "--out", out, *options, *ENGINE)
@@ -316,23 +311,10 @@ def test_bad_bags_give_one_line_exit_2_and_no_output(tmp_path, capsys, monkeypat
         assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], name
 
 
-def _recording(path: Path, items) -> Path:
-    pytest.importorskip("pyrealsense2", reason="pyrealsense2 (the 'realsense' extra) cannot "
-                        "be imported: is the system's libusb-1.0 (Debian libusb-1.0-0) there?")
-    from robots_fixtures import PERIOD_NS
-
-    from tode.robots.frames import RgbdFrame
-    from tode.robots.realsense import write_recording
-
-    write_recording(path, [RgbdFrame(rgb, depth, 1000.0, K, n * PERIOD_NS, n)
-                           for n, (rgb, depth, K) in enumerate(items)])
-    return path
-
-
 def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tmp_path,
                                                                           capsys) -> None:
     items, reference, masks = d415
-    recording = _recording(tmp_path / "rec.db3", items)
+    recording = make_recording(tmp_path / "rec.db3", items)
     record, files = tmp_path / "live.mcap", tmp_path / "files"
     code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",
                              "--record", record, "--out", files, "--no-viz", *ENGINE)
@@ -353,8 +335,8 @@ def test_live_from_a_recording_completes_every_frame_like_tode_complete(d415, tm
 def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
                                                                monkeypatch) -> None:
     count = 12
-    recording = _recording(tmp_path / "rec.db3", frames(count))
-    _stand_in_model(monkeypatch, seconds=0.1)  # slower than the recording's 30 fps
+    recording = make_recording(tmp_path / "rec.db3", frames(count))
+    stand_in_model(monkeypatch, seconds=0.1)  # slower than the recording's 30 fps
     code, stdout, err = _run(capsys, "live", "--from-file", recording, "--real-time",
                              "--no-window", "--record", tmp_path / "rt.mcap")
     assert code == EXIT_OK, err
@@ -368,7 +350,7 @@ def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
     assert f"completed {count} frame(s)" in stdout and "0 dropped" in stdout, stdout
 
 
-class _MaskHeadRunner(_ConstantRunner):
+class _MaskHeadRunner(ConstantRunner):
     """A stand-in network with a mask head: 1 m everywhere and the transparency logit 0
     (probability 0.5, stored as round(0.5 x 255) = 128 in the mask PNG)."""
 
@@ -397,13 +379,14 @@ def test_live_out_writes_the_files_tode_complete_writes_the_mask_included(tmp_pa
                         single / "0_Depth.png", "--intrinsics", single / "K.json",
                         "--out", tmp_path / "complete")
     assert code == EXIT_OK, err
-    recording = _recording(tmp_path / "rec.db3", items)
+    recording = make_recording(tmp_path / "rec.db3", items)
     code, _, err = _run(capsys, "live", "--from-file", recording, "--no-window",
                         "--out", tmp_path / "live")
     assert code == EXIT_OK, err
     kinds = {"_depth.png", "_mask.png", "_viz.png", ".ply"}
-    assert {p.name[1:] for p in (tmp_path / "complete").iterdir()} == kinds
-    assert {p.name[len("000000"):] for p in (tmp_path / "live").iterdir()} == kinds
+    for folder, prefix in (("complete", "0"), ("live", "000000")):
+        names = {p.name for p in (tmp_path / folder).iterdir()}
+        assert names == {prefix + kind for kind in kinds} | {MANIFEST_NAME}  # and the record
     for mask_file in (tmp_path / "complete" / "0_mask.png", tmp_path / "live" / "000000_mask.png"):
         mask = cv2.imread(str(mask_file), cv2.IMREAD_UNCHANGED)
         assert mask.dtype == np.uint8 and mask.shape == depth.shape and np.all(mask == 128)
@@ -416,7 +399,7 @@ def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkey
 
     def from_checkpoint(_path, _device="cpu", **options):
         asked.append(options["upsample"])
-        return DepthCompleter(_ConstantRunner(), (64, 48), upsample=options["upsample"])
+        return DepthCompleter(ConstantRunner(), (64, 48), upsample=options["upsample"])
 
     monkeypatch.setattr(DepthCompleter, "from_checkpoint", from_checkpoint)
     items = frames(1)
@@ -425,7 +408,7 @@ def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkey
     code, _, err = _run(capsys, "complete", "--bag", bag, "--out", tmp_path / "out.mcap",
                         "--upsample", "bilinear")
     assert code == EXIT_OK, err
-    recording = _recording(tmp_path / "rec.db3", items)
+    recording = make_recording(tmp_path / "rec.db3", items)
     code, _, err = _run(capsys, "live", "--from-file", recording, "--no-window",
                         "--upsample", "bilinear")
     assert code == EXIT_OK, err
@@ -441,6 +424,65 @@ def test_live_refuses_a_missing_recording_in_one_line(tmp_path, capsys) -> None:
     assert err.strip() == f"tode live: error: {tmp_path / 'none.db3'}: recording not found"
 
 
+def test_live_plays_a_recording_without_extrinsics_frame_for_frame(tmp_path, capsys,
+                                                                   monkeypatch) -> None:
+    # pyrealsense2's software device records no extrinsics unless told: both streams at
+    # the same size and intrinsics are taken as aligned already (nothing resampled)
+    stand_in_model(monkeypatch)
+    items = frames(COUNT)
+    rec = make_recording(tmp_path / "rec.db3", items, extrinsics=False)
+    record = tmp_path / "live.mcap"
+    code, stdout, err = _run(capsys, "live", "--from-file", rec, "--no-window",
+                             "--record", record)
+    assert code == EXIT_OK, err
+    assert f"completed {COUNT} frame(s)" in stdout and "0 dropped, 0 failed" in stdout
+    depths = read_topics(record)[DEPTH_TOPIC]
+    assert len(depths) == COUNT
+    for (_, msg), (_, depth, _) in zip(depths, items, strict=True):
+        assert np.array_equal(_pixels(msg), depth)
+
+
+def test_live_refuses_depth_it_cannot_align_before_the_model_loads(tmp_path, capsys,
+                                                                   monkeypatch) -> None:
+    from tode.deploy import cli_complete
+
+    items = frames(1)
+    depth_K = items[0][2] * [[1.1], [1.1], [1.0]]  # another lens: fx, fy, cx, cy x 1.1
+    rec = make_recording(tmp_path / "rec.db3", items, extrinsics=False, depth_K=depth_K)
+
+    def no_model(*_args: object, **_kwargs: object) -> None:
+        raise AssertionError("the model was loaded for a recording that cannot play")
+
+    monkeypatch.setattr(cli_complete, "load_completer", no_model)
+    record = tmp_path / "live.mcap"
+    code, _, err = _run(capsys, "live", "--from-file", rec, "--no-window", "--record", record)
+    assert code == EXIT_BAD_INPUT, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"tode live: error: {rec}: no depth-to-"
+                                                   "colour extrinsics"), err
+    assert "cannot be aligned" in lines[0] and not record.exists()
+    # with the extrinsics registered, the same streams are aligned by pyrealsense2
+    stand_in_model(monkeypatch)
+    rec = make_recording(tmp_path / "aligned.db3", items, depth_K=depth_K)
+    code, stdout, err = _run(capsys, "live", "--from-file", rec, "--no-window")
+    assert code == EXIT_OK, err
+    assert "completed 1 frame(s)" in stdout
+
+
+def test_live_refuses_a_corrupt_recording_in_one_line(tmp_path, capsys, monkeypatch) -> None:
+    stand_in_model(monkeypatch)
+    good = make_recording(tmp_path / "good.db3", frames(2)).read_bytes()
+    truncated, garbage = tmp_path / "truncated.db3", tmp_path / "garbage.db3"
+    truncated.write_bytes(good[:len(good) // 2])
+    garbage.write_bytes(b"not a recording\n" * 64)
+    for bad in (truncated, garbage):
+        code, _, err = _run(capsys, "live", "--from-file", bad, "--no-window")
+        assert code == EXIT_BAD_INPUT, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"tode live: error: {bad}: cannot "
+                                                       "start"), err
+
+
 def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkeypatch) -> None:
     import os
     import signal
@@ -448,7 +490,7 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     from tode.deploy import cli_complete
     from tode.deploy.completer import DepthCompleter
 
-    class InterruptingRunner(_ConstantRunner):
+    class InterruptingRunner(ConstantRunner):
         """Presses Ctrl-C during the third frame (the first call is the warm-up)."""
 
         calls = 0
@@ -463,7 +505,7 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     # what the command must put back (SIG_IGN where the test runner was started in the
     # background, Python's default handler otherwise)
     before = signal.getsignal(signal.SIGINT)
-    recording = _recording(tmp_path / "rec.db3", frames(6))
+    recording = make_recording(tmp_path / "rec.db3", frames(6))
     monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
         InterruptingRunner(), (64, 48)))
     record, rrd = tmp_path / "out.mcap", tmp_path / "out.rrd"

@@ -10,19 +10,24 @@ refuses them unless told to treat them as missing.
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import os
+import struct
 import sys
 import threading
+import warnings
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
 import cv2
 import numpy as np
 
+from tode.data.png import SIGNATURE as PNG_SIGNATURE
 from tode.data.png import decode_png
-from tode.errors import InputError
+from tode.errors import InputError, first_line
 
 #: EXR channels that may hold depth, in order of preference ("RGB"/"RGBA" layers use channel 0)
 EXR_DEPTH_CHANNELS = ("RGB", "RGBA", "R", "Y", "Z", "depth", "D")
@@ -35,6 +40,27 @@ DEFAULT_DEPTH_SCALE = 1000.0
 DEPTH_FILE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
 #: value above which a 0/255 mask pixel counts as set
 MASK_0255_THRESHOLD = 127
+#: the most pixels (width x height; elements of a .npy) a capture's file may claim: 100
+#: megapixels, over ten times a 4K colour frame and a hundred times a 1280x720 depth frame.
+#: A PNG/JPEG/TIFF/EXR/.npy header claiming more (a corrupt or hostile file) is refused
+#: before anything is decoded or allocated, so it costs neither minutes of decoding nor
+#: gigabytes of memory; other formats are left to OpenCV's own limit (2**30 pixels)
+MAX_IMAGE_PIXELS = 100_000_000
+#: the most numbers an intrinsics entry may hold (a 3x3 matrix)
+_MAX_INTRINSICS_NUMBERS = 9
+#: JPEG markers that stand alone (no length field): TEM, RST0-7, SOI
+_JPEG_STANDALONE = {0x01, *range(0xD0, 0xD8), 0xD8}
+#: JPEG start-of-frame markers (they hold the image size); C4, C8 and CC are not frames
+_JPEG_FRAMES = set(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+_JPEG_START_OF_SCAN = 0xDA
+#: TIFF byte-order marks -> struct prefix; tags and field types of the image size
+_TIFF_ORDERS = {b"II*\x00": "<", b"MM\x00*": ">"}
+_TIFF_WIDTH, _TIFF_HEIGHT = 256, 257
+_TIFF_SHORT, _TIFF_LONG = 3, 4
+_TIFF_ENTRY_BYTES = 12
+#: the depth scales that float32 division can use (units per metre), as Python floats
+_SCALE_MIN = float(np.finfo(np.float32).tiny)
+_SCALE_MAX = float(np.finfo(np.float32).max)
 #: keys that name the principal point in intrinsics dictionaries (ours, RealSense's)
 _CX_KEYS = ("cx", "ppx")
 _CY_KEYS = ("cy", "ppy")
@@ -45,33 +71,98 @@ _INTRINSICS_EXTENSIONS = (".yaml", ".yml", ".json", ".npy", ".txt")
 #: the process's standard error file descriptor, and a lock so that two threads decoding at
 #: once do not restore each other's redirection
 _STDERR_FD = 2
+_STDOUT_FD = 1
 _STDERR_LOCK = threading.Lock()
 
 
 @contextmanager
-def _native_stderr_silenced() -> Iterator[None]:
-    """Send what native code writes to the process's stderr during the block to the null
-    device: OpenCV's own ``[ WARN]`` / ``[ERROR]`` log lines and libpng's / libjpeg's
-    messages on a corrupt file, which the readers' one-line ``InputError`` replaces
-    (``cv2.utils.logging.setLogLevel`` alone leaves libpng's lines). Python's
-    ``sys.stderr`` is flushed first so nothing already written is lost; other threads'
-    writes to stderr during the block are lost too, so keep the block to one decode.
+def _native_stderr_silenced(stdout: bool = False) -> Iterator[None]:
+    """Send what native code writes to the process's stderr (and with ``stdout`` its
+    stdout) during the block to the null device: OpenCV's own ``[ WARN]`` / ``[ERROR]``
+    log lines, libpng's / libjpeg's messages on a corrupt file and OpenEXR's (its Python
+    bindings print their warnings to stdout), which the readers' one-line ``InputError``
+    replaces (``cv2.utils.logging.setLogLevel`` alone leaves libpng's lines). Python's
+    streams are flushed first so nothing already written is lost; other threads' writes
+    to them during the block are lost too, so keep the block to one decode.
     """
+    fds = (_STDERR_FD, _STDOUT_FD) if stdout else (_STDERR_FD,)
     sys.stderr.flush()
-    with _STDERR_LOCK:
-        saved = os.dup(_STDERR_FD)
-        try:
+    sys.stdout.flush()
+    with _STDERR_LOCK, ExitStack() as stack:
+        for fd in fds:
+            saved = os.dup(fd)
+            stack.callback(os.close, saved)
+            stack.callback(os.dup2, saved, fd)
             with open(os.devnull, "wb") as null:
-                os.dup2(null.fileno(), _STDERR_FD)
-            yield
-        finally:
-            os.dup2(saved, _STDERR_FD)
-            os.close(saved)
+                os.dup2(null.fileno(), fd)
+        yield
 
 
-def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
-    """``cv2.imread(path, flag)`` (IMREAD_UNCHANGED or IMREAD_COLOR), same pixels; with
-    ``rgb`` colour comes in RGB order instead of OpenCV's BGR. None when unreadable.
+def _check_pixels(width: int, height: int, name: str, what: str = "image") -> None:
+    """InputError naming ``name`` when a header claims more than :data:`MAX_IMAGE_PIXELS`."""
+    if width * height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{name}: the {what} claims {width}x{height} pixels, more than the "
+                         f"{MAX_IMAGE_PIXELS:,} tode reads (a corrupt file?)")
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) of a JPEG's first start-of-frame marker, None before it is found."""
+    pos = 2
+    while pos + 9 <= len(data) and data[pos] == 0xFF:
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+        elif marker in _JPEG_STANDALONE:
+            pos += 2
+        elif marker in _JPEG_FRAMES:
+            height, width = struct.unpack_from(">HH", data, pos + 5)
+            return width, height
+        elif marker == _JPEG_START_OF_SCAN:
+            return None
+        else:
+            pos += 2 + struct.unpack_from(">H", data, pos + 2)[0]
+    return None
+
+
+def _tiff_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) of a classic TIFF's first image, None when its tags are not there."""
+    order = _TIFF_ORDERS[data[:4]]
+    (offset,) = struct.unpack_from(order + "I", data, 4)
+    (count,) = struct.unpack_from(order + "H", data, offset)
+    size: dict[int, int] = {}
+    for entry in range(count):
+        at = offset + 2 + entry * _TIFF_ENTRY_BYTES
+        tag, kind = struct.unpack_from(order + "HH", data, at)
+        if tag in (_TIFF_WIDTH, _TIFF_HEIGHT) and kind in (_TIFF_SHORT, _TIFF_LONG):
+            size[tag] = struct.unpack_from(order + ("H" if kind == _TIFF_SHORT else "I"),
+                                           data, at + 8)[0]
+    if _TIFF_WIDTH in size and _TIFF_HEIGHT in size:
+        return size[_TIFF_WIDTH], size[_TIFF_HEIGHT]
+    return None
+
+
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) that the header of PNG, JPEG or TIFF file bytes states, read
+    without decoding; None for other formats or a header cut short (the decoder then
+    refuses the file)."""
+    try:
+        if data.startswith(PNG_SIGNATURE) and data[12:16] == b"IHDR":
+            width, height = struct.unpack_from(">II", data, 16)
+            return width, height
+        if data.startswith(b"\xff\xd8"):
+            return _jpeg_size(data)
+        if data[:4] in _TIFF_ORDERS:
+            return _tiff_size(data)
+    except struct.error:
+        return None
+    return None
+
+
+def decode_image(data: bytes, flag: int, name: str, rgb: bool = False) -> np.ndarray | None:
+    """Image file bytes decoded as ``cv2.imdecode(data, flag)`` (IMREAD_UNCHANGED or
+    IMREAD_COLOR), same pixels; with ``rgb`` colour comes in RGB order instead of
+    OpenCV's BGR. None when they do not decode; InputError naming ``name`` when the header
+    claims more than :data:`MAX_IMAGE_PIXELS` (checked before decoding).
 
     PNGs without alpha (grey 8/16-bit, RGB 8-bit, and palette for colour reads: every PNG
     the datasets store) go to :func:`tode.data.png.decode_png`, about twice as fast as
@@ -79,18 +170,30 @@ def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
     PNG it rejects, goes to OpenCV, whose messages about a corrupt file are silenced (the
     caller reports None as one line naming the file).
     """
-    try:
-        data = path.read_bytes()
-    except OSError:
-        return None
+    size = image_size(data)
+    if size is not None:
+        _check_pixels(*size, name)
     image = decode_png(data, flag, rgb)
     if image is not None:
         return image
     with _native_stderr_silenced():
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        try:
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        except cv2.error:  # OpenCV's own refusals: an empty buffer, over 2**30 pixels
+            return None
     if rgb and image is not None and image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return image
+
+
+def _imread(path: Path, flag: int, rgb: bool = False) -> np.ndarray | None:
+    """``cv2.imread(path, flag)`` (IMREAD_UNCHANGED or IMREAD_COLOR), same pixels, by
+    :func:`decode_image`; None when unreadable, InputError for an absurd pixel count."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    return decode_image(data, flag, str(path), rgb)
 
 
 def _read_image(path: Path, flag: int, what: str, rgb: bool = False) -> np.ndarray:
@@ -155,8 +258,18 @@ def _read_exr_channel(path: Path) -> np.ndarray:
 
     _require_file(path)
     try:
-        with OpenEXR.File(str(path)) as exr:
-            channels = {name: channel.pixels for name, channel in exr.channels().items()}
+        # the header first: its data window's pixel count is checked before any pixels
+        # are allocated; the bindings and the library print their errors themselves
+        with _native_stderr_silenced(stdout=True):
+            with OpenEXR.File(str(path), header_only=True) as exr:
+                windows = [part.header["dataWindow"] for part in exr.parts]
+            for (x_min, y_min), (x_max, y_max) in windows:
+                _check_pixels(int(x_max) - int(x_min) + 1, int(y_max) - int(y_min) + 1,
+                              str(path), "OpenEXR file")
+            with OpenEXR.File(str(path)) as exr:
+                channels = {name: channel.pixels for name, channel in exr.channels().items()}
+    except InputError:
+        raise
     except Exception as err:  # the bindings raise plain RuntimeError/OSError on bad files
         raise InputError(f"{path}: cannot read the OpenEXR file ({err})") from err
     for name in EXR_DEPTH_CHANNELS:
@@ -183,6 +296,39 @@ def read_exr_depth(path: str | os.PathLike[str]) -> np.ndarray:
     return clean_depth(_read_exr_channel(Path(path)))
 
 
+def _load_npy(path: Path, what: str) -> np.ndarray:
+    """The array of a .npy file, read once its header's element count is checked against
+    :data:`MAX_IMAGE_PIXELS` (so an absurd header allocates nothing); InputError naming the
+    file when it is no .npy (a .npz archive included) or cannot be read."""
+    try:
+        with open(path, "rb") as fp:
+            version = np.lib.format.read_magic(fp)
+            # version 3.0 differs from 2.0 in the header's text encoding alone
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            shape, _, _ = read_header(fp)
+        if math.prod(shape) > MAX_IMAGE_PIXELS:
+            raise InputError(f"{path}: the .npy {what} claims shape {shape}, more than the "
+                             f"{MAX_IMAGE_PIXELS:,} values tode reads (a corrupt file?)")
+        return np.load(path, allow_pickle=False)
+    except InputError:
+        raise
+    except (OSError, ValueError, EOFError) as err:
+        raise InputError(f"{path}: cannot read the .npy {what} ({first_line(err)})") from err
+
+
+def _checked_scale(depth_scale: Any, name: str) -> float | None:
+    """``depth_scale`` (units per metre) as a float, None for None; InputError naming
+    ``name`` unless it is a positive number float32 division can use."""
+    if depth_scale is None:
+        return None
+    if isinstance(depth_scale, bool) or not isinstance(depth_scale, numbers.Real) \
+            or not _SCALE_MIN <= float(depth_scale) <= _SCALE_MAX:
+        raise InputError(f"{name}: depth scale must be a positive number (units per metre), "
+                         f"got {depth_scale!r}")
+    return float(depth_scale)
+
+
 def depth_to_metres(depth: np.ndarray, depth_scale: float | None,
                     nonfinite: NonFinite = "error", name: str = "depth") -> np.ndarray:
     """(H,W) depth as float32 metres: integer images are divided by ``depth_scale`` (units
@@ -190,21 +336,24 @@ def depth_to_metres(depth: np.ndarray, depth_scale: float | None,
     given). Negative values become 0; NaN/inf raise :class:`InputError` unless
     ``nonfinite="missing"`` (then 0). ``name`` starts the error messages (a file, or
     "depth")."""
-    depth = np.asarray(depth)
+    try:
+        depth = np.asarray(depth)
+    except (TypeError, ValueError) as err:  # ragged nested sequences
+        raise InputError(f"{name}: depth is not an array ({err})") from None
     if depth.ndim == 3 and depth.shape[2] == 1:
         depth = depth[..., 0]
     if depth.ndim != 2:
         raise InputError(f"{name}: depth must be (H,W), got shape {depth.shape}")
-    if depth_scale is not None and not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise InputError(f"{name}: depth scale must be a positive number, got {depth_scale}")
+    depth_scale = _checked_scale(depth_scale, name)
     if nonfinite not in NONFINITE:
         raise InputError(f"nonfinite must be one of {', '.join(NONFINITE)}, got {nonfinite!r}")
-    if np.issubdtype(depth.dtype, np.integer):
+    # dtype kinds, not np.issubdtype: timedelta64 counts as an integer there
+    if depth.dtype.kind in "iu":
         if depth_scale is None:
             raise InputError(f"{name}: {depth.dtype} depth needs a depth scale (units per metre, "
                              "e.g. 1000 for millimetres)")
         metres = units_to_metres(depth, depth_scale)
-    elif np.issubdtype(depth.dtype, np.floating):
+    elif depth.dtype.kind == "f":
         metres = depth.astype(np.float32)
         if depth_scale is not None:
             metres = metres / np.float32(depth_scale)
@@ -237,13 +386,11 @@ def read_depth_file(path: str | os.PathLike[str], depth_scale: float | None = No
     suffix = path.suffix.lower()
     if suffix not in DEPTH_FILE_SUFFIXES:
         raise InputError(f"{path}: unknown depth format (use {', '.join(DEPTH_FILE_SUFFIXES)})")
+    given_scale = _checked_scale(depth_scale, str(path))
     if suffix == ".exr":
         data = _read_exr_channel(path)
     elif suffix == ".npy":
-        try:
-            data = np.squeeze(np.load(path, allow_pickle=False))
-        except (OSError, ValueError) as err:
-            raise InputError(f"{path}: cannot read the .npy depth ({err})") from err
+        data = np.squeeze(_load_npy(path, "depth"))
     else:
         data = _read_image(path, cv2.IMREAD_UNCHANGED, "depth")
     if data.ndim != 2:
@@ -251,11 +398,8 @@ def read_depth_file(path: str | os.PathLike[str], depth_scale: float | None = No
     if data.dtype == np.uint8 and depth_scale is None:
         raise InputError(f"{path}: 8-bit depth needs an explicit depth scale (units per "
                          "metre); 8 bits usually means a preview image, not depth")
-    scale = DEFAULT_DEPTH_SCALE if depth_scale is None else float(depth_scale)
-    if not (np.isfinite(scale) and scale > 0):
-        raise InputError(f"{path}: depth scale must be a positive number (units per metre), "
-                         f"got {depth_scale}")
-    integer = np.issubdtype(data.dtype, np.integer)
+    scale = DEFAULT_DEPTH_SCALE if given_scale is None else given_scale
+    integer = data.dtype.kind in "iu"
     metres = depth_to_metres(data, scale if integer else None, nonfinite, str(path))
     return metres, scale
 
@@ -296,6 +440,37 @@ def _first(mapping: Mapping[str, Any], keys: tuple[str, ...]) -> Any:
     return next((mapping[k] for k in keys if k in mapping), None)
 
 
+def _numbers(value: Any, path: Path) -> np.ndarray:
+    """An intrinsics entry parsed from JSON/YAML (a number, a list of them or a list of
+    rows) as a flat float64 array; InputError for anything else. The structure is checked
+    before numpy sees it: a YAML alias can nest a list in itself millions of times."""
+    flat: list[Any] = []
+    for row in value if isinstance(value, list | tuple) else [value]:
+        flat.extend(row if isinstance(row, list | tuple) else [row])
+        if len(flat) > _MAX_INTRINSICS_NUMBERS:
+            raise InputError(f"{path}: intrinsics hold more than "
+                             f"{_MAX_INTRINSICS_NUMBERS} numbers where a matrix is expected")
+    if not all(isinstance(item, int | float | str) for item in flat):
+        raise InputError(f"{path}: intrinsics hold something that is not a number")
+    try:
+        return np.array(flat, dtype=np.float64)
+    except (ValueError, OverflowError) as err:
+        raise InputError(f"{path}: intrinsics hold something that is not a number "
+                         f"({err})") from None
+
+
+def _stated_size(width: Any, height: Any, path: Path) -> tuple[int, int]:
+    """The image size an intrinsics file states (numbers or numeric strings), InputError
+    unless both are whole numbers >= 1 and at most :data:`MAX_IMAGE_PIXELS` in all."""
+    values = _numbers([width, height], path)
+    whole = all(1 <= v <= MAX_IMAGE_PIXELS and v == int(v) for v in values)
+    if any(isinstance(v, list | tuple) for v in (width, height)) or not whole \
+            or values.prod() > MAX_IMAGE_PIXELS:
+        raise InputError(f"{path}: intrinsics state an image size of {width!r} x {height!r}; "
+                         "expected two whole numbers >= 1")
+    return int(values[0]), int(values[1])
+
+
 def _matrix_from_numbers(values: np.ndarray, path: Path) -> np.ndarray:
     """K from 9 numbers (row-major, or column-major as Open3D writes) or 4 (fx fy cx cy)."""
     values = np.asarray(values, dtype=np.float64).ravel()
@@ -316,12 +491,14 @@ def _matrix_from_mapping(data: Mapping[str, Any], path: Path) -> np.ndarray:
     if isinstance(matrix, Mapping) and "data" in matrix:
         matrix = matrix["data"]
     if matrix is not None and not isinstance(matrix, Mapping):
-        return _matrix_from_numbers(np.asarray(matrix, dtype=np.float64), path)
+        return _matrix_from_numbers(_numbers(matrix, path), path)
     fx, fy = data.get("fx"), data.get("fy")
     cx, cy = _first(data, _CX_KEYS), _first(data, _CY_KEYS)
     if None in (fx, fy, cx, cy):
         raise InputError(f"{path}: intrinsics need fx, fy, cx, cy (or a 3x3 matrix)")
-    return _matrix_from_numbers(np.array([fx, fy, cx, cy], dtype=np.float64), path)
+    if any(isinstance(v, list | tuple | Mapping) for v in (fx, fy, cx, cy)):
+        raise InputError(f"{path}: intrinsics fx, fy, cx, cy must be numbers")
+    return _matrix_from_numbers(_numbers([fx, fy, cx, cy], path), path)
 
 
 def read_intrinsics(path: str | os.PathLike[str]) -> tuple[np.ndarray, tuple[int, int] | None]:
@@ -339,28 +516,37 @@ def read_intrinsics(path: str | os.PathLike[str]) -> tuple[np.ndarray, tuple[int
     size = None
     try:
         if suffix == ".npy":
-            K = np.load(path, allow_pickle=False)
+            K = _load_npy(path, "intrinsics")
             if K.shape != (3, 3):
                 raise InputError(f"{path}: intrinsics .npy has shape {K.shape}, expected (3, 3)")
+            if K.dtype.kind not in "iuf":
+                raise InputError(f"{path}: intrinsics .npy holds {K.dtype}, expected numbers")
             K = K.astype(np.float64)
         elif suffix == ".txt":
-            K = _matrix_from_numbers(np.loadtxt(path, dtype=np.float64, comments="#"), path)
+            with warnings.catch_warnings():  # an empty file is refused below, not warned of
+                warnings.simplefilter("ignore", UserWarning)
+                numbers_read = np.loadtxt(path, dtype=np.float64, comments="#")
+            K = _matrix_from_numbers(numbers_read, path)
         elif suffix in (".yaml", ".yml", ".json"):
             text = path.read_text(encoding="utf-8")
-            data = json.loads(text) if suffix == ".json" else yaml.safe_load(text)
+            # libyaml's parser where PyYAML has it: it refuses nesting over 1000 deep at
+            # once, where the pure-Python one takes seconds to reach a RecursionError
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+            data = json.loads(text) if suffix == ".json" else yaml.load(text, Loader=loader)
             if not isinstance(data, Mapping):
                 raise InputError(f"{path}: intrinsics file does not hold a mapping")
             K = _matrix_from_mapping(data, path)
             width, height = _first(data, _WIDTH_KEYS), _first(data, _HEIGHT_KEYS)
             if width is not None and height is not None:
-                size = (int(width), int(height))
+                size = _stated_size(width, height, path)
         else:
             raise InputError(f"{path}: unknown intrinsics format (use one of "
                              f"{', '.join(_INTRINSICS_EXTENSIONS)})")
     except InputError:
         raise
-    except (OSError, ValueError, TypeError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise InputError(f"{path}: cannot parse the intrinsics ({err})") from err
+    except (OSError, ValueError, TypeError, UnicodeDecodeError, yaml.YAMLError,
+            RecursionError) as err:  # RecursionError: JSON/YAML nested thousands deep
+        raise InputError(f"{path}: cannot parse the intrinsics ({first_line(err)})") from err
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"{path}: intrinsics have a non-positive or non-finite focal length")
     return K, size

@@ -124,9 +124,12 @@ def _inflate_and_unfilter(data: bytes, fmt: PixelFormat) -> np.ndarray | None:
     width, height, _, _, compression, filtering, interlace = _IHDR.unpack(ihdr)
     if interlace or compression or filtering or b"tRNS" in others or width * height == 0:
         return None
+    expected = height * (1 + width * bpp)
     try:
-        raw = deflate.zlib_decompress(idat, height * (1 + width * bpp))
+        raw = deflate.zlib_decompress(idat, expected)
     except deflate.DeflateError:
+        return None
+    if len(raw) != expected:  # fewer rows than the header claims: Wuffs refuses it
         return None
     rows = np.frombuffer(raw, np.uint8).reshape(height, 1 + width * bpp)
     filters = rows[:, 0]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import contextlib
+import functools
 import io
 import shutil
 import sqlite3
@@ -38,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from tode.errors import InputError
+from tode.errors import InputError, first_line
 from tode.robots.frames import (
     NS_PER_S,
     RgbdFrame,
@@ -118,9 +119,11 @@ def _raw_image(msg: Any, encodings: dict[str, tuple[Any, int]], where: str) -> n
 
 
 def _decode(buffer: np.ndarray, flag: int, where: str) -> np.ndarray:
-    import cv2
+    """A compressed image's bytes decoded (BGR colour) by the capture readers' decoder:
+    InputError naming ``where`` when they do not decode or claim an absurd pixel count."""
+    from tode.data.io import decode_image
 
-    image = cv2.imdecode(np.asarray(buffer, dtype=np.uint8), flag)
+    image = decode_image(np.asarray(buffer, dtype=np.uint8).tobytes(), flag, where)
     if image is None:
         raise InputError(f"{where}: the compressed image does not decode")
     return image
@@ -210,28 +213,71 @@ def _open_reader(path: Path) -> Any:
     return highlevel.AnyReader([path], default_typestore=_typestore())
 
 
+@functools.cache
 def _read_errors() -> tuple[type[BaseException], ...]:
-    """What rosbags raises on a corrupt, truncated or unreadable bag."""
+    """What rosbags raises on a corrupt, truncated or unreadable bag: its own errors (a
+    bag, a message or a message definition it cannot read or convert), and those of the
+    parsers under it (apsw and sqlite3 for SQLite bags, struct, files, truncated data)."""
+    import apsw
+    from rosbags.convert import ConverterError
     from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
     from rosbags.rosbag2 import ReaderError as Reader2Error
     from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, sqlite3.Error, OSError,
-            ValueError, KeyError, IndexError, EOFError, struct.error)
+    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError,
+            ConverterError, apsw.Error, sqlite3.Error, OSError, ValueError, KeyError,
+            IndexError,
+            EOFError, struct.error)
 
 
 @contextlib.contextmanager
 def _bag_errors(path: Path) -> Iterator[None]:
-    """rosbags' errors on reading ``path`` as one-line :class:`InputError`."""
+    """rosbags' errors on reading ``path`` as one-line :class:`InputError`. Only rosbags'
+    own calls go inside (opening, reading, deserialising), so an error of tode's code
+    stays what it is."""
     errors = _read_errors()
     try:
         yield
     except InputError:
         raise
     except errors as err:
-        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise InputError(f"{path}: cannot read the bag ({text})") from None
+        raise InputError(f"{path}: cannot read the bag ({first_line(err)})") from None
+
+
+@contextlib.contextmanager
+def _reading(path: Path) -> Iterator[Any]:
+    """The bag ``path`` open in a rosbags reader; rosbags' errors on opening and closing
+    it as :class:`InputError` (those of the block pass unchanged)."""
+    with _bag_errors(path):
+        reader = _open_reader(path)
+        reader.open()
+    try:
+        yield reader
+    finally:
+        with _bag_errors(path):
+            reader.close()
+
+
+def _messages(reader: Any, path: Path, connections: list[Any] | None
+              ) -> Iterator[tuple[Any, int, bytes]]:
+    """``reader``'s (connection, log time ns, raw bytes) of ``connections`` (None: every
+    connection) in log order; rosbags' errors on reading them as :class:`InputError`."""
+    with _bag_errors(path):
+        messages = reader.messages(connections=connections or ())
+    while True:
+        with _bag_errors(path):
+            item = next(messages, None)
+        if item is None:
+            return
+        yield item
+
+
+def _deserialize(reader: Any, path: Path, raw: bytes, msgtype: str) -> Any:
+    """One message of ``reader`` deserialised; rosbags' errors as :class:`InputError`."""
+    with _bag_errors(path):
+        return reader.deserialize(raw, msgtype)
 
 
 def pair_stamps(rgb_ns: list[int], depth_ns: list[int], max_dt_ns: int = MAX_PAIR_DT_NS
@@ -306,14 +352,14 @@ class BagInput:
         """Pass 1: check the bag and pair its frames (no pixels decoded)."""
         stamps: dict[str, list[int]] = {"rgb": [], "depth": []}
         sizes: dict[str, list[tuple[int, int] | None]] = {"rgb": [], "depth": []}
-        with _bag_errors(self.path), _open_reader(self.path) as reader:
+        with _reading(self.path) as reader:
             self.is_ros2 = reader.is2
             conns = self._connections(reader)
             role_of = {c.id: role for role, cs in conns.items() for c in cs}
             wanted = [c for cs in conns.values() for c in cs]
-            for conn, _, raw in reader.messages(connections=wanted):
+            for conn, _, raw in _messages(reader, self.path, wanted):
                 role = role_of[conn.id]
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg = _deserialize(reader, self.path, raw, conn.msgtype)
                 where = f"{self.path}: {conn.topic} message {len(stamps.get(role, self.infos))}"
                 if role == "info":
                     self.infos.append(CameraInfo.from_message(msg))
@@ -389,12 +435,12 @@ class BagInput:
             partner[("depth", j)] = n
         pending: dict[int, dict[str, tuple[Any, str, int]]] = {}
         seen = {"rgb": 0, "depth": 0}
-        with _bag_errors(self.path), _open_reader(self.path) as reader:
+        with _reading(self.path) as reader:
             conns = self._connections(reader)
             role_of = {c.id: role for role in ("rgb", "depth") for c in conns[role]}
             copy = copier(reader) if copier else None
             wanted = None if copy else [c for role in ("rgb", "depth") for c in conns[role]]
-            messages = reader.messages(connections=wanted)
+            messages = _messages(reader, self.path, wanted)
             while True:
                 with timer.stage("decode"):
                     item = next(messages, None)
@@ -411,8 +457,9 @@ class BagInput:
                     n = partner.get((role, index))
                     if n is None:
                         continue
-                    pending.setdefault(n, {})[role] = (reader.deserialize(raw, conn.msgtype),
-                                                       conn.msgtype, log_ns)
+                    pending.setdefault(n, {})[role] = (
+                        _deserialize(reader, self.path, raw, conn.msgtype), conn.msgtype,
+                        log_ns)
                     if len(pending[n]) < 2:
                         continue
                     pair = pending.pop(n)
@@ -511,13 +558,17 @@ class BagOutput:
         # ROS 2 messages keep their bag's own definitions; ROS 1 ones become the ROS 2
         # types of the same name (rosbags migrates them: the header loses its seq)
         store = None if reader.is2 else self.store
-        with contextlib.redirect_stdout(io.StringIO()):  # rosbags notes conversions there
+        source = Path(reader.paths[0])
+        # rosbags notes conversions on stdout; a message definition it cannot convert, or
+        # a message that does not parse, is the input bag's error
+        with _bag_errors(source), contextlib.redirect_stdout(io.StringIO()):
             connmap, convmap = create_connections_converters(reader.connections, store,
                                                              reader, self.writer)
 
         def copy(conn: Any, log_ns: int, raw: bytes) -> None:
-            self.writer.write(connmap[(conn.id, conn.owner)], log_ns,
-                              convmap[conn.msgtype](raw))
+            with _bag_errors(source):
+                converted = convmap[conn.msgtype](raw)
+            self.writer.write(connmap[(conn.id, conn.owner)], log_ns, converted)
             self.counts[conn.topic] = self.counts.get(conn.topic, 0) + 1
 
         return copy
@@ -610,8 +661,10 @@ def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
         bag.scan()
     output = BagOutput(out)
     failed: list[str] = []
+    # on a terminal only (a log gets no bar), and wiped when it closes, so that an error
+    # stays the one line on stderr
     bar = tqdm(total=len(bag.pairs), desc="completing", unit="frame", file=sys.stderr,
-               disable=not progress)
+               disable=None if progress else True, leave=False)
     start = time.perf_counter()
     try:
         with contextlib.closing(bar), Sinks(list(sinks or []), timer) as others:

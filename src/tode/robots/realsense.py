@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from tode.errors import InputError
+from tode.errors import InputError, first_line
 from tode.robots.frames import RgbdFrame, require
 
 #: recording suffixes librealsense plays (``.db3``: ROS 2 sqlite, 2.59+; ``.bag``: older)
@@ -61,16 +61,32 @@ def _intrinsics_matrix(intrinsics: Any) -> np.ndarray:
                      [0.0, 0.0, 1.0]])
 
 
-def _same_geometry(depth_profile: Any, colour_profile: Any) -> bool:
-    """Whether depth is already in the colour image's pixels (no alignment needed)."""
+def _describe(intrinsics: Any) -> str:
+    """A stream's geometry in words: ``640x480, fx 615.2 fy 615.4 cx 320.1 cy 240.3``."""
+    return (f"{intrinsics.width}x{intrinsics.height}, fx {intrinsics.fx:g} fy "
+            f"{intrinsics.fy:g} cx {intrinsics.ppx:g} cy {intrinsics.ppy:g}")
+
+
+def _same_geometry(depth_profile: Any, colour_profile: Any, what: str) -> bool:
+    """Whether depth is already in the colour image's pixels (no alignment needed).
+
+    A device or recording that reports no depth-to-colour extrinsics (pyrealsense2's
+    software device records none unless told) is taken as aligned already when the two
+    streams share size, intrinsics and distortion (the identity); otherwise its depth
+    cannot be aligned and :class:`InputError` names ``what`` (the recording or camera)."""
     d, c = depth_profile.get_intrinsics(), colour_profile.get_intrinsics()
     same_pixels = ((d.width, d.height) == (c.width, c.height)
                    and np.allclose(_intrinsics_matrix(d), _intrinsics_matrix(c))
                    and np.allclose(d.coeffs, c.coeffs) and d.model == c.model)
-    if not same_pixels:
-        return False
-    extrinsics = depth_profile.get_extrinsics_to(colour_profile)
-    return (np.allclose(np.reshape(extrinsics.rotation, (3, 3)), np.eye(3))
+    try:
+        extrinsics = depth_profile.get_extrinsics_to(colour_profile)
+    except RuntimeError:  # pyrealsense2: "Requested extrinsics are not available!"
+        if same_pixels:
+            return True
+        raise InputError(f"{what}: no depth-to-colour extrinsics, and depth ({_describe(d)}) "
+                         f"is not in the colour image's pixels ({_describe(c)}), so it cannot "
+                         "be aligned") from None
+    return (same_pixels and np.allclose(np.reshape(extrinsics.rotation, (3, 3)), np.eye(3))
             and np.allclose(extrinsics.translation, 0.0))
 
 
@@ -118,45 +134,72 @@ class RealSenseSource:
             f"RealSense {self.serial}" if self.serial else "RealSense camera")
 
     def _start(self) -> Any:
+        """Start the pipeline on the camera or recording; returns its active profile."""
         rs = self.rs
         config = rs.config()
-        if self.from_file is not None:
-            config.enable_device_from_file(str(self.from_file), repeat_playback=False)
-        else:
-            if self.serial:
-                config.enable_device(self.serial)
-            width, height = self.size
-            config.enable_stream(rs.stream.depth, width, height, rs.format.z16, self.fps)
-            config.enable_stream(rs.stream.color, width, height, rs.format.rgb8, self.fps)
         self._pipeline = rs.pipeline()
         try:
             if self.from_file is not None:
+                config.enable_device_from_file(str(self.from_file), repeat_playback=False)
                 # the playback's mode set before it plays (the device the pipeline then
                 # starts): switched after the start, the first frames were played in real
                 # time and some were lost
                 config.resolve(rs.pipeline_wrapper(self._pipeline)).get_device(
                 ).as_playback().set_real_time(self.real_time)
+            else:
+                if self.serial:
+                    config.enable_device(self.serial)
+                width, height = self.size
+                config.enable_stream(rs.stream.depth, width, height, rs.format.z16, self.fps)
+                config.enable_stream(rs.stream.color, width, height, rs.format.rgb8, self.fps)
             profile = self._pipeline.start(config)
         except RuntimeError as err:
             hint = "" if self.from_file else " (is it connected, by USB 3, and free?)"
-            raise InputError(f"{self._what()}: cannot start{hint}: {err}") from None
+            raise InputError(f"{self._what()}: cannot start{hint}: {first_line(err)}"
+                             ) from None
         return profile
 
-    def __enter__(self) -> RealSenseSource:
+    def _geometry(self, profile: Any) -> None:
+        """Read the depth scale, K and whether depth needs aligning from the started
+        ``profile``; pyrealsense2's errors on the device or recording as InputError."""
         rs = self.rs
-        profile = self._start()
         try:
             depth_profile = profile.get_stream(rs.stream.depth).as_video_stream_profile()
             colour_profile = profile.get_stream(rs.stream.color).as_video_stream_profile()
         except RuntimeError as err:
-            self._pipeline.stop()
-            raise InputError(f"{self._what()}: needs a depth and a colour stream ({err})"
-                             ) from None
-        units = profile.get_device().first_depth_sensor().get_depth_scale()
+            raise InputError(f"{self._what()}: needs a depth and a colour stream "
+                             f"({first_line(err)})") from None
+        try:
+            units = profile.get_device().first_depth_sensor().get_depth_scale()
+        except RuntimeError as err:
+            raise InputError(f"{self._what()}: no depth scale ({first_line(err)})") from None
+        if not units > 0:
+            raise InputError(f"{self._what()}: the depth unit is {units}, not a positive "
+                             "number of metres")
         self.depth_scale = 1.0 / float(f"{units:.{DEPTH_UNIT_DIGITS}g}")
         self.K = _intrinsics_matrix(colour_profile.get_intrinsics())
-        self.align = None if _same_geometry(depth_profile, colour_profile) else rs.align(
-            rs.stream.color)
+        self.align = None if _same_geometry(depth_profile, colour_profile, self._what()
+                                            ) else rs.align(rs.stream.color)
+
+    def _open(self) -> None:
+        """Start the pipeline and read its geometry (stopped again if that fails)."""
+        profile = self._start()
+        try:
+            self._geometry(profile)
+        except BaseException:
+            self._pipeline.stop()
+            raise
+
+    def check(self) -> None:
+        """Open a recording once to check its streams and geometry, raising
+        :class:`InputError` as entering would (so a bad file is refused before the model
+        loads); a camera is checked when its stream starts (starting it costs seconds)."""
+        if self.from_file is not None:
+            self._open()
+            self._pipeline.stop()
+
+    def __enter__(self) -> RealSenseSource:
+        self._open()
         self._thread = threading.Thread(target=self._produce, name="realsense", daemon=True)
         self._thread.start()
         return self
@@ -232,10 +275,13 @@ class RealSenseSource:
     def _produce(self) -> None:
         try:
             while not self._stop.is_set():
-                frameset = self._next_frameset()
+                try:  # pyrealsense2 raises RuntimeError on the device's or file's errors
+                    frameset = self._next_frameset()
+                    frame = None if frameset is None else self._frame(frameset)
+                except RuntimeError as err:
+                    raise InputError(f"{self._what()}: {first_line(err)}") from None
                 if frameset is None:
                     break
-                frame = self._frame(frameset)
                 if frame is not None:
                     self._put(frame)
         except BaseException as err:  # handed to the caller's thread
@@ -249,18 +295,30 @@ class RealSenseSource:
             if item is None:
                 return
             if isinstance(item, BaseException):
-                if isinstance(item, RuntimeError):
-                    raise InputError(f"{self._what()}: {item}") from None
                 raise item
             yield item
 
 
-def write_recording(path: str | Path, frames: Iterable[RgbdFrame], fps: int = DEFAULT_FPS
-                    ) -> int:
+def _rs_intrinsics(rs: Any, K: np.ndarray, width: int, height: int) -> Any:
+    """pyrealsense2's undistorted intrinsics of K (3,3 pixels) at ``width`` x ``height``."""
+    intrinsics = rs.intrinsics()
+    intrinsics.width, intrinsics.height = width, height
+    intrinsics.fx, intrinsics.fy = float(K[0, 0]), float(K[1, 1])
+    intrinsics.ppx, intrinsics.ppy = float(K[0, 2]), float(K[1, 2])
+    intrinsics.model, intrinsics.coeffs = rs.distortion.none, [0.0] * 5
+    return intrinsics
+
+
+def write_recording(path: str | Path, frames: Iterable[RgbdFrame], fps: int = DEFAULT_FPS,
+                    extrinsics: bool = True, depth_K: np.ndarray | None = None) -> int:
     """Write ``frames`` (uint16 depth already aligned to the colour image, all of one size,
     with K) as a RealSense recording that :class:`RealSenseSource` plays back with the
     frames bit for bit; colour is stored as ``rgb8``, depth as ``z16`` with the first
-    frame's depth scale. ``path`` must end in ``.db3``. Returns the frames written."""
+    frame's depth scale. ``path`` must end in ``.db3``. Returns the frames written.
+
+    ``extrinsics``: register the identity depth-to-colour extrinsics (False: none, as a
+    recorder may leave them out). ``depth_K``: the intrinsics the depth stream reports
+    (default the frames' K: depth in the colour image's pixels)."""
     rs = _rs()
     path = Path(path)
     if path.suffix != RECORD_SUFFIX:
@@ -272,15 +330,14 @@ def write_recording(path: str | Path, frames: Iterable[RgbdFrame], fps: int = DE
     height, width = first.depth.shape
     if first.K is None or first.depth_scale is None:
         raise InputError("a recording needs K and integer depth with a depth scale")
-    intrinsics = rs.intrinsics()
-    intrinsics.width, intrinsics.height = width, height
-    intrinsics.fx, intrinsics.fy = float(first.K[0, 0]), float(first.K[1, 1])
-    intrinsics.ppx, intrinsics.ppy = float(first.K[0, 2]), float(first.K[1, 2])
-    intrinsics.model, intrinsics.coeffs = rs.distortion.none, [0.0] * 5
+    colour_intrinsics = _rs_intrinsics(rs, first.K, width, height)
+    depth_intrinsics = _rs_intrinsics(rs, first.K if depth_K is None else depth_K, width,
+                                      height)
     device = rs.software_device()
     sensors, profiles = [], []
-    for uid, (name, kind, fmt, bpp) in enumerate([("Depth", rs.stream.depth, rs.format.z16, 2),
-                                                  ("Color", rs.stream.color, rs.format.rgb8, 3)]):
+    for uid, (name, kind, fmt, bpp, intrinsics) in enumerate(
+            [("Depth", rs.stream.depth, rs.format.z16, 2, depth_intrinsics),
+             ("Color", rs.stream.color, rs.format.rgb8, 3, colour_intrinsics)]):
         stream = rs.video_stream()
         stream.type, stream.index, stream.uid = kind, 0, uid
         stream.width, stream.height, stream.fps = width, height, fps
@@ -289,9 +346,10 @@ def write_recording(path: str | Path, frames: Iterable[RgbdFrame], fps: int = DE
         sensors.append(sensor)
         profiles.append(sensor.add_video_stream(stream))
     sensors[0].add_read_only_option(rs.option.depth_units, 1.0 / first.depth_scale)
-    identity = rs.extrinsics()
-    identity.rotation, identity.translation = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0] * 3
-    profiles[0].register_extrinsics_to(profiles[1], identity)
+    if extrinsics:
+        identity = rs.extrinsics()
+        identity.rotation, identity.translation = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0] * 3
+        profiles[0].register_extrinsics_to(profiles[1], identity)
     device.create_matcher(rs.matchers.default)
     recorder = rs.recorder(str(path), device)
     kept = []  # the pixels must outlive the frames handed to librealsense
