@@ -9,7 +9,8 @@ run inside pytest): the fresh and the killed run with Lightning's own launcher
 (`trainer.devices: 2`), the resumed one with torchrun as docs/training.md gives it for
 several nodes, here on one node. The output of every process is checked: the resume line
 and the closing summary are printed once, by rank 0. `tode eval` under torchrun in two
-processes writes exactly what one process writes.
+processes writes exactly what one process writes, and every process ends the process
+group it joined, on success (after a barrier) and on failure (without one).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,13 @@ import pytest
 import torch
 import yaml
 from ddp_record_frames import RECORD_DIR_VAR
+from ddp_report_group import GROUP_LINE
 from test_engine_fixtures import write_transcg
 from test_engine_train import tiny_config
 
 from tode.data import open_dataset
 from tode.engine import cli_eval
-from tode.engine.distributed import UnpaddedShardSampler
+from tode.engine.distributed import UnpaddedShardSampler, World, world_session
 from tode.errors import InputError
 from tode.metrics import METRIC_KEYS
 
@@ -64,6 +66,8 @@ PROBES_EACH = 200
 #: seconds a probing process may take (it starts without torch)
 PROBE_TIMEOUT_S = 60
 TESTS_DIR = Path(__file__).parent
+#: torchrun's program for `tode` that reports, per process, a process group left at exit
+REPORT_GROUP = (str(TESTS_DIR / "ddp_report_group.py"),)
 
 
 @pytest.fixture(scope="module")
@@ -92,11 +96,19 @@ def run_env(fixture_root: Path, **extra: str) -> dict[str, str]:
             **extra}
 
 
-def torchrun(*args: str) -> list[str]:
-    """`torchrun` of docs/training.md on one node: `tode` in WORLD_SIZE processes."""
+def assert_no_group_left(output: str) -> None:
+    """Every process of a REPORT_GROUP run said it had no process group left at exit."""
+    for rank in range(WORLD_SIZE):
+        line = GROUP_LINE.format(rank=rank, initialised=False)
+        assert output.count(line) == 1, output[-LOG_TAIL_CHARS:]
+
+
+def torchrun(*args: str, program: Sequence[str] = ("-m", "tode.cli")) -> list[str]:
+    """`torchrun` of docs/training.md on one node: `tode` (or ``program``, a script that
+    runs it) in WORLD_SIZE processes."""
     return [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1",
             "--nproc-per-node", str(WORLD_SIZE), "--rdzv-backend", "c10d", "--rdzv-endpoint",
-            f"127.0.0.1:{free_port()}", "--local-addr", "127.0.0.1", "-m", "tode.cli", *args]
+            f"127.0.0.1:{free_port()}", "--local-addr", "127.0.0.1", *program, *args]
 
 
 @contextlib.contextmanager
@@ -235,9 +247,11 @@ def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path, fixtur
         assert cli_eval.main([*args, "--out", str(tmp_path / "one")]) == 0
     finally:
         torch.set_num_threads(threads)
-    output = run_to_end(torchrun("eval", *args, "--out", str(tmp_path / "two")),
+    output = run_to_end(torchrun("eval", *args, "--out", str(tmp_path / "two"),
+                                 program=REPORT_GROUP),
                         run_env(fixture_root), tmp_path / "eval.log")
     assert output.count(f"{len(VAL_SCENES)} frames by {WORLD_SIZE} processes") == 1, output
+    assert_no_group_left(output)
     one, two = (json.loads((tmp_path / d / "metrics.json").read_text())["methods"]
                 for d in ("one", "two"))
     assert one == two and one["net"]["frames"] == len(VAL_SCENES)
@@ -249,6 +263,88 @@ def test_eval_in_two_processes_equals_one_process_exactly(tmp_path: Path, fixtur
     for i in range(len(VAL_SCENES)):
         frame = open_dataset("transcg", fixture_root, "test", camera="d435")[i]["meta"]["frame"]
         assert str(frame) in report
+
+
+def test_failed_eval_under_torchrun_leaves_no_process_group_and_does_not_hang(
+        tmp_path: Path, fixture_root: Path) -> None:
+    # a missing dataset root: an InputError on every process after it joined the group,
+    # which then ends without a barrier (the successful run is checked above)
+    missing = tmp_path / "missing"
+    log = tmp_path / "eval.log"
+    with launched(torchrun("eval", "--model", "raw", "--dataset", f"transcg:{missing}:test",
+                           "--protocol", "transcg", "--no-progress", program=REPORT_GROUP),
+                  run_env(fixture_root), log) as proc:
+        try:
+            code = proc.wait(timeout=RUN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"timed out after {RUN_TIMEOUT_S} s:\n{tail(log)}")
+    output = log.read_text(errors="replace")
+    assert code != 0, tail(log)
+    assert output.count(f"{missing}: dataset root does not exist") == WORLD_SIZE, tail(log)
+    assert_no_group_left(output)
+
+
+class FakeGroup:
+    """``torch.distributed``'s group calls, recorded: rank 1 of WORLD_SIZE once joined."""
+
+    def __init__(self, initialised: bool = False) -> None:
+        self.initialised = initialised
+        self.calls: list[str] = []
+
+    def is_initialized(self) -> bool:
+        return self.initialised
+
+    def init_process_group(self, backend: str) -> None:
+        self.calls.append(f"init {backend}")
+        self.initialised = True
+
+    def get_rank(self) -> int:
+        return 1
+
+    def get_world_size(self) -> int:
+        return WORLD_SIZE
+
+    def barrier(self) -> None:
+        self.calls.append("barrier")
+
+    def destroy_process_group(self) -> None:
+        self.calls.append("destroy")
+        self.initialised = False
+
+
+def _fake_group(monkeypatch: pytest.MonkeyPatch, initialised: bool = False) -> FakeGroup:
+    import torch.distributed as dist
+
+    fake = FakeGroup(initialised)
+    monkeypatch.setenv("WORLD_SIZE", str(WORLD_SIZE))
+    for name in ("is_initialized", "init_process_group", "get_rank", "get_world_size",
+                 "barrier", "destroy_process_group"):
+        monkeypatch.setattr(dist, name, getattr(fake, name))
+    return fake
+
+
+def test_world_session_ends_its_group_with_a_barrier_only_on_success(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    fake = _fake_group(monkeypatch)
+    with world_session() as world:
+        assert world == World(1, WORLD_SIZE) and fake.calls == ["init gloo"]
+    assert fake.calls == ["init gloo", "barrier", "destroy"] and not fake.initialised
+    fake.calls.clear()
+    with pytest.raises(InputError, match="boom"), world_session():
+        raise InputError("boom")  # the others may never reach a barrier: none
+    assert fake.calls == ["init gloo", "destroy"] and not fake.initialised
+
+
+def test_world_session_leaves_a_group_it_did_not_start(monkeypatch: pytest.MonkeyPatch) -> None:
+    fake = _fake_group(monkeypatch, initialised=True)
+    with world_session() as world:
+        assert world == World(1, WORLD_SIZE)
+    assert fake.calls == [] and fake.initialised
+    monkeypatch.setenv("WORLD_SIZE", "1")  # alone: nothing joined, nothing ended
+    fake.initialised = False
+    with world_session() as world:
+        assert world == World()
+    assert fake.calls == []
 
 
 def test_write_check_does_not_race_between_processes(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tode.cli_args import (
     EXIT_OK,
@@ -19,6 +20,10 @@ from tode.errors import InputError
 from tode.names import FILLS, MASK_HEAD_OPTION, MASK_POLICY_OBJECTS, MASK_POLICY_REFERENCE
 from tode.pretrained import checkpoint_path, list_pretrained
 from tode.protocols import PROTOCOLS, get_protocol
+
+if TYPE_CHECKING:
+    from tode.engine.distributed import World
+    from tode.protocols import Protocol
 
 DEFAULT_REPORT_FRAMES = 12
 
@@ -55,11 +60,21 @@ def main(argv: list[str]) -> int:
         raise InputError("--report needs --out DIR")
     if args.report_frames < 0 or args.batch_size < 1:
         raise InputError("--report-frames must be >= 0 and --batch-size >= 1")
+    protocol = get_protocol(args.protocol)
+    from tode.engine.distributed import world_session
+
+    # under torchrun: the process group, joined here, ends when every process is done
+    with world_session() as world:
+        return _evaluate(args, protocol, world)
+
+
+def _evaluate(args: argparse.Namespace, protocol: Protocol, world: World) -> int:
+    """``tode eval`` with its parsed arguments, as process ``world.rank`` of ``world.size``
+    (the main one prints and writes); returns the exit code."""
     from dataclasses import replace
 
     from tode.data import open_dataset
     from tode.data.preprocess import Preprocessing
-    from tode.engine.distributed import launched_world
     from tode.engine.evaluate import (
         evaluate,
         fill_method,
@@ -68,8 +83,6 @@ def main(argv: list[str]) -> int:
         write_frames_csv,
         write_metrics_json,
     )
-    protocol = get_protocol(args.protocol)
-    world = launched_world()
     device = args.device
     if device == "cuda" and world.size > 1:  # one GPU per process under torchrun
         device = f"cuda:{os.environ.get('LOCAL_RANK', '0')}"

@@ -4,10 +4,16 @@ Lightning gives a DDP validation loader a ``DistributedSampler``, which pads the
 list with repeats until it divides by the number of processes, so a validation set of 5
 frames on 2 processes would score frame 0 twice. :class:`UnpaddedShardSampler` shards
 without padding instead; Lightning keeps it because it is a ``DistributedSampler``.
+
+``tode eval`` under torchrun joins its process group in :func:`world_session`, which also
+ends it: a barrier on success, then ``destroy_process_group`` on every process (a
+process that left with the group alive could abort at exit, in gloo's teardown). Training's
+process group is Lightning's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator, Sized
 from dataclasses import dataclass
@@ -59,7 +65,8 @@ class World:
 def launched_world() -> World:
     """The process group this process was started in by ``torchrun`` (its ``RANK`` and
     ``WORLD_SIZE`` variables), joined with the gloo backend (it only gathers results, so
-    it runs beside any device); ``World()`` when started alone."""
+    it runs beside any device); ``World()`` when started alone. :func:`world_session` also
+    ends the group it joins."""
     size = int(os.environ.get("WORLD_SIZE", "1"))
     if size <= 1:
         return World()
@@ -68,6 +75,36 @@ def launched_world() -> World:
     if not dist.is_initialized():
         dist.init_process_group("gloo")
     return World(dist.get_rank(), dist.get_world_size())
+
+
+@contextlib.contextmanager
+def world_session() -> Iterator[World]:
+    """:func:`launched_world` for the duration of a ``with`` block, then the process group
+    ended, if this call started it.
+
+    On leaving the block normally every process waits at a barrier (so no process tears
+    gloo down while another still gathers) and then destroys the group; on an exception
+    it destroys the group at once, without the barrier, which the processes that did not
+    fail might never reach. A group that was initialised already (by a caller, or
+    Lightning) is left as it is; alone (no ``WORLD_SIZE`` above 1), nothing is joined.
+    """
+    import torch.distributed as dist
+
+    owned = int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized()
+    world = launched_world()
+    if not owned:
+        yield world
+        return
+    succeeded = False
+    try:
+        yield world
+        succeeded = True
+    finally:
+        try:
+            if succeeded:
+                dist.barrier()
+        finally:
+            dist.destroy_process_group()
 
 
 def gather_to_main(obj: Any, world: World) -> list[Any] | None:
