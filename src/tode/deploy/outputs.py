@@ -92,6 +92,12 @@ class OutputRecord:
 
     folder: Path
     files: dict[str, dict[str, str]] = field(default_factory=dict)
+    #: the folder's files by case-folded name, listed once (None: not yet)
+    _present: dict[str, Path] | None = field(default=None, repr=False)
+    #: :meth:`owns`' answers by file name, each file hashed once
+    _owned: dict[str, bool] = field(default_factory=dict, repr=False)
+    #: the recorded file names of each frame (None: not indexed yet)
+    _by_frame: dict[str, set[str]] | None = field(default=None, repr=False)
 
     @property
     def path(self) -> Path:
@@ -118,18 +124,23 @@ class OutputRecord:
         return record
 
     def owns(self, path: Path) -> bool:
-        """Whether ``path`` (in the folder) is a file tode wrote, unchanged since."""
-        entry = self.files.get(Path(path).name)
-        return entry is not None and Path(path).is_file() and \
-            file_sha256(path) == entry["sha256"]
+        """Whether ``path`` (in the folder) is a file tode wrote, unchanged since (each
+        file hashed once per record)."""
+        name = Path(path).name
+        if name not in self._owned:
+            entry = self.files.get(name)
+            self._owned[name] = entry is not None and Path(path).is_file() and \
+                file_sha256(path) == entry["sha256"]
+        return self._owned[name]
 
     def existing(self, names: Iterable[str]) -> list[Path]:
         """The files of the folder in the way of ``names`` (the same name but for letter
-        case included), in the order of ``names``."""
-        if not self.folder.is_dir():
-            return []
-        present = {p.name.casefold(): p for p in self.folder.iterdir()}
-        return [present[n.casefold()] for n in names if n.casefold() in present]
+        case included), in the order of ``names``; the folder is listed once per record,
+        so the files a run adds meanwhile are not in the way."""
+        if self._present is None:
+            self._present = ({p.name.casefold(): p for p in self.folder.iterdir()}
+                             if self.folder.is_dir() else {})
+        return [self._present[n.casefold()] for n in names if n.casefold() in self._present]
 
     def plan(self, paths: Iterable[Path], settings: str | None, overwrite: bool) -> bool:
         """Whether a frame whose outputs are ``paths`` is to be written (True) or was
@@ -159,16 +170,24 @@ class OutputRecord:
         with ``settings`` (hashing them), and remove the frame's earlier outputs that
         this run did not write again (tode's own, unchanged: stale ones of other
         settings)."""
-        names = {Path(p).name for p in paths}
-        for name, entry in list(self.files.items()):
-            if entry["frame"] == frame and name not in names:
-                stale = self.folder / name
-                if self.owns(stale):
-                    stale.unlink()
-                del self.files[name]
+        paths = [Path(p) for p in paths]
+        names = {p.name for p in paths}
+        if self._by_frame is None:
+            self._by_frame = {}
+            for name, entry in self.files.items():
+                self._by_frame.setdefault(entry["frame"], set()).add(name)
+        earlier = self._by_frame.setdefault(frame, set())
+        for name in sorted(earlier - names):
+            stale = self.folder / name
+            if self.owns(stale):
+                stale.unlink()
+            del self.files[name]
+        earlier.clear()
+        earlier.update(names)
         for path in paths:
-            self.files[Path(path).name] = {"sha256": file_sha256(path), "settings": settings,
-                                           "frame": frame}
+            self._owned.pop(path.name, None)
+            self.files[path.name] = {"sha256": file_sha256(path), "settings": settings,
+                                     "frame": frame}
 
     def save(self) -> None:
         """Write the record atomically into the folder."""
