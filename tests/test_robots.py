@@ -480,7 +480,7 @@ def test_live_refuses_a_corrupt_recording_in_one_line(tmp_path, capsys, monkeypa
         assert code == EXIT_BAD_INPUT, err
         lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(f"tode live: error: {bad}: cannot "
-                                                       "start"), err
+                                                       "open"), err
 
 
 def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkeypatch) -> None:
