@@ -45,7 +45,9 @@ from tode.deploy.policies import (
     anchor_to_raw,
     apply_policy,
     blend_by_weight,
+    keep_out_of_range,
     network_weight,
+    out_of_range,
 )
 from tode.pretrained import DEFAULT_PRETRAINED, checkpoint_path
 
@@ -67,15 +69,20 @@ def gated(weight: np.ndarray, network: np.ndarray, raw: np.ndarray, valid: np.nd
     return np.where(valid, weight * ramp, weight)
 
 
-def combine(network: np.ndarray, raw: np.ndarray, valid: np.ndarray, probability: np.ndarray,
-            variant: dict[str, Any], scale: float) -> np.ndarray:
+def combine(network: np.ndarray, raw: np.ndarray, probability: np.ndarray,
+            variant: dict[str, Any], scale: float, depth_range: tuple[float, float]
+            ) -> np.ndarray:
     """(H,W) metres: one variant of ``auto`` (``variant``: a shipped policy, or sigma or
-    tau); ``scale`` capture pixels per network pixel."""
+    tau) on the raw readings (valid where > 0, at any range, as the completer's policies
+    take them; ``depth_range`` the model's); ``scale`` capture pixels per network pixel."""
+    valid = raw > 0
     if "policy" in variant:
-        return apply_policy(variant["policy"], network, raw, None, valid, probability)
-    weight = network_weight(probability, valid)
+        return apply_policy(variant["policy"], network, raw, None, valid, probability,
+                            depth_range)
+    weight = keep_out_of_range(network_weight(probability, valid), network, raw, depth_range)
     if "sigma" in variant:
-        network = anchor_to_raw(network, raw, valid & (weight <= 0), variant["sigma"] * scale)
+        kept = valid & (weight <= 0) & ~out_of_range(raw, depth_range)
+        network = anchor_to_raw(network, raw, kept, variant["sigma"] * scale)
     if "tau" in variant:
         weight = gated(weight, network, raw, valid, variant["tau"])
     return blend_by_weight(network, raw, weight)
@@ -122,8 +129,9 @@ def profile_scores(completer: DepthCompleter, data: Path, split: str) -> dict[st
             valid = (raw > 0) & (raw >= lo) & (raw <= hi)
             scored = (gt >= lo) & (gt <= hi)
             inside, outside = mask & scored, ~mask & scored & valid
-            preds = {"raw": raw, **{name: combine(completion.depth, raw, valid, completion.mask,
-                                                  v, 1.0) for name, v in VARIANTS.items()}}
+            preds = {"raw": raw, **{name: combine(completion.depth, raw, completion.mask, v,
+                                                  1.0, (lo, hi))
+                                    for name, v in VARIANTS.items()}}
             for name, pred in preds.items():
                 pixels = (inside & valid) if name == "raw" else inside
                 for k, region in enumerate((pixels, outside)):
@@ -147,12 +155,11 @@ def real_d435(completer: DepthCompleter) -> dict[str, Any]:
                                     depth_scale=MM_PER_M, policy="replace")
     raw = completion.raw
     lo, hi = completer.depth_range
-    valid = (raw > 0) & (raw >= lo) & (raw <= hi)
     scale = min(raw.shape) / min(completer.size)
     inside, outside = mask & (gt >= lo) & (gt <= hi), ~mask & (gt > 0) & (raw > 0)
     out = {}
     for name, variant in VARIANTS.items():
-        pred = combine(completion.depth, raw, valid, completion.mask, variant, scale)
+        pred = combine(completion.depth, raw, completion.mask, variant, scale, (lo, hi))
         out[name] = {"masked_rmse": _rmse(_sse(pred, gt, inside)),
                      "outside_rmse": _rmse(_sse(pred, gt, outside))}
     return out
