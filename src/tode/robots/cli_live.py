@@ -197,20 +197,24 @@ def main(argv: list[str]) -> int:
 
     source = RealSenseSource(args.serial, args.from_file,
                              True if args.real_time else None, size, args.fps)
-    source.check()  # a bad recording is refused before the model loads
+    # the notes are printed once the source and the outputs are open, so that a bad
+    # recording or camera stays the one line on stderr
+    notes: list[str] = []
     if args.no_window and not (args.record or args.out or args.rerun):
-        print("tode live: no window and no output: only the frame rate is shown",
-              file=sys.stderr)
-    completer = load_completer(args, "tode live")
+        notes.append("tode live: no window and no output: only the frame rate is shown")
+    completer = load_completer(args, "tode live", notes=notes)
     warm_up(completer)
     timer = StageTimer()
     completer.runner = TimedRunner(completer.runner, timer)
     window: LiveWindow | None = None
     failed = 0
     stop = StopFlag()
-    bar = tqdm(desc="live", unit="frame", file=sys.stderr)
+    bar: Any = None
     try:
         with source, Sinks(_sinks(args, completer.depth_range), timer) as outputs:
+            for note in notes:
+                print(note, file=sys.stderr)
+            bar = tqdm(desc="live", unit="frame", file=sys.stderr)
             window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
             start = time.perf_counter()
             frames = iter(source)
@@ -234,7 +238,8 @@ def main(argv: list[str]) -> int:
                     break
             elapsed = time.perf_counter() - start
     finally:  # the bar ends its line before an error is printed
-        bar.close()
+        if bar is not None:
+            bar.close()
         stop.restore()
     fps = timer.frames / elapsed if elapsed > 0 else 0.0
     print(f"completed {timer.frames} frame(s) in {elapsed:.1f} s: {fps:.1f} frames per "

@@ -190,23 +190,6 @@ class RealSenseSource:
             self._pipeline.stop()
             raise
 
-    def check(self) -> None:
-        """Check a recording's streams and geometry without playing it, raising
-        :class:`InputError` as entering would (so a bad file is refused before the model
-        loads); a camera is checked when its stream starts (starting it costs seconds).
-        The recording is resolved, not started: librealsense aborted the process now and
-        then when a playback was stopped right after its start."""
-        if self.from_file is None:
-            return
-        rs = self.rs
-        config = rs.config()
-        try:
-            config.enable_device_from_file(str(self.from_file), repeat_playback=False)
-            profile = config.resolve(rs.pipeline_wrapper(rs.pipeline()))
-        except RuntimeError as err:
-            raise InputError(f"{self._what()}: cannot open: {first_line(err)}") from None
-        self._geometry(profile)
-
     def __enter__(self) -> RealSenseSource:
         self._open()
         self._thread = threading.Thread(target=self._produce, name="realsense", daemon=True)
