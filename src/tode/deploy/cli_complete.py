@@ -519,6 +519,8 @@ def main(argv: list[str]) -> int:
     from tode.robots.rerun_log import open_log
 
     def outputs(frame: Frame, folder: Path, mask: bool = True) -> dict[str, Path]:
+        """The frame's output files in ``folder``: the ones checked and recorded are the
+        ones written (a point cloud where the intrinsics are known, every frame alike)."""
         return _output_paths(folder, frame.name, args.exr, args.npy, not args.no_viz,
                              intrinsics_path is not None, mask)
 
@@ -575,8 +577,7 @@ def main(argv: list[str]) -> int:
             open_log(args.rerun) as log:
         for completion in completer.complete_prepared(prepared()):
             frame, capture = pending.popleft()
-            paths = _output_paths(stage, frame.name, args.exr, args.npy, not args.no_viz,
-                                  completion.K is not None, completion.mask is not None)
+            paths = outputs(frame, stage, completion.mask is not None)
             write_outputs(paths, capture, completion, completer.depth_range)
             published.append((frame.name, [args.out / p.name for p in paths.values()]))
             log.log(frame.name, capture.rgb, completion)
