@@ -88,8 +88,8 @@ def test_splits_and_families() -> None:
     for s in range(15):
         spec = scene.sample_scene(0, s)
         assert spec.split == scene.SPLIT_PATTERN[s % 5]
-        glass = [o.family for o in spec.objects if o.transparent]
-        assert glass
+        glass = [o.family for o in spec.objects if o.transparent and o.part_of is None]
+        assert glass or spec.split != "test_novel"  # some scenes hold no glass (issue #31)
         if spec.split == "test_novel":
             assert glass[0] in shapes.NOVEL_FAMILIES
         else:
@@ -118,8 +118,8 @@ def test_views_in_range() -> None:
 
 # ---------------------------------------------------------------- rendering geometry
 def _plain_scene(objects: list) -> SceneSpec:
-    return SceneSpec(index=0, split="train", objects=objects, table_texture=("noise", 1),
-                     table_tile_m=0.5, table_shiny=False, wall_texture=("noise", 2),
+    return SceneSpec(index=0, split="train", objects=objects, table_texture=("stone", 1),
+                     table_tile_m=0.5, table_shiny=False, wall_texture=("stone", 2),
                      wall_tile_m=1.0, lights=[scene.Light("area", (0, 0, 1.8), 0.6, 10.0)],
                      env_seed=0, env_strength=1.0)
 
@@ -285,7 +285,8 @@ def test_layout_matches_transcg(ds: Path) -> None:
     meta = json.loads((ds / "scene2" / "metadata.json").read_text())
     assert meta["split"] == "test" and meta["D435_valid_perspective_list"] == [0, 1]
     assert meta["L515_valid_perspective_list"] == [] and meta["type"] in ("cluttered", "isolated")
-    assert all(o["family"] in shapes.ALL_FAMILIES for o in meta["objects"])
+    assert all(o["family"] in shapes.ALL_FAMILIES + shapes.HARD_NEGATIVE_FAMILIES
+               or "part_of" in o for o in meta["objects"])
     frame = ds / "scene1" / "1"
     rgb, raw = _read(frame / "rgb1.png"), _read(frame / "depth1.png")
     gt = _read(frame / "depth1-gt.png")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,8 +21,8 @@ TOP_DOWN = View(origin=np.array([0.0, -0.02, 0.5]), target=np.array([0.0, 0.0, 0
 
 
 def _plain_scene(objects: list) -> SceneSpec:
-    return SceneSpec(index=0, split="train", objects=objects, table_texture=("noise", 1),
-                     table_tile_m=0.5, table_shiny=False, wall_texture=("noise", 2),
+    return SceneSpec(index=0, split="train", objects=objects, table_texture=("stone", 1),
+                     table_tile_m=0.5, table_shiny=False, wall_texture=("painted", 2),
                      wall_tile_m=1.0, lights=[scene.Light("area", (0, 0, 1.8), 0.6, 10.0)],
                      env_seed=0, env_strength=1.0)
 
@@ -54,9 +55,20 @@ def _planar(points: np.ndarray, view: View) -> np.ndarray:
     return points @ T[2, :3] + T[2, 3]
 
 
+def _clean(p: stereo.StereoParams, **failure_modes: tuple[float, float]
+           ) -> stereo.StereoParams:
+    """``p`` with clean, smooth glass and permissive thresholds (no per-scene failure
+    modes), except the ``failure_modes`` given."""
+    clean = {"haze_gap_m": (1e3, 1e3), "roughness": (0.0, 0.0), "surface_scatter": (0.0, 0.0),
+             "glint_level": (0.0, 0.0), "texture_threshold": (0.0, 0.0),
+             "score_threshold": (0.0, 0.0), "uniqueness_range": (10.0, 10.0)}
+    return dataclasses.replace(p, **{**clean, **failure_modes})
+
+
 # ---------------------------------------------------------------- profiles
 def test_profile_names_and_mix_draw() -> None:
-    assert cli_synth.SENSOR_CHOICES == profiles.SENSOR_CHOICES
+    assert profiles.SENSOR_CHOICES == ("d435", "d415", "l515", "heuristic", "mix")
+    assert set(profiles.PROFILES) == set(profiles.MIX_WEIGHTS) == set(profiles.REGISTRY)
     assert profiles.profile_of_scene("l515", 0, 7) == "l515"
     with pytest.raises(ValueError, match="unknown sensor"):
         profiles.check_sensor("kinect")
@@ -129,13 +141,51 @@ def test_stereo_on_the_table_reads_its_depth(plain_scene) -> None:
 def test_stereo_reads_the_table_through_thin_glass(glass_scene) -> None:
     """A thin-walled glass object: the pair matches the surface behind it (sensors.md)."""
     r, res = glass_scene
-    raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H, profiles.PROFILES["d435"],
-                                 5, np.random.default_rng(2))
+    raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H,
+                                 _clean(profiles.PROFILES["d435"]), 5, np.random.default_rng(2))
     glass = res.instance > 0
     read = glass & (raw > 0)
     assert read.sum() > 0.5 * glass.sum()
     near_behind = np.abs(raw[read] - res.depth_behind[read]) < 0.015
     assert near_behind.mean() > 0.8
+
+
+def test_stereo_frosted_glass_leaves_holes_and_dirt_reads_the_glass(glass_scene) -> None:
+    """The per-scene failure modes: glass that scatters what lies behind it (haze within
+    1 cm, view-dependent roughness) is not matched there; dirt on the glass that scatters
+    the dots back is matched at the glass's own depth (its lid, 8 cm above the table)."""
+    r, res = glass_scene
+    glass = res.instance > 0
+    p = profiles.PROFILES["d435"]
+    frosted = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H,
+                                     _clean(p, haze_gap_m=(0.01, 0.01), roughness=(2.0, 2.0),
+                                            score_threshold=(0.3, 0.3)),
+                                     5, np.random.default_rng(2))
+    assert (frosted[glass] == 0).mean() > 0.4  # clean glass: none (the test above)
+    dirty = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H,
+                                   _clean(p, haze_gap_m=(0.01, 0.01), roughness=(2.0, 2.0),
+                                          surface_scatter=(0.5, 0.5)),
+                                   5, np.random.default_rng(2))
+    read = glass & (dirty > 0)
+    assert read.sum() > 0.5 * glass.sum()
+    assert (np.abs(dirty[read] - res.depth[read]) < 0.01).mean() > 0.3  # clean glass: 0
+
+
+def test_stereo_opaque_error_is_the_native_cameras(plain_scene) -> None:
+    """Matches that found the table take its depth with the native D435's sub-pixel noise
+    (real frames: 1-2 mm median at 0.5 m), not the coarse pair's 1/16-pixel steps."""
+    r, res = plain_scene
+    p = _clean(profiles.PROFILES["d435"])
+    errors = []
+    for subpixel in ((0.2, 0.2), (0.0, 0.0)):
+        raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H,
+                                     dataclasses.replace(p, subpixel_px=subpixel), 5,
+                                     np.random.default_rng(2))
+        valid = raw > 0
+        assert valid.mean() > 0.9
+        errors.append(np.median(np.abs(raw[valid] - res.depth[valid])))
+    native, coarse = errors
+    assert native <= 0.0015 < 2 * native < coarse
 
 
 def test_d415_leaves_the_colour_views_edges_empty(plain_scene) -> None:
@@ -152,10 +202,11 @@ def test_d415_leaves_the_colour_views_edges_empty(plain_scene) -> None:
 # ---------------------------------------------------------------- time of flight
 def test_tof_reads_behind_the_glass_with_few_holes(glass_scene) -> None:
     r, res = glass_scene
-    p = profiles.PROFILES["l515"]
-    raw = tof.simulate_tof(r, TOP_DOWN, res.instance, W, H, p, 5, np.random.default_rng(3))
-    assert np.array_equal(raw, tof.simulate_tof(r, TOP_DOWN, res.instance, W, H, p, 5,
-                                                 np.random.default_rng(3)))
+    p = dataclasses.replace(profiles.PROFILES["l515"], glass_return=(0.0, 0.0))
+    raw = tof.simulate_tof(r, TOP_DOWN, res.instance, res.depth, W, H, p, 5,
+                           np.random.default_rng(3))
+    assert np.array_equal(raw, tof.simulate_tof(r, TOP_DOWN, res.instance, res.depth, W, H, p,
+                                                 5, np.random.default_rng(3)))
     glass = res.instance > 0
     assert (raw[glass] > 0).mean() > 0.85
     read = glass & (raw > 0)
@@ -163,6 +214,27 @@ def test_tof_reads_behind_the_glass_with_few_holes(glass_scene) -> None:
     assert np.median(np.abs(raw[read] - res.depth_behind[read])) < 0.01
     opaque = ~glass & (raw > 0)
     assert np.median(np.abs(raw[opaque] - res.depth[opaque])) < 0.003
+
+
+def test_tof_glass_return_mixes_the_glass_and_the_surface_behind(glass_scene) -> None:
+    """With the glass surface's own return as strong as the table's, readings on the glass
+    land between its lid and the table 8 cm below (sensors.md: real L515 glass pixels are
+    a median 3-5 cm off), and the stronger the return the nearer the glass."""
+    r, res = glass_scene
+    glass = res.instance > 0
+    medians = []
+    for level in (0.1, 0.5):
+        p = dataclasses.replace(profiles.PROFILES["l515"], glass_return=(level, level),
+                                noise_m=0.0, noise_per_m=0.0)
+        raw = tof.simulate_tof(r, TOP_DOWN, res.instance, res.depth, W, H, p, 5,
+                               np.random.default_rng(3))
+        read = glass & (raw > 0)
+        assert read.sum() > 0.85 * glass.sum()
+        off = raw[read] - res.depth[read]
+        gap = res.depth_behind[read] - res.depth[read]
+        assert (np.median(off) > 0.01) and (np.median(gap - off) > 0.01)
+        medians.append(np.median(off))
+    assert medians[1] < medians[0]
 
 
 def test_tof_mixed_pixels_at_depth_edges() -> None:
@@ -181,7 +253,8 @@ def test_tof_mixed_pixels_at_depth_edges() -> None:
     res = r.render(TOP_DOWN, 1, 0)
     p = dataclasses.replace(profiles.PROFILES["l515"], supersample=4, noise_m=0.0,
                             noise_per_m=0.0)
-    raw = tof.simulate_tof(r, TOP_DOWN, res.instance, W, H, p, 5, np.random.default_rng(3))
+    raw = tof.simulate_tof(r, TOP_DOWN, res.instance, res.depth, W, H, p, 5,
+                           np.random.default_rng(3))
     top, table = 0.35, 0.5
     between = (raw > top + 0.02) & (raw < table - 0.02)
     assert between.sum() >= 20
@@ -220,7 +293,58 @@ def test_mix_statistics_per_profile_in_documented_ranges(mixed: Path) -> None:
     assert set(stats) <= set(profiles.PROFILES)
     for name, values in stats.items():
         for key, (lo, hi) in profiles.SIMULATED_RANGES[name].items():
-            assert lo <= values[key] <= hi, (name, key, values[key], lo, hi)
+            assert lo <= values.pooled[key] <= hi, (name, key, values.pooled[key], lo, hi)
+        for key, spread in values.spread.items():  # per-frame percentiles, in order
+            if np.isfinite(spread).all():
+                assert spread == tuple(sorted(spread)), (name, key, spread)
+    assert sum(v.frames for v in stats.values()) == 16
+    near = sensor.dataset_statistics(str(mixed), distance_m=(0.0, 0.6))
+    assert 0 < sum(v.frames for v in near.values()) < 16  # frame.json's camera distance
+
+
+def test_a_registered_profile_is_everywhere(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """One register_profile call makes a camera available to ``tode synth --sensor``, to
+    ``mix``, to ``tode synth stats`` (with its real ranges) and to describe."""
+    monkeypatch.setattr(profiles, "REGISTRY", dict(profiles.REGISTRY))
+
+    @dataclasses.dataclass(frozen=True)
+    class IdealParams:
+        offset_m: float = 0.002
+
+        def to_dict(self) -> dict:
+            return dataclasses.asdict(self)
+
+    def ideal(p: IdealParams, renderer: Any, view: View, res: Any, K: np.ndarray, seed: int,
+              rng: np.random.Generator) -> np.ndarray:
+        return np.where(res.instance > 0, 0.0, res.depth + p.offset_m).astype(np.float32)
+
+    profiles.register_profile(profiles.CameraProfile(
+        "ideal", "a perfect camera that never reads glass", IdealParams(), ideal,
+        mix_weight=1000.0, real_name="nothing real",
+        real_ranges={"mask_missing": (0.99, 1.0)}))
+    with pytest.raises(ValueError, match="already registered"):
+        profiles.register_profile(profiles.REGISTRY["ideal"])
+    assert "ideal" in profiles.SENSOR_CHOICES and "ideal" in profiles.PROFILES
+    assert profiles.describe("ideal") == {"profile": "ideal",
+                                          "profiles": {"ideal": {"offset_m": 0.002}}}
+    assert "ideal" in profiles.describe("mix")["profiles"]
+    assert profiles.MIX_WEIGHTS["ideal"] == 1000.0
+    drawn = {profiles.profile_of_scene("mix", 0, i) for i in range(20)}
+    assert "ideal" in drawn
+    out = tmp_path / "ideal"
+    assert cli_synth.main(["--out", str(out), "--frames", "2", "--width", "32", "--height",
+                           "24", "--spp", "1", "--views", "1", "--sensor", "ideal",
+                           "--quiet"]) == 0
+    frame = json.loads(next(out.glob("scene*/0/frame.json")).read_text())
+    assert frame["sensor"] == "ideal"
+    stats = sensor.dataset_statistics(str(out))
+    assert stats["ideal"].pooled["outside_median_abs_err_m"] == pytest.approx(0.002)
+    capsys.readouterr()
+    assert cli_synth.main(["stats", str(out), "--grasping"]) == 0
+    printed = capsys.readouterr().out
+    assert "sensor profile ideal" in printed and "nothing real" in printed
+    assert "p10" in printed and "p90" in printed
 
 
 def test_unknown_sensor_is_refused(tmp_path: Path) -> None:

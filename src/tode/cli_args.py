@@ -1,5 +1,5 @@
 """What every ``tode`` command line shares: its exit codes and the parsers of its argument
-forms (``WxH``, ``KIND:ROOT[:SPLIT]``, ``KEY=VALUE``).
+forms (``WxH``, ``KIND:ROOT[:SPLIT]``, ``KEY=VALUE``, ``i/N``).
 
 No torch here (nor YAML until a value is parsed), so ``tode --help`` and each command's
 ``--help`` stay fast. Every parser raises :class:`~tode.errors.InputError` with one line
@@ -44,6 +44,24 @@ def parse_size(text: str, flag: str = "--size") -> tuple[int, int]:
         raise InputError(f"{flag} {text!r}: expected WIDTHxHEIGHT in positive pixels, "
                          "e.g. 320x240")
     return int(width), int(height)
+
+
+#: the form of ``--shard`` (``tode synth``, ``tode complete --folder``): share i of N
+SHARD_SEPARATOR = "/"
+SHARD_METAVAR = "i/N"
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"i/N"`` -> (i, N), 0 <= i < N: share i (0-based) of N, e.g. one task of a job
+    array; anything else is an argparse usage error (an ``argparse`` ``type=``)."""
+    try:
+        i, n = (int(x) for x in text.split(SHARD_SEPARATOR))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"shard must look like i/N (e.g. 0/4), got {text!r}"
+                                         ) from None
+    if n < 1 or not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"shard {text!r}: need 0 <= i < N")
+    return i, n
 
 
 def parse_dataset_spec(text: str, flag: str = "--dataset") -> tuple[str, Path, str | None]:

@@ -56,6 +56,32 @@ ELLIPSE_GAMMA_SCALE = 2.0
 INPAINT_RADIUS = 5
 UINT8_LEVELS = 255.0
 HALF_TURN_DEGREES = 180.0
+#: photometric augmentation for synthetic-to-real training (``PhotometricAugment``; off
+#: by default): each step applies with its own probability; ranges in [0,1] intensity units
+#: hue rotation, +- turns of the colour circle (0.05: 18 degrees, a strong white-balance miss)
+PHOTO_HUE_TURNS = 0.05
+#: saturation factor (0.5: washed-out webcam colour, 1.5: a vivid phone)
+PHOTO_SATURATION = (0.5, 1.5)
+#: contrast factor about the image mean, and additive brightness
+PHOTO_CONTRAST = (0.6, 1.4)
+PHOTO_BRIGHTNESS = 0.12
+#: gamma applied to the [0,1] colour (tone-curve differences between cameras)
+PHOTO_GAMMA = (0.7, 1.5)
+#: white balance: log gain per channel, normal with this standard deviation
+PHOTO_WB_LOG_SIGMA = 0.1
+#: Gaussian blur sigma in pixels (defocus, a soft lens, upsampled streams)
+PHOTO_BLUR_SIGMA_PX = (0.3, 1.5)
+#: per-pixel Gaussian noise sigma (sensor noise at high gain)
+PHOTO_NOISE_SIGMA = (0.003, 0.04)
+#: JPEG quality (OpenCV) of the recompression
+PHOTO_JPEG_QUALITY = (30, 95)
+#: cutout: this many rectangles of a random grey, sides this share of the shorter side
+PHOTO_CUTOUT_COUNT = (1, 3)
+PHOTO_CUTOUT_SIZE = (0.05, 0.2)
+#: the probability of each step: colour (hue, saturation, contrast, brightness, gamma,
+#: white balance, as one), greyscale, blur, noise, JPEG, cutout
+PHOTO_PROBABILITIES = {"colour": 0.8, "grey": 0.1, "blur": 0.3, "noise": 0.4, "jpeg": 0.5,
+                       "cutout": 0.2}
 
 
 def item_rng(seed: int, meta: dict[str, Any]) -> np.random.Generator:
@@ -288,6 +314,73 @@ class MotionBlur:
         return item
 
 
+def _rotate_hue(rgb: np.ndarray, turns: float) -> np.ndarray:
+    """Rotate the hue of (H,W,3) [0,1] RGB by ``turns`` of the colour circle (OpenCV HSV)."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)  # H in degrees
+    hsv[..., 0] = np.mod(hsv[..., 0] + turns * HUE_DEGREES, HUE_DEGREES)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
+class PhotometricAugment:
+    """Strong photometric augmentation of the colour only (depth, masks and K untouched),
+    as synthetic-to-real segmentation recipes use, so that a network cannot key on a
+    renderer's colour: with the probabilities of ``PHOTO_PROBABILITIES``, a colour change
+    (hue rotation, saturation, contrast, brightness, gamma, white-balance gains), greyscale,
+    Gaussian blur, Gaussian noise, JPEG recompression, and cutout rectangles of a random
+    grey. ``strength`` in [0, 1] scales every probability (0: the identity). Ranges: the
+    ``PHOTO_*`` constants."""
+
+    def __init__(self, strength: float = 1.0) -> None:
+        if not 0.0 <= strength <= 1.0:
+            raise ValueError(f"strength must be in [0, 1], got {strength}")
+        self.p = {k: v * strength for k, v in PHOTO_PROBABILITIES.items()}
+
+    def __repr__(self) -> str:
+        return f"PhotometricAugment(p={self.p})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        draws = {k: rng.random() < p for k, p in self.p.items()}
+        if not any(draws.values()):
+            return item
+        rgb = _rgb_hwc(item)
+        if draws["colour"]:
+            rgb = _rotate_hue(rgb, rng.uniform(-PHOTO_HUE_TURNS, PHOTO_HUE_TURNS))
+            grey = (rgb @ np.array([0.299, 0.587, 0.114], np.float32))[..., None]
+            rgb = grey + (rgb - grey) * np.float32(rng.uniform(*PHOTO_SATURATION))
+            rgb = rgb * np.exp(rng.normal(0.0, PHOTO_WB_LOG_SIGMA, 3)).astype(np.float32)
+            mean = np.float32(rgb.mean())
+            rgb = (rgb - mean) * np.float32(rng.uniform(*PHOTO_CONTRAST)) + mean
+            rgb = rgb + np.float32(rng.uniform(-PHOTO_BRIGHTNESS, PHOTO_BRIGHTNESS))
+            rgb = np.clip(rgb, 0.0, 1.0) ** np.float32(rng.uniform(*PHOTO_GAMMA))
+        if draws["grey"]:
+            grey = rgb @ np.array([0.299, 0.587, 0.114], np.float32)
+            rgb = np.repeat(grey[..., None], 3, axis=-1)
+        if draws["blur"]:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), rng.uniform(*PHOTO_BLUR_SIGMA_PX))
+        if draws["noise"]:
+            sigma = np.float32(rng.uniform(*PHOTO_NOISE_SIGMA))
+            rgb = rgb + rng.standard_normal(rgb.shape, dtype=np.float32) * sigma
+        rgb = np.clip(rgb, 0.0, 1.0).astype(np.float32)
+        if draws["jpeg"]:
+            quality = int(rng.integers(PHOTO_JPEG_QUALITY[0], PHOTO_JPEG_QUALITY[1] + 1))
+            bgr8 = cv2.cvtColor(np.round(rgb * UINT8_LEVELS).astype(np.uint8),
+                                cv2.COLOR_RGB2BGR)
+            ok, buf = cv2.imencode(".jpg", bgr8, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if ok:
+                rgb = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR),
+                                   cv2.COLOR_BGR2RGB).astype(np.float32) / UINT8_LEVELS
+        if draws["cutout"]:
+            height, width = rgb.shape[:2]
+            short = min(height, width)
+            for _ in range(int(rng.integers(PHOTO_CUTOUT_COUNT[0], PHOTO_CUTOUT_COUNT[1] + 1))):
+                h, w = (max(1, round(rng.uniform(*PHOTO_CUTOUT_SIZE) * short)) for _ in range(2))
+                top = int(rng.integers(0, height - h + 1))
+                left = int(rng.integers(0, width - w + 1))
+                rgb[top:top + h, left:left + w] = np.float32(rng.random())
+        _set_rgb(item, rgb)
+        return item
+
+
 def _ellipse_labels(shape: tuple[int, int], centres: np.ndarray,
                     rng: np.random.Generator) -> np.ndarray:
     """Label image: 0 outside, i + 1 inside ellipse i (later ellipses paint over earlier)."""
@@ -379,15 +472,20 @@ class DepthDropout:
         return item
 
 
-def default_train_transform(seed: int = 0, depth_augmentation: bool = False) -> Compose:
+def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
+                            photometric: float = 0.0) -> Compose:
     """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
     jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
     (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
-    the inpaint-and-ellipse depth fill."""
+    the inpaint-and-ellipse depth fill. ``photometric`` > 0 (not in the paper; for
+    training on synthetic data) first applies :class:`PhotometricAugment` at that
+    strength; at 0 (the default) the transform is exactly the authors'."""
     colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
                                              [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
                          p=COLOUR_PROBABILITY)
     steps: list[TransformFn] = [colour, RandomHorizontalFlip(0.5), RandomVerticalFlip(0.5)]
+    if photometric > 0:
+        steps.insert(0, PhotometricAugment(photometric))
     if depth_augmentation:
         steps.insert(0, InpaintEllipseDepth())
     return Compose(steps, seed=seed)

@@ -106,6 +106,10 @@ class DataConfig:
     #: with ``augment``, also the authors' inpaint-and-ellipse depth augmentation (on in
     #: their ClearGrasp + OOD configs; off for TransCG, as the first author advises)
     depth_augmentation: bool = False
+    #: with ``augment``, the strength in [0, 1] of the photometric augmentation for
+    #: synthetic-to-real training (hue, contrast, gamma, white balance, greyscale, blur,
+    #: noise, JPEG, cutout; ``tode.data.transforms.PhotometricAugment``); 0 = off (paper)
+    photometric: float = 0.0
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -305,6 +309,8 @@ def _validate(config: TrainConfig) -> None:
                 raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
                           "(lower-case letters, digits, '_'), not a path; give the path "
                           f"with {DATA_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
+    if not 0.0 <= data.photometric <= 1.0:
+        raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
     if trainer.precision not in TRAINER_PRECISIONS:
         raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
                                        f"{', '.join(TRAINER_PRECISIONS)}")

@@ -27,7 +27,8 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
     resizing; input and GT range-limited alike); the training sets get the default
     augmentation when ``data.augment`` (with the depth augmentation when
     ``data.depth_augmentation``). ``max_frames`` keeps that many evenly spaced frames."""
-    transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation)
+    transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation,
+                                         photometric=data.photometric)
                  if (train and data.augment) else None)
     try:
         dataset: Dataset = open_dataset(

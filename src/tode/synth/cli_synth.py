@@ -5,24 +5,9 @@ from __future__ import annotations
 
 import argparse
 
-from tode.cli_args import EXIT_OK
+from tode.cli_args import EXIT_OK, SHARD_METAVAR, parse_shard
 from tode.errors import InputError
-
-
-def _shard(text: str) -> tuple[int, int]:
-    try:
-        i, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"shard must look like i/N (e.g. 0/4), got {text!r}"
-                                         ) from None
-    if n < 1 or not 0 <= i < n:
-        raise argparse.ArgumentTypeError(f"shard {text!r}: need 0 <= i < N")
-    return i, n
-
-
-#: the profile names (as tode.synth.profiles.SENSOR_CHOICES, which a test holds equal),
-#: listed here so that ``tode synth --help`` does not import the renderer
-SENSOR_CHOICES = ("d435", "d415", "l515", "heuristic", "mix")
+from tode.scale import EXECUTORS, LOCAL, RAY_INSTALL_HINT
 
 
 def _render_parser() -> argparse.ArgumentParser:
@@ -41,13 +26,18 @@ def _render_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one core each)")
     p.add_argument("--views", type=int, default=4, help="camera views per scene")
-    p.add_argument("--shard", type=_shard, default=(0, 1), metavar="i/N",
+    p.add_argument("--shard", type=parse_shard, default=(0, 1), metavar=SHARD_METAVAR,
                    help="render only share i (0-based) of N, e.g. a job-array task")
-    p.add_argument("--sensor", default="heuristic", choices=SENSOR_CHOICES,
-                   help="depth-sensor profile: d435 / d415 (active stereo simulated "
-                   "physically), l515 (time of flight), heuristic (the statistical D435-like "
-                   "model), mix (one drawn per scene; what the bundled model trains on). "
-                   "Default: heuristic")
+    p.add_argument("--sensor", default="heuristic", metavar="NAME",
+                   help="depth-sensor profile, one registered in tode.synth.profiles: d435 / "
+                   "d415 (active stereo simulated physically), l515 (time of flight), "
+                   "heuristic (the statistical D435-like model), or mix (one drawn per "
+                   "scene; what the bundled model trains on). Default: heuristic")
+    p.add_argument("--executor", choices=EXECUTORS, default=LOCAL,
+                   help="where the frames are rendered: local (--workers processes here, "
+                   f"default) or ray (one Ray actor per CPU of the cluster ray.init() reaches: "
+                   f"$RAY_ADDRESS, a 'ray start' cluster, else this machine; {RAY_INSTALL_HINT}"
+                   "); the same files either way")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -61,25 +51,44 @@ def _preview_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _coverage(lo: float, hi: float, p_lo: float, p_hi: float) -> str:
+    """How a real range [lo, hi] sits in a simulated per-frame spread [p_lo, p_hi]."""
+    if p_lo <= lo and hi <= p_hi:
+        return "covered"
+    return "overlaps" if p_lo <= hi and lo <= p_hi else "OUTSIDE"
+
+
 def _stats(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="tode synth stats",
-                                description="Raw-vs-GT depth statistics of a dataset next to "
-                                            "the ranges of a real D435 on transparent objects.")
+                                description="Raw-vs-GT depth statistics of a dataset per "
+                                            "sensor profile, pooled and their spread over "
+                                            "frames, next to the real cameras' ranges.")
     p.add_argument("root", help="dataset folder (TransCG layout)")
     p.add_argument("--max-frames", type=int, default=1000,
                    help="frames read at most per profile (default 1000)")
+    p.add_argument("--grasping", action="store_true",
+                   help="only grasping views: camera 0.3-1.2 m from its target, the objects "
+                        "(frame.json)")
     args = p.parse_args(argv)
-    from tode.synth.sensor import REAL_RANGES, dataset_statistics
+    from tode.synth.profiles import REGISTRY
+    from tode.synth.sensor import GRASPING_DISTANCE_M, SPREAD_PERCENTILES, dataset_statistics
 
-    for profile, stats in dataset_statistics(args.root, args.max_frames).items():
-        real_name, ranges = REAL_RANGES[profile]
-        print(f"{int(stats.pop('frames'))} frames of {args.root}, sensor profile {profile}")
-        print(f"{'statistic':28s} {'measured':>9s}   {real_name}")
-        for key, value in stats.items():
+    distance = GRASPING_DISTANCE_M if args.grasping else None
+    spread_names = [f"p{q:g}" for q in SPREAD_PERCENTILES]
+    for profile, stats in dataset_statistics(args.root, args.max_frames, distance).items():
+        entry = REGISTRY.get(profile)
+        real_name, ranges = (entry.real_name, entry.real_ranges) if entry else ("", {})
+        views = " (grasping views)" if args.grasping else ""
+        print(f"{stats.frames} frames of {args.root}{views}, sensor profile {profile}")
+        print(f"{'statistic':24s} {'pooled':>8s} " + " ".join(f"{n:>8s}" for n in spread_names)
+              + f"   {real_name}: in the {spread_names[0]}-{spread_names[-1]} spread?")
+        for key, value in stats.pooled.items():
+            spread = stats.spread[key]
             lo, hi = ranges.get(key, (None, None))
-            real = f"{lo:g} - {hi:g}" if lo is not None else ""
-            flag = "" if lo is None else ("  ok" if lo <= value <= hi else "  OUTSIDE")
-            print(f"{key:28s} {value:9.4f}   {real}{flag}")
+            real = "" if lo is None else (f"{lo:g} - {hi:g}  "
+                                          + _coverage(lo, hi, spread[0], spread[-1]))
+            print(f"{key:24s} {value:8.4f} " + " ".join(f"{v:8.4f}" for v in spread)
+                  + f"   {real}")
         print()
     return EXIT_OK
 
@@ -103,7 +112,7 @@ def main(argv: list[str]) -> int:
     s = render_dataset(args.out, frames=args.frames, width=args.width, height=args.height,
                        spp=args.spp, seed=args.seed, workers=args.workers, shard=args.shard,
                        views_per_scene=args.views, sensor=args.sensor,
-                       progress=not args.quiet)
+                       progress=not args.quiet, executor=args.executor)
     splits = ", ".join(f"{k} {v}" for k, v in s["samples"].items())
     print(f"synth: rendered {s['frames_rendered']} frames, skipped {s['frames_skipped']} "
           f"already on disk, in {s['seconds']:.1f} s ({s['seconds_per_frame']:.2f} s/frame "

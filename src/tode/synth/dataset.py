@@ -36,6 +36,7 @@ import numpy as np
 
 from tode.errors import InputError
 from tode.fileio import atomic_path, write_text_atomic
+from tode.scale import RAY, check_executor, ray_map, then
 from tode.synth import profiles
 from tode.synth import scene as scenes
 from tode.synth.shapes import ALL_FAMILIES
@@ -176,7 +177,9 @@ def _raise_disk_error(path: Path, err: OSError) -> None:
 
 def _scene_metadata(spec: scenes.SceneSpec, views_done: list[int], seed: int,
                     profile: str) -> dict:
-    glass = [o for o in spec.objects if o.transparent]
+    # TransCG's model list: the transparent objects' families (empty in a scene without
+    # glass); a liquid or glass lid is part of its vessel, not a model of its own
+    glass = [o for o in spec.objects if o.transparent and o.part_of is None]
     return {"type": spec.kind, "split": "train" if spec.split == "train" else "test",
             "sensor": profile,
             "D435_valid_perspective_list": sorted(views_done), "L515_valid_perspective_list": [],
@@ -329,7 +332,8 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
                    height: int = 240, spp: int = 16, seed: int = 0, workers: int = 1,
                    shard: tuple[int, int] = (0, 1),
                    views_per_scene: int = DEFAULT_VIEWS_PER_SCENE,
-                   sensor: str = DEFAULT_SENSOR, progress: bool = True) -> dict[str, Any]:
+                   sensor: str = DEFAULT_SENSOR, progress: bool = True,
+                   executor: str = "local") -> dict[str, Any]:
     """Render ``frames`` frames (or this shard's share of them) into ``out_dir``.
 
     Args:
@@ -342,6 +346,9 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
         sensor: the depth-sensor profile (:data:`tode.synth.profiles.SENSOR_CHOICES`;
             ``mix`` draws one per scene).
         progress: show a tqdm progress bar.
+        executor: "local" (``workers`` processes here) or "ray" (one Ray actor per CPU of
+            the cluster :func:`tode.scale.connect` reaches, ``workers`` unused; the same
+            files: a frame depends only on (seed, k)).
 
     Returns:
         Summary: ``frames_rendered``, ``frames_skipped``, ``frames_in_shard``, ``seconds``,
@@ -358,6 +365,7 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
     spp = _check_int("spp", spp, 1, MAX_SPP)
     seed = _check_int("seed", seed, 0, 2 ** 63 - 1)
     workers = _check_int("workers", workers, 1, 4096)
+    executor = check_executor(executor)
     views = _check_int("views_per_scene", views_per_scene, 1, 100000)
     if len(shard) != 2:
         raise InputError(f"shard must be (index, count), got {shard!r}")
@@ -397,7 +405,11 @@ def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int =
     times: list[float] = []
     with tqdm(total=pending, unit="frame", desc="synth", disable=not progress,
               dynamic_ncols=True) as bar:
-        if workers == 1 or len(tasks) <= 1:
+        if executor == RAY:
+            for t in ray_map(then, (_worker_init, _render_scene), tasks, progress=False):
+                times += t
+                bar.update(len(t))
+        elif workers == 1 or len(tasks) <= 1:
             with _single_thread_here():
                 for task in tasks:
                     times += _render_scene(task, on_frame=lambda: bar.update(1))

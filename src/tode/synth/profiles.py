@@ -1,4 +1,4 @@
-"""Depth-sensor profiles of ``tode synth --sensor``: one name per simulated camera.
+"""Depth-sensor profiles of ``tode synth --sensor``: one registered entry per simulated camera.
 
 | profile | camera | model |
 |---|---|---|
@@ -8,11 +8,19 @@
 | ``heuristic`` | D435-like | the statistical model (:mod:`tode.synth.sensor`), the first one |
 | ``mix`` | | one of the above drawn per scene (``MIX_WEIGHTS``): the training default |
 
-Parameters and their sources are in docs/synth.md.
+A camera is ONE :class:`CameraProfile` (its parameters, simulator, the real ranges it is
+compared with, the ranges its simulated statistics keep, its weight in ``mix``) passed to
+:func:`register_profile`; ``PROFILES``, ``MIX_WEIGHTS`` and ``SENSOR_CHOICES`` are derived
+from the registry. Adding a camera: write its simulator module (a parameter dataclass with
+``to_dict()`` and a function of :data:`Simulator`'s signature) and add one
+``register_profile(CameraProfile(...))`` line at the end of this file (docs/synth.md, "Adding a
+camera"). Parameters and their sources are in docs/synth.md.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,81 +33,161 @@ from tode.synth.tof import TofParams, simulate_tof
 if TYPE_CHECKING:
     from tode.synth.render import RenderResult, SceneRenderer
 
-#: the simulated cameras and their parameters
-PROFILES: dict[str, Any] = {
-    "d435": StereoParams(),
-    # D415: 55 mm baseline, a narrower projector, depth field of view (65 degrees) narrower
-    # than the colour camera's, and no widened imagers: the left band without a match stays
-    "d415": StereoParams(name="d415", baseline_m=0.055, projector_offset_m=0.0275,
-                         projector_fov_deg=67.0, wide_fov=False, depth_fov_deg=65.0),
-    "l515": TofParams(),
-    "heuristic": heuristic_model.SensorParams(),
-}
-#: probabilities of the profiles under ``mix`` (drawn per scene)
-MIX_WEIGHTS: dict[str, float] = {"d435": 0.25, "d415": 0.2, "l515": 0.3, "heuristic": 0.25}
+#: a profile's simulator: (its parameters, the scene's renderer, the colour camera's view,
+#: the view's renders, the intrinsics K (3,3) of the frame, the frame's sampler seed, the
+#: frame's random generator) -> raw depth (H,W) float32 metres (0 = missing), aligned to
+#: the colour camera
+Simulator = Callable[[Any, "SceneRenderer", scenes.View, "RenderResult", np.ndarray, int,
+                      np.random.Generator], np.ndarray]
+
 MIX = "mix"
-SENSOR_CHOICES = (*PROFILES, MIX)
 #: the random stream of the per-scene profile draw (independent of the scene's content)
 _TAG_PROFILE = 5
 
 
+@dataclass(frozen=True)
+class CameraProfile:
+    """One simulated camera, everything about it in one place."""
+
+    name: str                      #: ``--sensor`` name
+    camera: str                    #: what it simulates, in words
+    params: Any                    #: its parameter dataclass (with ``to_dict()``)
+    simulator: Simulator           #: turns one rendered view into raw depth
+    mix_weight: float              #: probability weight under ``mix`` (0: not drawn)
+    real_name: str                 #: the real camera its statistics stand beside
+    #: the real statistics (:func:`tode.synth.sensor.depth_statistics` keys) of that camera
+    real_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: what its statistics keep on small renders (the tests check them)
+    simulated_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: the simulator needs the renderer's specular-path scenes (``specular=True``)
+    specular: bool = False
+
+
+#: the registered profiles by name, in registration order
+REGISTRY: dict[str, CameraProfile] = {}
+
+
+def register_profile(profile: CameraProfile) -> CameraProfile:
+    """Add ``profile`` to the registry (``--sensor``, ``mix``, ``tode synth stats`` and
+    :func:`describe` then know it); returns it. Raises ``ValueError`` on a taken name."""
+    if profile.name in REGISTRY or profile.name == MIX:
+        raise ValueError(f"sensor profile {profile.name!r} is already registered")
+    if profile.mix_weight < 0:
+        raise ValueError(f"sensor profile {profile.name!r}: negative mix weight")
+    REGISTRY[profile.name] = profile
+    return profile
+
+
+def __getattr__(name: str) -> Any:
+    """The registry's derived views, computed on each access so that profiles registered
+    later appear: ``PROFILES`` (name -> parameters), ``MIX_WEIGHTS`` (name -> weight, the
+    profiles ``mix`` draws), ``SENSOR_CHOICES`` (names and ``mix``), ``SIMULATED_RANGES``."""
+    if name == "PROFILES":
+        return {n: p.params for n, p in REGISTRY.items()}
+    if name == "MIX_WEIGHTS":
+        return _mix_weights()
+    if name == "SENSOR_CHOICES":
+        return (*REGISTRY, MIX)
+    if name == "SIMULATED_RANGES":
+        return {n: dict(p.simulated_ranges) for n, p in REGISTRY.items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def check_sensor(sensor: str) -> str:
     """Return ``sensor`` if it is a profile name or ``mix``, else raise ``ValueError``."""
-    if sensor not in SENSOR_CHOICES:
-        raise ValueError(f"unknown sensor {sensor!r}; choose one of {', '.join(SENSOR_CHOICES)}")
+    if sensor != MIX and sensor not in REGISTRY:
+        raise ValueError(f"unknown sensor {sensor!r}; choose one of "
+                         f"{', '.join((*REGISTRY, MIX))}")
     return sensor
+
+
+def _mix_weights() -> dict[str, float]:
+    """name -> weight of the profiles ``mix`` draws (those of positive weight)."""
+    return {n: p.mix_weight for n, p in REGISTRY.items() if p.mix_weight > 0}
 
 
 def profile_of_scene(sensor: str, seed: int, scene_index: int) -> str:
     """The profile that renders scene ``scene_index`` of a dataset made with ``sensor``."""
     if check_sensor(sensor) != MIX:
         return sensor
-    names = list(MIX_WEIGHTS)
-    weights = np.array([MIX_WEIGHTS[n] for n in names])
+    weights = _mix_weights()
+    names = list(weights)
+    p = np.array([weights[n] for n in names])
     rng = scenes.stream(seed, _TAG_PROFILE, scene_index)
-    return names[int(rng.choice(len(names), p=weights / weights.sum()))]
+    return names[int(rng.choice(len(names), p=p / p.sum()))]
 
 
 def needs_specular(profile: str) -> bool:
     """Whether a profile needs the renderer's specular-path scenes."""
-    return isinstance(PROFILES[profile], StereoParams | TofParams)
+    return REGISTRY[profile].specular
 
 
 def describe(sensor: str) -> dict[str, Any]:
     """JSON-able parameters of ``sensor`` (for the dataset's settings and metadata). The
     heuristic profile keeps the layout datasets made before the profiles have."""
     if sensor == "heuristic":
-        return PROFILES["heuristic"].to_dict()
-    used = list(MIX_WEIGHTS) if sensor == MIX else [sensor]
+        return REGISTRY["heuristic"].params.to_dict()
+    weights = _mix_weights()
+    used = list(weights) if sensor == MIX else [check_sensor(sensor)]
     out: dict[str, Any] = {"profile": sensor,
-                           "profiles": {n: PROFILES[n].to_dict() for n in used}}
+                           "profiles": {n: REGISTRY[n].params.to_dict() for n in used}}
     if sensor == MIX:
-        out["mix_weights"] = dict(MIX_WEIGHTS)
+        out["mix_weights"] = weights
     return out
 
 
 def simulate(profile: str, renderer: SceneRenderer, view: scenes.View, res: RenderResult,
              K: np.ndarray, seed: int, rng: np.random.Generator) -> np.ndarray:
     """Raw depth (H,W) float32 metres (0 = missing) of ``profile`` for one rendered view
-    (``res``), aligned to its colour camera with intrinsics ``K``."""
-    params = PROFILES[profile]
+    (``res``), aligned to its colour camera with intrinsics ``K`` (3,3)."""
+    entry = REGISTRY[profile]
+    return entry.simulator(entry.params, renderer, view, res, K, seed, rng)
+
+
+# ---------------------------------------------------------------- the built-in cameras
+def _stereo(p: StereoParams, renderer: SceneRenderer, view: scenes.View, res: RenderResult,
+            K: np.ndarray, seed: int, rng: np.random.Generator) -> np.ndarray:
     h, w = res.depth.shape
-    if isinstance(params, StereoParams):
-        return simulate_stereo(renderer, view, res.radiance, w, h, params, seed, rng)
-    if isinstance(params, TofParams):
-        return simulate_tof(renderer, view, res.instance, w, h, params, seed, rng)
+    return simulate_stereo(renderer, view, res.radiance, w, h, p, seed, rng)
+
+
+def _tof(p: TofParams, renderer: SceneRenderer, view: scenes.View, res: RenderResult,
+         K: np.ndarray, seed: int, rng: np.random.Generator) -> np.ndarray:
+    h, w = res.depth.shape
+    return simulate_tof(renderer, view, res.instance, res.depth, w, h, p, seed, rng)
+
+
+def _heuristic(p: heuristic_model.SensorParams, renderer: SceneRenderer, view: scenes.View,
+               res: RenderResult, K: np.ndarray, seed: int, rng: np.random.Generator
+               ) -> np.ndarray:
     return heuristic_model.simulate(res.depth, res.depth_behind, res.instance, res.normals,
-                                    res.rgb, res.shiny, K[0, 0], rng, params)
+                                    res.rgb, res.shiny, K[0, 0], rng, p)
 
 
-#: what each profile's statistics (:func:`tode.synth.sensor.depth_statistics`) come to on
-#: tode synth scenes: the ranges docs/synth.md states and the tests check on small renders
-SIMULATED_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "heuristic": {"mask_missing": (0.2, 0.75), "mask_behind": (0.1, 0.6)},
-    "d435": {"mask_missing": (0.0, 0.4), "mask_behind": (0.3, 1.0),
-             "outside_median_abs_err_m": (0.0, 0.02)},
-    "d415": {"mask_missing": (0.0, 0.4), "mask_behind": (0.3, 1.0),
-             "outside_median_abs_err_m": (0.0, 0.02)},
-    "l515": {"mask_missing": (0.0, 0.25), "mask_behind": (0.5, 1.0),
-             "outside_median_abs_err_m": (0.0, 0.003)},
-}
+#: what the physical stereo profiles' statistics keep on the tests' 16 small frames (96x72,
+#: a few scenes: wider than docs/synth.md's per-frame spread of a 320x240 render)
+_STEREO_SIMULATED = {"mask_missing": (0.03, 0.9), "mask_behind": (0.02, 0.8),
+                     "outside_median_abs_err_m": (0.0, 0.006)}
+
+register_profile(CameraProfile(
+    "d435", "RealSense D435: active stereo, simulated physically", StereoParams(), _stereo,
+    mix_weight=0.25, real_name="real D435", real_ranges=heuristic_model.REAL_D435_RANGES,
+    simulated_ranges=_STEREO_SIMULATED, specular=True))
+# D415: 55 mm baseline, a narrower projector, depth field of view (65 degrees) narrower
+# than the colour camera's, and no widened imagers: the left band without a match stays
+register_profile(CameraProfile(
+    "d415", "RealSense D415: the D435's model with its baseline, projector and depth FOV",
+    StereoParams(name="d415", baseline_m=0.055, projector_offset_m=0.0275,
+                 projector_fov_deg=67.0, wide_fov=False, depth_fov_deg=65.0), _stereo,
+    mix_weight=0.2, real_name="real D435 (no D415 ranges measured)",
+    real_ranges=heuristic_model.REAL_D435_RANGES, simulated_ranges=_STEREO_SIMULATED,
+    specular=True))
+register_profile(CameraProfile(
+    "l515", "RealSense L515: time of flight through the glass", TofParams(), _tof,
+    mix_weight=0.3, real_name="real L515", real_ranges=heuristic_model.REAL_L515_RANGES,
+    simulated_ranges={"mask_missing": (0.0, 0.25), "mask_median_abs_err_m": (0.005, 0.1),
+                      "outside_median_abs_err_m": (0.0, 0.003)}, specular=True))
+register_profile(CameraProfile(
+    "heuristic", "D435-like statistical model", heuristic_model.SensorParams(), _heuristic,
+    mix_weight=0.25, real_name="real D435", real_ranges=heuristic_model.REAL_D435_RANGES,
+    simulated_ranges={"mask_missing": (0.2, 0.75), "mask_behind": (0.1, 0.6)}))

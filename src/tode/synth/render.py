@@ -1,8 +1,13 @@
 """Mitsuba 3 rendering of a ``SceneSpec``: colour, exact ground truth, and the background.
 
 Three renders per view:
-1. colour: the ``path`` integrator (linear radiance, Gaussian pixel filter), auto-exposed
-   and encoded to 8-bit sRGB as a camera would;
+1. colour: the ``path`` integrator (linear radiance, box pixel filter) at a few
+   samples per pixel, and a one-sample ``aov`` pass for the albedo and shading normal of
+   the first hit (wrapping ``path`` in ``aov`` cost about 3.5x the path alone); the
+   radiance is clamped (fireflies: single samples through glass that found a light) and
+   denoised with Intel Open Image Denoise guided by
+   the albedo and normals, then photographed by ``tode.synth.camera`` (exposure, white
+   balance, vignetting, blur, sensor noise, tone curve, JPEG);
 2. ground truth: one sample exactly at each pixel centre (box filter, un-jittered
    stratified sampler) of two copies of the scene in which every surface is an
    emitter whose radiance is a vertex attribute (Mitsuba's ``mesh_attribute`` texture),
@@ -19,11 +24,11 @@ Three renders per view:
    camera "sees through" the glass), rendered only inside the bounding box of the
    transparent-object mask: every other pixel sees the same surface with or without glass.
 
-Cost (one core, 320x240, 16 spp; see docs/synth.md): the colour render dominates. Choices
+Cost (one core, 320x240, a few spp; see docs/synth.md): the colour render dominates. Choices
 made for speed, each measured and checked by eye: meshes reach Mitsuba through its C++ PLY
 loader (a mesh built in Python pays a Python-override lookup on every ray hit), textures
 are looked up without bilinear interpolation (a texel is at most about two pixels at the
-nearest camera distance, and 16 jittered samples per pixel filter it), and the environment
+nearest camera distance, and the textures are band-limited to about a texel), and the environment
 is black below the horizon, where no ray from inside the closed room can reach it, so no
 light sample is wasted there.
 
@@ -33,6 +38,7 @@ process selects the variant itself (``ensure_variant``).
 
 from __future__ import annotations
 
+import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,13 +46,15 @@ from typing import Any
 
 import numpy as np
 
-from tode.synth import materials, shapes, textures
-from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, SceneSpec, View, intrinsics
+from tode.synth import camera, materials, shapes, textures
+from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View, intrinsics
 
 #: bumped whenever the renderer's output changes for the same settings (caches key on it);
 #: 2: ground truth from emitter renders (the aov integrator's values within float rounding)
 #: 3: camera elevations up to 88 degrees (nearly top-down views), distances 0.35-1.0 m
-RENDERER_VERSION = 3
+#: 4: photographic colour and new content (denoised few-sample renders through a camera
+#:    model, natural textures; lights, room and objects)
+RENDERER_VERSION = 4
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)
@@ -57,15 +65,47 @@ MAX_DEPTH = 12
 RR_DEPTH = 1
 NEAR_CLIP_M = 0.01
 FAR_CLIP_M = 100.0
-#: auto exposure: the median linear luminance is mapped to this value before sRGB encoding
+#: ``to_srgb8`` (plain auto exposure, no camera model): the median linear luminance is
+#: mapped to this value before sRGB encoding
 EXPOSURE_KEY = 0.22
+#: AOVs of the colour pass that guide the denoiser (first-hit albedo, shading normal)
+DENOISE_AOVS = "albedo:albedo,nn:sh_normal"
+#: samples per pixel of the guide pass (albedo, normals): 1, as each sample costs about as
+#: much as 4 path samples in the scalar variant; OIDN prefilters the aliased edges
+GUIDE_SPP = 1
+#: the one-sample albedo guide is blurred by a Gaussian of this standard deviation
+#: (pixels) before denoising: a texture sampled once per pixel aliases into speckle, which
+#: OIDN would otherwise keep as texture detail (the normals keep the edges sharp)
+GUIDE_BLUR_PX = 0.8
+#: pixel filter of the denoised pass: a box, so that each pixel's noise is independent of
+#: its neighbours' as OIDN expects (the Gaussian filter spreads each sample over about 4
+#: pixels, and OIDN then keeps the correlated noise as texture)
+DENOISE_FILTER = "box"
+#: fireflies: a pixel's luminance is clamped to this multiple of the image's mean luminance
+#: (metered like ``camera.exposure_scale``); the camera maps the mean to 0.18 and clips
+#: at 1.5-4 (x 2^0.8 exposure bias), i.e. at 8-39 x the mean, so only energy that would
+#: have been clipped white is removed, and no single lucky sample can spread a bright blob
+FIREFLY_CLAMP = 16.0
+#: the denoiser's albedo of transparent pixels: a smooth dielectric has no diffuse albedo
+#: (the AOV is 0 there), and OIDN recommends 1 for such surfaces, keeping what is seen
+#: through them as "lighting" that it may smooth but not lose
+GLASS_ALBEDO = 1.0
+#: OIDN quality preset ("high": the slowest and best of its CPU filters; about 0.1 s at
+#: 320x240 on one core, small next to the render)
+DENOISE_QUALITY = "high"
 #: exposure never scales radiance by more than this (a black scene stays dark)
 EXPOSURE_MAX = 50.0
-#: texture lookups: "nearest" costs about 8% less colour-render time than "bilinear" and
-#: looks the same at 16 spp (a texel spans at most about two pixels at the closest views)
+#: texture lookups: "nearest" costs about 8% less colour-render time than "bilinear"; the
+#: textures are band-limited (``textures.TEXTURE_BLUR_TEXELS``), and a texel spans at most
+#: about two pixels at the closest views
 TEXTURE_FILTER = "nearest"
 #: size of the procedural environment map (latitude-longitude), pixels
 ENV_SIZE = (64, 32)
+#: environment kinds (``scene.ENV_KINDS``): linear RGB added per unit elevation (zenith),
+#: the horizon's RGB, and the share of brightness that varies in soft blobs
+ENV_LOOKS = {"sky": ((0.6, 0.7, 0.9), (0.3, 0.28, 0.25), 0.4),
+             "overcast": ((0.25, 0.26, 0.28), (0.75, 0.75, 0.76), 0.15),
+             "warm": ((0.2, 0.15, 0.1), (0.35, 0.27, 0.18), 0.3)}
 #: ground-truth scenes emit position + this (metres) so that no radiance is negative
 GT_POSITION_OFFSET_M = 100.0
 #: ground-truth code of an object, added to its emitted (normal + 1) / 2 in [0, 1]: the
@@ -103,9 +143,17 @@ def ensure_variant() -> Any:
     return mi
 
 
+#: the environment variable that sets Open Image Denoise's CPU thread count (read when
+#: the process's first denoiser device is made)
+OIDN_THREADS_VARIABLE = "OIDN_NUM_THREADS"
+
+
 def set_single_thread() -> None:
-    """Make Mitsuba/Dr.Jit render on the calling thread only (one core per worker)."""
+    """Make Mitsuba/Dr.Jit render, and Open Image Denoise denoise, on one thread (one core
+    per worker); call it before the process's first render."""
     import drjit as dr
+
+    os.environ[OIDN_THREADS_VARIABLE] = "1"
 
     dr.set_thread_count(1)
 
@@ -115,8 +163,8 @@ class RenderResult:
     """One view. Depths are planar z in metres; normals unit vectors in the OpenCV camera
     frame (x right, y down, z forward); all arrays (H,W[,3])."""
 
-    rgb: np.ndarray            #: uint8 sRGB (H,W,3)
-    radiance: np.ndarray       #: float32 linear RGB radiance (H,W,3) before exposure
+    rgb: np.ndarray            #: uint8 sRGB (H,W,3): the camera model's photo (JPEG content)
+    radiance: np.ndarray       #: float32 linear RGB radiance (H,W,3), denoised, pre-camera
     depth: np.ndarray          #: float32 first-surface depth, glass included
     depth_behind: np.ndarray   #: float32 depth with the transparent objects removed
     normals: np.ndarray        #: float32 (H,W,3) normals of the first surface
@@ -131,8 +179,12 @@ def _texture(mi: Any, kind_seed: tuple[str, int], repeats: float) -> dict[str, A
             "to_uv": mi.ScalarTransform4f().scale([repeats, repeats, 1.0])}
 
 
-def _environment(mi: Any, seed: int, strength: float) -> dict[str, Any]:
-    """A sky-like latitude-longitude map: bright zenith, darker horizon, soft blobs.
+def _environment(mi: Any, seed: int, strength: float, kind: str = "sky",
+                 tint: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> dict[str, Any]:
+    """A latitude-longitude map of what the open top of the room lets in, ``kind``:
+    "sky" (bright bluish zenith, darker horizon, soft blobs), "overcast" (a nearly uniform
+    bright grey, soft indoor light) or "warm" (dim warm light, as from a lit ceiling);
+    scaled by ``strength`` and ``tint`` (linear RGB).
 
     Row 0 is the zenith (world +z; Mitsuba's envmap has +y up in its own frame, hence the
     rotation); the rows below the horizon are black because the table and walls hide them
@@ -141,9 +193,11 @@ def _environment(mi: Any, seed: int, strength: float) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     w, h = ENV_SIZE
     elev = np.linspace(1.0, -1.0, h)[:, None, None]
-    sky = np.array([0.6, 0.7, 0.9]) * np.clip(elev, 0.05, 1) + np.array([0.3, 0.28, 0.25])
+    zenith, horizon, blob_share = ENV_LOOKS[kind]
+    sky = np.array(zenith) * np.clip(elev, 0.05, 1) + np.array(horizon)
     blobs = textures.value_noise(rng, w, octaves=2, base_cells=2)[:h, :, None]
-    img = (sky * (0.6 + 0.8 * blobs) * strength).astype(np.float32)
+    img = (sky * (1.0 - blob_share + 2 * blob_share * blobs) * strength
+           * np.array(tint)).astype(np.float32)
     img[h // 2:] = 0.0
     return {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(img)),
             "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
@@ -277,6 +331,23 @@ class SpecularHits:
     hit: np.ndarray       #: bool (H,W): the ray reached an opaque surface
 
 
+def _light(mi: Any, light: Light) -> dict[str, Any]:
+    """The Mitsuba dict of a light: an area panel facing down, a point light, or a window
+    (a rectangle just inside wall ``light.wall`` facing the room; its local x is world up)."""
+    T = mi.ScalarTransform4f
+    rgb = {"type": "rgb", "value": [light.radiance * c for c in light.colour]}
+    if light.kind == "point":
+        return {"type": "point", "position": list(light.position), "intensity": rgb}
+    if light.kind == "window":
+        to_world = T().translate(list(light.position)).rotate([0, 0, 1], 90 * light.wall).rotate(
+            [0, 1, 0], -90).scale([light.height_m / 2, light.size_m / 2, 1.0])
+    else:
+        to_world = T().translate(list(light.position)).rotate([1, 0, 0], 180).scale(
+            [light.size_m / 2] * 2 + [1.0])
+    return {"type": "rectangle", "to_world": to_world,
+            "emitter": {"type": "area", "radiance": rgb}}
+
+
 def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
     """The Mitsuba scene dict of ``spec`` with every object (mesh files go to ``folder``)."""
     T = mi.ScalarTransform4f
@@ -289,7 +360,8 @@ def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
     d: dict[str, Any] = {
         "type": "scene",
         "table": {"type": "rectangle", "to_world": T().scale([L, L, 1.0]), "bsdf": table_bsdf},
-        "env": _environment(mi, spec.env_seed, spec.env_strength),
+        "env": _environment(mi, spec.env_seed, spec.env_strength, spec.env_kind,
+                            spec.env_tint),
     }
     wall_bsdf = {"type": "twosided", "bsdf": {
         "type": "diffuse",
@@ -300,15 +372,7 @@ def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
                              [L, 0, ROOM_HEIGHT / 2]).rotate([0, 1, 0], -90).scale(
                              [ROOM_HEIGHT / 2, L, 1.0])}
     for i, light in enumerate(spec.lights):
-        if light.kind == "area":
-            d[f"light{i}"] = {"type": "rectangle",
-                              "to_world": T().translate(list(light.position)).rotate(
-                                  [1, 0, 0], 180).scale([light.size_m / 2] * 2 + [1.0]),
-                              "emitter": {"type": "area", "radiance": {
-                                  "type": "rgb", "value": [light.radiance] * 3}}}
-        else:
-            d[f"light{i}"] = {"type": "point", "position": list(light.position),
-                              "intensity": {"type": "rgb", "value": [light.radiance] * 3}}
+        d[f"light{i}"] = _light(mi, light)
     for obj in spec.objects:
         d[obj.name] = _mesh(mi, obj.name, obj.mesh, materials.to_mitsuba(obj.material), folder)
     return d
@@ -378,6 +442,35 @@ def to_srgb8(linear: np.ndarray) -> np.ndarray:
     return np.round(srgb * 255).astype(np.uint8)
 
 
+def clamp_fireflies(radiance: np.ndarray) -> np.ndarray:
+    """``radiance`` (H,W,3) with each pixel's luminance limited to ``FIREFLY_CLAMP`` times
+    the image's metered mean luminance (hue kept: the pixel is scaled as a whole)."""
+    lum = radiance @ LUMA.astype(np.float32)
+    limit = FIREFLY_CLAMP * camera.EXPOSURE_KEY / camera.exposure_scale(radiance)
+    scale = np.minimum(1.0, limit / np.maximum(lum, 1e-12))
+    return (radiance * scale[..., None]).astype(np.float32)
+
+
+def denoise(radiance: np.ndarray, albedo: np.ndarray, normal: np.ndarray,
+            glass: np.ndarray) -> np.ndarray:
+    """Clamp the fireflies of a few-sample render and denoise it with Intel Open Image
+    Denoise (``RT`` filter, HDR, guided by ``albedo`` and ``normal``, all (H,W,3)); pixels
+    of ``glass`` (H,W) bool take ``GLASS_ALBEDO``, and the albedo is blurred by
+    ``GUIDE_BLUR_PX``. Returns float32 (H,W,3) linear radiance.
+    OIDN is deterministic on one machine; its last bits may differ between instruction
+    sets (AVX2, AVX-512)."""
+    import cv2
+    import pyoidn
+
+    guide = np.where(glass[..., None], np.float32(GLASS_ALBEDO), albedo).astype(np.float32)
+    guide = cv2.GaussianBlur(guide, (0, 0), GUIDE_BLUR_PX)
+    out = pyoidn.denoise(np.ascontiguousarray(clamp_fireflies(radiance)),
+                         np.ascontiguousarray(guide),
+                         np.ascontiguousarray(normal, dtype=np.float32), hdr=True,
+                         quality=DENOISE_QUALITY)
+    return np.maximum(np.asarray(out, dtype=np.float32), 0.0)
+
+
 class SceneRenderer:
     """Loads a scene once (with and without its glass) and renders views of it.
 
@@ -418,6 +511,7 @@ class SceneRenderer:
         self.path = self.mi.load_dict({"type": "path", "max_depth": MAX_DEPTH,
                                        "rr_depth": RR_DEPTH})
         self.first_hit = self.mi.load_dict({"type": "path", "max_depth": 1})
+        self.guides = self.mi.load_dict({"type": "aov", "aovs": DENOISE_AOVS})
         self.aov = self.mi.load_dict({"type": "aov",
                                       "aovs": "pp:position,nn:sh_normal,si:shape_index"})
         self.aov_position = self.mi.load_dict({"type": "aov", "aovs": "pp:position"})
@@ -503,6 +597,27 @@ class SceneRenderer:
                              seed=seed)
         return np.nan_to_num(np.array(out)[..., :3])
 
+    def guided_colour(self, view: View, spp: int, seed: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``view`` at the renderer's size for the denoiser: linear RGB radiance (H,W,3)
+        float32 with ``spp`` samples per pixel (box filter: independent noise per pixel),
+        and from a separate ``GUIDE_SPP`` pass of the ``aov`` integrator the first hit's
+        diffuse albedo (H,W,3) in [0, 1] (0 on glass and where nothing is hit) and world
+        shading normal (H,W,3) in [-1, 1]. Two passes because wrapping ``path`` in ``aov``
+        costs about 3.5x the path alone in the scalar variant; the guides' own sampling
+        noise (aliased edges) is prefiltered by OIDN."""
+        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=spp, seed=seed,
+                         rfilter=DENOISE_FILTER)
+        radiance = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.path,
+                                           spp=spp, seed=seed), dtype=np.float32)[..., :3]
+        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=GUIDE_SPP,
+                         seed=seed, rfilter=DENOISE_FILTER)
+        guides = np.nan_to_num(np.array(self.mi.render(self.scene, sensor=sensor,
+                                                       integrator=self.guides, spp=GUIDE_SPP,
+                                                       seed=seed), dtype=np.float32))
+        return (np.nan_to_num(radiance), np.clip(guides[..., 0:3], 0.0, 1.0),
+                np.clip(guides[..., 3:6], -1.0, 1.0))
+
     def ground_truth(self, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Exact first-surface planar depth (H,W) metres, camera-frame unit normals (H,W,3),
         transparent-object instance (H,W) int16 (0 = none) and shiny-distractor mask (H,W)."""
@@ -561,8 +676,10 @@ class SceneRenderer:
 
     def render(self, view: View, spp: int, seed: int) -> RenderResult:
         """Render ``view`` with ``spp`` samples per pixel and sampler ``seed``."""
-        linear = self.colour(view, spp, seed)
         depth, normals, instance, shiny = self.ground_truth(view)
-        return RenderResult(rgb=to_srgb8(linear), radiance=linear, depth=depth,
+        radiance, albedo, shading = self.guided_colour(view, spp, seed)
+        linear = denoise(radiance, albedo, shading, instance > 0)
+        rgb = camera.photograph(linear, camera.camera_rng(seed))
+        return RenderResult(rgb=rgb, radiance=linear, depth=depth,
                             depth_behind=self.behind(view, depth, instance), normals=normals,
                             instance=instance, shiny=shiny)

@@ -31,6 +31,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -47,21 +48,21 @@ REAL_D435_RANGES: dict[str, tuple[float, float]] = {
     "outside_holes": (0.07, 0.45),
 }
 #: measured on three public ClearPose L515 frames (sensors.md): raw valid on 88-100% of the
-#: transparent pixels (reading the table behind them), raw equal to GT outside the glass
+#: transparent pixels, reading the table behind them, median |raw - GT| 3-5 cm there and
+#: 63-94% of them more than 2 cm off
 REAL_L515_RANGES: dict[str, tuple[float, float]] = {
     "mask_missing": (0.0, 0.12),
-}
-#: per sensor profile: the real camera compared with and its ranges
-REAL_RANGES: dict[str, tuple[str, dict[str, tuple[float, float]]]] = {
-    "heuristic": ("real D435", REAL_D435_RANGES),
-    "d435": ("real D435", REAL_D435_RANGES),
-    "d415": ("real D435 (no D415 ranges measured)", REAL_D435_RANGES),
-    "l515": ("real L515", REAL_L515_RANGES),
+    "mask_median_abs_err_m": (0.03, 0.05),
+    "mask_off_2cm": (0.63, 0.94),
 }
 #: "behind" = at least this much deeper than the truth; "close" = within it (metres)
 CLOSE_TOLERANCE_M = 0.01
+#: sensors.md's L515 figure: the share of valid glass pixels more than this far off (m)
+OFF_TOLERANCE_M = 0.02
 #: errors are compared after rounding to this many decimals of a metre (1 micrometre)
 ERROR_DECIMALS = 6
+#: the root of :func:`scene_stream`'s random streams (apart from the scene content's)
+SCENE_STREAM_ROOT = 0x5E75
 #: Rec. 601 luma weights used to judge dark and saturated pixels in the colour image
 LUMA = np.array([0.299, 0.587, 0.114])
 
@@ -117,6 +118,30 @@ class SensorParams:
     def to_dict(self) -> dict:
         """JSON-able parameters (for the dataset's metadata)."""
         return dataclasses.asdict(self)
+
+
+def scene_stream(spec: Any, tag: int) -> np.random.Generator:
+    """A random generator fixed per scene (``spec``: a :class:`tode.synth.scene.SceneSpec`)
+    and purpose ``tag``: the same in every view of the scene, so that the failure modes a
+    physical profile draws from it (dirty glass, thresholds) hold for the whole scene."""
+    return np.random.default_rng(np.random.SeedSequence([SCENE_STREAM_ROOT, tag,
+                                                         int(spec.env_seed),
+                                                         int(spec.index)]))
+
+
+def draw_range(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    """A value uniform in ``bounds`` (lo, hi); ``lo`` itself where lo == hi."""
+    lo, hi = bounds
+    return float(lo if hi <= lo else rng.uniform(lo, hi))
+
+
+def draw_log_range(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    """A value log-uniform in ``bounds`` (lo, hi), both > 0; ``lo`` itself where lo == hi
+    or lo <= 0 (a range (0, 0) switches an effect off)."""
+    lo, hi = bounds
+    if lo <= 0 or hi <= lo:
+        return float(lo)
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
 
 def _px(value_at_1280: float, width: int) -> int:
@@ -271,8 +296,9 @@ def depth_statistics(raw: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[
 
     Returns fractions of the mask pixels that are missing / read at least 1 cm behind /
     within 1 cm / at least 1 cm in front; outside the mask the median and 95th percentile
-    of |raw - GT| (metres, where both are valid) and the share of holes; and the RMSE over
-    mask pixels that have depth (metres).
+    of |raw - GT| (metres, where both are valid) and the share of holes; over the mask
+    pixels that have depth the RMSE and median |raw - GT| (metres) and the share more than
+    2 cm off (sensors.md's L515 figures).
     """
     mask = mask.astype(bool) & (gt > 0)
     out = ~mask & (gt > 0)
@@ -289,6 +315,8 @@ def depth_statistics(raw: np.ndarray, gt: np.ndarray, mask: np.ndarray) -> dict[
         "mask_close": float((np.abs(diff) < CLOSE_TOLERANCE_M).sum() / n),
         "mask_front": float((diff <= -CLOSE_TOLERANCE_M).sum() / n),
         "mask_rmse_m": float(np.sqrt(np.mean(diff ** 2))) if diff.size else 0.0,
+        "mask_median_abs_err_m": float(np.median(np.abs(diff))) if diff.size else 0.0,
+        "mask_off_2cm": float((np.abs(diff) > OFF_TOLERANCE_M).mean()) if diff.size else 0.0,
         "outside_median_abs_err_m": float(np.median(err)) if err.size else 0.0,
         "outside_p95_abs_err_m": float(np.percentile(err, 95)) if err.size else 0.0,
         "outside_holes": float(1.0 - o_valid.sum() / max(out.sum(), 1)),
@@ -304,11 +332,46 @@ def _profile_of(scene_dir: Path) -> str:
         return "heuristic"
 
 
-def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, dict[str, float]]:
-    """``depth_statistics`` pooled over the frames of a TransCG-layout folder (D435 files:
+#: percentiles over frames that ``dataset_statistics`` reports per statistic (its spread)
+SPREAD_PERCENTILES = (10.0, 50.0, 90.0)
+#: a frame enters the spread of the inside-mask statistics with at least this many mask
+#: pixels (fewer make its fractions meaningless)
+MIN_MASK_PIXELS = 20
+#: camera-to-objects distances (metres) of grasping views (``tode synth stats --grasping``)
+GRASPING_DISTANCE_M = (0.3, 1.2)
+
+
+@dataclass(frozen=True)
+class ProfileStatistics:
+    """``depth_statistics`` of one sensor profile's frames in a dataset."""
+
+    frames: int                   #: frames read
+    pooled: dict[str, float]      #: over all their pixels at once
+    #: per statistic, its percentiles (SPREAD_PERCENTILES) over the frames (inside-mask
+    #: statistics over frames with MIN_MASK_PIXELS mask pixels; NaN where none has)
+    spread: dict[str, tuple[float, ...]]
+
+
+def _camera_distance(frame_dir: Path) -> float | None:
+    """Camera-to-target distance (metres) of a frame from its ``frame.json`` (the target
+    is the objects' middle), None where it does not say."""
+    try:
+        meta = json.loads((frame_dir / "frame.json").read_text())
+        return float(np.linalg.norm(np.subtract(meta["camera_origin_m"],
+                                                meta["camera_target_m"])))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def dataset_statistics(root: str, max_frames: int = 1000,
+                       distance_m: tuple[float, float] | None = None
+                       ) -> dict[str, ProfileStatistics]:
+    """``depth_statistics`` of the frames of a TransCG-layout folder (D435 files:
     ``depth1.png`` raw, ``depth1-gt.png`` GT, ``depth1-gt-mask.png``; millimetres), per
     sensor profile (the scenes' ``sensor`` metadata; ``heuristic`` where none), at most
-    ``max_frames`` frames each."""
+    ``max_frames`` frames each: pooled and their spread over frames. ``distance_m``
+    (lo, hi): only frames whose camera is that far (metres) from its target (frame.json;
+    frames without one are left out), e.g. ``GRASPING_DISTANCE_M``."""
     from tode.errors import InputError
 
     paths = sorted(Path(root).glob("scene*/*/depth1.png"))
@@ -317,28 +380,42 @@ def dataset_statistics(root: str, max_frames: int = 1000) -> dict[str, dict[str,
     groups: dict[str, list[Path]] = {}
     profiles: dict[Path, str] = {}
     for p in paths:
+        if distance_m is not None:
+            dist = _camera_distance(p.parent)
+            if dist is None or not distance_m[0] <= dist <= distance_m[1]:
+                continue
         scene_dir = p.parent.parent
         if scene_dir not in profiles:
             profiles[scene_dir] = _profile_of(scene_dir)
         group = groups.setdefault(profiles[scene_dir], [])
         if len(group) < max_frames:
             group.append(p)
-    return {name: _pooled_statistics(group) for name, group in sorted(groups.items())}
+    return {name: _profile_statistics(group) for name, group in sorted(groups.items())}
 
 
-def _pooled_statistics(paths: list[Path]) -> dict[str, float]:
+def _profile_statistics(paths: list[Path]) -> ProfileStatistics:
     from tode.data.io import _imread
     from tode.errors import InputError
 
-    raws, gts, masks = [], [], []
+    raws, gts, masks, per_frame = [], [], [], []
     for p in paths:
         imgs = [_imread(p.with_name(n), cv2.IMREAD_UNCHANGED)
                 for n in ("depth1.png", "depth1-gt.png", "depth1-gt-mask.png")]
         if any(i is None for i in imgs):
             raise InputError(f"{p.parent}: missing or unreadable depth/GT/mask PNG")
-        raws.append(imgs[0].ravel() / 1000.0)
-        gts.append(imgs[1].ravel() / 1000.0)
-        masks.append(imgs[2].ravel() > 0)
-    stats = depth_statistics(np.concatenate(raws), np.concatenate(gts), np.concatenate(masks))
-    stats["frames"] = float(len(paths))
-    return stats
+        raw, gt, mask = imgs[0] / 1000.0, imgs[1] / 1000.0, imgs[2] > 0
+        raws.append(raw.ravel())
+        gts.append(gt.ravel())
+        masks.append(mask.ravel())
+        stats = depth_statistics(raw, gt, mask)
+        if (mask & (gt > 0)).sum() < MIN_MASK_PIXELS:
+            stats = {k: (np.nan if k.startswith("mask_") else v) for k, v in stats.items()}
+        per_frame.append(stats)
+    pooled = depth_statistics(np.concatenate(raws), np.concatenate(gts), np.concatenate(masks))
+    spread = {}
+    for key in pooled:
+        values = np.array([f[key] for f in per_frame], np.float64)
+        values = values[np.isfinite(values)]
+        spread[key] = (tuple(float(v) for v in np.percentile(values, SPREAD_PERCENTILES))
+                       if values.size else (np.nan,) * len(SPREAD_PERCENTILES))
+    return ProfileStatistics(frames=len(paths), pooled=pooled, spread=spread)

@@ -17,11 +17,18 @@ Per frame (see docs/synth.md, "Sensor profiles"):
    do not have. Refraction of the projector's light itself is not followed.
 3. **Ambient** infrared: the colour render's luminance (left; a ``ambient_spp`` render for
    the right imager), scaled to ``ambient_level``.
-4. **Noise**: multiplicative Gamma speckle and Gaussian read noise (SAPIEN / ActiveZero's
+4. **Glass** (:func:`through_glass`, per scene :class:`GlassConditions`): where an
+   imager's ray crossed glass, scattering by rough or dirty glass blurs what lies behind
+   it the more, the farther behind, with a view-dependent intensity pattern; dirt on the
+   glass scatters dots back at the glass's own depth; the projector glints off it.
+5. **Noise**: multiplicative Gamma speckle and Gaussian read noise (SAPIEN / ActiveZero's
    D435 model), then 8-bit quantisation.
-5. **Matching**: OpenCV's ``StereoSGBM`` (census-free, the parameters of the sensors.md
+6. **Matching**: OpenCV's ``StereoSGBM`` (census-free, the parameters of the sensors.md
    check, scaled to the image size) with its left-right consistency check
-   (``disp12MaxDiff``) and speckle filter; depth = f * b / disparity, outside
+   (``disp12MaxDiff``), a per-scene uniqueness ratio, speckle filter, texture and
+   match-score thresholds; a match that found a rendered surface (within ``snap_px`` of
+   its disparity) takes that surface's depth with the native camera's sub-pixel noise
+   (:func:`snap_to_surfaces`); depth = f * b / disparity, outside
    ``[min_range_m, max_range_m]`` nothing.
 
 Written here because no library simulates a RealSense on a Mitsuba scene; matching itself
@@ -38,6 +45,7 @@ import numpy as np
 
 from tode.synth.render import LUMA, SceneRenderer
 from tode.synth.scene import View, intrinsics
+from tode.synth.sensor import draw_range, scene_stream
 
 #: the 8-bit infrared images' full scale
 IR_WHITE = 255.0
@@ -45,12 +53,28 @@ IR_WHITE = 255.0
 SGBM_DISPARITY_SCALE = 16.0
 #: the native image width the matcher's speckle window is given for (D4xx depth at 848 px)
 NATIVE_WIDTH_PX = 848
+#: the D435's depth focal length at NATIVE_WIDTH_PX (SAPIEN's D435 preset, sensors.md)
+NATIVE_FOCAL_PX = 430.14
 #: distance at which the projector's irradiance is ``projector_level`` (inverse square)
 PROJECTOR_REFERENCE_M = 0.5
 #: a surface point is lit by the projector if it is at most this much (plus a share of its
 #: distance) behind the shadow map's surface
 SHADOW_BIAS_M = 0.004
 SHADOW_BIAS_REL = 0.01
+#: a camera ray crossed glass where the opaque surface it reached is this much farther
+#: than the first surface (glass included) at its pixel centre ...
+GLASS_GAP_M = 0.001
+#: ... plus the footprint of this many pixels at the surface (a ray is jittered within its
+#: pixel), widened by 1 / cos of the viewing angle down to MIN_FOOTPRINT_COS
+FOOTPRINT_PX = 1.5
+MIN_FOOTPRINT_COS = 0.1
+#: Gaussian sigma (infrared pixels) of the haze that scattering glass spreads each dot over
+SCATTER_SIGMA_PX = 2.0
+#: correlation length (Gaussian sigma, infrared pixels) of the view-dependent intensity
+#: pattern rough glass lays over the dots each imager sees through it
+ROUGH_SIGMA_PX = 1.0
+#: the random stream (per scene) of the glass and matcher conditions
+_TAG_CONDITIONS = 1
 
 
 @dataclass(frozen=True)
@@ -89,7 +113,6 @@ class StereoParams:
     block_size: int = 7                #: StereoSGBM block, pixels
     p1: int = 8                        #: StereoSGBM smoothness, per block pixel
     p2: int = 32
-    uniqueness: int = 10
     disp12_max_diff: int = 1           #: left-right check, pixels
     speckle_window: int = 100          #: at NATIVE_WIDTH_PX, scaled with the image area
     speckle_range: int = 1
@@ -99,10 +122,64 @@ class StereoParams:
     #: horizontal field of view of the depth (columns of the colour view outside it read
     #: nothing); None: it covers the colour view
     depth_fov_deg: float | None = None
+    #: disparity precision (RMS, pixels at the native NATIVE_FOCAL_PX) of a match that
+    #: found a rendered surface, drawn per scene (Intel's D400 datasheet: 0.08 px at best;
+    #: up to 0.4 here so that the opaque error spans the measured 1-2 mm median); (0, 0):
+    #: keep StereoSGBM's own 1/16 px interpolation at our coarse size (5 mm at 320 px)
+    subpixel_px: tuple[float, float] = (0.1, 0.4)
+    #: a match within this many (infrared) pixels of a rendered surface's disparity found it
+    snap_px: float = 0.75
+    # the failure modes, drawn per scene uniformly in each range (GlassConditions); the
+    # ranges are set so that the per-frame spread of docs/synth.md's statistics covers the
+    # real D435 frames' (sensors.md), measured with ``tode synth stats``
+    haze_gap_m: tuple[float, float] = (0.05, 3.0)      #: clean (3 m) to frosted (5 cm)
+    roughness: tuple[float, float] = (0.2, 1.5)        #: log-intensity RMS
+    surface_scatter: tuple[float, float] = (0.0, 0.5)  #: share of the dots, dirt on glass
+    glint_level: tuple[float, float] = (0.0, 3.0)      #: IR full scale (3: saturated)
+    glint_exponent: tuple[float, float] = (50.0, 400.0)  #: Phong lobe, ~8-3 degrees wide
+    #: 8-bit RMS contrast of a block (the D4xx "texture count/difference" thresholds)
+    texture_threshold: tuple[float, float] = (0.5, 5.0)
+    score_threshold: tuple[float, float] = (0.0, 0.25)  #: least ZNCC of a match
+    #: StereoSGBM's uniquenessRatio (the D4xx "second peak" threshold); sensors.md's
+    #: check and SAPIEN use 10-15
+    uniqueness_range: tuple[float, float] = (5.0, 25.0)
 
     def to_dict(self) -> dict:
         """JSON-able parameters (for the dataset's metadata)."""
         return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class GlassConditions:
+    """One scene's glass and matcher state, drawn from ``StereoParams``' ranges."""
+
+    #: the gap (metres) between the glass and the surface behind it over which the dots
+    #: seen through it lose 1 - 1/e of their contrast to scattering
+    haze_gap_m: float
+    roughness: float          #: RMS of the log intensity rough glass lays over them
+    surface_scatter: float    #: dot irradiance the glass surface scatters back (dirt)
+    glint_level: float        #: peak of the projector's specular glint, IR full scale
+    glint_exponent: float     #: Phong exponent of that glint (its sharpness)
+    texture_threshold: float  #: local IR contrast (8-bit levels RMS) needed to match
+    uniqueness: int           #: StereoSGBM's uniquenessRatio, percent
+    #: least normalised cross-correlation of the two blocks a match pairs (the D4xx's
+    #: match-score threshold): the matcher's smoothness fills texture it cannot match
+    #: with its neighbours' disparity, which this rejects
+    score_threshold: float
+    subpixel_px: float        #: disparity precision at NATIVE_FOCAL_PX, pixels RMS
+
+
+def draw_conditions(p: StereoParams, rng: np.random.Generator) -> GlassConditions:
+    """The failure modes of one scene, each uniform in its ``p`` range."""
+    return GlassConditions(
+        haze_gap_m=draw_range(rng, p.haze_gap_m), roughness=draw_range(rng, p.roughness),
+        surface_scatter=draw_range(rng, p.surface_scatter),
+        glint_level=draw_range(rng, p.glint_level),
+        glint_exponent=draw_range(rng, p.glint_exponent),
+        texture_threshold=draw_range(rng, p.texture_threshold),
+        uniqueness=round(draw_range(rng, p.uniqueness_range)),
+        score_threshold=draw_range(rng, p.score_threshold),
+        subpixel_px=draw_range(rng, p.subpixel_px))
 
 
 def shifted_view(view: View, right_m: float) -> View:
@@ -196,6 +273,18 @@ class Projector:
                 * np.where(through_glass, self.p.glass_transmission, 1.0)
                 * (PROJECTOR_REFERENCE_M / np.maximum(dist, 1e-3)) ** 2)
 
+    def surface_irradiance(self, points: np.ndarray) -> np.ndarray:
+        """Dot irradiance (...) in IR full-scale units at world ``points`` (...,3) on the
+        glass surface itself: pattern x visibility (the scene with its glass) x inverse
+        square (no cosine: dirt on the glass scatters about evenly)."""
+        u, v, z = _project(points, self.T, self.K)
+        mu, mv, _ = _project(points, self.T, self.map_K)
+        z_full = _nearest(self.z_full, mu, mv, outside=-np.inf)
+        lit = (z > 0) & (z <= z_full + SHADOW_BIAS_M + SHADOW_BIAS_REL * z)
+        dist = np.linalg.norm(self.view.origin - points, axis=-1)
+        return (self.p.projector_level * _lookup(self.pattern, u, v) * lit
+                * (PROJECTOR_REFERENCE_M / np.maximum(dist, 1e-3)) ** 2)
+
 
 def _downsample(image: np.ndarray, factor: int) -> np.ndarray:
     """Mean over ``factor`` x ``factor`` blocks of (H*f, W*f) -> (H, W)."""
@@ -205,18 +294,118 @@ def _downsample(image: np.ndarray, factor: int) -> np.ndarray:
     return image.reshape(h, factor, w, factor).mean(axis=(1, 3))
 
 
+def _surface_normals(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Unit normals (H,W,3) of a position map (H,W,3) (finite differences), facing
+    ``origin``; 0 where the map has no surface."""
+    du = np.gradient(points, axis=1)
+    dv = np.gradient(points, axis=0)
+    n = np.nan_to_num(np.cross(du, dv))
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    facing = np.einsum("hwc,hwc->hw", n, np.nan_to_num(origin - points)) < 0
+    return np.where(facing[..., None], -n, n)
+
+
+def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], sigma_px: float
+                  ) -> np.ndarray:
+    """Gaussian noise (H,W) of unit RMS correlated over ``sigma_px`` pixels."""
+    noise = cv2.GaussianBlur(rng.standard_normal(shape), (0, 0), sigma_px)
+    return noise / max(float(noise.std()), 1e-9)
+
+
+def through_glass(ir: np.ndarray, first: np.ndarray, through: np.ndarray, gap: np.ndarray,
+               view: View, projector: Projector, c: GlassConditions,
+               rng: np.random.Generator) -> np.ndarray:
+    """What one imager sees (``ir`` (H,W), dots and ambient, in IR full scale) where its
+    rays crossed glass (``through`` (H,W) bool; ``first`` (H,W,3) world position of the
+    glass surface; ``gap`` (H,W) metres from it to the surface behind):
+
+    - scattering by rough or dirty glass blurs the surface behind it the more, the farther
+      it lies behind (a frosted sheet on a page is readable, a few cm above it is not): the
+      image loses ``1 - exp(-gap / haze_gap_m)`` of their contrast to a blur of
+      ``SCATTER_SIGMA_PX`` and carry, as much, a log-normal intensity pattern of RMS
+      ``roughness``, independent in each imager (the scattering is view-dependent): the
+      pair disagrees, matching fails there, on far-behind surfaces first;
+    - dirt on the glass surface scatters ``surface_scatter`` of the dots landing on it back:
+      texture at the glass's own depth, which the pair matches as the glass surface;
+    - the projector's specular glint off the glass (Phong lobe around the mirror
+      direction): saturated, texture-less patches.
+    """
+    haze = 1.0 - np.exp(-np.maximum(gap, 0.0) / c.haze_gap_m)
+    seen = (1.0 - haze) * ir + haze * cv2.GaussianBlur(ir, (0, 0), SCATTER_SIGMA_PX)
+    rough = c.roughness * haze
+    seen *= np.exp(rough * _smooth_noise(rng, ir.shape, ROUGH_SIGMA_PX) - rough ** 2 / 2)
+    surface = np.where(through[..., None], first, view.origin)
+    seen += c.surface_scatter * projector.surface_irradiance(surface)
+    if c.glint_level > 0:
+        n = _surface_normals(surface, view.origin)
+        half = (view.origin - surface) / np.maximum(
+            np.linalg.norm(view.origin - surface, axis=-1, keepdims=True), 1e-9)
+        half += (projector.view.origin - surface) / np.maximum(
+            np.linalg.norm(projector.view.origin - surface, axis=-1, keepdims=True), 1e-9)
+        half /= np.maximum(np.linalg.norm(half, axis=-1, keepdims=True), 1e-9)
+        cos = np.clip(np.einsum("hwc,hwc->hw", n, half), 0.0, 1.0)
+        seen += c.glint_level * cos ** c.glint_exponent
+    return np.where(through, seen, ir)
+
+
 def infrared_image(renderer: SceneRenderer, view: View, width: int, height: int,
-                   ambient: np.ndarray, projector: Projector, p: StereoParams, seed: int,
-                   rng: np.random.Generator) -> np.ndarray:
+                   ambient: np.ndarray, projector: Projector, p: StereoParams,
+                   c: GlassConditions, seed: int, rng: np.random.Generator
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The 8-bit infrared image (H,W) uint8 of one imager at ``view``: ``ambient`` (H,W)
-    in IR full-scale units plus the projector's dots on the first opaque surfaces."""
+    in IR full-scale units plus the projector's dots on the first opaque surfaces, seen
+    through the glass as ``c`` says (:func:`through_glass`); with the planar depths (H,W)
+    metres (inf: none) of the first surface (glass included) at its pixel centres and of
+    the opaque surface its ray reached (through the glass)."""
     s = p.supersample
     hits = renderer.specular_hits(view, width * s, height * s, seed)
-    dots = projector.irradiance(hits.position, hits.normal) * hits.albedo * hits.hit
-    ir = _downsample(dots, s) + ambient
+    dots = _downsample(projector.irradiance(hits.position, hits.normal) * hits.albedo
+                       * hits.hit, s)
+    position = np.stack([_downsample(hits.position[..., k], s) for k in range(3)], axis=-1)
+    normal = np.stack([_downsample(hits.normal[..., k], s) for k in range(3)], axis=-1)
+    hit = _downsample(hits.hit.astype(np.float64), s) > 0.5
+    # the first surface at the pixel centres, glass included: where the (jittered) ray's
+    # opaque surface lies farther from it than the pixel's footprint, the ray crossed glass
+    first = renderer.surface(view, width, height, glass=True)
+    first_m = np.linalg.norm(np.nan_to_num(first - view.origin), axis=-1)
+    cos = np.abs(np.einsum("hwc,hwc->hw", normal, np.nan_to_num(first - view.origin))) / (
+        np.maximum(first_m * np.linalg.norm(normal, axis=-1), 1e-9))
+    fx = intrinsics(width, height, view.fov_x_deg)[0, 0]
+    footprint = FOOTPRINT_PX * first_m / fx / np.maximum(cos, MIN_FOOTPRINT_COS)
+    gap = np.linalg.norm(position - np.nan_to_num(first), axis=-1)
+    through = hit & np.isfinite(first[..., 0]) & (gap > GLASS_GAP_M + footprint)
+    ir = dots + ambient
+    if through.any():
+        ir = through_glass(ir, first, through, gap, view, projector, c, rng)
     ir = ir * rng.gamma(p.speckle_shape, 1.0 / p.speckle_shape, ir.shape)
     ir = ir * IR_WHITE + rng.normal(0.0, p.read_noise, ir.shape)
-    return np.clip(np.round(ir), 0, IR_WHITE).astype(np.uint8)
+    T = view.world_to_camera()
+    z_first = np.nan_to_num(first @ T[2, :3] + T[2, 3], nan=np.inf)
+    z_hit = np.where(hit, position @ T[2, :3] + T[2, 3], np.inf)
+    return np.clip(np.round(ir), 0, IR_WHITE).astype(np.uint8), z_first, z_hit
+
+
+def snap_to_surfaces(depth: np.ndarray, surfaces: tuple[np.ndarray, ...], fx: float,
+                     p: StereoParams, c: GlassConditions, rng: np.random.Generator
+                     ) -> np.ndarray:
+    """Depth (H,W) metres (0 = none) of matches that found a rendered surface (one of
+    ``surfaces``, planar depths (H,W), within ``snap_px`` of its disparity at focal
+    length ``fx``): that surface's depth with the native camera's disparity noise
+    (``c.subpixel_px`` at NATIVE_FOCAL_PX), not our coarse pair's; other matches (through
+    refraction, mismatches) keep the matcher's depth."""
+    valid = depth > 0
+    disparity = np.where(valid, fx * p.baseline_m / np.maximum(depth, 1e-9), 0.0)
+    best = np.full(depth.shape, np.inf)
+    found = np.zeros(depth.shape)
+    for z in surfaces:
+        gap = np.abs(fx * p.baseline_m / np.maximum(z, 1e-9) - disparity)
+        closer = valid & np.isfinite(z) & (gap < np.minimum(best, p.snap_px))
+        best = np.where(closer, gap, best)
+        found = np.where(closer, z, found)
+    snapped = found > 0
+    noise = rng.standard_normal(depth.shape) * found ** 2 * c.subpixel_px / (
+        NATIVE_FOCAL_PX * p.baseline_m)
+    return np.where(snapped, found + noise, depth)
 
 
 def _disparities(fx: float, p: StereoParams) -> int:
@@ -224,20 +413,47 @@ def _disparities(fx: float, p: StereoParams) -> int:
     return int(np.ceil(fx * p.baseline_m / p.min_range_m / 16.0)) * 16
 
 
-def match(left: np.ndarray, right: np.ndarray, fx: float, p: StereoParams) -> np.ndarray:
+def match_score(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, block: int
+                ) -> np.ndarray:
+    """Zero-mean normalised cross-correlation (H,W) in [-1, 1] of each left pixel's
+    ``block`` x ``block`` window with the right image's at its ``disparity`` (H,W) px."""
+    h, w = left.shape
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    a = left.astype(np.float32)
+    b = cv2.remap(right.astype(np.float32), xs - np.maximum(disparity, 0.0).astype(np.float32),
+                  ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    window = (block, block)
+    ma, mb = cv2.blur(a, window), cv2.blur(b, window)
+    cov = cv2.blur(a * b, window) - ma * mb
+    var = (np.maximum(cv2.blur(a * a, window) - ma ** 2, 0.0)
+           * np.maximum(cv2.blur(b * b, window) - mb ** 2, 0.0))
+    return cov / np.sqrt(np.maximum(var, 1e-6))
+
+
+def match(left: np.ndarray, right: np.ndarray, fx: float, p: StereoParams,
+          c: GlassConditions) -> np.ndarray:
     """Depth (H,W) float64 metres (0 = no match) of a rectified 8-bit pair (right imager
     ``baseline_m`` to the right) by OpenCV's semi-global matcher with its left-right
-    check; disparities below the working range's are dropped."""
+    check (``c.uniqueness``); pixels whose left block has less contrast than
+    ``c.texture_threshold`` (8-bit RMS) or matches the right one worse than
+    ``c.score_threshold`` (:func:`match_score`), and disparities below the working
+    range's, are dropped."""
     count = _disparities(fx, p)
     area = (left.shape[1] / NATIVE_WIDTH_PX) ** 2
     channels_block = p.block_size ** 2
     sgbm = cv2.StereoSGBM_create(
         minDisparity=0, numDisparities=count, blockSize=p.block_size,
         P1=p.p1 * channels_block, P2=p.p2 * channels_block,
-        disp12MaxDiff=p.disp12_max_diff, uniquenessRatio=p.uniqueness,
+        disp12MaxDiff=p.disp12_max_diff, uniquenessRatio=c.uniqueness,
         speckleWindowSize=max(1, round(p.speckle_window * area)),
         speckleRange=p.speckle_range, mode=cv2.STEREO_SGBM_MODE_HH)
     disparity = sgbm.compute(left, right).astype(np.float64) / SGBM_DISPARITY_SCALE
+    window = (p.block_size, p.block_size)
+    mean = cv2.blur(left.astype(np.float32), window)
+    contrast = np.sqrt(np.maximum(cv2.blur(left.astype(np.float32) ** 2, window) - mean ** 2,
+                                  0.0))
+    disparity[contrast < c.texture_threshold] = 0.0
+    disparity[match_score(left, right, disparity, p.block_size) < c.score_threshold] = 0.0
     depth = np.where(disparity > 0, fx * p.baseline_m / np.maximum(disparity, 1e-9), 0.0)
     depth[(depth < p.min_range_m) | (depth > p.max_range_m)] = 0.0
     return depth
@@ -283,12 +499,16 @@ def simulate_stereo(renderer: SceneRenderer, view: View, radiance: np.ndarray,
         ambient_left = ambient_wide
     right_radiance = renderer.colour(right_view, p.ambient_spp, seed + 2, size=frame_wide)
     ambient_right = _ambient(right_radiance, scale, (w_wide, h_ir), p.ambient_blur_px)
+    conditions = draw_conditions(p, scene_stream(renderer.spec, _TAG_CONDITIONS))
     projector = Projector(renderer, left_view, w_wide, p, rng)
-    left = infrared_image(renderer, left_view, w_wide, h_ir, ambient_left, projector, p,
-                          seed + 3, rng)
-    right = infrared_image(renderer, right_view, w_wide, h_ir, ambient_right, projector, p,
-                           seed + 4, rng)
-    depth = match(left, right, fx, p)[:, pad:pad + w_ir]
+    left, z_first, z_hit = infrared_image(renderer, left_view, w_wide, h_ir, ambient_left,
+                                           projector, p, conditions, seed + 3, rng)
+    right, _, _ = infrared_image(renderer, right_view, w_wide, h_ir, ambient_right,
+                                 projector, p, conditions, seed + 4, rng)
+    depth = match(left, right, fx, p, conditions)
+    if p.subpixel_px[1] > 0:
+        depth = snap_to_surfaces(depth, (z_first, z_hit), fx, p, conditions, rng)
+    depth = depth[:, pad:pad + w_ir]
     if p.ir_scale > 1:
         depth = _downsample_depth(depth, p.ir_scale)
     if p.depth_fov_deg is not None:
