@@ -45,6 +45,21 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (values * mask).sum() / mask.sum().clamp_min(1.0)
 
 
+#: smoothing of the soft Dice term: a frame with no positive pixel and no predicted one
+#: scores a Dice of 1 (no loss), not 0/0
+DICE_SMOOTH = 1.0
+
+
+def soft_dice_loss(prob: torch.Tensor, target: torch.Tensor, valid: torch.Tensor
+                   ) -> torch.Tensor:
+    """1 - soft Dice of ``prob`` against ``target`` (N,1,H,W in [0,1]) over ``valid``
+    (N,1,H,W bool), per image (smoothed by :data:`DICE_SMOOTH`), averaged over the batch."""
+    w = valid.to(prob.dtype)
+    inter = (prob * target * w).sum(dim=(1, 2, 3))
+    total = ((prob + target) * w).sum(dim=(1, 2, 3))
+    return (1.0 - (2.0 * inter + DICE_SMOOTH) / (total + DICE_SMOOTH)).mean()
+
+
 def mean_image_rmse(sq_err: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Per-image RMSE over ``mask`` of ``sq_err`` (N,1,H,W squared errors), averaged over
     the images whose mask is not empty; 0 when every mask is empty."""
@@ -66,19 +81,27 @@ class TodeLoss(nn.Module):
         mask_weight: weight of the segmentation term, the mean binary cross-entropy of the
             transparency logit against the mask over the pixels with valid GT (0 = off;
             > 0 needs the logit of a network with ``mask_head``).
+        dice_weight: weight of a soft Dice term (1 - Dice of the probability against the
+            mask over the valid pixels, per image, averaged over the batch) beside the
+            cross-entropy, for masks whose positives are rare (glass is a few per cent of
+            a frame, and no pixel of a glass-free frame); 0 = off.
     """
 
     def __init__(self, depth_loss: DepthLoss = "l1", beta: float = DEFAULT_BETA,
-                 unmasked_weight: float = UNMASKED_WEIGHT, mask_weight: float = 0.0) -> None:
+                 unmasked_weight: float = UNMASKED_WEIGHT, mask_weight: float = 0.0,
+                 dice_weight: float = 0.0) -> None:
         super().__init__()
         if depth_loss not in DEPTH_LOSSES:
             raise ValueError(f"depth_loss must be one of {DEPTH_LOSSES}, got {depth_loss!r}")
         if not mask_weight >= 0:
             raise ValueError(f"mask_weight must be >= 0, got {mask_weight!r}")
+        if not dice_weight >= 0:
+            raise ValueError(f"dice_weight must be >= 0, got {dice_weight!r}")
         self.depth_loss = depth_loss
         self.beta = beta
         self.unmasked_weight = unmasked_weight
         self.mask_weight = mask_weight
+        self.dice_weight = dice_weight
 
     def forward(self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor,
                 K: torch.Tensor, logit: torch.Tensor | None = None
@@ -113,13 +136,29 @@ class TodeLoss(nn.Module):
                       + self.unmasked_weight * masked_mean(cos_err, valid_n))
             loss = depth + self.beta * normal
         seg = torch.zeros((), device=pred.device, dtype=pred.dtype)
-        if self.mask_weight:
+        if self.mask_weight or self.dice_weight:
             if logit is None:
-                raise ValueError("mask_weight > 0 needs the transparency logit (a network "
-                                 "with mask_head)")
-            bce = F.binary_cross_entropy_with_logits(logit, mask.to(logit.dtype),
-                                                     reduction="none")
-            seg = masked_mean(bce, valid)
-            loss = loss + self.mask_weight * seg
+                raise ValueError("mask_weight or dice_weight > 0 needs the transparency "
+                                 "logit (a network with mask_head)")
+            weighted, seg = self.segmentation(logit, mask, gt)
+            loss = loss + weighted
         return {"loss": loss, "depth": depth.detach(), "normal": normal.detach(),
                 "mask": seg.detach()}
+
+    def segmentation(self, logit: torch.Tensor, mask: torch.Tensor, gt: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The segmentation terms alone: logit (N,1,H,W) the transparency logit, mask
+        (N,1,H,W) bool, gt (N,1,H,W) metres (its valid pixels are the ones scored) ->
+        (the term added to the loss, ``mask_weight`` x BCE + ``dice_weight`` x (1 - Dice);
+        the same terms unweighted, BCE [+ (1 - Dice)], for logging)."""
+        valid = torch.nan_to_num(gt, nan=0.0, posinf=0.0, neginf=0.0) >= MIN_GT_DEPTH
+        target = mask.to(logit.dtype)
+        bce = masked_mean(F.binary_cross_entropy_with_logits(logit, target, reduction="none"),
+                          valid)
+        weighted = self.mask_weight * bce
+        plain = bce
+        if self.dice_weight:
+            dice = soft_dice_loss(torch.sigmoid(logit), target, valid)
+            weighted = weighted + self.dice_weight * dice
+            plain = plain + dice
+        return weighted, plain

@@ -87,6 +87,8 @@ class LossConfig:
     #: weight of the segmentation term (BCE of the transparency logit against the mask);
     #: > 0 needs ``model.options.mask_head: true``; 0 = off
     mask_weight: float = 0.0
+    #: weight of a soft Dice term beside it (masks whose positives are rare); 0 = off
+    dice_weight: float = 0.0
 
 
 @dataclass
@@ -339,15 +341,20 @@ def _validate(config: TrainConfig) -> None:
         raise bad(f"model.options.{MASK_HEAD_OPTION}", f"expected bool, got {mask_head!r}")
     if not config.loss.mask_weight >= 0:
         raise bad("loss.mask_weight", f"must be >= 0, got {config.loss.mask_weight}")
-    if config.loss.mask_weight > 0 and not mask_head:
-        raise bad("loss.mask_weight", f"{config.loss.mask_weight} trains a transparency head, "
-                  f"but the model has none (set model.options.{MASK_HEAD_OPTION}: true)")
+    if not config.loss.dice_weight >= 0:
+        raise bad("loss.dice_weight", f"must be >= 0, got {config.loss.dice_weight}")
+    for key in ("mask_weight", "dice_weight"):
+        weight = getattr(config.loss, key)
+        if weight > 0 and not mask_head:
+            raise bad(f"loss.{key}", f"{weight} trains a transparency head, but the model "
+                      f"has none (set model.options.{MASK_HEAD_OPTION}: true)")
     if trainer.monitor not in MONITORS:
         raise bad("trainer.monitor", f"{trainer.monitor!r} is not one of {', '.join(MONITORS)}")
     if trainer.monitor == "val/mask_iou" and not mask_head:
         raise bad("trainer.monitor", f"{trainer.monitor!r} scores a transparency head, but the "
                   f"model has none (set model.options.{MASK_HEAD_OPTION}: true)")
-    if config.loss.mask_weight > 0 or trainer.monitor == "val/mask_iou":
+    if (config.loss.mask_weight > 0 or config.loss.dice_weight > 0
+            or trainer.monitor == "val/mask_iou"):
         _check_object_masks(config.data, bad)
     if config.model.train_only is not None and not config.model.train_only:
         raise bad("model.train_only", "is empty: name the submodules to train, or leave "

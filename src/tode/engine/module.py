@@ -65,13 +65,17 @@ class TodeModule(L.LightningModule):
         self.val_metrics = DepthMetrics(protocol)
         self.has_mask_head = bool(getattr(self.model, "mask_head", False))
         self.val_mask_metrics = MaskMetrics(protocol) if self.has_mask_head else None
-        if self.has_mask_head and not self.loss_fn.mask_weight:
+        if self.has_mask_head and not (self.loss_fn.mask_weight or self.loss_fn.dice_weight):
             # no loss term reaches the head: freeze it, so that DDP (every trainable
             # parameter must get a gradient) runs and AdamW's weight decay leaves it as it is
             self.model.get_submodule(MASK_HEAD_MODULE).requires_grad_(False)
         self.frozen: list[torch.nn.Module] = []
         if train_only is not None:
             self._freeze_all_but(train_only)
+        # only a head that reads the network's input alone is trained: the depth network's
+        # forward pass changes no loss term that has a gradient, so training steps skip it
+        self.head_only = (train_only == [MASK_HEAD_MODULE]
+                          and getattr(self.model, "mask_head_reads_input_only", False))
 
     def _freeze_all_but(self, names: list[str]) -> None:
         """Freeze every parameter and BatchNorm of the network but those of ``names``."""
@@ -107,8 +111,16 @@ class TodeModule(L.LightningModule):
         losses = self.loss_fn(depth, batch["depth_gt"], batch["mask"], batch["K"], logit=logit)
         return depth, logit, losses
 
+    def _head_losses(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """The segmentation terms of a training step that trains an input-only transparency
+        head alone (``head_only``), without the frozen depth network's forward pass."""
+        logit = self.model.mask_logit(batch["rgb"], batch["depth"]).float()
+        loss, plain = self.loss_fn.segmentation(logit, batch["mask"], batch["depth_gt"])
+        zero = torch.zeros((), device=loss.device)
+        return {"loss": loss, "depth": zero, "normal": zero, "mask": plain.detach()}
+
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        _, _, losses = self._losses(batch)
+        losses = self._head_losses(batch) if self.head_only else self._losses(batch)[2]
         loss = losses["loss"]
         if not torch.isfinite(loss):
             raise NonFiniteLossError(
@@ -118,7 +130,8 @@ class TodeModule(L.LightningModule):
         size = batch["rgb"].shape[0]
         self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=True,
                  batch_size=size, sync_dist=True)
-        logged = {"train/depth": losses["depth"], "train/normal": losses["normal"]}
+        logged = ({} if self.head_only
+                  else {"train/depth": losses["depth"], "train/normal": losses["normal"]})
         if self.has_mask_head:
             logged["train/mask"] = losses["mask"]
         self.log_dict(logged, on_step=True, on_epoch=True, batch_size=size, sync_dist=True)

@@ -33,6 +33,7 @@ from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
 from tode.fileio import atomic_path, check_writable, write_text_atomic
 from tode.models import load_checkpoint
+from tode.models.tode_trans import SAME_WEIGHTS_RESIDUAL
 from tode.names import MASK_HEAD_INPUTS_OPTION, MASK_HEAD_OPTION
 from tode.pretrained import checkpoint_path
 
@@ -139,13 +140,22 @@ def build_module(config: TrainConfig) -> TodeModule:
         protocol=config.eval.protocol, config=plain, train_only=config.model.train_only)
 
 
+#: the model option whose fill variants run the same weights
+RESIDUAL_OPTION = "residual"
+
+
 def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool:
     """Whether model config ``wanted`` is ``source`` plus the transparency head: the same
     name and other options, ``mask_head`` true in ``wanted`` and absent or false in
-    ``source`` (the head's own options, such as ``mask_head_inputs``, may differ)."""
+    ``source`` (the head's own options, such as ``mask_head_inputs``, may differ, and so
+    may a ``residual`` that runs the same weights, :data:`SAME_WEIGHTS_RESIDUAL`)."""
     def others(config: Mapping[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in config.items()
-                if k not in (MASK_HEAD_OPTION, MASK_HEAD_INPUTS_OPTION)}
+        out = {k: v for k, v in config.items()
+               if k not in (MASK_HEAD_OPTION, MASK_HEAD_INPUTS_OPTION)}
+        residual = out.get(RESIDUAL_OPTION)
+        if isinstance(residual, str):
+            out[RESIDUAL_OPTION] = SAME_WEIGHTS_RESIDUAL.get(residual, residual)
+        return out
 
     return (wanted.get(MASK_HEAD_OPTION) is True and not source.get(MASK_HEAD_OPTION, False)
             and others(source) == others(wanted))

@@ -115,14 +115,22 @@ FILL_LEVELS = 8
 FILL_DEPTH_POWER = 4.0
 
 
+#: how :func:`fill_missing_depth` brings a coarse level up to the next finer one
+FillInterpolation = Literal["nearest", "bilinear"]
+
+
 def fill_missing_depth(depth: torch.Tensor, levels: int = FILL_LEVELS,
-                       power: float = FILL_DEPTH_POWER) -> torch.Tensor:
+                       power: float = FILL_DEPTH_POWER,
+                       interpolation: FillInterpolation = "nearest") -> torch.Tensor:
     """Fill the holes (0) of depth (N,1,H,W) metres by push-pull: valid values are averaged
     down an image pyramid (per level, the 2x2 mean of the valid pixels weighted by
     depth^-``power``), then each hole takes the value of the finest level that has valid
     pixels near it, blended by their share.
+    ``interpolation`` brings each coarse level up: "nearest" (what ``residual="filled"``
+    trained with) leaves a large hole as squares of a coarse level's cells, "bilinear"
+    (``residual="filled-smooth"``) fills it with a surface that has no steps.
     Valid pixels are kept exactly; an all-missing map stays 0. No parameters, and
-    traceable/exportable (pooling and nearest upsampling only).
+    traceable/exportable (pooling and nearest or bilinear resizing only).
 
     Written here because the libraries at hand (OpenCV's inpainting) run on numpy, outside
     the network and its export.
@@ -140,7 +148,10 @@ def fill_missing_depth(depth: torch.Tensor, levels: int = FILL_LEVELS,
     filled = sums[-1] / weights[-1].clamp_min(tiny)
     for share, total, weight in zip(reversed(shares[:-1]), reversed(sums[:-1]),
                                     reversed(weights[:-1]), strict=True):
-        coarse = F.interpolate(filled, size=total.shape[-2:], mode="nearest")
+        coarse = (F.interpolate(filled, size=total.shape[-2:], mode="nearest")
+                  if interpolation == "nearest" else
+                  F.interpolate(filled, size=total.shape[-2:], mode="bilinear",
+                                align_corners=False))
         filled = share * (total / weight.clamp_min(tiny)) + (1 - share) * coarse
     return torch.where(valid > 0, depth, filled)
 

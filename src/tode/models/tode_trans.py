@@ -24,6 +24,7 @@ from tode.models.common import (
     float32_layer,
     pad_to_multiple,
 )
+from tode.models.mask_unet import MaskUNetHead
 from tode.models.registry import register_model
 from tode.models.swin import SwinEncoder, init_linear_and_norm
 
@@ -42,14 +43,22 @@ MASK_HEAD_MODULE = "mask_final"
 #: authors' ``BatchNorm2d(C, C)`` slip, where the second argument (eps) is the channel count
 BnEps = float | Literal["standard", "official"]
 #: the ``residual`` option: off, add the raw depth (True or "raw"), or its hole-filled copy
-Residual = bool | Literal["raw", "filled"]
-RESIDUAL_MODES = (False, True, "raw", "filled")
+Residual = bool | Literal["raw", "filled", "filled-smooth"]
+RESIDUAL_MODES = (False, True, "raw", "filled", "filled-smooth")
+#: residual modes that differ only in a parameter-free step, so the same weights run under
+#: either (a network trained with one can start, or be fine-tuned, under the other)
+SAME_WEIGHTS_RESIDUAL = {"filled-smooth": "filled"}
 Inputs = Literal["rgbd", "rgb", "depth"]
 INPUT_CHANNELS: dict[str, int] = {"rgbd": 4, "rgb": 3, "depth": 1}
+#: the index of the raw depth in the network's input, for the inputs that have it
+DEPTH_CHANNEL: dict[str, int] = {"rgbd": 3, "depth": 0}
 #: what the transparency head reads: the decoder's last features, those with the
 #: network's input (padded) and the depth head's correction beside them, or those with the
-#: encoder's four stage features (:class:`MaskPyramidHead`)
-MaskHeadInputs = Literal["features", "features+input", "pyramid", "pyramid+input"]
+#: encoder's four stage features (:class:`MaskPyramidHead`); or a U-Net of its own on the
+#: network's input, alone or with the encoder's stage features
+#: (:class:`~tode.models.mask_unet.MaskUNetHead`)
+MaskHeadInputs = Literal["features", "features+input", "pyramid", "pyramid+input", "unet",
+                         "unet+features"]
 MASK_HEAD_INPUTS: tuple[str, ...] = get_args(MaskHeadInputs)
 #: channels of :class:`MaskPyramidHead`'s top-down path
 PYRAMID_CHANNELS = 64
@@ -237,8 +246,11 @@ class TodeTrans(nn.Module):
             (where it is missing the network must supply the whole value); ``"filled"``:
             the raw depth with its holes filled from their surroundings
             (:func:`~tode.models.common.fill_missing_depth`), so the correction is small
-            everywhere. Not in the paper (default off); both converge several times faster
-            on small CPU budgets such as ``tode demo``. Needs the depth input.
+            everywhere; ``"filled-smooth"``: the same fill with its coarse levels brought
+            up bilinearly, so that a large hole is filled without the squares of the
+            nearest-upsampled pyramid (the same weights run with either). Not in the
+            paper (default off); these converge several times faster on small CPU
+            budgets such as ``tode demo``. Needs the depth input.
         mask_head: add a transparency head beside the depth head (not in the paper; off,
             so the network and its parameters are the authors'): conv3x3-BN-ReLU-conv1x1
             on the decoder's last features, giving the logit of the probability that each
@@ -252,7 +264,11 @@ class TodeTrans(nn.Module):
             over the encoder's four stage features beside the decoder's last features
             (:class:`MaskPyramidHead`); or "pyramid+input": that head with an input branch
             of its own (two conv-BN-ReLU on the network's input at full size, two more at
-            half size, concatenated into the head at those sizes).
+            half size, concatenated into the head at those sizes); or "unet": a U-Net of
+            its own on the network's input and the raw depth's validity, sharing no layer
+            with the depth network (:class:`~tode.models.mask_unet.MaskUNetHead`); or
+            "unet+features": that U-Net with the encoder's first three stage features
+            added into its encoder.
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -291,7 +307,12 @@ class TodeTrans(nn.Module):
         )
         self.mask_head = bool(mask_head)
         self.mask_head_inputs = mask_head_inputs
-        if self.mask_head and mask_head_inputs in ("pyramid", "pyramid+input"):
+        if self.mask_head and mask_head_inputs in ("unet", "unet+features"):
+            stage_dims = self.encoder.dims[:3] if mask_head_inputs == "unet+features" else None
+            self.mask_final = MaskUNetHead(INPUT_CHANNELS[inputs], _eps(bn_eps),
+                                           depth_channel=DEPTH_CHANNEL.get(inputs),
+                                           stage_dims=stage_dims)
+        elif self.mask_head and mask_head_inputs in ("pyramid", "pyramid+input"):
             branch = INPUT_CHANNELS[inputs] if mask_head_inputs == "pyramid+input" else 0
             self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps, branch)
         elif self.mask_head:
@@ -317,6 +338,24 @@ class TodeTrans(nn.Module):
             return depth
         return torch.cat([rgb, depth], dim=1)
 
+    @property
+    def mask_head_reads_input_only(self) -> bool:
+        """Whether the transparency head reads the network's input alone (``unet``), so
+        that :meth:`mask_logit` can run it without the depth network."""
+        return self.mask_head and self.mask_head_inputs == "unet"
+
+    def mask_logit(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The transparency logit (N,1,H,W) alone, without the depth network: for a head
+        that reads the input only (:attr:`mask_head_reads_input_only`); the same values
+        as the second channel of :meth:`forward`'s output. Inputs as for ``forward``."""
+        if not self.mask_head_reads_input_only:
+            raise ValueError("mask_logit needs a transparency head that reads the input "
+                             "only (mask_head_inputs='unet')")
+        check_inputs(rgb, depth)
+        x, size = pad_to_multiple(self._network_input(rgb, depth), self.SIZE_MULTIPLE,
+                                  self.pad_mode)
+        return crop_to(self.mask_final(x), size)
+
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """rgb (N,3,H,W) in [0,1], depth (N,1,H,W) metres (0 = missing) -> (N,1,H,W)
         metres, for any H, W >= 32; with ``mask_head`` (N,2,H,W): depth metres and the
@@ -335,11 +374,17 @@ class TodeTrans(nn.Module):
         head_out = float32_layer(self.final[3], hidden)
         correction = crop_to(head_out, size)
         if self.residual:
-            base = fill_missing_depth(depth) if self.residual == "filled" else depth
+            base = depth
+            if self.residual in ("filled", "filled-smooth"):
+                base = fill_missing_depth(depth, interpolation="nearest"
+                                          if self.residual == "filled" else "bilinear")
             correction = correction + base.to(correction.dtype)
         out = self.final[4](correction)
         if not self.mask_head:
             return out
+        if isinstance(self.mask_final, MaskUNetHead):
+            logit = crop_to(self.mask_final(x, (f1, f2, f3)), size)
+            return torch.cat([out, logit], dim=1)
         if isinstance(self.mask_final, MaskPyramidHead):
             logit = crop_to(self.mask_final(features, (f1, f2, f3, f4), x), size)
             return torch.cat([out, logit], dim=1)
@@ -357,7 +402,7 @@ def mask_logit_conv(model: TodeTrans) -> nn.Conv2d:
     head = getattr(model, MASK_HEAD_MODULE, None)
     if head is None:
         raise ValueError("the model has no transparency head (mask_head)")
-    return head.logit_conv if isinstance(head, MaskPyramidHead) else head[-1]
+    return head.logit_conv if isinstance(head, MaskPyramidHead | MaskUNetHead) else head[-1]
 
 
 def _init_weights(module: nn.Module) -> None:

@@ -1,0 +1,62 @@
+# The separate mask network of issue #31: tode-synth-160's depth network, frozen (every
+# weight and BatchNorm statistic as shipped), under the smooth hole fill (residual:
+# filled-smooth, the same weights; docs/model.md), with a U-Net transparency head of its own
+# on the colour, the raw depth and its validity (mask_head_inputs: unet, 0.94 M parameters,
+# no layer shared with the depth network). Only the head trains, so training steps skip the
+# depth network's forward pass (tode.engine.module: head_only); validation runs all of it.
+# Data: the photographic renders (RENDERER_VERSION 4: opaque vessels, glass-free scenes,
+# hard negatives, denoised colour through a camera model), rendered at twice the training
+# size and read at 160x120, with a seed no earlier stage rendered with, so that `val`
+# holds scenes no stage of the model ever trained on:
+#   tode synth --out data/photo320 --frames 2400 --width 320 --height 240 --spp 4 --views 2 \
+#       --seed 23 --sensor mix --workers 2
+#   tode train --config configs/pretrained-mask-unet.yaml --data synthetic=data/photo320
+# (resumable with --resume auto). The checkpoint is chosen by the validation mask IoU on
+# `val` (never a test split); its threshold by tode.engine.calibrate on the same split.
+run_dir: runs/pretrained-mask-unet
+seed: 11
+deterministic: false
+model:
+  name: tode
+  options: {residual: filled-smooth, mask_head: true, mask_head_inputs: unet}
+  init: tode-synth-160
+  train_only: [mask_final]
+loss:
+  depth_loss: rmse
+  beta: 0.1
+  # BCE beside a soft Dice term: glass is a few per cent of a frame and absent from the
+  # glass-free scenes
+  mask_weight: 1.0
+  dice_weight: 1.0
+data:
+  train:
+    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435, mask_policy: objects}}
+  val:
+    - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
+  size: [160, 120]
+  depth_range: [0.3, 1.5]
+  rgb_resize: area
+  augment: true
+  # strong photometric augmentation (hue, contrast, gamma, white balance, greyscale, blur,
+  # noise, JPEG, cutout) for synthetic-to-real transfer
+  photometric: 0.8
+  batch_size: 8
+  workers: 1
+optim:
+  lr: 1.0e-3
+  weight_decay: 0.05
+schedule:
+  milestones: [10]
+  gamma: 0.1
+trainer:
+  epochs: 14
+  max_minutes: 80
+  val_every_n_epochs: 1
+  monitor: val/mask_iou
+  precision: "32"
+  accelerator: cpu
+  devices: 1
+  log_every_n_steps: 20
+  checkpoint_every_n_steps: 50
+eval:
+  protocol: transcg
