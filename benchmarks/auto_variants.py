@@ -39,6 +39,7 @@ from pretrained import D435, MM_PER_M, REAL, d435_mask, read_synth_frame
 
 from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
 from tode.deploy import DepthCompleter
+from tode.deploy.modes import EXACT_MODE
 from tode.deploy.policies import (
     ANCHOR_SIGMA_PX,
     AUTO_REFERENCE_SIDE_PX,
@@ -208,7 +209,7 @@ def main() -> None:
     parser.add_argument("--write", action="store_true", help="record it in BENCHMARKS.md")
     args = parser.parse_args()
     name = args.checkpoint or DEFAULT_PRETRAINED
-    completer = DepthCompleter.from_checkpoint(checkpoint_path(name))
+    completer = DepthCompleter.from_checkpoint(checkpoint_path(name), mode=EXACT_MODE.name)
     if not completer.mask_head:
         parser.error(f"{name} has no mask head: the auto policy needs one")
     tables = [line for split in args.splits

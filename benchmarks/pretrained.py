@@ -39,6 +39,7 @@ from bench_report import ROOT, command_line, machine_line, update_section
 from tode.data import open_dataset
 from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
 from tode.deploy import DepthCompleter
+from tode.deploy.modes import EXACT_MODE
 from tode.engine.evaluate import Method, evaluate, fill_method, format_table, model_method
 from tode.engine.fills import fill_batch
 from tode.metrics import MASK_KEYS, MASK_THRESHOLD, compute_metrics, pooled_mask_scores, valid_gt
@@ -319,7 +320,7 @@ def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
 
 def latency(checkpoint: Path) -> dict[str, float]:
     """Median seconds per 1280x720 frame through DepthCompleter (torch, CPU)."""
-    completer = DepthCompleter.from_checkpoint(checkpoint)
+    completer = DepthCompleter.from_checkpoint(checkpoint, mode=EXACT_MODE.name)
     rgb = read_rgb(REAL / D435 / "rgb.png")
     raw_mm = read_depth_png_units(REAL / D435 / "depth.png")
     times = []
@@ -459,12 +460,12 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.write_fixture:
         write_fixture(args.data)
-    completers = {NEW: DepthCompleter.from_checkpoint(checkpoint)}
+    completers = {NEW: DepthCompleter.from_checkpoint(checkpoint, mode=EXACT_MODE.name)}
     before = args.before if args.before is not None and args.before.is_file() else None
     if before is not None:
-        completers[OLD] = DepthCompleter.from_checkpoint(before)
+        completers[OLD] = DepthCompleter.from_checkpoint(before, mode=EXACT_MODE.name)
     also = dict(_labelled(item) for item in args.also)
-    completers.update({label: DepthCompleter.from_checkpoint(path)
+    completers.update({label: DepthCompleter.from_checkpoint(path, mode=EXACT_MODE.name)
                        for label, path in also.items()})
     results = {"checkpoint": _shown(checkpoint), "weights_sha256": sha256(checkpoint),
                "before": None if before is None else _shown(before),

@@ -83,7 +83,9 @@ def test_bad_arguments_of_from_checkpoint_are_input_errors(checkpoint, tmp_path)
              (dict(batch_size=0), "batch_size must be a whole number >= 1"),
              (dict(policy="keep"),
               "policy must be one of auto, auto-anchored, replace, fill-mask, fill-missing"),
-             (dict(precision="f16"), "needs a CUDA device"),
+             (dict(engine="torch", precision="f16"), "needs a CUDA device"),
+             (dict(mode="torch-f33"), "mode must be one of torch-f32, torch-bf16"),
+             (dict(mode="torch-f32", engine="torch"), "give either mode or engine"),
              (dict(engine="onnxruntime", onnx=tmp_path / "none.onnx"), "ONNX file not found")]
     for options, message in cases:
         with pytest.raises(InputError, match=message):
@@ -91,8 +93,8 @@ def test_bad_arguments_of_from_checkpoint_are_input_errors(checkpoint, tmp_path)
 
 
 def test_torch_runner_follows_the_interface_and_bf16_returns_float32(checkpoint) -> None:
-    reference = DepthCompleter.from_checkpoint(checkpoint)
-    bf16 = DepthCompleter.from_checkpoint(checkpoint, precision="bf16")
+    reference = DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")
+    bf16 = DepthCompleter.from_checkpoint(checkpoint, mode="torch-bf16")
     runner = bf16.runner
     assert isinstance(runner, TorchRunner) and runner.model_config["name"] == "tode"
     assert runner.preprocessing == Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE)
@@ -119,7 +121,7 @@ def test_onnx_engine_exports_a_checkpoint_itself(checkpoint, tmp_path, monkeypat
     assert completer.model_config["name"] == "tode"
     # the export records the checkpoint's preprocessing, which its runner exposes
     assert completer.runner.preprocessing == load_checkpoint(checkpoint).preprocessing
-    reference = DepthCompleter.from_checkpoint(checkpoint)
+    reference = DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")
     for seed in (2, 3):
         frame = _frame(seed)
         expected = reference(*frame, depth_scale=1000.0)
@@ -136,9 +138,10 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
     # the network everywhere: under the head's default "auto" a mask near 0.5 could pick
     # the raw depth in one engine and the network in another
     options = dict(depth_scale=1000.0, policy="replace")
-    reference = DepthCompleter.from_checkpoint(head_checkpoint).complete(rgb, depth, **options)
+    reference = DepthCompleter.from_checkpoint(head_checkpoint, mode="torch-f32").complete(
+        rgb, depth, **options)
     completers = {"torch bf16": DepthCompleter.from_checkpoint(head_checkpoint,
-                                                                precision="bf16")}
+                                                                mode="torch-bf16")}
     for engine in ("onnxruntime", "openvino"):
         completers[engine] = DepthCompleter.from_checkpoint(head_checkpoint, engine=engine,
                                                             onnx=onnx_path, threads=1)
@@ -166,11 +169,11 @@ def test_the_mask_head_runs_in_every_engine(head_checkpoint, checkpoint, tmp_pat
             torch.from_numpy(small_rgb.astype(np.float32) / 255).permute(2, 0, 1)[None],
             torch.from_numpy(small_depth.astype(np.float32) / 1000)[None, None])
     # policy replace: the network's depth itself (auto would keep the valid raw depth)
-    small = DepthCompleter.from_checkpoint(head_checkpoint).complete(
+    small = DepthCompleter.from_checkpoint(head_checkpoint, mode="torch-f32").complete(
         small_rgb, small_depth, depth_scale=1000.0, policy="replace")
     np.testing.assert_allclose(small.depth, out[0, 0].clamp(*DEPTH_RANGE).numpy(), atol=1e-6)
     np.testing.assert_allclose(small.mask, torch.sigmoid(out[0, 1]).numpy(), atol=1e-6)
-    no_head = DepthCompleter.from_checkpoint(checkpoint)
+    no_head = DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")
     assert not no_head.mask_head and no_head.complete(rgb, depth, depth_scale=1000.0).mask is None
 
 

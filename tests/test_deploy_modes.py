@@ -14,13 +14,15 @@ from tode.cli import main as tode_main
 from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy import cache as cache_module
-from tode.deploy.cli_complete import mode_line, resolve_mode
 from tode.deploy.cpu import CpuInfo, current_cpu, family_key, native_precisions, read_cpuinfo
 from tode.deploy.modes import (
     DEFAULT_CUDA_MODE,
     FALLBACK_ORDER,
     UNMEASURED_DEFAULT,
     Mode,
+    ModeChoice,
+    choose_mode,
+    default_choice,
     default_mode,
     fastest_preserving,
     is_accuracy_preserving,
@@ -128,17 +130,22 @@ def test_help_lists_the_measured_modes_with_their_cost(capsys: pytest.CaptureFix
 
 
 def test_the_stderr_line_says_which_precision_ran() -> None:
-    line = mode_line("tode complete", "openvino", "bf16", None, "f32")
-    assert line == ("tode complete: mode openvino-bf16 (as asked; asked for bf16, computes in "
-                    "f32 on this CPU)")
-    int8 = mode_line("tode complete", "openvino", "int8", "why", "int8")
+    line = ModeChoice(Mode("openvino", "bf16"), None).describe("f32")
+    assert line == "mode openvino-bf16 (as asked; asked for bf16, computes in f32 on this CPU)"
+    int8 = ModeChoice(Mode("openvino", "int8"), "why").describe("int8")
     assert int8.endswith("computes in int8 in the decoder's first three stages, f32 "
                          "elsewhere)")
     # --precision without --engine: the engine is the default's, the precision the user's
-    asked = mode_line("tode complete", "openvino", "f16", "the fastest", "f16",
-                      precision_asked=True)
-    assert asked == ("tode complete: mode openvino-f16 (engine of the default mode, the "
-                     "fastest; precision as asked; computes in f16)")
+    asked = ModeChoice(Mode("openvino", "f16"), "the fastest", precision_asked=True)
+    assert asked.describe("f16") == ("mode openvino-f16 (engine of the default mode, the "
+                                     "fastest; precision as asked; computes in f16)")
+
+
+def resolve_mode(engine: str | None, precision: str | None, device: str,
+                 cpu: CpuInfo | None = None) -> tuple[str, str]:
+    """The (engine, precision) that :func:`choose_mode` picks from the flags alone."""
+    mode = choose_mode(None, engine, precision, device, cpu).mode
+    return mode.engine, mode.precision
 
 
 def test_unset_flags_resolve_to_this_cpus_default_mode() -> None:
@@ -294,7 +301,6 @@ def test_int8_quantizes_the_export_and_keeps_the_listed_layers_in_float(
 
 
 def test_int8_is_a_default_only_for_a_checkpoint_with_its_calibration(tmp_path: Path) -> None:
-    from tode.deploy.cli_complete import default_choice
     from tode.deploy.quantize import calibration_path
 
     rows = [_row("openvino-f32", EPYC, 70.0), _row("openvino-int8", EPYC, 40.0)]

@@ -109,7 +109,7 @@ def frames() -> Frames:
 
 @pytest.fixture(scope="module")
 def f32(frames: Frames) -> np.ndarray:
-    return _complete(DepthCompleter.from_pretrained(), frames)
+    return _complete(DepthCompleter.from_pretrained(mode="torch-f32"), frames)
 
 
 def test_the_check_reaches_every_verdict_modes_json_records(frames: Frames,
@@ -131,7 +131,7 @@ def test_the_check_reaches_every_verdict_modes_json_records(frames: Frames,
 
 
 def test_torch_bf16_keeps_accuracy_on_trained_weights(frames: Frames, f32: np.ndarray) -> None:
-    got = _complete(DepthCompleter.from_pretrained(precision="bf16"), frames)
+    got = _complete(DepthCompleter.from_pretrained(mode="torch-bf16"), frames)
     assert got.dtype == np.float32
     verdict = check(got, f32, frames)
     assert verdict.max_diff_m > 0, "bf16 gave float32's output bit for bit: not bf16"

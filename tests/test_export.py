@@ -83,7 +83,7 @@ def test_runners_of_an_export_expose_the_checkpoints_preprocessing(exported,
     extra = {"tode.json": ""}
     torch.jit.load(str(ts_path), _extra_files=extra)
     assert json.loads(json.loads(extra["tode.json"])["tode.data"]) == recorded.to_dict()
-    completer = DepthCompleter.from_checkpoint(onnx_path)
+    completer = DepthCompleter.from_checkpoint(onnx_path, engine="onnxruntime")
     assert completer.preprocessing == recorded == completer.runner.preprocessing
 
 
@@ -101,8 +101,9 @@ def test_onnx_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (61, 83, 3), dtype=np.uint8)
     depth = rng.integers(300, 1400, (61, 83)).astype(np.uint16)
-    torch_out = DepthCompleter.from_checkpoint(checkpoint)(rgb, depth, depth_scale=1000.0)
-    from_onnx = DepthCompleter.from_checkpoint(onnx_path)
+    torch_out = DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")(
+        rgb, depth, depth_scale=1000.0)
+    from_onnx = DepthCompleter.from_checkpoint(onnx_path, engine="onnxruntime")
     assert from_onnx.size == (NET_W, NET_H) and from_onnx.depth_range == (0.1, 5.0)
     assert np.abs(from_onnx(rgb, depth, depth_scale=1000.0) - torch_out).max() < TOLERANCE_M
     with pytest.raises(InputError, match="engine must be one of torch, onnxruntime, openvino"):
@@ -127,7 +128,7 @@ def test_openvino_engine_of_the_completer(exported, tmp_path, capsys) -> None:
     rng = np.random.default_rng(1)
     frames = [(rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
                rng.integers(300, 1400, (h, w)).astype(np.uint16)) for h, w in ((61, 83), (48, 64))]
-    reference = DepthCompleter.from_checkpoint(checkpoint)
+    reference = DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")
     completer = DepthCompleter.from_checkpoint(onnx_path, engine="openvino", threads=1)
     assert completer.size == (NET_W, NET_H) and completer.depth_range == (0.1, 5.0)
     for rgb, depth in frames:

@@ -352,7 +352,7 @@ def completer(tmp_path_factory: pytest.TempPathFactory) -> DepthCompleter:
     path = tmp_path_factory.mktemp("fuzz-ckpt") / "tiny.safetensors"
     save_checkpoint(build_model("tode").eval(), path,
                     Preprocessing(size=(NET_W, NET_H), depth_range=DEPTH_RANGE))
-    return DepthCompleter.from_checkpoint(path)
+    return DepthCompleter.from_checkpoint(path, mode="torch-f32")
 
 
 # ---------------------------------------------------------------- arrays

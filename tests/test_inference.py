@@ -17,8 +17,8 @@ from tode.cli import main as tode_main
 from tode.data.preprocess import Preprocessing
 from tode.deploy import DepthCompleter
 from tode.deploy import completer as completer_module
-from tode.deploy.cli_complete import default_choice
 from tode.deploy.completer import DEFAULT_BATCH_SIZE
+from tode.deploy.modes import default_choice
 from tode.deploy.outputs import MANIFEST_NAME
 from tode.deploy.policies import auto_weight
 from tode.errors import InputError
@@ -56,7 +56,7 @@ def head_checkpoint(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def completer(checkpoint) -> DepthCompleter:
-    return DepthCompleter.from_checkpoint(checkpoint)
+    return DepthCompleter.from_checkpoint(checkpoint, mode="torch-f32")
 
 
 def _frame(w: int, h: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +152,7 @@ def test_policies(completer) -> None:
 
 def test_auto_is_the_default_of_a_mask_head_and_keeps_the_raw_depth_exactly(
         head_checkpoint) -> None:
-    completer = DepthCompleter.from_checkpoint(head_checkpoint)
+    completer = DepthCompleter.from_checkpoint(head_checkpoint, mode="torch-f32")
     assert completer.mask_head and completer.policy == "auto"
     rgb, depth_mm = _frame(90, 70, seed=21)
     depth_mm[:6, -6:] = 7000  # beyond the 5 m range
@@ -266,6 +266,35 @@ def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> 
     assert load_completer(live, "tode live").batch_size == DEFAULT_BATCH_SIZE
 
 
+def test_the_api_runs_the_commands_default_mode_and_exact_f32_when_asked(checkpoint, capsys
+                                                                        ) -> None:
+    from tode.deploy.cli_complete import _build_parser, load_completer
+    from tode.deploy.modes import EXACT_MODE
+    from tode.deploy.runners import TorchRunner
+
+    args = _build_parser().parse_args(["--checkpoint", str(checkpoint), "--rgb", "a.png",
+                                       "--depth", "b.png", "--out", "o"])
+    command = load_completer(args, "tode complete")
+    line = capsys.readouterr().err.strip()
+    api = DepthCompleter.from_checkpoint(checkpoint)
+    here = default_choice(checkpoint=Path(checkpoint))
+    assert api.mode == command.mode == here.mode.name
+    assert api.mode_description.startswith(f"mode {here.mode.name} (default: {here.reason}")
+    assert line == f"tode complete: {api.mode_description}"  # the line the command prints
+    assert type(api.runner) is type(command.runner)
+    exact = DepthCompleter.from_checkpoint(checkpoint, mode=EXACT_MODE.name)
+    assert exact.mode == "torch-f32" and isinstance(exact.runner, TorchRunner)
+    assert exact.runner.precision_ran == "f32"
+    assert exact.mode_description == "mode torch-f32 (as asked; computes in f32)"
+    rgb, depth_mm = _frame(NET_W, NET_H, seed=12)
+    with torch.no_grad():
+        model = exact.runner.model
+        out = model(torch.from_numpy(rgb.astype(np.float32) / 255).permute(2, 0, 1)[None],
+                    torch.from_numpy(depth_mm.astype(np.float32) / 1000)[None, None])
+    np.testing.assert_allclose(exact(rgb, depth_mm, depth_scale=1000.0, policy="replace"),
+                               out[0, 0].clamp(*DEPTH_RANGE).numpy(), rtol=0, atol=1e-6)
+
+
 def test_bad_inputs_raise_input_error(completer) -> None:
     rgb, depth_mm = _frame(40, 40, seed=11)
     metres = depth_mm.astype(np.float32) / 1000
@@ -325,10 +354,9 @@ def test_cli_single_pair_outputs(tmp_path, checkpoint, capsys) -> None:
     assert sorted(p.name for p in out.iterdir()) == [
         "cap.ply", "cap_depth.exr", "cap_depth.npy", "cap_depth.png", "cap_viz.png",
         MANIFEST_NAME]
-    # the command's default mode, through the API
-    mode = default_choice(checkpoint=Path(checkpoint)).mode
-    default = DepthCompleter.from_checkpoint(checkpoint, engine=mode.engine,
-                                             precision=mode.precision)
+    # the command's default mode is the API's
+    default = DepthCompleter.from_checkpoint(checkpoint)
+    assert default.mode == default_choice(checkpoint=Path(checkpoint)).mode.name
     expected = default(rgb, depth_mm, depth_scale=1000.0)
     np.testing.assert_array_equal(np.load(out / "cap_depth.npy"), expected)
     png = cv2.imread(str(out / "cap_depth.png"), cv2.IMREAD_UNCHANGED)
@@ -359,7 +387,7 @@ def test_cli_writes_the_mask_of_a_mask_head_model(tmp_path, head_checkpoint, cap
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == ["cap_depth.png", "cap_mask.png",
                                                      "cap_viz.png", MANIFEST_NAME]
-    expected = DepthCompleter.from_checkpoint(head_checkpoint).complete(
+    expected = DepthCompleter.from_checkpoint(head_checkpoint, mode="torch-f32").complete(
         rgb, depth_mm, depth_scale=1000.0)
     png = cv2.imread(str(out / "cap_mask.png"), cv2.IMREAD_UNCHANGED)
     assert png.dtype == np.uint8 and png.shape == depth_mm.shape

@@ -398,8 +398,12 @@ def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkey
     asked: list[str] = []
 
     def from_checkpoint(_path, _device="cpu", **options):
+        from tode.deploy.modes import EXACT_MODE, ModeChoice
+
         asked.append(options["upsample"])
-        return DepthCompleter(ConstantRunner(), (64, 48), upsample=options["upsample"])
+        completer = DepthCompleter(ConstantRunner(), (64, 48), upsample=options["upsample"])
+        completer.mode_choice = ModeChoice(EXACT_MODE, None)
+        return completer
 
     monkeypatch.setattr(DepthCompleter, "from_checkpoint", from_checkpoint)
     items = frames(1)

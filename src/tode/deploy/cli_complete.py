@@ -27,7 +27,12 @@ pair). Each frame is decoded and resized once (:meth:`Reader.prepare`, then
 
 A run gives all of its outputs or none: they are written into a temporary folder beside
 ``--out`` (:func:`tode.fileio.staged_folder`) and moved into ``--out`` when every frame is
-done; a bad input (with ``--on-error raise``), a failed write or Ctrl-C removes them.
+done; a bad input (with ``--on-error raise``), a failed write or Ctrl-C removes them. A
+run with ``--shard K/N`` (its share of a folder's frames, :func:`tode.scale.shard_of`) or
+``--executor ray`` (Ray actors, :func:`tode.scale.ray_map`, the model loaded once per
+actor in the mode this process pinned) publishes each frame as it is written instead
+(:func:`publish_frames`), so that several of them can write into one ``--out`` and a
+killed one leaves whole frames (docs/scale.md).
 
 Nothing the user has is overwritten (:mod:`tode.deploy.outputs`): an output that would be
 an input (the same file, or the same name but for letter case) is refused before the model
@@ -43,13 +48,13 @@ import contextlib
 import sys
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tode.cli_args import EXIT_OK, parse_on_error
+from tode.cli_args import EXIT_OK, SHARD_METAVAR, parse_on_error, parse_shard
 from tode.errors import InputError
 
 if TYPE_CHECKING:
@@ -236,6 +241,7 @@ def _build_parser() -> argparse.ArgumentParser:
     from tode.deploy.completer import DEFAULT_BATCH_SIZE
     from tode.deploy.modes import modes_help
     from tode.robots import cli_bag
+    from tode.scale import EXECUTORS, LOCAL, RAY_INSTALL_HINT
 
     parser = argparse.ArgumentParser(prog="tode complete",
                                      description="Complete the depth of your own RGB-D captures.",
@@ -268,6 +274,16 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="treat NaN/inf depth as missing instead of refusing the file")
     parser.add_argument("--on-error", type=parse_on_error, default="raise", metavar="raise|skip",
                         help="folder mode: stop at a bad frame (default) or skip and count it")
+    parser.add_argument("--shard", type=parse_shard, default=None, metavar=SHARD_METAVAR,
+                        help="folder mode: complete only share i (0-based) of N, e.g. one task "
+                        "of a job array: frame NAME is in share sha256(NAME) mod N; shards may "
+                        "run at once into one --out, each frame published as it is written "
+                        "(docs/scale.md)")
+    parser.add_argument("--executor", choices=EXECUTORS, default=LOCAL,
+                        help="folder mode: where the frames are completed: local (this "
+                        "process, default) or ray (Ray actors on the cluster ray.init() "
+                        "reaches, each loading the model once in the mode chosen here; "
+                        f"{RAY_INSTALL_HINT}; --out on a file system every node shares)")
     add_overwrite_argument(parser)
     cli_bag.add_arguments(parser)
     return parser
@@ -302,59 +318,6 @@ def _check_out(out: Path) -> None:
             if not parent.is_dir():
                 raise InputError(f"{parent}: output folder is a file")
             return
-
-
-def resolve_mode(engine: str | None, precision: str | None, device: str,
-                 cpu: Any = None, checkpoint: Path | None = None) -> tuple[str, str]:
-    """(engine, precision) from the flags: unset ones from the default mode of this CPU
-    for ``checkpoint`` (:func:`tode.deploy.modes.default_mode`; ``cpu``: a
-    :class:`tode.deploy.cpu.CpuInfo` instead of this machine's; int8 only for a checkpoint
-    with its calibration), or ``DEFAULT_CUDA_MODE`` on a CUDA device; a precision the user
-    did not give is f32 with an engine they chose."""
-    from tode.deploy.modes import DEFAULT_CUDA_MODE
-    from tode.deploy.runners import DEFAULT_PRECISION
-
-    if engine is not None:
-        return engine, precision or DEFAULT_PRECISION
-    default = (DEFAULT_CUDA_MODE if str(device).startswith("cuda")
-               else default_choice(cpu, checkpoint).mode)
-    return default.engine, precision or default.precision
-
-
-def default_choice(cpu: Any = None, checkpoint: Path | None = None) -> Any:
-    """This CPU's default :class:`tode.deploy.modes.Choice` for ``checkpoint`` (int8 only
-    when its calibration lies beside it, :func:`tode.deploy.quantize.calibration_path`)."""
-    from tode.deploy.modes import default_mode
-    from tode.deploy.quantize import calibration_path
-    from tode.deploy.runners import INT8
-
-    def available(mode: Any) -> bool:
-        return mode.precision != INT8 or (checkpoint is not None
-                                          and calibration_path(checkpoint).is_file())
-
-    return default_mode(cpu, available=available)
-
-
-#: what an int8 mode computes in: only part of the network is quantized
-#: (:mod:`tode.deploy.quantize`)
-INT8_RAN = "int8 in the decoder's first three stages, f32 elsewhere"
-
-
-def mode_line(prog: str, engine: str, precision: str, chosen: str | None,
-              precision_ran: str, precision_asked: bool = False) -> str:
-    """The stderr line naming the mode that runs: ``chosen`` is why it was chosen (None:
-    the user's flags), ``precision_ran`` what the engine really computes in;
-    ``precision_asked``: the user gave the precision and the engine was chosen."""
-    from tode.deploy.runners import INT8
-
-    if chosen and precision_asked:
-        why = f"engine of the default mode, {chosen}; precision as asked"
-    else:
-        why = f"default: {chosen}" if chosen else "as asked"
-    computes = INT8_RAN if precision_ran == INT8 else precision_ran
-    ran = (f"computes in {computes}" if precision_ran == precision
-           else f"asked for {precision}, computes in {computes} on this CPU")
-    return f"{prog}: mode {engine}-{precision} ({why}; {ran})"
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -419,7 +382,8 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
     :func:`add_model_arguments` ask for: without ``--checkpoint`` (or with a bundled
     model's name) the bundled model, ``batch_size`` frames per forward pass (None:
     :data:`~tode.deploy.completer.DEFAULT_BATCH_SIZE`). One stderr line after ``prog``
-    names the bundled model (when one is used) and the mode (:func:`mode_line`), unless
+    names the bundled model (when one is used) and the mode
+    (:attr:`~tode.deploy.completer.DepthCompleter.mode_description`), unless
     the user named the mode and it computes in the precision asked for; with ``notes``
     the line is appended there instead (for the caller to print once the inputs are
     checked, so that a bad input stays a one-line error)."""
@@ -432,24 +396,19 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
     if checkpoint != Path(name):
         bundled = (f"using the bundled model {name} ({checkpoint.name}; --checkpoint to "
                    "choose another); ")
-    engine, precision = resolve_mode(args.engine, args.precision, args.device,
-                                     checkpoint=checkpoint)
-    chosen = None
-    if args.engine is None and not str(args.device).startswith("cuda"):
-        chosen = default_choice(checkpoint=checkpoint).reason
-    if args.threads and engine == "torch":  # the ONNX engines take their threads themselves
-        import torch
-
-        torch.set_num_threads(args.threads)
     completer = DepthCompleter.from_checkpoint(
-        checkpoint, args.device, engine=engine, precision=precision,
+        checkpoint, args.device, engine=args.engine, precision=args.precision,
         policy=args.policy, threads=args.threads, onnx=args.onnx,
         batch_size=batch_size or DEFAULT_BATCH_SIZE,
         upsample=args.upsample)
-    ran = getattr(completer.runner, "precision_ran", precision)
-    if bundled or chosen or ran != precision:  # a mode the user named and got: quiet
-        line = mode_line(prog, engine, precision, chosen, ran, args.precision is not None)
-        line = line.replace(f"{prog}: ", f"{prog}: {bundled}", 1)
+    choice = completer.mode_choice
+    if args.threads and choice.mode.engine == "torch":  # the ONNX engines take theirs
+        import torch
+
+        torch.set_num_threads(args.threads)
+    ran = getattr(completer.runner, "precision_ran", choice.mode.precision)
+    if bundled or choice.reason or ran != choice.mode.precision:  # named and got: quiet
+        line = f"{prog}: {bundled}{completer.mode_description}"
         if notes is None:
             print(line, file=sys.stderr)
         else:
@@ -498,6 +457,175 @@ def _check_names(frames: list[Frame]) -> None:
         seen.add(frame.name)
 
 
+@dataclass(frozen=True)
+class FolderJob:
+    """What every process completing frames of one ``tode complete`` run into ``out``
+    needs besides the model: how frames are read, the settings digest recorded with each
+    output (:func:`run_settings`), the outputs asked for and the ``--on-error`` rule."""
+
+    out: Path
+    reader: Reader
+    settings: str
+    exr: bool
+    npy: bool
+    viz: bool
+    ply: bool
+    on_error: str
+
+    def outputs(self, frame: Frame, folder: Path, mask: bool = True) -> dict[str, Path]:
+        """The frame's output files in ``folder``: the ones checked and recorded are the
+        ones written (a point cloud where the intrinsics are known, every frame alike)."""
+        return _output_paths(folder, frame.name, self.exr, self.npy, self.viz, self.ply, mask)
+
+
+#: what :func:`completions` yields per completed frame
+Completed = tuple[Frame, "Capture", Any]
+
+
+def completions(completer: DepthCompleter, frames: list[Frame], job: FolderJob,
+                on_skip: Any) -> Iterator[Completed]:
+    """Each frame read, decoded and resized once and completed, in order, as (frame,
+    capture, :class:`~tode.deploy.completer.Completion`); a bad frame raises InputError
+    with ``--on-error raise``, else ``on_skip(error)`` is called and it is left out."""
+    # the frames read and not yet completed, in order: complete_prepared yields their
+    # completions in the order it takes them from prepared()
+    pending: deque[tuple[Frame, Capture]] = deque()
+
+    def prepared() -> Iterator[PreparedFrame]:
+        for frame in frames:
+            try:
+                capture, item = job.reader.prepare(frame, completer)
+            except InputError as err:
+                if job.on_error == "raise":
+                    raise
+                on_skip(err)
+                continue
+            pending.append((frame, capture))
+            yield item
+
+    for completion in completer.complete_prepared(prepared()):
+        frame, capture = pending.popleft()
+        yield frame, capture, completion
+
+
+def passed_through_note(frame: Frame, completer: DepthCompleter) -> str:
+    """The stderr line of a frame with no raw depth inside the model's range."""
+    lo, hi = completer.depth_range
+    return (f"tode complete: {frame.depth}: no raw depth inside the model's {lo:g}-{hi:g} m: "
+            "written as it was read (a wrong --depth-scale?)")
+
+
+#: the prefix of the folder inside ``--out`` where a publishing run writes each frame
+#: before it moves the frame's files into place
+PUBLISH_STAGE_PREFIX = ".tode-frame-"
+
+
+def publish_frames(completer: DepthCompleter, frames: list[Frame], job: FolderJob,
+                   record: Any, on_skip: Any) -> Iterator[Completed]:
+    """Complete ``frames`` and publish each one as soon as its files are written
+    (:meth:`tode.deploy.outputs.OutputRecord.publish`: written whole into a temporary
+    folder inside ``--out``, recorded, renamed into place), so that several processes
+    can write into one folder and a killed one leaves whole frames only; yields what
+    :func:`completions` yields, after the frame is published."""
+    import shutil
+    import tempfile
+
+    job.out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=PUBLISH_STAGE_PREFIX, dir=job.out))
+    try:
+        for frame, capture, completion in completions(completer, frames, job, on_skip):
+            paths = job.outputs(frame, stage, completion.mask is not None)
+            write_outputs(paths, capture, completion, completer.depth_range)
+            record.publish(frame.name, paths.values(), job.settings)
+            yield frame, capture, completion
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """The model of a run as every worker of ``--executor ray`` loads it: the checkpoint
+    file, the mode the driver pinned (``engine-precision``) and what the driver's engine
+    computes in, and the model options of :func:`add_model_arguments`."""
+
+    checkpoint: Path
+    device: str
+    mode: str
+    precision_ran: str
+    policy: str | None
+    threads: int | None
+    onnx: Path | None
+    batch_size: int
+    upsample: str
+
+    def load(self) -> DepthCompleter:
+        """The completer, in the pinned mode; InputError when this machine's engine
+        computes in another precision than the driver's (the record would not say what
+        made the outputs)."""
+        import socket
+
+        from tode.deploy.completer import DepthCompleter
+
+        completer = DepthCompleter.from_checkpoint(
+            self.checkpoint, self.device, mode=self.mode, policy=self.policy,
+            threads=self.threads, onnx=self.onnx, batch_size=self.batch_size,
+            upsample=self.upsample)
+        ran = getattr(completer.runner, "precision_ran", None)
+        if ran != self.precision_ran:
+            raise InputError(f"{socket.gethostname()}: mode {self.mode} computes in {ran} "
+                             f"here but in {self.precision_ran} where tode complete runs: "
+                             "give --engine/--precision that every node computes alike")
+        return completer
+
+
+@dataclass
+class FrameResult:
+    """What a worker reports of one frame: completed or skipped, and its stderr lines."""
+
+    done: int
+    skipped: int
+    notes: list[str]
+
+
+class FrameWorker:
+    """One Ray worker of ``tode complete --executor ray``: the model loaded once, then
+    each frame completed and published into ``--out`` (:func:`publish_frames`)."""
+
+    def __init__(self, spec: ModelSpec, job: FolderJob) -> None:
+        from tode.deploy.outputs import OutputRecord
+
+        self.completer = spec.load()
+        self.job = job
+        self.record = OutputRecord.load(job.out)
+
+    def __call__(self, frame: Frame) -> FrameResult:
+        """Complete and publish ``frame``."""
+        result = FrameResult(0, 0, [])
+
+        def skip(err: InputError) -> None:
+            result.skipped += 1
+            result.notes.append(f"tode complete: skipped: {err}")
+
+        for _, _, completion in publish_frames(self.completer, [frame], self.job, self.record,
+                                               skip):
+            result.done += 1
+            if completion.passed_through:
+                result.notes.append(passed_through_note(frame, self.completer))
+        return result
+
+
+def _check_scaling(args: argparse.Namespace) -> None:
+    """InputError for ``--shard`` / ``--executor ray`` without ``--folder`` or with
+    ``--rerun`` under Ray (its log is one process's)."""
+    from tode.scale import RAY
+
+    scaled = args.shard is not None or args.executor == RAY
+    if scaled and args.folder is None:
+        raise InputError("--shard and --executor ray complete a --folder")
+    if args.executor == RAY and args.rerun is not None:
+        raise InputError("--rerun logs the frames of one process: not with --executor ray")
+
+
 def main(argv: list[str]) -> int:
     """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
     args = _build_parser().parse_args(argv)
@@ -506,96 +634,118 @@ def main(argv: list[str]) -> int:
         from tode.robots import cli_bag
 
         return cli_bag.run(args)
+    _check_scaling(args)
     frames, intrinsics_path = _frames_from_args(args)
     if args.policy == "fill-mask" and any(f.mask is None for f in frames):
         raise InputError("--policy fill-mask needs --mask (or --pattern-mask)")
     _check_names(frames)
+    if args.shard is not None:
+        from tode.scale import select_shard
+
+        frames = select_shard(frames, args.shard, lambda frame: frame.name)
+        if not frames:  # a share of a small folder may hold none (the rule is a hash)
+            print(f"tode complete: share {args.shard[0]}/{args.shard[1]} holds none of the "
+                  "folder's frames: nothing to do", file=sys.stderr)
+            print(f"completed 0 frame(s) into {args.out}")
+            return EXIT_OK
 
     from tqdm import tqdm
 
     from tode.data.io import read_intrinsics
-    from tode.deploy.outputs import MANIFEST_NAME, OutputRecord, check_inputs_kept
+    from tode.deploy.outputs import JOURNAL_NAME, MANIFEST_NAME, OutputRecord, check_inputs_kept
     from tode.fileio import staged_folder
     from tode.robots.rerun_log import open_log
+    from tode.scale import RAY
 
-    def outputs(frame: Frame, folder: Path, mask: bool = True) -> dict[str, Path]:
-        """The frame's output files in ``folder``: the ones checked and recorded are the
-        ones written (a point cloud where the intrinsics are known, every frame alike)."""
-        return _output_paths(folder, frame.name, args.exr, args.npy, not args.no_viz,
-                             intrinsics_path is not None, mask)
-
+    nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
+    reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
+                    intrinsics_path, args.depth_scale, nonfinite)
+    job = FolderJob(args.out, reader, "", args.exr, args.npy, not args.no_viz,
+                    intrinsics_path is not None, args.on_error)
     # every check of the outputs before the model loads (a mask's name included)
     inputs = [p for f in frames for p in (f.rgb, f.depth, f.mask) if p is not None]
     check_inputs_kept([*inputs, *([intrinsics_path] if intrinsics_path else [])],
-                      [args.out / MANIFEST_NAME,
-                       *(p for f in frames for p in outputs(f, args.out).values())])
+                      [args.out / MANIFEST_NAME, args.out / JOURNAL_NAME,
+                       *(p for f in frames for p in job.outputs(f, args.out).values())])
     record = OutputRecord.load(args.out)
+    record.compact()  # the frames an earlier publishing run left in the journal
     for frame in frames:
-        record.plan(outputs(frame, args.out).values(), None, args.overwrite)
+        record.plan(job.outputs(frame, args.out).values(), None, args.overwrite)
     notes: list[str] = []
     completer = load_completer(args, "tode complete", args.batch_size, notes)
-    settings = run_settings(args, completer, intrinsics_path)
-    todo = [f for f in frames if record.plan(outputs(f, args.out, completer.mask_head).values(),
-                                             settings, args.overwrite)]
+    job = replace(job, settings=run_settings(args, completer, intrinsics_path))
+    todo = [f for f in frames if record.plan(
+        job.outputs(f, args.out, completer.mask_head).values(), job.settings, args.overwrite)]
     written_before = len(frames) - len(todo)
+    share = "" if args.shard is None else f" of share {args.shard[0]}/{args.shard[1]}"
     if not todo:
-        print(f"tode complete: every frame's outputs are in {args.out} already, with the "
-              "same settings: nothing to do (--overwrite to write them again)",
+        print(f"tode complete: every frame{share}'s outputs are in {args.out} already, with "
+              "the same settings: nothing to do (--overwrite to write them again)",
               file=sys.stderr)
         print(f"completed 0 frame(s) into {args.out}; {written_before} written before")
         return EXIT_OK
     frames = todo
-    nonfinite: NonFinite = "missing" if args.nan_as_missing else "error"
-    reader = Reader(None if intrinsics_path is None else read_intrinsics(intrinsics_path),
-                    intrinsics_path, args.depth_scale, nonfinite)
-    # on a terminal only (a log gets no bar), and wiped when it closes, so that an error
-    # stays the one line on stderr
-    bar = tqdm(total=len(frames), desc="completing", unit="frame", file=sys.stderr,
-               disable=True if len(frames) < 2 else None, leave=False)
-    # the frames read and not yet written, in order: complete_prepared yields their
-    # completions in the order it takes them from prepared()
-    pending: deque[tuple[Frame, Capture]] = deque()
-    skipped = 0
+    done = skipped = 0
+    if args.executor == RAY:
+        from tode.scale import ray_map
 
-    def prepared() -> Iterator[PreparedFrame]:
-        nonlocal skipped
-        for frame in frames:
-            try:
-                capture, item = reader.prepare(frame, completer)
-            except InputError as err:
-                if args.on_error == "raise":
-                    raise
-                bar.write(f"tode complete: skipped: {err}", file=sys.stderr)
-                skipped += 1
-                continue
-            pending.append((frame, capture))
-            yield item
-
-    done = 0
-    published: list[tuple[str, list[Path]]] = []
-    with contextlib.closing(bar), staged_folder(args.out) as stage, \
-            open_log(args.rerun) as log:
-        for completion in completer.complete_prepared(prepared()):
-            frame, capture = pending.popleft()
-            paths = outputs(frame, stage, completion.mask is not None)
-            write_outputs(paths, capture, completion, completer.depth_range)
-            published.append((frame.name, [args.out / p.name for p in paths.values()]))
-            log.log(frame.name, capture.rgb, completion)
-            if completion.passed_through:
-                lo, hi = completer.depth_range
-                bar.write(f"tode complete: {frame.depth}: no raw depth inside the model's "
-                          f"{lo:g}-{hi:g} m: written as it was read (a wrong --depth-scale?)",
-                          file=sys.stderr)
-            done += 1
-            bar.update(1)
+        mode = completer.mode_choice.mode
+        spec = ModelSpec(model_file(args), args.device, mode.name,
+                         getattr(completer.runner, "precision_ran", mode.precision),
+                         args.policy, args.threads, args.onnx, args.batch_size, args.upsample)
+        del completer  # the workers load their own
+        for result in ray_map(FrameWorker, (spec, job), frames, desc="completing",
+                              unit="frame", cpus_per_worker=float(args.threads or 1),
+                              progress=len(frames) > 1):
+            done += result.done
+            skipped += result.skipped
+            for note in result.notes:
+                print(note, file=sys.stderr)
+        record.compact()
         if not done:
             raise InputError(f"no usable frame ({skipped} skipped)")
-    for name, paths in published:
-        record.add(name, paths, settings)
-    record.save()
+    else:
+        # on a terminal only (a log gets no bar), and wiped when it closes, so that an
+        # error stays the one line on stderr
+        bar = tqdm(total=len(frames), desc="completing", unit="frame", file=sys.stderr,
+                   disable=True if len(frames) < 2 else None, leave=False)
+
+        def skip(err: InputError) -> None:
+            nonlocal skipped
+            bar.write(f"tode complete: skipped: {err}", file=sys.stderr)
+            skipped += 1
+
+        published: list[tuple[str, list[Path]]] = []
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(contextlib.closing(bar))
+            if args.shard is None:  # every output moved into --out at the end, or none
+                stage = stack.enter_context(staged_folder(args.out))
+                stream = completions(completer, frames, job, skip)
+            else:  # each frame published as it is written
+                stream = publish_frames(completer, frames, job, record, skip)
+            log = stack.enter_context(open_log(args.rerun))
+            for frame, capture, completion in stream:
+                if args.shard is None:
+                    paths = job.outputs(frame, stage, completion.mask is not None)
+                    write_outputs(paths, capture, completion, completer.depth_range)
+                    published.append((frame.name,
+                                      [args.out / p.name for p in paths.values()]))
+                log.log(frame.name, capture.rgb, completion)
+                if completion.passed_through:
+                    bar.write(passed_through_note(frame, completer), file=sys.stderr)
+                done += 1
+                bar.update(1)
+            if not done:
+                raise InputError(f"no usable frame ({skipped} skipped)")
+        for name, paths in published:
+            record.add(name, paths, job.settings)
+        if args.shard is None:
+            record.save()
+        else:
+            record.compact()
     for note in notes:  # printed once every frame is done, so that an error stays one line
         print(note, file=sys.stderr)
-    summary = f"completed {done} frame(s) into {args.out}"
+    summary = f"completed {done} frame(s){share} into {args.out}"
     if written_before:
         summary += f"; {written_before} written before with the same settings, kept"
     if skipped:

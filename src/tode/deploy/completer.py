@@ -2,6 +2,14 @@
 
 >>> completer = DepthCompleter.from_checkpoint("tode.safetensors")
 >>> depth_m = completer(rgb_uint8_hw3, depth_uint16_hw, depth_scale=1000.0)
+>>> completer.mode  # this CPU's default, tode complete's (e.g. on an AVX2-only AMD EPYC)
+'openvino-f32'
+>>> completer.mode_description.split(";")[0]
+'mode openvino-f32 (default: the fastest accuracy-preserving mode measured on this CPU'
+
+The mode (an engine at a precision, :mod:`tode.deploy.modes`) is by default the one ``tode
+complete`` picks on this CPU; ``mode="torch-f32"`` (:data:`tode.deploy.modes.EXACT_MODE`)
+gives the checkpoint's exact float32 arithmetic.
 
 What happens to a frame (``DepthCompleter.complete``; :meth:`DepthCompleter.prepare` is
 steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
@@ -53,6 +61,7 @@ from tode.data.preprocess import (
     network_inputs,
     preprocessing_of,
 )
+from tode.deploy.modes import ModeChoice, choose_mode
 from tode.deploy.policies import (
     Policy,
     check_mask_given,
@@ -61,8 +70,6 @@ from tode.deploy.policies import (
     default_policy,
 )
 from tode.deploy.runners import (
-    DEFAULT_ENGINE,
-    DEFAULT_PRECISION,
     Runner,
     RunOptions,
     check_engine,
@@ -229,6 +236,25 @@ class DepthCompleter:
         self.model_config = dict(model_config or {})
         self.batch_size = int(batch_size)
         self.upsample = check_upsample(upsample)
+        #: the mode the runner runs and why (:meth:`from_checkpoint` sets it; None for a
+        #: runner given directly)
+        self.mode_choice: ModeChoice | None = None
+
+    @property
+    def mode(self) -> str | None:
+        """The mode that runs, ``engine-precision`` (e.g. ``openvino-f32``; None for a
+        runner given directly)."""
+        return None if self.mode_choice is None else self.mode_choice.mode.name
+
+    @property
+    def mode_description(self) -> str | None:
+        """One line naming the mode, why it was chosen and the precision the engine really
+        computes in (``runner.precision_ran``): the line ``tode complete`` prints on
+        stderr; None for a runner given directly."""
+        if self.mode_choice is None:
+            return None
+        ran = getattr(self.runner, "precision_ran", self.mode_choice.mode.precision)
+        return self.mode_choice.describe(ran)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -248,8 +274,9 @@ class DepthCompleter:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike[str], device: str = "cpu", *,
-                        engine: str = DEFAULT_ENGINE, precision: str = DEFAULT_PRECISION,
-                        policy: Policy | None = None, size: tuple[int, int] | None = None,
+                        mode: str | None = None, engine: str | None = None,
+                        precision: str | None = None, policy: Policy | None = None,
+                        size: tuple[int, int] | None = None,
                         threads: int | None = None, onnx: str | os.PathLike[str] | None = None,
                         batch_size: int = DEFAULT_BATCH_SIZE,
                         upsample: Upsample = DEFAULT_UPSAMPLE) -> DepthCompleter:
@@ -260,7 +287,14 @@ class DepthCompleter:
                 ``.onnx`` written by ``tode export`` (run with ONNX Runtime unless
                 ``engine="openvino"``).
             device: torch device for the PyTorch engine.
-            engine: "torch", "onnxruntime" or "openvino" (see
+            mode: ``engine-precision`` (:func:`tode.deploy.modes.mode_names`), e.g.
+                ``"torch-f32"``, the exact float32 arithmetic of the checkpoint
+                (:data:`tode.deploy.modes.EXACT_MODE`). Default (no mode, engine or
+                precision): the mode ``tode complete`` runs on this CPU, the fastest
+                accuracy-preserving one measured (:func:`tode.deploy.modes.choose_mode`;
+                torch f32 on a CUDA device). :attr:`mode` and :attr:`mode_description` say
+                which ran.
+            engine: instead of ``mode``: "torch", "onnxruntime" or "openvino" (see
                 :data:`tode.deploy.runners.ENGINES`). The last two run an ONNX file:
                 ``path`` itself, ``onnx``, or else the checkpoint exported at the network
                 size once and kept in :func:`tode.deploy.cache.cache_dir` (no separate
@@ -268,7 +302,9 @@ class DepthCompleter:
                 Each is built through its registry entry
                 (:meth:`tode.deploy.runners.Engine.open`).
             precision: compute precision, one the engine supports (see
-                :mod:`tode.deploy.runners`; default "f32"; "int8" needs the checkpoint's
+                :mod:`tode.deploy.runners`; default "f32" with ``engine``, else the default
+                mode's; with no engine, the default mode's engine); "int8" needs the
+                checkpoint's
                 calibration beside it, :mod:`tode.deploy.quantize`). What really ran is
                 ``completer.runner.precision_ran``.
             policy: the default policy (see :data:`tode.deploy.policies.POLICIES`); None:
@@ -285,15 +321,17 @@ class DepthCompleter:
                 :meth:`complete_prepared` (default :data:`DEFAULT_BATCH_SIZE`).
             upsample: "guided" (default) or "bilinear", see :mod:`tode.deploy.upsample`.
 
-        Bad arguments (unknown engine, a precision the engine lacks, ``onnx`` with the torch
-        engine, threads < 1, ...) raise :class:`InputError`.
+        Bad arguments (unknown mode or engine, a precision the engine lacks, ``onnx`` with
+        the torch engine, threads < 1, ...) raise :class:`InputError`.
         """
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: checkpoint not found")
+        choice = choose_mode(mode, engine, precision, device, checkpoint=path)
         is_onnx = is_onnx_file(path)
-        if is_onnx and engine == "torch":
-            engine = "onnxruntime"
+        if is_onnx and choice.mode.engine == "torch":  # an ONNX file runs in ONNX Runtime
+            choice = replace(choice, mode=replace(choice.mode, engine="onnxruntime"))
+        engine, precision = choice.mode.engine, choice.mode.precision
         spec = check_engine(engine, precision, device)
         _check_count("threads", threads)
         _check_count("batch_size", batch_size)
@@ -326,14 +364,18 @@ class DepthCompleter:
         if onnx_size and size and tuple(size) != onnx_size:
             raise InputError(f"{onnx or path}: exported for {onnx_size[0]}x{onnx_size[1]}, "
                              f"not {size[0]}x{size[1]}")
-        return cls(runner, size, None, policy, config, None, batch_size, upsample)
+        completer = cls(runner, size, None, policy, config, None, batch_size, upsample)
+        completer.mode_choice = choice
+        return completer
 
     @classmethod
     def from_pretrained(cls, name: str | None = None, device: str = "cpu", **options: Any
                         ) -> DepthCompleter:
         """A completer with a model bundled in the package (no download): ``name`` from
         :func:`tode.list_pretrained` (None: the default, docs/pretrained.md); ``options``
-        as :meth:`from_checkpoint` takes them (``engine``, ``policy``, ``size``, ...)."""
+        as :meth:`from_checkpoint` takes them (``mode``, ``policy``, ``size``, ...): by
+        default the mode ``tode complete`` runs on this CPU, ``mode="torch-f32"`` for exact
+        float32."""
         from tode.pretrained import pretrained_path
 
         return cls.from_checkpoint(pretrained_path(name), device, **options)

@@ -20,6 +20,10 @@ really runs:
 3. on any other CPU (the fallback): the first mode of :data:`FALLBACK_ORDER` that is
    accuracy-preserving in every row that measured it and that this CPU runs natively;
 4. nothing measured at all: OpenVINO f32 (the same arithmetic as the checkpoint).
+
+:func:`choose_mode` applies the rule, with the flags or arguments that name a mode, for
+``tode complete`` and ``DepthCompleter.from_checkpoint`` alike (one default for the
+command and the API); :data:`EXACT_MODE` is the exact one, one argument away.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from tode.deploy.cpu import CpuInfo, current_cpu, describe, family_key, native_precisions
+from tode.deploy.runners import DEFAULT_PRECISION, ENGINE_REGISTRY, INT8
+from tode.errors import InputError
 
 MODES_FILE = Path(__file__).with_name("modes.json")
 
@@ -67,6 +73,15 @@ FALLBACK_ORDER = (Mode("openvino", "int8"), Mode("openvino", "bf16"), Mode("open
 UNMEASURED_DEFAULT = Mode("openvino", "f32")
 #: what ``tode complete`` runs on a CUDA device (no CUDA mode measured yet: the exact one)
 DEFAULT_CUDA_MODE = Mode("torch", "f32")
+#: the exact mode: the checkpoint's own float32 arithmetic in PyTorch
+#: (``DepthCompleter.from_checkpoint(..., mode=EXACT_MODE.name)``, ``tode complete --engine
+#: torch --precision f32``)
+EXACT_MODE = Mode("torch", "f32")
+#: why the CUDA default was chosen (the stderr line's phrase)
+CUDA_REASON = "the exact mode on a CUDA device (no CUDA mode is measured yet)"
+#: what an int8 mode computes in: only part of the network is quantized
+#: (:mod:`tode.deploy.quantize`)
+INT8_RAN = "int8 in the decoder's first three stages, f32 elsewhere"
 
 
 @dataclass(frozen=True)
@@ -175,6 +190,75 @@ def default_mode(cpu: CpuInfo | None = None, rows: list[dict[str, Any]] | None =
             return Choice(mode, "this CPU's speed is not measured: the first "
                           "accuracy-preserving mode it has units for")
     return Choice(UNMEASURED_DEFAULT, "no accuracy-preserving mode measured")
+
+
+@dataclass(frozen=True)
+class ModeChoice:
+    """The mode a completer runs and how it came to be: ``reason`` is why it was chosen
+    (None: the caller named the engine), ``precision_asked`` whether the caller gave the
+    precision while the engine was chosen."""
+
+    mode: Mode
+    reason: str | None
+    precision_asked: bool = False
+
+    def describe(self, precision_ran: str) -> str:
+        """One line naming the mode, why it runs and what the engine computes in
+        (``precision_ran``, e.g. f32 where bf16 was asked on a CPU without bf16 units):
+        what ``tode complete`` prints on stderr after its name."""
+        precision = self.mode.precision
+        if self.reason and self.precision_asked:
+            why = f"engine of the default mode, {self.reason}; precision as asked"
+        else:
+            why = f"default: {self.reason}" if self.reason else "as asked"
+        computes = INT8_RAN if precision_ran == INT8 else precision_ran
+        ran = (f"computes in {computes}" if precision_ran == precision
+               else f"asked for {precision}, computes in {computes} on this CPU")
+        return f"mode {self.mode.name} ({why}; {ran})"
+
+
+def default_choice(cpu: CpuInfo | None = None, checkpoint: Path | None = None) -> Choice:
+    """This CPU's default :class:`Choice` for ``checkpoint`` (int8 only when its
+    calibration lies beside it, :func:`tode.deploy.quantize.calibration_path`)."""
+    from tode.deploy.quantize import calibration_path
+
+    def available(mode: Mode) -> bool:
+        return mode.precision != INT8 or (checkpoint is not None
+                                          and calibration_path(checkpoint).is_file())
+
+    return default_mode(cpu, available=available)
+
+
+def mode_names() -> list[str]:
+    """Every ``engine-precision`` of the engine registry, e.g. ``torch-f32``."""
+    return [Mode(e.name, p).name for e in ENGINE_REGISTRY.values() for p in e.precisions]
+
+
+def choose_mode(mode: str | None, engine: str | None, precision: str | None, device: str,
+                cpu: CpuInfo | None = None, checkpoint: Path | None = None) -> ModeChoice:
+    """The mode of ``DepthCompleter.from_checkpoint`` and ``tode complete`` alike: ``mode``
+    (a name of :func:`mode_names`, e.g. ``torch-f32``, the exact one) when given;
+    else an ``engine`` given at ``precision`` (default f32); else this CPU's
+    :func:`default_choice` for ``checkpoint`` (``cpu``: a :class:`CpuInfo` instead of
+    this machine's), at ``precision`` when given, or :data:`DEFAULT_CUDA_MODE` on a CUDA
+    ``device``. InputError for an unknown mode name or a mode given with an engine or a
+    precision (checking that the engine supports the precision is the registry's,
+    :func:`tode.deploy.runners.check_engine`)."""
+    if mode is not None:
+        if engine is not None or precision is not None:
+            raise InputError(f"mode={mode!r} names the engine and the precision: give "
+                             "either mode or engine/precision")
+        if mode not in mode_names():
+            raise InputError(f"mode must be one of {', '.join(mode_names())}, got {mode!r}")
+        return ModeChoice(Mode.parse(mode), None)
+    if engine is not None:
+        return ModeChoice(Mode(engine, precision or DEFAULT_PRECISION), None)
+    if str(device).startswith("cuda"):
+        chosen = Choice(DEFAULT_CUDA_MODE, CUDA_REASON)
+    else:
+        chosen = default_choice(cpu, checkpoint)
+    return ModeChoice(Mode(chosen.mode.engine, precision or chosen.mode.precision),
+                      chosen.reason, precision is not None)
 
 
 def __getattr__(name: str) -> Any:

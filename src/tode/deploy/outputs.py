@@ -16,14 +16,25 @@ and ``tode live --out``.
    that a folder's new frames extend, goes on where it was); with other settings the run
    is refused unless ``--overwrite`` asks to replace tode's own files. Nothing else is
    ever removed, and never the folder (it may hold the inputs).
+4. **Several writers, one record.** Runs that publish frame by frame (``tode complete
+   --shard K/N``, ``--executor ray``: several processes, possibly on several machines,
+   writing into one folder) append one line per frame to :data:`JOURNAL_NAME` and move
+   the frame's files into place (:meth:`OutputRecord.publish`), under an exclusive
+   ``flock`` of :data:`LOCK_NAME`; reading the record replays the journal, and a run's
+   end folds it into :data:`MANIFEST_NAME` under the same lock
+   (:meth:`OutputRecord.compact`). Appending a line costs the same whatever the folder
+   holds (rewriting the whole record per frame would grow with it), and no writer can
+   lose another's entries.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +49,23 @@ MANIFEST_VERSION = 1
 ENTRY_KEYS = ("sha256", "settings", "frame")
 #: blocks in which output files are hashed
 HASH_BLOCK_BYTES = 1 << 20
+#: the record's journal: one JSON line per frame published since the last compaction
+JOURNAL_NAME = "tode-outputs.journal"
+#: locked (``flock``, exclusive) while the record or its journal is read or written
+LOCK_NAME = ".tode-outputs.lock"
+
+
+@contextlib.contextmanager
+def record_lock(folder: Path) -> Iterator[None]:
+    """Hold the exclusive lock of ``folder``'s record (``folder`` must exist): every
+    writer of the record and its journal, on this machine or on another one sharing the
+    file system (``flock`` on NFS needs lock support), takes it."""
+    with open(Path(folder) / LOCK_NAME, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _key(path: Path) -> str:
@@ -104,24 +132,59 @@ class OutputRecord:
         """The record's own file."""
         return self.folder / MANIFEST_NAME
 
+    @property
+    def journal(self) -> Path:
+        """The record's journal (:data:`JOURNAL_NAME`)."""
+        return self.folder / JOURNAL_NAME
+
     @classmethod
     def load(cls, folder: Path) -> OutputRecord:
-        """The record of ``folder`` (empty when there is none); InputError when it is not
-        one tode wrote."""
-        record = cls(Path(folder))
-        if not record.path.is_file():
-            return record
+        """The record of ``folder`` with its journal replayed (empty when there is
+        none), read under the folder's lock when it exists; InputError when it is not one
+        tode wrote. The lock is taken where a publishing run left its file (a run that
+        publishes nothing frame by frame adds no file to the folder)."""
+        folder = Path(folder)
+        if not (folder / LOCK_NAME).is_file():
+            return cls._read(folder)
+        with record_lock(folder):
+            return cls._read(folder)
+
+    @classmethod
+    def _read(cls, folder: Path) -> OutputRecord:
+        """The record and its journal as they are on disk (the caller holds the lock)."""
+        record = cls(folder)
+        if record.path.is_file():
+            record._read_manifest()
+        if record.journal.is_file():
+            record._replay()
+        return record
+
+    def _replay(self) -> None:
+        """Apply the journal's lines in order; a line that does not parse is the torn
+        last write of a killed run, whose files were never moved into place."""
+        for line in self.journal.read_text(encoding="utf-8").splitlines():
+            try:
+                entry = json.loads(line)
+                frame, settings, hashes = entry["frame"], entry["settings"], entry["files"]
+            except (ValueError, KeyError, TypeError):
+                continue
+            for name in [n for n, e in self.files.items() if e["frame"] == frame]:
+                del self.files[name]
+            for name, sha in hashes.items():
+                self.files[name] = {"sha256": sha, "settings": settings, "frame": frame}
+
+    def _read_manifest(self) -> None:
+        """Read :data:`MANIFEST_NAME` into :attr:`files`."""
         try:
-            data = json.loads(record.path.read_text(encoding="utf-8"))
+            data = json.loads(self.path.read_text(encoding="utf-8"))
             files = data["files"]
             if data.get("version") != MANIFEST_VERSION or not isinstance(files, dict):
                 raise ValueError("unknown layout")
-            record.files = {str(k): {key: str(v[key]) for key in ENTRY_KEYS}
-                            for k, v in files.items()}
+            self.files = {str(k): {key: str(v[key]) for key in ENTRY_KEYS}
+                          for k, v in files.items()}
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
-            raise InputError(f"{record.path}: not a record of tode's outputs ({err}); move it "
+            raise InputError(f"{self.path}: not a record of tode's outputs ({err}); move it "
                              "away or choose another --out") from None
-        return record
 
     def owns(self, path: Path) -> bool:
         """Whether ``path`` (in the folder) is a file tode wrote, unchanged since (each
@@ -144,7 +207,8 @@ class OutputRecord:
 
     def plan(self, paths: Iterable[Path], settings: str | None, overwrite: bool) -> bool:
         """Whether a frame whose outputs are ``paths`` is to be written (True) or was
-        written already (False: each file recorded with ``settings`` and unchanged).
+        written already (False: each file recorded with ``settings`` and unchanged; a
+        frame with some of them missing and the others so is written again).
         InputError naming the file when one in the way is not tode's (or was changed), or
         was written with other settings and ``overwrite`` is false. ``settings`` None:
         only the first check (before the model, and so the settings, are known)."""
@@ -158,18 +222,19 @@ class OutputRecord:
                                  "is kept: move it away or choose another --out)")
         if settings is None or overwrite:
             return True
-        done = len(existing) == len(names) and all(
-            self.files[n]["settings"] == settings for n in names)
-        if done:
-            return False
+        if all(self.files[p.name]["settings"] == settings for p in existing):
+            # every output there: done; some missing (a run killed while it moved the
+            # frame's files into place, or one removed since): written again
+            return len(existing) != len(names)
         raise InputError(f"{existing[0]}: written by an earlier tode run with other settings "
                          "or outputs (--overwrite replaces tode's own outputs)")
 
-    def add(self, frame: str, paths: Iterable[Path], settings: str) -> None:
+    def add(self, frame: str, paths: Iterable[Path], settings: str,
+            hashes: Mapping[str, str] | None = None) -> None:
         """Record the files ``paths`` (in the folder) as the outputs of ``frame`` written
-        with ``settings`` (hashing them), and remove the frame's earlier outputs that
-        this run did not write again (tode's own, unchanged: stale ones of other
-        settings)."""
+        with ``settings`` (hashing them, unless ``hashes`` gives each name's SHA-256), and
+        remove the frame's earlier outputs that this run did not write again (tode's own,
+        unchanged: stale ones of other settings)."""
         paths = [Path(p) for p in paths]
         names = {p.name for p in paths}
         if self._by_frame is None:
@@ -186,11 +251,50 @@ class OutputRecord:
         earlier.update(names)
         for path in paths:
             self._owned.pop(path.name, None)
-            self.files[path.name] = {"sha256": file_sha256(path), "settings": settings,
-                                     "frame": frame}
+            sha = hashes[path.name] if hashes is not None else file_sha256(path)
+            self.files[path.name] = {"sha256": sha, "settings": settings, "frame": frame}
 
     def save(self) -> None:
         """Write the record atomically into the folder."""
         write_text_atomic(self.path, json.dumps({"version": MANIFEST_VERSION,
                                                  "files": self.files}, indent=1,
                                                 sort_keys=True) + "\n")
+
+    def publish(self, frame: str, staged: Iterable[Path], settings: str) -> None:
+        """Publish one frame whose files ``staged`` were written whole into a folder on
+        the record's folder's file system: under the folder's lock, a journal line with their
+        hashes is appended and flushed, then each file is renamed into the folder and the
+        frame's earlier outputs that it does not replace are removed (as :meth:`add`).
+        A run killed before the line is whole leaves the frame unpublished; one killed
+        between the renames leaves a frame whose record lists a file that is missing, which
+        :meth:`plan` treats as not done, so the next run writes it again."""
+        staged = [Path(p) for p in staged]
+        hashes = {p.name: file_sha256(p) for p in staged}
+        line = json.dumps({"frame": frame, "settings": settings, "files": hashes},
+                          sort_keys=True) + "\n"
+        with record_lock(self.folder):
+            with self.journal.open("a+b") as journal:
+                if journal.tell() and (journal.seek(-1, os.SEEK_END), journal.read(1))[1] \
+                        != b"\n":  # a torn line of a killed run: keep it apart
+                    journal.write(b"\n")
+                journal.write(line.encode("utf-8"))
+                journal.flush()
+                os.fsync(journal.fileno())
+            for path in staged:
+                os.replace(path, self.folder / path.name)
+            self.add(frame, [self.folder / p.name for p in staged], settings, hashes)
+
+    def compact(self) -> None:
+        """Fold the journal into :data:`MANIFEST_NAME` (every writer's entries, read again
+        under the lock) and remove it; this record becomes what is on disk (nothing is
+        done where there is no journal)."""
+        if not self.journal.is_file():  # nothing published frame by frame: no lock file
+            return
+        with record_lock(self.folder):
+            merged = self._read(self.folder)
+            if self.journal.is_file():  # else another writer folded it meanwhile
+                merged.save()
+                self.journal.unlink()
+        self.files = merged.files
+        self._by_frame = None
+        self._owned.clear()

@@ -30,8 +30,8 @@ Engines and their precisions (:data:`ENGINE_REGISTRY`; ``Engine.summary`` says t
   the bundled network's output by up to 1.75 cm at single pixels while keeping its masked
   metrics (``modes.json``'s ``max_diff_m``).
 
-The Python API defaults to torch f32 (exact); ``tode complete`` to the fastest
-accuracy-preserving mode this CPU runs (:func:`tode.deploy.modes.default_mode`).
+The Python API and ``tode complete`` default alike to the fastest accuracy-preserving
+mode this CPU runs (:func:`tode.deploy.modes.choose_mode`); torch f32 is exact.
 
 Threads: every runner here may be called from several threads at once, and gives each
 call the output a call alone would give, bit for bit (``tests/test_deploy_threads.py``).
@@ -78,7 +78,6 @@ CUDA_ONLY_PRECISIONS = ("f16",)
 ONNXRUNTIME_PRECISIONS = ("f32", "int8")
 OPENVINO_PRECISIONS = ("f32", "bf16", "f16", "int8")
 DEFAULT_PRECISION = "f32"
-DEFAULT_ENGINE = "torch"
 #: the precision whose runners need a quantized export
 INT8 = "int8"
 #: OpenVINO's name of each float precision (int8 files compile with f32 for what stays float)
