@@ -30,6 +30,7 @@ from torchmetrics.functional.classification import binary_average_precision
 
 from tode.data.io import read_depth_png_units, read_rgb
 from tode.deploy import DepthCompleter
+from tode.deploy.modes import EXACT_MODE
 from tode.metrics import MASK_THRESHOLD, valid_gt
 from tode.pretrained import pretrained_path
 
@@ -87,8 +88,13 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="a tode synth mix set")
     parser.add_argument("--splits", nargs="+", default=["val"])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/mask_signal")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="a model with a transparency head (default: the bundled one)")
+    parser.add_argument("--inputs", nargs="+", choices=list(INPUTS), default=list(INPUTS),
+                        help="which inputs to score (default: all three)")
     args = parser.parse_args()
-    completer = DepthCompleter.from_pretrained(engine="torch", precision="f32")
+    completer = (DepthCompleter.from_pretrained(mode=EXACT_MODE.name) if args.checkpoint is None
+                 else DepthCompleter.from_checkpoint(args.checkpoint, mode=EXACT_MODE.name))
     sets = {split: _frames(args.data, split) for split in args.splits}
     if (REAL_D435 / "rgb.png").is_file():
         raw = read_depth_png_units(REAL_D435 / "depth.png")
@@ -97,9 +103,10 @@ def main() -> None:
                                           d435_mask(raw, gt),
                                           _scored(gt.astype(np.float32) / MM_PER_M))]
     results: dict[str, Any] = {"command": command_line(), "machine": machine_line(),
-                               "model": pretrained_path().name, "sets": {}}
+                               "model": (args.checkpoint or pretrained_path()).name,
+                               "sets": {}}
     for name, frames in sets.items():
-        rows = {label: _scores(completer, frames, *keep) for label, keep in INPUTS.items()}
+        rows = {label: _scores(completer, frames, *INPUTS[label]) for label in args.inputs}
         results["sets"][name] = {"frames": len(frames), "inputs": rows}
         for label, row in rows.items():
             print(f"{name} ({len(frames)} frames), {label}: IoU {row['iou']:.3f}, "

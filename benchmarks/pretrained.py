@@ -16,9 +16,19 @@
    the mode ``tode complete`` runs by default (docs/inference.md, Modes).
 3. Latency per frame of ``DepthCompleter`` on the CPU (a 1280x720 frame in, resized to the
    model's size and back), median of warm calls.
+4. The targets of issue #31, each MET or MISSED with its figure (:func:`target_table`): per
+   simulated camera, mask IoU and the RMSE outside the mask against the raw depth's on
+   ``test_novel_<camera>``, and the raw pixels kept bit for bit on the glass-free frames
+   of ``test_known_<camera>`` (test_novel has no glass-free scene); on the real D435 frame
+   mask IoU against the sensor's holes, masked RMSE against the floors and the RMSE
+   outside the mask; on the D415 capture the share of the frame the mask marks and a
+   picture of it over the RGB, for a person to judge.
 
 Writes ``OUT/results.json`` and the pictures under ``OUT``, and its section of BENCHMARKS.md
-(``--no-write`` to skip).
+(``--no-write`` to skip). ``--targets-only`` computes item 4 alone (checking a new
+checkpoint): ``OUT/targets.json``, ``OUT/targets.md`` and the D415 overlay.
+
+    python benchmarks/pretrained.py --data data/mix160 --targets-only --out /tmp/targets
 """
 
 from __future__ import annotations
@@ -26,8 +36,10 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import shutil
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +151,33 @@ def read_synth_frame(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     return rgb, raw_mm, gt, mask
 
 
+def synth_intrinsics(data: Path) -> np.ndarray:
+    """The (3,3) float64 intrinsics (pixels) of a ``tode synth`` set's frames."""
+    return np.load(data / "camera_intrinsics" / "1-camIntrinsics-D435.npy")
+
+
+def has_glass(scene_meta: dict[str, Any]) -> bool:
+    """Whether a ``tode synth`` scene (its metadata.json) holds a transparent object: its
+    ``has_glass``, or for a set rendered before that key, any object ``transparent``."""
+    if "has_glass" in scene_meta:
+        return bool(scene_meta["has_glass"])
+    return any(o.get("transparent", False) for o in scene_meta.get("objects", []))
+
+
+def split_folders(data: Path, split: str, glass_free: bool = False) -> list[Path]:
+    """The frame folders of ``split`` of a ``tode synth`` set ``data``, scene by scene (none
+    where the set does not list the split); with ``glass_free``, only those of scenes
+    without a transparent object."""
+    meta = json.loads((data / "metadata.json").read_text())
+    folders = []
+    for scene_id in meta.get(split, []):
+        scene = data / f"scene{scene_id}"
+        if glass_free and has_glass(json.loads((scene / "metadata.json").read_text())):
+            continue
+        folders += [f for f in sorted(scene.iterdir()) if f.is_dir() and f.name.isdigit()]
+    return folders
+
+
 def _pooled_rmse(pred: np.ndarray, gt: np.ndarray, pixels: np.ndarray) -> float:
     return float(np.sqrt(np.mean((pred[pixels].astype(np.float64) - gt[pixels]) ** 2))) \
         if pixels.any() else float("nan")
@@ -158,11 +197,8 @@ def profile_split(completers: dict[str, DepthCompleter], data: Path, split: str
     raw depth: masked metrics, mask IoU / F1 (a completer with the head), and the pooled
     RMSE outside the mask where the raw depth is valid (in the model's range) and GT is
     scored by the protocol."""
-    meta = json.loads((data / "metadata.json").read_text())
-    K = np.load(data / "camera_intrinsics" / "1-camIntrinsics-D435.npy")
-    folders = [f for sid in meta[split] for f in sorted((data / f"scene{sid}").iterdir())
-               if f.is_dir() and f.name.isdigit()]
-    frames = [read_synth_frame(f) for f in folders]
+    K = synth_intrinsics(data)
+    frames = [read_synth_frame(f) for f in split_folders(data, split)]
     gts = np.stack([f[2] for f in frames])
     masks = np.stack([f[3] for f in frames])
     raws = np.stack([f[1] for f in frames]).astype(np.float32) / MM_PER_M
@@ -313,9 +349,262 @@ def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
         image = panel(tiles, titles, colorbar=(vmin, vmax, "depth (m)"))
         path = out / f"real_{name}.png"
         save_png(path, image)
-        entry["picture"] = str(path.relative_to(ROOT))
+        entry["picture"] = _shown(path)
         results[name] = entry
     return results
+
+
+# ---------------------------------------------------------------- the targets of issue #31
+#: targets of issue #31 (item 4), reported per simulated camera and real frame as MET or
+#: MISSED: pooled mask IoU on every camera's novel-shape test split (a fraction)
+TARGET_MASK_IOU = 0.8
+#: the completion's RMSE outside the GT mask at most this times the raw depth's there
+#: (over the raw depth's valid pixels, GT valid), on every camera's novel-shape split
+TARGET_OUTSIDE_RATIO = 1.1
+#: the share of the valid raw pixels of glass-free frames the completion keeps bit for bit
+TARGET_KEPT_SHARE = 0.99
+#: the real D435 frame: predicted mask IoU at least this (a fraction) ...
+TARGET_REAL_MASK_IOU = 0.6
+#: ... and at least this times the IoU of the sensor's holes (raw == 0) taken as the mask
+TARGET_REAL_IOU_OVER_HOLES = 2.0
+#: the real D435 frame: completion RMSE - raw RMSE outside the mask at most this (metres)
+TARGET_REAL_OUTSIDE_EXCESS_M = 0.003
+#: the floors the real D435 frame's masked RMSE must be below
+REAL_FLOORS = ("nearest", FILL_MISSING)
+#: a row's verdict: the target met, missed, not judged for want of data, or left to a person
+MET, MISSED, NO_DATA, BY_EYE = "MET", "MISSED", "NO DATA", "BY EYE"
+#: the D415 capture's overlay: the predicted mask blended in this colour at this weight
+OVERLAY_RGB = np.array([255, 0, 255], np.float32)
+OVERLAY_ALPHA = 0.45
+GLASS_FREE_NOTE = ("glass-free scenes occur only in the train and test_known splits, never "
+                   "in test_novel: this target is judged on the glass-free frames of "
+                   "`test_known_<camera>`")
+
+
+@dataclass
+class Target:
+    """One row of the target table: what is asked, where, the figure measured (formatted,
+    its unit named), the verdict (MET, MISSED, NO_DATA or BY_EYE) and the figure's number
+    (None where there is none)."""
+
+    target: str
+    where: str
+    figure: str
+    verdict: str
+    value: float | None = None
+
+
+def _met(ok: bool) -> str:
+    return MET if ok else MISSED
+
+
+def mask_iou_target(prob: np.ndarray | None, gt_mask: np.ndarray, where: str) -> Target:
+    """Mask IoU >= TARGET_MASK_IOU: ``prob`` (N,H,W) transparency probability in [0, 1]
+    (None: a model without the head) against ``gt_mask`` (N,H,W) bool, pooled over every
+    pixel of every frame."""
+    target = f"mask IoU >= {TARGET_MASK_IOU}"
+    if prob is None:
+        return Target(target, where, "no mask head", MISSED)
+    if not gt_mask.any():
+        return Target(target, where, "no transparent pixel in the GT", NO_DATA)
+    iou = _mask_scores(prob, gt_mask)["mask_iou"]
+    return Target(target, where, f"IoU {iou:.3f}", _met(iou >= TARGET_MASK_IOU), iou)
+
+
+def outside_rmse_target(depth: np.ndarray, raw: np.ndarray, gt: np.ndarray,
+                        gt_mask: np.ndarray, where: str) -> Target:
+    """Outside the GT mask, the completion's pooled RMSE within TARGET_OUTSIDE_RATIO x the
+    raw depth's, over the raw depth's valid (> 0) pixels whose GT the protocol scores.
+    ``depth``, ``raw``, ``gt``: (N,H,W) metres; ``gt_mask``: (N,H,W) bool."""
+    target = f"RMSE outside the mask <= {TARGET_OUTSIDE_RATIO}x the raw depth's"
+    outside = ~gt_mask & (raw > 0) & valid_gt(torch.from_numpy(gt), PROTOCOL).numpy()
+    if not outside.any():
+        return Target(target, where, "no valid raw pixel outside the mask", NO_DATA)
+    done, base = _pooled_rmse(depth, gt, outside), _pooled_rmse(raw, gt, outside)
+    ratio = done / base if base > 0 else (1.0 if done == 0 else math.inf)
+    return Target(target, where, f"{ratio:.2f}x ({done:.4f} m against {base:.4f} m, "
+                  f"{int(outside.sum())} pixels)",
+                  _met(done <= TARGET_OUTSIDE_RATIO * base), ratio)
+
+
+def kept_exactly_target(depth: np.ndarray, raw: np.ndarray, where: str) -> Target:
+    """At least TARGET_KEPT_SHARE of the valid (> 0) raw pixels kept bit for bit:
+    ``depth`` the completion and ``raw`` the raw depth it was given, (N,H,W) float32
+    metres, of glass-free frames."""
+    target = f">= {TARGET_KEPT_SHARE:.0%} of the valid raw pixels kept exactly"
+    valid = raw > 0
+    if not valid.any():
+        return Target(target, where, "no valid raw pixel", NO_DATA)
+    share = float((valid & (depth == raw)).sum() / valid.sum())
+    return Target(target, where, f"{100 * share:.2f}% of {int(valid.sum())} pixels",
+                  _met(share >= TARGET_KEPT_SHARE), share)
+
+
+def real_mask_target(prob: np.ndarray | None, raw: np.ndarray, mask: np.ndarray,
+                     where: str) -> Target:
+    """Mask IoU >= TARGET_REAL_MASK_IOU and >= TARGET_REAL_IOU_OVER_HOLES x the IoU of the
+    sensor's holes (``raw`` == 0, metres) taken as the mask: ``prob`` (H,W) probability
+    (None: no head), ``mask`` (H,W) bool the frame's transparent mask."""
+    target = (f"mask IoU >= {TARGET_REAL_MASK_IOU} and >= {TARGET_REAL_IOU_OVER_HOLES:g}x "
+              "the sensor holes' IoU")
+    holes = _mask_scores((raw == 0).astype(np.float32), mask)["mask_iou"]
+    if prob is None:
+        return Target(target, where, f"no mask head (holes' IoU {holes:.3f})", MISSED)
+    iou = _mask_scores(prob, mask)["mask_iou"]
+    ok = iou >= TARGET_REAL_MASK_IOU and iou >= TARGET_REAL_IOU_OVER_HOLES * holes
+    return Target(target, where, f"IoU {iou:.3f}; holes (raw == 0) {holes:.3f}, "
+                  f"{TARGET_REAL_IOU_OVER_HOLES:g}x: {TARGET_REAL_IOU_OVER_HOLES * holes:.3f}",
+                  _met(ok), iou)
+
+
+def real_masked_rmse_target(depth: np.ndarray, floors: dict[str, float], gt: np.ndarray,
+                            mask: np.ndarray, where: str) -> Target:
+    """Masked RMSE (``PROTOCOL``, metres) of the completion ``depth`` (H,W metres) against
+    ``gt`` on ``mask`` below every floor of ``floors`` (name: its masked RMSE, metres)."""
+    target = "masked RMSE below " + " and ".join(f"`{name}`" for name in floors)
+    rmse = float(compute_metrics(depth, gt, mask, PROTOCOL)["rmse"])
+    ok = all(rmse < floor for floor in floors.values())
+    return Target(target, where, f"{rmse:.4f} m; " + ", ".join(
+        f"{name} {floor:.4f} m" for name, floor in floors.items()), _met(ok), rmse)
+
+
+def real_outside_target(depth: np.ndarray, raw: np.ndarray, gt: np.ndarray,
+                        mask: np.ndarray, where: str) -> Target:
+    """Outside ``mask`` (H,W bool), over the valid raw pixels with GT: the completion's
+    RMSE minus the raw depth's at most TARGET_REAL_OUTSIDE_EXCESS_M (``depth``, ``raw``,
+    ``gt``: (H,W) metres)."""
+    target = (f"RMSE outside the mask <= the raw depth's + "
+              f"{MM_PER_M * TARGET_REAL_OUTSIDE_EXCESS_M:g} mm")
+    outside = ~mask & (gt > 0) & (raw > 0)
+    if not outside.any():
+        return Target(target, where, "no valid raw pixel outside the mask", NO_DATA)
+    done, base = _pooled_rmse(depth, gt, outside), _pooled_rmse(raw, gt, outside)
+    excess = done - base
+    return Target(target, where, f"+{MM_PER_M * excess:.1f} mm ({MM_PER_M * done:.1f} mm "
+                  f"against {MM_PER_M * base:.1f} mm)",
+                  _met(excess <= TARGET_REAL_OUTSIDE_EXCESS_M), excess)
+
+
+def mask_overlay(rgb: np.ndarray, prob: np.ndarray) -> np.ndarray:
+    """(H,W,3) uint8: ``rgb`` (H,W,3) uint8 with the predicted mask (``prob`` >=
+    MASK_THRESHOLD) blended in OVERLAY_RGB and outlined."""
+    pred = prob >= MASK_THRESHOLD
+    out = rgb.astype(np.float32)
+    out[pred] = (1 - OVERLAY_ALPHA) * out[pred] + OVERLAY_ALPHA * OVERLAY_RGB
+    out = out.round().astype(np.uint8)
+    contours, _ = cv2.findContours(pred.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, tuple(int(c) for c in OVERLAY_RGB), 1)
+    return out
+
+
+def mask_share_target(prob: np.ndarray | None, where: str, picture: str) -> Target:
+    """The share of the frame the predicted mask (``prob`` (H,W) >= MASK_THRESHOLD)
+    marks, for a person to judge on ``picture`` (the overlay)."""
+    target = "the predicted mask finds the clear bottle only (not the foil, mug, ball)"
+    if prob is None:
+        return Target(target, where, "no mask head", MISSED)
+    share = float((prob >= MASK_THRESHOLD).mean())
+    return Target(target, where, f"{100 * share:.1f}% of the frame marked; picture "
+                  f"`{picture}`", BY_EYE, share)
+
+
+def _complete_folders(completer: DepthCompleter, data: Path, folders: list[Path]
+                      ) -> tuple[list[Any], np.ndarray, np.ndarray]:
+    """The completions of synth frame folders with their (N,H,W) GT (metres) and mask."""
+    frames = [read_synth_frame(f) for f in folders]
+    done = completer.complete_batch([f[0] for f in frames], [f[1] for f in frames],
+                                    [synth_intrinsics(data)] * len(frames),
+                                    depth_scale=MM_PER_M)
+    return done, np.stack([f[2] for f in frames]), np.stack([f[3] for f in frames])
+
+
+def synthetic_targets(completer: DepthCompleter, data: Path) -> list[Target]:
+    """Per camera of PROFILES: mask IoU and outside-mask RMSE on ``test_novel_<camera>``,
+    raw pixels kept exactly on the glass-free frames of ``test_known_<camera>``; a row says
+    NO_DATA where its split has no frames."""
+    rows = []
+    for camera in PROFILES:
+        novel = f"{FIXTURE_SPLIT}_{camera}"
+        folders = split_folders(data, novel)
+        where = f"{camera}, `{novel}` ({len(folders)} frames)"
+        if folders:
+            done, gts, masks = _complete_folders(completer, data, folders)
+            probs = None if done[0].mask is None else np.stack([c.mask for c in done])
+            rows += [mask_iou_target(probs, masks, where),
+                     outside_rmse_target(np.stack([c.depth for c in done]),
+                                         np.stack([c.raw for c in done]), gts, masks, where)]
+        else:
+            rows += [Target(f"mask IoU >= {TARGET_MASK_IOU}", where, f"no frames in {novel}",
+                            NO_DATA),
+                     Target(f"RMSE outside the mask <= {TARGET_OUTSIDE_RATIO}x the raw "
+                            "depth's", where, f"no frames in {novel}", NO_DATA)]
+        known = f"test_known_{camera}"
+        folders = split_folders(data, known, glass_free=True)
+        where = f"{camera}, glass-free frames of `{known}` ({len(folders)} frames)"
+        if folders:
+            done, _, _ = _complete_folders(completer, data, folders)
+            rows.append(kept_exactly_target(np.stack([c.depth for c in done]),
+                                            np.stack([c.raw for c in done]), where))
+        else:
+            rows.append(Target(f">= {TARGET_KEPT_SHARE:.0%} of the valid raw pixels kept "
+                               "exactly", where, f"no glass-free frames in {known}", NO_DATA))
+    return rows
+
+
+def real_targets(completer: DepthCompleter, out: Path) -> list[Target]:
+    """The real D435 frame's three targets (its mask: :func:`d435_mask`; the floors
+    computed on it) and the D415 capture's mask share, its overlay written to
+    ``OUT/targets_d415_mask.png``."""
+    folder = REAL / D435
+    rgb = read_rgb(folder / "rgb.png")
+    raw_mm = read_depth_png_units(folder / "depth.png")
+    gt_mm = read_depth_png_units(folder / "depth-gt.png")
+    K, _ = read_intrinsics(folder / "intrinsics.json")
+    done = completer.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M)
+    kept = completer.complete(rgb, raw_mm, K=K, depth_scale=MM_PER_M, policy=FILL_MISSING)
+    gt, mask = gt_mm.astype(np.float32) / MM_PER_M, d435_mask(raw_mm, gt_mm)
+    nearest = fill_batch("nearest", torch.from_numpy(done.raw)[None, None],
+                         torch.from_numpy(mask)[None, None])[0, 0].numpy()
+    floors = {name: float(compute_metrics(depth, gt, mask, PROTOCOL)["rmse"])
+              for name, depth in zip(REAL_FLOORS, (nearest, kept.depth), strict=True)}
+    where = f"real D435 `{D435}` ({int(mask.sum())} mask pixels)"
+    rows = [real_mask_target(done.mask, done.raw, mask, where),
+            real_masked_rmse_target(done.depth, floors, gt, mask, where),
+            real_outside_target(done.depth, done.raw, gt, mask, where)]
+    folder = REAL / D415
+    rgb = read_rgb(folder / "rgb.png")
+    K, _ = read_intrinsics(folder / "intrinsics.json")
+    done = completer.complete(rgb, read_depth_png_units(folder / "depth.png"), K=K,
+                              depth_scale=MM_PER_M)
+    path = out / "targets_d415_mask.png"
+    if done.mask is not None:
+        share = 100 * float((done.mask >= MASK_THRESHOLD).mean())
+        save_png(path, panel([rgb, mask_overlay(rgb, done.mask)],
+                             ["RGB", f"predicted mask (p >= {MASK_THRESHOLD}): "
+                                     f"{share:.1f}% of the frame"]))
+    rows.append(mask_share_target(done.mask, f"real D415 `{D415}` (no GT)", _shown(path)))
+    return rows
+
+
+def target_table(completer: DepthCompleter, data: Path, out: Path) -> list[Target]:
+    """Every row of issue #31's target table for ``completer`` (the synthetic splits of
+    ``data``, then the real frames), printed as they come."""
+    rows = synthetic_targets(completer, data) + real_targets(completer, out)
+    for row in rows:
+        print(f"{row.verdict:>7}  {row.where}: {row.target}: {row.figure}")
+    return rows
+
+
+def targets_markdown(rows: list[Target]) -> list[str]:
+    """The target table (markdown lines)."""
+    lines = ["Targets of issue #31 (item 4), the checkpoint's default output (policy "
+             "`auto`), masks thresholded at 0.5 and pooled over every pixel; RMSE outside "
+             "the mask over the raw depth's valid pixels whose GT is valid; the "
+             f"kept-exactly target: {GLASS_FREE_NOTE}:", "",
+             "| target | camera / frame | figure | verdict |", "|---|---|---|---|"]
+    lines += [f"| {r.target} | {r.where} | {r.figure} | **{r.verdict}** |" for r in rows]
+    return [*lines, ""]
 
 
 def latency(checkpoint: Path) -> dict[str, float]:
@@ -391,6 +680,7 @@ def markdown(results: dict[str, Any]) -> str:
              + "".join(f"; {label}: `{path}`" for label, path in results.get("also", {}).items())
              + ".", ""]
     lines += profile_markdown(results["profiles"])
+    lines += targets_markdown([Target(**row) for row in results["targets"]])
     header = "| method | RMSE | REL | MAE | d1.05 | d1.10 | d1.25 |\n|---|---|---|---|---|---|---|"
     for split, entry in results["synthetic"].items():
         lines += [f"`tode synth` {split}, every profile ({entry['frames']} frames), the "
@@ -428,6 +718,20 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def write_targets(rows: list[Target], checkpoint: Path, data: Path, out: Path) -> None:
+    """``--targets-only``: the table of ``rows`` into ``OUT/targets.json`` and
+    ``OUT/targets.md`` (and on stdout), with the checkpoint and data it was measured on."""
+    results = {"checkpoint": _shown(checkpoint), "weights_sha256": sha256(checkpoint),
+               "data": str(data), "targets": [asdict(row) for row in rows]}
+    (out / "targets.json").write_text(json.dumps(results, indent=1) + "\n")
+    text = "\n".join(["## Targets of issue #31", "", f"`{command_line()}`", "",
+                      f"Checkpoint: `{results['checkpoint']}` (SHA-256 "
+                      f"`{results['weights_sha256'][:16]}...`); data `{data}`.", "",
+                      *targets_markdown(rows)])
+    (out / "targets.md").write_text(text)
+    print(text)
+
+
 def _labelled(item: str) -> tuple[str, Path]:
     """``LABEL=PATH`` of ``--also``, the file checked."""
     label, sep, path = item.partition("=")
@@ -455,12 +759,20 @@ def main() -> None:
     parser.add_argument("--no-full-splits", action="store_true",
                         help="skip the whole test_known / test_novel tables (network output, "
                         "floors); the per-profile splits are always scored")
+    parser.add_argument("--targets-only", action="store_true",
+                        help="only issue #31's target table for the checkpoint (no --before "
+                        "or --also): OUT/targets.json, OUT/targets.md and the D415 overlay, "
+                        "BENCHMARKS.md and OUT/results.json left alone")
     args = parser.parse_args()
     checkpoint = args.checkpoint or pretrained_path()
     args.out.mkdir(parents=True, exist_ok=True)
     if args.write_fixture:
         write_fixture(args.data)
     completers = {NEW: DepthCompleter.from_checkpoint(checkpoint, mode=EXACT_MODE.name)}
+    if args.targets_only:
+        write_targets(target_table(completers[NEW], args.data, args.out), checkpoint,
+                      args.data, args.out)
+        return
     before = args.before if args.before is not None and args.before.is_file() else None
     if before is not None:
         completers[OLD] = DepthCompleter.from_checkpoint(before, mode=EXACT_MODE.name)
@@ -472,6 +784,8 @@ def main() -> None:
                "also": {label: _shown(path) for label, path in also.items()},
                "data": str(args.data),
                "profiles": synthetic_profiles(completers, args.data),
+               "targets": [asdict(row) for row in target_table(completers[NEW], args.data,
+                                                                 args.out)],
                "synthetic": ({} if args.no_full_splits
                              else synthetic(checkpoint, args.data, args.batch_size)),
                "real": real(completers, args.out), "latency": latency(checkpoint),
