@@ -45,7 +45,7 @@ from tode.deploy import cli_complete
 from tode.deploy.completer import DepthCompleter  # noqa: F401  (what the command imports)
 from tode.data.io import read_intrinsics
 t1 = time.perf_counter()
-args = cli_complete._build_parser().parse_args(sys.argv[1:])
+args = cli_complete.build_parser().parse_args(sys.argv[1:])
 completer = cli_complete.load_completer(args, "tode complete", 1)
 t2 = time.perf_counter()
 frames, intrinsics_path = cli_complete._frames_from_args(args)

@@ -1,7 +1,7 @@
 # TODE-Trans trained on ClearGrasp synthetic + Omniverse Object (OOD), validated on
 # ClearGrasp real (known and novel objects together; `tode eval` reports each split).
 # Paper settings as in transcg.yaml, with the authors' depth augmentation ON as in their
-# config, under the authors' metric (protocol tode). Roots (--data NAME=PATH or
+# config, under the authors' metric (protocol tode). Roots (--root NAME=PATH or
 # TODE_<NAME>_ROOT):
 #   cleargrasp_synthetic   the ClearGrasp synthetic training folder (cleargrasp-dataset-train)
 #   omniverse              the Omniverse Object dataset root (its 'train' split is used)

@@ -1,7 +1,7 @@
 # Cross-domain: TODE-Trans trained on ClearGrasp synthetic + Omniverse Object (OOD),
 # validated on TransCG's test split under the authors' metric (protocol tode). Paper
 # settings as in transcg.yaml, with the authors' depth augmentation ON as in their config.
-# Roots (--data NAME=PATH or TODE_<NAME>_ROOT):
+# Roots (--root NAME=PATH or TODE_<NAME>_ROOT):
 #   cleargrasp_synthetic   the ClearGrasp synthetic training folder
 #   omniverse              the Omniverse Object dataset root (its 'train' split is used)
 #   transcg                the TransCG root

@@ -2,7 +2,7 @@
 # hole-filled raw depth (residual: filled; see docs/model.md) and the loss on each image's
 # masked RMSE (depth_loss: rmse, the metric the demo reports), on a small synthetic
 # TransCG-layout set at 64x48, about 10 minutes of training on 2 cores. Give the dataset
-# with --data synthetic=PATH or TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
+# with --root synthetic=PATH or TODE_SYNTHETIC_ROOT (e.g. the output of `tode synth`).
 run_dir: runs/cpu_small
 seed: 0
 deterministic: false

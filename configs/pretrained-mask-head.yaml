@@ -6,9 +6,9 @@
 # way. Stages 4-5 (configs/pretrained-mix*.yaml) fine-tuned the whole network on these
 # renders instead; the card says why the default does not. Checkpoint chosen by the
 # validation mask IoU on `val` (never a test split).
-#   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
+#   tode synth --out data/mix160 --total-frames 2000 --size 160x120 --spp 16 --views 2 \
 #       --seed 0 --sensor mix --workers 2
-#   tode train --config configs/pretrained-mask-head.yaml --data synthetic=data/mix160
+#   tode train --config configs/pretrained-mask-head.yaml --root synthetic=data/mix160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 run_dir: runs/pretrained-mask-head
 seed: 7

@@ -4,7 +4,7 @@
 # half size: the bundled default's head since it beat the pyramid head on `val` (mask IoU
 # 0.503 against 0.446 after calibration, docs/pretrained.md). Checkpoint chosen by the
 # validation mask IoU on `val` (never a test split).
-#   tode train --config configs/pretrained-mask-pyramid-input.yaml --data synthetic=data/mix160
+#   tode train --config configs/pretrained-mask-pyramid-input.yaml --root synthetic=data/mix160
 run_dir: runs/pretrained-mask-pyramid-input
 seed: 7
 deterministic: false

@@ -8,9 +8,9 @@
 # hard negatives, denoised colour through a camera model), rendered at twice the training
 # size and read at 160x120, with a seed no earlier stage rendered with, so that `val`
 # holds scenes no stage of the model ever trained on:
-#   tode synth --out data/photo320 --frames 2400 --width 320 --height 240 --spp 4 --views 2 \
+#   tode synth --out data/photo320 --total-frames 2400 --size 320x240 --spp 4 --views 2 \
 #       --seed 23 --sensor mix --workers 2
-#   tode train --config configs/pretrained-mask-unet.yaml --data synthetic=data/photo320
+#   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320
 # (resumable with --resume auto). The checkpoint is chosen by the validation mask IoU on
 # `val` (never a test split); its threshold by tode.engine.calibrate on the same split.
 run_dir: runs/pretrained-mask-unet

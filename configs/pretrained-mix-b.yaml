@@ -2,7 +2,7 @@
 # (configs/pretrained-mix.yaml, 280 steps) trained on with a 17x larger mask_weight, so
 # that the shared decoder learns the transparency mask too (after stage 4a the head alone
 # reached a validation mask IoU of 0.11). Same renders, same fit/val splits. After stage 4a:
-#   tode train --config configs/pretrained-mix-b.yaml --data synthetic=data/mix160
+#   tode train --config configs/pretrained-mix-b.yaml --root synthetic=data/mix160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 # Stages 4a and 4b ran before a transparency head's target had to be the objects' masks:
 # they read the renders with TransCG's reference mask rule (an isolated scene's mask is the

@@ -7,7 +7,7 @@
 # the bundled file of commit 297afa7:
 #   mkdir -p runs/pretrained-mix-b && git show 297afa7:src/tode/pretrained/tode-synth-160-mask.safetensors \
 #       > runs/pretrained-mix-b/tode-synth-160-mask-4b.safetensors
-#   tode train --config configs/pretrained-mix-c.yaml --data synthetic=data/mix160
+#   tode train --config configs/pretrained-mix-c.yaml --root synthetic=data/mix160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 run_dir: runs/pretrained-mix-c
 seed: 6

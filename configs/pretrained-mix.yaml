@@ -6,9 +6,9 @@
 # stage (commit a629ceb):
 #   mkdir -p runs/pretrained-stage3 && git show a629ceb:src/tode/pretrained/tode-synth-160.safetensors \
 #       > runs/pretrained-stage3/tode-synth-160-stage3.safetensors
-#   tode synth --out data/mix160 --frames 2000 --width 160 --height 120 --spp 16 --views 2 \
+#   tode synth --out data/mix160 --total-frames 2000 --size 160x120 --spp 16 --views 2 \
 #       --seed 0 --sensor mix --workers 2
-#   tode train --config configs/pretrained-mix.yaml --data synthetic=data/mix160
+#   tode train --config configs/pretrained-mix.yaml --root synthetic=data/mix160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 # Stages 4a and 4b ran before a transparency head's target had to be the objects' masks:
 # they read the renders with TransCG's reference mask rule (an isolated scene's mask is the

@@ -1,7 +1,7 @@
 # Stage 2 of the bundled model (docs/pretrained.md): configs/pretrained.yaml's run, continued
 # from its best weights (model.init) with a warm restart of the learning rate, on the same
 # renders. After stage 1:
-#   tode train --config configs/pretrained-stage2.yaml --data synthetic=data/pre160
+#   tode train --config configs/pretrained-stage2.yaml --root synthetic=data/pre160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 run_dir: runs/pretrained-stage2
 seed: 1

@@ -1,7 +1,7 @@
 # Stage 3 of the bundled model (docs/pretrained.md): configs/pretrained-stage2.yaml's run,
 # continued from its best weights (model.init) with a second warm restart of the learning
 # rate, on the same renders. After stage 2:
-#   tode train --config configs/pretrained-stage3.yaml --data synthetic=data/pre160
+#   tode train --config configs/pretrained-stage3.yaml --root synthetic=data/pre160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 run_dir: runs/pretrained-stage3
 seed: 2

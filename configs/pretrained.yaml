@@ -2,9 +2,9 @@
 # TODE-Trans predicting a correction to the hole-filled raw depth (residual: filled), trained
 # only on `tode synth` renders at 160x120 on each image's masked RMSE, bf16 autocast on the
 # CPU (the head's output stays float32). Render the data, then train:
-#   tode synth --out data/pre160 --frames 3000 --width 160 --height 120 --spp 16 --views 2 \
+#   tode synth --out data/pre160 --total-frames 3000 --size 160x120 --spp 16 --views 2 \
 #     --workers 2 --seed 0
-#   tode train --config configs/pretrained.yaml --data synthetic=data/pre160
+#   tode train --config configs/pretrained.yaml --root synthetic=data/pre160
 # (resumable with --resume auto). Wall time and machine are in docs/pretrained.md.
 run_dir: runs/pretrained
 seed: 0

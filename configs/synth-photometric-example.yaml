@@ -5,7 +5,7 @@
 # otherwise. Validation on the known-shape test split; evaluate the novel-shape split with
 #   tode eval --checkpoint runs/synth-photometric/checkpoints/best.ckpt \
 #     --dataset transcg:$TODE_SYNTHETIC_ROOT:test_novel --dataset-option camera=d435 --protocol transcg
-# Root: --data synthetic=PATH or TODE_SYNTHETIC_ROOT.
+# Root: --root synthetic=PATH or TODE_SYNTHETIC_ROOT.
 run_dir: runs/synth-photometric
 seed: 0
 deterministic: false

@@ -6,7 +6,7 @@
 # L1 + 0.1 normal term, colour augmentation and flips on, the authors' depth augmentation
 # OFF (their advice for TransCG), validation under their metric (protocol tode). For the
 # TransCG/DFNet table, evaluate with --protocol transcg.
-#   tode train --config configs/transcg.yaml --data transcg=/data/transcg
+#   tode train --config configs/transcg.yaml --root transcg=/data/transcg
 # (or export TODE_TRANSCG_ROOT=/data/transcg)
 run_dir: runs/transcg
 seed: 0

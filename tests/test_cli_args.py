@@ -25,8 +25,9 @@ from tode.names import DEPTH_LOSSES
 from tode.protocols import PROTOCOLS
 
 #: modules that name what configs and command lines accept: none may import torch
-TORCH_FREE = ("tode.cli", "tode.cli_args", "tode.engine.config", "tode.engine.cli_eval",
-              "tode.engine.cli_train", "tode.engine.cli_demo", "tode.data", "tode.data.cli_data",
+TORCH_FREE = ("tode.cli", "tode.cli_args", "tode.cli_docs", "tode.engine.config",
+              "tode.engine.cli_eval", "tode.engine.cli_train", "tode.engine.cli_demo",
+              "tode.data", "tode.data.cli_data",
               "tode.models", "tode.models.cli_convert", "tode.synth", "tode.synth.cli_synth")
 
 
@@ -56,14 +57,15 @@ def test_bad_dataset_spec_is_named(text: str, needle: str) -> None:
 
 
 def test_key_value_parses_yaml_unless_told_not_to() -> None:
-    assert parse_key_value("depth_range=[0.3, 1.5]", "-o") == ("depth_range", [0.3, 1.5])
+    flag = DATASET_OPTION_FLAG
+    assert parse_key_value("depth_range=[0.3, 1.5]", flag) == ("depth_range", [0.3, 1.5])
     assert parse_key_value("epochs=3", "--set") == ("epochs", 3)
-    assert parse_key_value("camera=", "-o") == ("camera", None)
-    assert parse_key_value("t=/data/yes", "--data", yaml_value=False) == ("t", "/data/yes")
-    with pytest.raises(InputError, match=r"^-o 'camera': expected KEY=VALUE, e\.g\. a=1$"):
-        parse_key_value("camera", "-o", example="a=1")
-    with pytest.raises(InputError, match=r"^-o 'a=\[1': the value is not valid YAML"):
-        parse_key_value("a=[1", "-o")
+    assert parse_key_value("camera=", flag) == ("camera", None)
+    assert parse_key_value("t=/data/yes", "--root", yaml_value=False) == ("t", "/data/yes")
+    with pytest.raises(InputError, match=rf"^{flag} 'camera': expected KEY=VALUE, e\.g\. a=1$"):
+        parse_key_value("camera", flag, example="a=1")
+    with pytest.raises(InputError, match=rf"^{flag} 'a=\[1': the value is not valid YAML"):
+        parse_key_value("a=[1", flag)
 
 
 def test_on_error_speaks_the_datasets_vocabulary_and_reads_the_old_fail(
@@ -78,16 +80,22 @@ def test_on_error_speaks_the_datasets_vocabulary_and_reads_the_old_fail(
 
 
 @pytest.mark.parametrize("command", ["tode.engine.cli_eval", "tode.data.cli_data"])
-def test_every_dataset_command_reads_one_dataset_option_flag(command: str) -> None:
+def test_every_dataset_command_reads_one_dataset_option_flag(
+        command: str, capsys: pytest.CaptureFixture) -> None:
     import importlib
 
     parser = importlib.import_module(command).build_parser()
-    fixed = (["--model", "raw", "--dataset", "transcg:x", "--protocol", "transcg"]
-             if command.endswith("cli_eval") else ["check", "transcg:x"])
-    args = parser.parse_args([*fixed, "--dataset-option", "camera=d435", "-o", "a=1",
-                              "--option", "b=[2]"])
-    assert args.dataset_option == ["camera=d435", "a=1", "b=[2]"]
-    assert parse_dataset_options(args.dataset_option) == {"camera": "d435", "a": 1, "b": [2]}
+    fixed = (["--fill", "raw", "--dataset", "transcg:x", "--protocol", "transcg"]
+             if command.endswith("cli_eval") else ["check", "--dataset", "transcg:x"])
+    args = parser.parse_args([*fixed, "--dataset-option", "camera=d435", "--dataset-option",
+                              "a=1"])
+    assert args.dataset_option == ["camera=d435", "a=1"]
+    # the older spellings, one warning each
+    args = parser.parse_args([*fixed, "-o", "camera=d435", "--option", "b=[2]"])
+    assert args.dataset_option == ["camera=d435", "b=[2]"]
+    assert capsys.readouterr().err.count(f"deprecated and will be removed; use "
+                                         f"{DATASET_OPTION_FLAG}") == 2
+    assert parse_dataset_options(args.dataset_option) == {"camera": "d435", "b": [2]}
     with pytest.raises(InputError, match=rf"^{DATASET_OPTION_FLAG} 'camera': expected KEY"):
         parse_dataset_options(["camera"])
 
@@ -117,8 +125,10 @@ def test_every_command_lives_in_a_cli_module_beside_its_library() -> None:
     for name, (module, _) in COMMANDS.items():
         package, _, leaf = module.rpartition(".")
         assert leaf.startswith("cli_") and package.count(".") == 1, (name, module)
-    # and every cli_*.py of a package is a command's (or a part of tode complete's)
-    leaves = {module for module, _ in COMMANDS.values()} | {"tode.robots.cli_bag"}
+    # and every cli_*.py of a package is a command's (or a part of tode complete's, or the
+    # quantizer's: python -m tode.deploy.quantize)
+    leaves = {module for module, _ in COMMANDS.values()} | {"tode.robots.cli_bag",
+                                                             "tode.deploy.cli_quantize"}
     found = {".".join(p.relative_to(src).with_suffix("").parts)
              for p in src.glob("tode/*/cli_*.py")}
     assert found == leaves

@@ -43,7 +43,7 @@ def test_parse_dataset_spec(tmp_path: Path) -> None:
 
 def test_check_clean_dataset(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     fx.write_transcg(tmp_path)
-    code = tode_main(["data", "check", f"transcg:{tmp_path}", "--no-progress"])
+    code = tode_main(["data", "check", "--dataset", f"transcg:{tmp_path}", "--no-progress"])
     out = capsys.readouterr().out
     assert code == 0, out
     assert "split train: 8 frames (d435 4, l515 4)" in out
@@ -61,22 +61,22 @@ def test_check_names_missing_and_broken_files(tmp_path: Path,
     fx.write_transcg(tmp_path)
     (tmp_path / "scene3/0/depth2-gt.png").unlink()
     (tmp_path / "scene1/1/rgb1.png").write_bytes(b"garbage")
-    code = tode_main(["data", "check", f"transcg:{tmp_path}:test", "--no-progress"])
+    code = tode_main(["data", "check", "--dataset", f"transcg:{tmp_path}:test", "--no-progress"])
     out = capsys.readouterr().out
     assert code == 2
     assert "frames read: 3, problems: 1" in out
     assert f"{tmp_path}/scene3/0/depth2-gt.png: file is missing" in out
-    code = tode_main(["data", "check", f"transcg:{tmp_path}", "--no-progress",
-                      "-o", "camera=d435"])
+    code = tode_main(["data", "check", "--dataset", f"transcg:{tmp_path}", "--no-progress",
+                      "--dataset-option", "camera=d435"])
     out = capsys.readouterr().out
     assert code == 2 and "rgb1.png: cannot decode the colour image" in out
     assert "split train: 4 frames (d435 4)" in out
 
 
 def test_check_bad_spec_and_empty_root(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    assert tode_main(["data", "check", f"kitti:{tmp_path}"]) == 2
+    assert tode_main(["data", "check", "--dataset", f"kitti:{tmp_path}"]) == 2
     assert "unknown dataset kind 'kitti'" in capsys.readouterr().err
-    assert tode_main(["data", "check", f"folder:{tmp_path}", "--no-progress"]) == 2
+    assert tode_main(["data", "check", "--dataset", f"folder:{tmp_path}", "--no-progress"]) == 2
     assert "dataset root is missing or empty" in capsys.readouterr().out
 
 
@@ -89,7 +89,7 @@ def test_check_reads_the_splits_the_registry_gives(tmp_path: Path,
     assert KINDS["transcg"] is TransCG
     monkeypatch.setitem(kinds._REGISTRY, "mine", kinds.DatasetKind(
         "mine", "tode.data.transcg:TransCG", splits=lambda root: ["test"]))
-    assert tode_main(["data", "check", f"mine:{tmp_path}", "--no-progress"]) == 0
+    assert tode_main(["data", "check", "--dataset", f"mine:{tmp_path}", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "split test: 4 frames" in out and "split train" not in out
     assert open_dataset("mine", tmp_path, "test").kind == "transcg"

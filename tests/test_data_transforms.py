@@ -87,19 +87,6 @@ def test_vertical_flip_mirrors_y() -> None:
     np.testing.assert_allclose(after[::-1] * [1, -1, 1], before, atol=1e-5)
 
 
-def test_rotation_rotates_the_point_cloud() -> None:
-    item = make_item()
-    out = T.RandomRotate90(p=1.0, ks=(1,))(dict(item), Always())
-    assert out["rgb"].shape == (3, 8, 6)
-    assert torch.equal(out["depth"][0], torch.rot90(item["depth"][0], 1))
-    # one counter-clockwise turn of the image: (x, y) -> (y, -x) in camera coordinates
-    before = points(item).reshape(6, 8, 3)
-    after = points(out).reshape(8, 6, 3)
-    rotated_back = np.rot90(after, -1)  # back to the original pixel grid
-    np.testing.assert_allclose(rotated_back[..., 0], before[..., 1], atol=1e-5)
-    np.testing.assert_allclose(rotated_back[..., 1], -before[..., 0], atol=1e-5)
-
-
 def test_crop_keeps_points() -> None:
     item = make_item(width=10, height=8)
     rng = np.random.default_rng(1)
@@ -112,15 +99,6 @@ def test_crop_keeps_points() -> None:
     np.testing.assert_allclose(cropped, full[top:top + 4, left:left + 5], atol=1e-5)
     with pytest.raises(ValueError, match="larger than the image"):
         T.RandomCrop((20, 4))(dict(item), rng)
-
-
-def test_scale_jitter_scales_K_and_sizes() -> None:
-    item = make_item(width=10, height=8)
-    out = T.RandomScale(2.0, 2.0)(dict(item), np.random.default_rng(0))
-    assert out["rgb"].shape == (3, 16, 20) and out["mask"].shape == (1, 16, 20)
-    np.testing.assert_allclose(out["K"].numpy(), item["K"].numpy() * [[2, 1, 2], [1, 2, 2],
-                                                                      [1, 1, 1]], rtol=1e-6)
-    assert torch.equal(out["depth"][0, ::2, ::2], item["depth"][0])  # nearest keeps values
 
 
 def test_hls_hue_shift_turns_red_into_green() -> None:
@@ -164,19 +142,6 @@ def test_inpaint_ellipse_fills_only_the_mask_with_inpainted_or_gt() -> None:
     # the surroundings are all 1 m, so the 8-bit inpainting gives exactly 1 m
     assert set(np.unique(inside)) <= {0.0, np.float32(0.7), 1.0}
     assert (inside == 1.0).any() and (inside == np.float32(0.7)).any() and (inside == 0).any()
-
-
-def test_depth_dropout_only_removes() -> None:
-    item = make_item(width=40, height=30)
-    out = T.DepthDropout(p=1.0, holes=(2, 2), speckle=(0.1, 0.1))(dict(item),
-                                                                 np.random.default_rng(0))
-    before, after = item["depth"].numpy(), out["depth"].numpy()
-    changed = before != after
-    assert changed.any() and (after[changed] == 0).all()
-    masked = T.DepthDropout(p=1.0, holes=(3, 3), speckle=(0.2, 0.2), mask_only=True)(
-        dict(item), np.random.default_rng(0))
-    changed = item["depth"] != masked["depth"]
-    assert changed.any() and not changed[~item["mask"]].any()
 
 
 def test_default_recipe_is_seeded_per_index_and_epoch(tmp_path: Path) -> None:

@@ -259,7 +259,12 @@ def test_int8_quantizes_the_export_and_keeps_the_listed_layers_in_float(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import onnx
 
-    from tode.deploy.quantize import QUANTIZED_OPS, calibrate, calibration_path, float_nodes
+    from tode.deploy.quantize import (
+        QUANTIZED_OPS,
+        calibration_path,
+        compute_int8_calibration,
+        float_nodes,
+    )
     from tode.errors import InputError
 
     monkeypatch.setenv("TODE_CACHE_DIR", str(tmp_path / "cache"))
@@ -271,7 +276,7 @@ def test_int8_quantizes_the_export_and_keeps_the_listed_layers_in_float(
     frames = [(torch.rand(1, 3, NET_SIZE[1], NET_SIZE[0], generator=generator).numpy(),
                (0.5 + torch.rand(1, 1, NET_SIZE[1], NET_SIZE[0], generator=generator)).numpy())
               for _ in range(4)]
-    calibrate(export, frames, calibration_path(checkpoint))
+    compute_int8_calibration(export, frames, calibration_path(checkpoint))
     reference = DepthCompleter.from_checkpoint(checkpoint, engine="onnxruntime").runner
     for engine in ("onnxruntime", "openvino"):
         runner = DepthCompleter.from_checkpoint(checkpoint, engine=engine, precision="int8",

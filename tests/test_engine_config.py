@@ -15,7 +15,7 @@ from tode.engine.config import (
     config_to_dict,
     env_var,
     load_config,
-    parse_data_args,
+    parse_root_args,
     resolve_roots,
 )
 from tode.errors import InputError
@@ -127,8 +127,8 @@ def test_roots_from_cli_then_environment(tmp_path: Path) -> None:
     (full / "metadata.json").write_text("{}")
     assert env_var("transcg") == "TODE_TRANSCG_ROOT"
     assert resolve_roots(config, {}, {"TODE_TRANSCG_ROOT": str(full)}) == {"transcg": full}
-    assert resolve_roots(config, parse_data_args([f"transcg={full}"]), {}) == {"transcg": full}
-    with pytest.raises(InputError, match=r"transcg \(--data transcg=PATH or TODE_TRANSCG_ROOT\)"):
+    assert resolve_roots(config, parse_root_args([f"transcg={full}"]), {}) == {"transcg": full}
+    with pytest.raises(InputError, match=r"transcg \(--root transcg=PATH or TODE_TRANSCG_ROOT\)"):
         resolve_roots(config, {}, {})
     empty = tmp_path / "empty"
     empty.mkdir()

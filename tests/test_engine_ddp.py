@@ -271,7 +271,7 @@ def test_failed_eval_under_torchrun_leaves_no_process_group_and_does_not_hang(
     # which then ends without a barrier (the successful run is checked above)
     missing = tmp_path / "missing"
     log = tmp_path / "eval.log"
-    with launched(torchrun("eval", "--model", "raw", "--dataset", f"transcg:{missing}:test",
+    with launched(torchrun("eval", "--fill", "raw", "--dataset", f"transcg:{missing}:test",
                            "--protocol", "transcg", "--no-progress", program=REPORT_GROUP),
                   run_env(fixture_root), log) as proc:
         try:

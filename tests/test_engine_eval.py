@@ -84,7 +84,7 @@ def test_input_range_limits_the_raw_floor(root: Path) -> None:
 def test_tode_eval_writes_table_json_csv_and_report(root: Path, tmp_path: Path,
                                                     capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
-    code = cli_eval.main(["--model", "nearest", "--dataset", f"transcg:{root}:test",
+    code = cli_eval.main(["--fill", "nearest", "--dataset", f"transcg:{root}:test",
                           "--dataset-option", "camera=d435", "--protocol", "transcg",
                           "--size", f"{SIZE[0]}x{SIZE[1]}", "--out", str(out), "--report",
                           "--report-frames", "2", "--no-progress"])
@@ -164,9 +164,9 @@ def test_tode_eval_limits_the_input_depth_once(root: Path, tmp_path: Path,
 
 def test_bad_dataset_argument_is_named(root: Path) -> None:
     with pytest.raises(InputError, match="KIND:ROOT"):
-        cli_eval.main(["--model", "raw", "--dataset", "transcg", "--protocol", "transcg"])
+        cli_eval.main(["--fill", "raw", "--dataset", "transcg", "--protocol", "transcg"])
     with pytest.raises(InputError, match="nope"):
-        cli_eval.main(["--model", "raw", "--dataset", f"transcg:{root}:nope",
+        cli_eval.main(["--fill", "raw", "--dataset", f"transcg:{root}:nope",
                        "--dataset-option", "camera=d435", "--protocol", "transcg"])
 
 

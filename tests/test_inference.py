@@ -256,11 +256,11 @@ def test_complete_prepared_takes_a_frame_only_when_its_batch_runs(completer) -> 
 
 
 def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> None:
-    from tode.deploy.cli_complete import _build_parser, load_completer
-    from tode.robots.cli_live import _build_parser as live_parser
+    from tode.deploy.cli_complete import build_parser, load_completer
+    from tode.robots.cli_live import build_parser as live_parser
 
     assert DepthCompleter.from_checkpoint(checkpoint).batch_size == DEFAULT_BATCH_SIZE
-    args = _build_parser().parse_args(["--rgb", "a.png", "--depth", "b.png", "--out", "o"])
+    args = build_parser().parse_args(["--rgb", "a.png", "--depth", "b.png", "--out", "o"])
     assert args.batch_size == DEFAULT_BATCH_SIZE
     live = live_parser().parse_args(["--checkpoint", str(checkpoint), "--engine", "torch"])
     assert load_completer(live, "tode live").batch_size == DEFAULT_BATCH_SIZE
@@ -268,11 +268,11 @@ def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> 
 
 def test_the_api_runs_the_commands_default_mode_and_exact_f32_when_asked(checkpoint, capsys
                                                                         ) -> None:
-    from tode.deploy.cli_complete import _build_parser, load_completer
+    from tode.deploy.cli_complete import build_parser, load_completer
     from tode.deploy.modes import EXACT_MODE
     from tode.deploy.runners import TorchRunner
 
-    args = _build_parser().parse_args(["--checkpoint", str(checkpoint), "--rgb", "a.png",
+    args = build_parser().parse_args(["--checkpoint", str(checkpoint), "--rgb", "a.png",
                                        "--depth", "b.png", "--out", "o"])
     command = load_completer(args, "tode complete")
     line = capsys.readouterr().err.strip()

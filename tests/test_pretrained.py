@@ -166,7 +166,7 @@ def test_tode_eval_scores_the_bundled_default_by_name(tmp_path: Path) -> None:
     fixture = _results()["fixture"]
     assert cli_eval.main(["--checkpoint", DEFAULT_PRETRAINED, "--dataset",
                           f"transcg:{ROOT / fixture['dir']}:{fixture['split']}",
-                          "-o", "camera=d435", "--protocol", "transcg", "--out",
+                          "--dataset-option", "camera=d435", "--protocol", "transcg", "--out",
                           str(tmp_path), "--no-progress"]) == 0
     written = json.loads((tmp_path / "metrics.json").read_text())
     scores = written["methods"][DEFAULT_PRETRAINED]

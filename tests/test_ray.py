@@ -21,8 +21,8 @@ from tode.models import build_model, save_checkpoint  # noqa: E402
 
 #: the local Ray session's CPUs (two actors)
 RAY_CPUS = 2
-SYNTH = ["--frames", "4", "--width", "48", "--height", "36", "--spp", "2", "--seed", "5",
-         "--views", "2", "--quiet"]
+SYNTH = ["--total-frames", "4", "--size", "48x36", "--spp", "2", "--seed", "5",
+         "--views", "2", "--no-progress"]
 NET_SIZE = (64, 48)
 CAPTURE_W, CAPTURE_H = 57, 43
 CAPTURES = 4

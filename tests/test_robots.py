@@ -227,11 +227,12 @@ def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
     from tode.robots.window import live_panel
 
     class MaskingCompleter(DepthCompleter):
-        """Gives a mask of probability 0.5 at the network size, as a mask head would."""
+        """Gives a mask of probability 0.5 at the input size, as a mask head's
+        ``Completion.mask`` is."""
 
         def complete(self, *args, **kwargs):
             completion = super().complete(*args, **kwargs)
-            completion.mask = np.full(completion.network_depth.shape, 0.5, np.float32)
+            completion.mask = np.full(completion.depth.shape, 0.5, np.float32)
             return completion
 
     completer = MaskingCompleter(ConstantRunner(), (64, 48))

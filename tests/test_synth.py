@@ -417,17 +417,17 @@ def test_full_disk_is_a_clear_error_and_keeps_frames(tmp_path: Path,
 # ---------------------------------------------------------------- command line
 def test_cli_render_preview_and_errors(ds: Path, tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
-    assert tode_main(["synth", "--out", str(tmp_path / "z"), "--frames", "0"]) == 2
+    assert tode_main(["synth", "--out", str(tmp_path / "z"), "--total-frames", "0"]) == 2
     assert "frames" in capsys.readouterr().err
-    assert tode_main(["synth", "--out", str(tmp_path / "z"), "--frames", "1",
+    assert tode_main(["synth", "--out", str(tmp_path / "z"), "--total-frames", "1",
                       "--shard", "3/2"]) == 2
     sheet = tmp_path / "sheet.png"
-    assert tode_main(["synth", "preview", str(ds), "--out", str(sheet), "--frames", "3"]) == 0
+    assert tode_main(["synth", "preview", str(ds), "--out", str(sheet), "--limit", "3"]) == 0
     img = _read(sheet)
     assert img.shape[1] == 4 * 200 + 3 * viz.TILE_GAP_PX and img.shape[0] > 3 * 150
     assert tode_main(["synth", "preview", str(tmp_path), "--out", str(sheet)]) == 2
     out = tmp_path / "cli"
-    assert tode_main(["synth", "--out", str(out), "--frames", "1", "--width", "32",
-                      "--height", "24", "--spp", "1", "--quiet"]) == 0
+    assert tode_main(["synth", "--out", str(out), "--total-frames", "1", "--size", "32x24",
+                      "--spp", "1", "--no-progress"]) == 0
     assert "rendered 1 frames" in capsys.readouterr().out
     assert (out / "scene1" / "0" / "depth1.png").is_file()

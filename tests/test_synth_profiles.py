@@ -333,9 +333,9 @@ def test_a_registered_profile_is_everywhere(tmp_path: Path, monkeypatch: pytest.
     drawn = {profiles.profile_of_scene("mix", 0, i) for i in range(20)}
     assert "ideal" in drawn
     out = tmp_path / "ideal"
-    assert cli_synth.main(["--out", str(out), "--frames", "2", "--width", "32", "--height",
-                           "24", "--spp", "1", "--views", "1", "--sensor", "ideal",
-                           "--quiet"]) == 0
+    assert cli_synth.main(["--out", str(out), "--total-frames", "2", "--size", "32x24",
+                           "--spp", "1", "--views", "1", "--sensor", "ideal",
+                           "--no-progress"]) == 0
     frame = json.loads(next(out.glob("scene*/0/frame.json")).read_text())
     assert frame["sensor"] == "ideal"
     stats = sensor.dataset_statistics(str(out))

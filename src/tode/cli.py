@@ -33,7 +33,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("tode.synth.cli_synth",
               "render a synthetic transparent-object dataset (TransCG layout); "
               "'synth preview' draws a contact sheet"),
-    "data": ("tode.data.cli_data", "'data check KIND:ROOT[:SPLIT]' validates a dataset folder"),
+    "data": ("tode.data.cli_data",
+             "'data check --dataset KIND:ROOT[:SPLIT]' validates a dataset folder"),
     "train": ("tode.engine.cli_train", "train a model from a YAML config on Lightning"),
     "eval": ("tode.engine.cli_eval",
              "evaluate a checkpoint or a non-learned fill; the paper's table"),

@@ -1,5 +1,10 @@
-"""What every ``tode`` command line shares: its exit codes and the parsers of its argument
-forms (``WxH``, ``KIND:ROOT[:SPLIT]``, ``KEY=VALUE``, ``i/N``).
+"""What every ``tode`` command line shares: its exit codes, the parsers of its argument
+forms (``WxH``, ``KIND:ROOT[:SPLIT]``, ``KEY=VALUE``, ``i/N``) and the one flag of each
+concept several commands have (:func:`add_size_argument`, :func:`add_limit_argument`,
+:func:`add_no_progress_argument`, :func:`add_dataset_argument`,
+:func:`add_dataset_option_argument`), with the older spellings still read for one release
+(:func:`add_alias`, :func:`add_deprecated_argument`: one warning line on stderr naming the
+new flag, the same behaviour).
 
 No torch here (nor YAML until a value is parsed), so ``tode --help`` and each command's
 ``--help`` stay fast. Every parser raises :class:`~tode.errors.InputError` with one line
@@ -27,10 +32,23 @@ EXIT_INTERRUPTED = 130
 ON_ERROR_ALIASES = {"fail": "raise"}
 
 #: the flag of a dataset option (``KEY=VALUE``, the reader's keyword arguments) in every
-#: command that opens a dataset (``tode eval``, ``tode data check``), then its short form
-#: and the older spelling of ``tode data check``, both still read
+#: command that opens a dataset (``tode eval``, ``tode data check``), and its older
+#: spellings, still read with a warning
 DATASET_OPTION_FLAG = "--dataset-option"
 DATASET_OPTION_ALIASES = ("-o", "--option")
+#: the flag of the dataset a command reads (``tode eval``, ``tode data check``)
+DATASET_FLAG = "--dataset"
+DATASET_METAVAR = "KIND:ROOT[:SPLIT]"
+#: the flag of an image size, ``WxH`` pixels (``tode synth``, ``eval``, ``export``, ``live``)
+SIZE_FLAG = "--size"
+SIZE_METAVAR = "WxH"
+#: the flag that stops after (or reads at most) N frames
+LIMIT_FLAG = "--limit"
+#: the flag that hides the progress bar
+NO_PROGRESS_FLAG = "--no-progress"
+#: the warning an older spelling prints (one line on stderr) before it does what the new
+#: flag does
+DEPRECATED_WARNING = "{prog}: warning: {old} is deprecated and will be removed; use {new}"
 
 SIZE_SEPARATOR = "x"
 SPEC_SEPARATOR = ":"
@@ -122,15 +140,113 @@ def parse_on_error(text: str, flag: str = "--on-error") -> str:
 
 
 def add_dataset_option_argument(parser: argparse.ArgumentParser) -> None:
-    """Add :data:`DATASET_OPTION_FLAG` (and its aliases) to ``parser``, repeatable, into
-    ``args.dataset_option``; :func:`parse_dataset_options` reads what it collected."""
-    parser.add_argument(DATASET_OPTION_FLAG, *DATASET_OPTION_ALIASES, dest="dataset_option",
-                        action="append", default=[], metavar="KEY=VALUE",
-                        help="a dataset option (YAML value), e.g. camera=d435; repeatable "
-                             "(docs/data.md lists them)")
+    """Add :data:`DATASET_OPTION_FLAG` to ``parser``, repeatable, into
+    ``args.dataset_option`` (:data:`DATASET_OPTION_ALIASES` still read, with a warning);
+    :func:`parse_dataset_options` reads what it collected."""
+    action = parser.add_argument(DATASET_OPTION_FLAG, dest="dataset_option", action="append",
+                                 default=[], metavar="KEY=VALUE",
+                                 help="a dataset option (YAML value), e.g. camera=d435; "
+                                      "repeatable (docs/data.md lists them)")
+    for spelling in DATASET_OPTION_ALIASES:
+        add_alias(parser, spelling, action)
 
 
 def parse_dataset_options(texts: list[str]) -> dict[str, Any]:
     """The ``KEY=VALUE`` texts of :data:`DATASET_OPTION_FLAG` -> the reader's keyword
     arguments (values parsed as YAML)."""
     return dict(parse_key_value(text, DATASET_OPTION_FLAG) for text in texts)
+
+
+def warn_deprecated(prog: str, old: str, new: str) -> None:
+    """The one-line warning on stderr of an older spelling ``old`` of ``new``."""
+    print(DEPRECATED_WARNING.format(prog=prog, old=old, new=new), file=sys.stderr)
+
+
+class DeprecatedSpelling(argparse.Action):
+    """A flag hidden from ``--help`` that warns (:func:`warn_deprecated`) and then does
+    what ``target`` does (an alias), or stores its value into its own ``dest`` (a flag the
+    command maps onto the new one itself)."""
+
+    def __init__(self, option_strings: list[str], dest: str, new: str,
+                 target: argparse.Action | None = None, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.new = new
+        self.target = target
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        warn_deprecated(parser.prog, option_string or self.dest, self.new)
+        if self.target is None:
+            setattr(namespace, self.dest, values)
+        else:
+            self.target(parser, namespace, values, self.new)
+
+
+def add_alias(container: argparse._ActionsContainer, old: str,
+              target: argparse.Action) -> None:
+    """Add ``old`` to ``container`` (a parser, group or mutually exclusive group: the one
+    ``target`` is in) as an older spelling of ``target`` (what ``add_argument`` returned):
+    hidden from ``--help``, the same values and effect, one warning line naming the new
+    flag."""
+    container.add_argument(old, action=DeprecatedSpelling, new=target.option_strings[0],
+                           target=target, dest=target.dest, nargs=target.nargs,
+                           const=target.const, type=target.type, choices=target.choices,
+                           metavar=target.metavar, default=argparse.SUPPRESS)
+
+
+def add_renamed_argument(container: argparse._ActionsContainer, new: str, old: str,
+                         **kwargs: Any) -> argparse.Action:
+    """Add the flag ``new`` (``add_argument`` keyword arguments ``kwargs``) and its older
+    spelling ``old`` (:func:`add_alias`); a required one is required as either spelling
+    (the two in a required mutually exclusive group)."""
+    if kwargs.pop("required", False):
+        container = container.add_mutually_exclusive_group(required=True)
+    action = container.add_argument(new, **kwargs)
+    add_alias(container, old, action)
+    return action
+
+
+def add_deprecated_argument(container: argparse._ActionsContainer, old: str, new: str,
+                            **kwargs: Any) -> None:
+    """Add the older flag ``old`` (``add_argument`` keyword arguments ``kwargs``; one
+    value, default None) whose meaning the command maps onto ``new`` itself (e.g.
+    ``--width`` onto ``--size``): hidden from ``--help``, one warning line naming
+    ``new``."""
+    container.add_argument(old, action=DeprecatedSpelling, new=new, default=None, **kwargs)
+
+
+def add_size_argument(container: argparse._ActionsContainer, help: str,
+                      default: str | None = None) -> argparse.Action:
+    """:data:`SIZE_FLAG` ``WxH`` (kept as text, read with :func:`parse_size`)."""
+    return container.add_argument(SIZE_FLAG, default=default, metavar=SIZE_METAVAR, help=help)
+
+
+def add_limit_argument(container: argparse._ActionsContainer, help: str,
+                       default: int | None = None,
+                       old: tuple[str, ...] = ()) -> argparse.Action:
+    """:data:`LIMIT_FLAG` ``N`` (an int into ``args.limit``), and its older spellings
+    ``old`` (:func:`add_alias`)."""
+    action = container.add_argument(LIMIT_FLAG, type=int, default=default, metavar="N",
+                                    help=help)
+    for spelling in old:
+        add_alias(container, spelling, action)
+    return action
+
+
+def add_no_progress_argument(container: argparse._ActionsContainer,
+                             old: tuple[str, ...] = ()) -> argparse.Action:
+    """:data:`NO_PROGRESS_FLAG` (into ``args.no_progress``), and its older spellings
+    ``old`` (:func:`add_alias`)."""
+    action = container.add_argument(NO_PROGRESS_FLAG, action="store_true",
+                                    help="hide the progress bar")
+    for spelling in old:
+        add_alias(container, spelling, action)
+    return action
+
+
+def add_dataset_argument(container: argparse._ActionsContainer, help: str,
+                         required: bool = True) -> argparse.Action:
+    """:data:`DATASET_FLAG` ``KIND:ROOT[:SPLIT]`` (text, read with
+    :func:`parse_dataset_spec`)."""
+    return container.add_argument(DATASET_FLAG, required=required, metavar=DATASET_METAVAR,
+                                  help=help)

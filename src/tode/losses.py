@@ -31,9 +31,8 @@ from tode.names import DEPTH_LOSSES, DepthLoss
 UNMASKED_WEIGHT = 0.01
 #: GT below this (metres) is treated as invalid, as in the authors' code
 MIN_GT_DEPTH = 0.01
-#: normal-term weight of the authors' code; the paper writes 0.01
+#: normal-term weight of the authors' code (the paper writes 0.01: ``beta=0.01``)
 DEFAULT_BETA = 0.1
-PAPER_BETA = 0.01
 #: added to each image's mean squared error before its square root (m^2), so the "rmse"
 #: loss has a finite gradient when an image's error is zero
 RMSE_EPS = 1e-8

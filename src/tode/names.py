@@ -23,7 +23,7 @@ MASK_POLICY_REFERENCE = "reference"
 MASK_POLICY_OBJECTS = "objects"
 MASK_POLICIES = (MASK_POLICY_REFERENCE, MASK_POLICY_OBJECTS)
 
-#: the non-learned fills of :mod:`tode.engine.fills` (``tode eval --model``)
+#: the non-learned fills of :mod:`tode.engine.fills` (``tode eval --fill``)
 FILLS = ("raw", "nearest", "inpaint")
 
 #: metadata keys of our weights (safetensors, :mod:`tode.models.checkpoint`) and of our ONNX

@@ -24,14 +24,10 @@ import cv2
 import numpy as np
 import torch
 
-from tode.data.preprocess import resize_colour
 from tode.data.sample import Item
 from tode.geometry import (
     crop_intrinsics,
     flip_intrinsics,
-    resize_nearest,
-    rotate90_intrinsics,
-    scale_intrinsics,
 )
 
 TransformFn = Callable[[Item, np.random.Generator], Item]
@@ -196,26 +192,6 @@ def RandomVerticalFlip(p: float = 0.5) -> RandomFlip:
     return RandomFlip(horizontal=False, p=p)
 
 
-class RandomRotate90:
-    """With probability ``p``, rotate by k x 90 degrees counter-clockwise (k drawn from
-    ``ks``), as ``np.rot90``; K follows (fx/fy swap). Odd k swaps width and height, so
-    batch such items only at square sizes."""
-
-    def __init__(self, p: float = 0.5, ks: Sequence[int] = (1, 2, 3)) -> None:
-        self.p = p
-        self.ks = tuple(ks)
-
-    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
-        if rng.random() >= self.p:
-            return item
-        k = int(self.ks[int(rng.integers(len(self.ks)))])
-        size = image_size(item)
-        for key in _spatial_keys(item):
-            item[key] = torch.rot90(item[key], k, dims=(-2, -1)).contiguous()
-        _set_K(item, rotate90_intrinsics(item["K"].double().numpy(), size, k))
-        return item
-
-
 class RandomCrop:
     """Crop a random window of ``size`` (width, height) pixels; K's principal point moves."""
 
@@ -233,32 +209,6 @@ class RandomCrop:
         for key in _spatial_keys(item):
             item[key] = item[key][..., top:top + crop_h, left:left + crop_w].contiguous()
         _set_K(item, crop_intrinsics(item["K"].double().numpy(), left, top))
-        return item
-
-
-class RandomScale:
-    """Resize by a factor drawn uniformly from [``min_scale``, ``max_scale``] (scale
-    jitter): colour area/bilinear, every other image nearest; K scaled exactly. Follow with
-    :class:`RandomCrop` for a fixed output size."""
-
-    def __init__(self, min_scale: float = 0.8, max_scale: float = 1.25) -> None:
-        if not 0 < min_scale <= max_scale:
-            raise ValueError(f"need 0 < min_scale <= max_scale, got {min_scale}, {max_scale}")
-        self.min_scale = min_scale
-        self.max_scale = max_scale
-
-    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
-        width, height = image_size(item)
-        factor = rng.uniform(self.min_scale, self.max_scale)
-        new = (max(1, round(width * factor)), max(1, round(height * factor)))
-        if new == (width, height):
-            return item
-        for key in _spatial_keys(item):
-            if key != "rgb":
-                item[key] = resize_nearest(item[key], new).contiguous()
-        rgb = resize_colour(_rgb_hwc(item), new)
-        _set_rgb(item, rgb)
-        _set_K(item, scale_intrinsics(item["K"].double().numpy(), (width, height), new))
         return item
 
 
@@ -436,38 +386,6 @@ class InpaintEllipseDepth:
         from_gt = inside & ~use_inpainted[labels]
         depth[from_inpaint] = inpainted[from_inpaint]
         depth[from_gt] = gt[from_gt]
-        item["depth"] = torch.from_numpy(depth)[None]
-        return item
-
-
-class DepthDropout:
-    """Random holes and speckle in the raw depth, with probability ``p``: a number of
-    ellipses drawn from ``holes`` (inclusive range), semi-axes ``hole_size`` (fractions of
-    the shorter image side), and each pixel dropped with a probability drawn from
-    ``speckle``. ``mask_only`` restricts both to the transparent mask."""
-
-    def __init__(self, p: float = 0.5, holes: tuple[int, int] = (0, 4),
-                 hole_size: tuple[float, float] = (0.02, 0.08),
-                 speckle: tuple[float, float] = (0.0, 0.02), mask_only: bool = False) -> None:
-        self.p, self.holes, self.hole_size = p, holes, hole_size
-        self.speckle, self.mask_only = speckle, mask_only
-
-    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
-        if rng.random() >= self.p:
-            return item
-        depth = item["depth"][0].numpy().copy()
-        height, width = depth.shape
-        drop = np.zeros((height, width), dtype=np.uint8)
-        short = min(height, width)
-        for _ in range(int(rng.integers(self.holes[0], self.holes[1] + 1))):
-            centre = (int(rng.integers(width)), int(rng.integers(height)))
-            semi_axes = tuple(int(a) for a in np.rint(rng.uniform(*self.hole_size, 2) * short))
-            cv2.ellipse(drop, centre, semi_axes, rng.uniform(0.0, HALF_TURN_DEGREES), 0.0,
-                        360.0, 1, thickness=-1)
-        dropped = (drop > 0) | (rng.random((height, width)) < rng.uniform(*self.speckle))
-        if self.mask_only:
-            dropped &= item["mask"][0].numpy()
-        depth[dropped] = 0.0
         item["depth"] = torch.from_numpy(depth)[None]
         return item
 

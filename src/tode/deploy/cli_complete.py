@@ -236,7 +236,8 @@ def write_outputs(paths: dict[str, Path], capture: Capture, completion: Any,
             raise
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode complete`` (files, folders and ``--bag``)."""
     from tode.data.io import DEFAULT_DEPTH_SCALE
     from tode.deploy.completer import DEFAULT_BATCH_SIZE
     from tode.deploy.modes import modes_help
@@ -628,7 +629,7 @@ def _check_scaling(args: argparse.Namespace) -> None:
 
 def main(argv: list[str]) -> int:
     """Run ``tode complete``; returns the exit code (bad input raises InputError -> 2)."""
-    args = _build_parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     _check_out(args.out)
     if args.bag is not None:
         from tode.robots import cli_bag

@@ -6,13 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tode.cli_args import EXIT_OK, parse_size
+from tode.cli_args import EXIT_OK, add_size_argument, parse_size
 from tode.errors import InputError
 
 
-def main(argv: list[str]) -> int:
-    """Run ``tode export``; returns the exit code (bad input raises InputError -> 2)."""
-    from tode.deploy.export import FORMATS, SUFFIXES
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode export``."""
+    from tode.deploy.export import FORMATS
 
     parser = argparse.ArgumentParser(
         prog="tode export", description="Export a checkpoint as an ONNX or TorchScript file "
@@ -21,10 +21,16 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--checkpoint", required=True, type=Path,
                         help="any checkpoint 'tode eval' takes")
     parser.add_argument("--format", required=True, choices=FORMATS)
-    parser.add_argument("--size", default=None,
-                        help="input width x height, e.g. 320x240 (default: the checkpoint's)")
+    add_size_argument(parser, "input width x height, e.g. 320x240 (default: the checkpoint's)")
     parser.add_argument("--out", required=True, type=Path, help="output file")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    """Run ``tode export``; returns the exit code (bad input raises InputError -> 2)."""
+    from tode.deploy.export import SUFFIXES
+
+    args = build_parser().parse_args(argv)
     if args.out.is_dir():
         raise InputError(f"{args.out}: is a folder; give a file name "
                          f"(e.g. model{SUFFIXES[args.format]})")

@@ -261,12 +261,6 @@ def choose_mode(mode: str | None, engine: str | None, precision: str | None, dev
                       chosen.reason, precision is not None)
 
 
-def __getattr__(name: str) -> Any:
-    if name == "DEFAULT_MODE":  # the former constant: now this CPU's default
-        return default_mode().mode
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def _latency(value: float | None) -> str:
     return "unmeasured" if value is None else f"{value:.0f} ms"
 

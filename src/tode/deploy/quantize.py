@@ -22,7 +22,8 @@ result like every mode):
   the transparency head of a model with ``mask_head`` (its probability is thresholded, and
   its quantization was never measured).
 The calibration (each quantized tensor's range) is computed once from frames of a
-``tode synth`` set (:func:`calibrate`, ``python -m tode.deploy.quantize``) and kept beside
+``tode synth`` set (:func:`compute_int8_calibration`, ``python -m tode.deploy.quantize``,
+:mod:`tode.deploy.cli_quantize`) and kept beside
 the checkpoint as ``<stem>.int8-calibration.json`` (:func:`calibration_path`; the bundled
 models ship theirs), so that quantizing at run time needs no data: the first int8 run of a
 checkpoint quantizes its export and keeps the result in the cache folder.
@@ -30,7 +31,6 @@ checkpoint quantizes its export and keeps the result in the cache folder.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import sys
@@ -179,8 +179,9 @@ class _Frames:
         return None if frame is None else dict(zip(ONNX_INPUTS, frame, strict=True))
 
 
-def calibrate(onnx_path: Path, frames: Iterable[tuple[np.ndarray, np.ndarray]],
-              calibration: Path) -> None:
+def compute_int8_calibration(onnx_path: Path,
+                             frames: Iterable[tuple[np.ndarray, np.ndarray]],
+                             calibration: Path) -> None:
     """Compute the int8 calibration of the float export ``onnx_path`` from ``frames``
     (network inputs: rgb (1,3,h,w) in [0, 1] and depth (1,1,h,w) metres, at the export's
     size and the checkpoint's preprocessing) and write it to ``calibration``."""
@@ -211,34 +212,7 @@ def dataset_frames(model: Any, data: Path, split: str, count: int
     return frames
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tode.deploy.quantize CHECKPOINT DATA``: calibrate a checkpoint's int8
-    mode on frames of a ``tode synth`` set and write the calibration beside it."""
-    parser = argparse.ArgumentParser(prog="python -m tode.deploy.quantize",
-                                     description=main.__doc__)
-    parser.add_argument("checkpoint", type=Path)
-    parser.add_argument("data", type=Path, help="a `tode synth` folder")
-    parser.add_argument("--split", default=CALIBRATION_SPLIT,
-                        help=f"its split to calibrate on (default {CALIBRATION_SPLIT}: never a "
-                        "test split)")
-    parser.add_argument("--frames", type=int, default=DEFAULT_CALIBRATION_FRAMES)
-    parser.add_argument("--out", type=Path, default=None,
-                        help="calibration file (default: beside the checkpoint)")
-    args = parser.parse_args(argv)
-    from tode.deploy.export import export_onnx
-    from tode.models import load_checkpoint
+if __name__ == "__main__":  # python -m tode.deploy.quantize: its command line
+    from tode.deploy.cli_quantize import main
 
-    model = load_checkpoint(args.checkpoint, "cpu")
-    size = model.preprocessing.size
-    out = args.out or calibration_path(args.checkpoint)
-    with tempfile.TemporaryDirectory(prefix="tode-calibrate-") as folder:
-        onnx_path = Path(folder) / "model.onnx"
-        export_onnx(model, onnx_path, size)
-        frames = dataset_frames(model, args.data, args.split, args.frames)
-        calibrate(onnx_path, frames, out)
-    print(f"wrote {out} ({len(frames)} frames of {args.data}:{args.split})")
-    return 0
-
-
-if __name__ == "__main__":
     sys.exit(main())

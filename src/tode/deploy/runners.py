@@ -401,8 +401,6 @@ class RunOptions:
     cache: bool = True
 
 
-#: (path of an ONNX file, threads, precision, compiled-network folder or None) -> runner
-OnnxRunnerClass = Callable[[Path, int | None, str, Path | None], Runner]
 #: (checkpoint or ONNX file, options, the checkpoint already loaded or None) -> runner
 Builder = Callable[[Path, RunOptions, Any], Runner]
 

@@ -1,4 +1,4 @@
-"""``tode demo [--quick] [--out DIR] [--data-dir DIR] [--frames N] [--epochs E]``: the main
+"""``tode demo [--quick] [--out DIR] [--data-dir DIR] [--total-frames N] [--epochs E]``: the main
 job on the embedded default (:mod:`tode.engine.demo` holds what it runs)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
-from tode.cli_args import EXIT_OK
+from tode.cli_args import EXIT_OK, add_no_progress_argument, add_renamed_argument
 from tode.deploy.cache import CACHE_ENV
 from tode.engine.demo import (
     DEFAULT_OUT,
@@ -39,10 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "by the next run)")
     parser.add_argument("--quick", action="store_true",
                         help="tiny run in seconds (checks the pipeline; the model is untrained)")
-    parser.add_argument("--frames", type=int, help="frames to render")
+    add_renamed_argument(parser, "--total-frames", "--frames", type=int, metavar="N",
+                         help="frames to render (the whole synthetic set)")
     parser.add_argument("--epochs", type=int, help="training epochs")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-progress", action="store_true")
+    add_no_progress_argument(parser)
     return parser
 
 
@@ -54,12 +55,12 @@ def main(argv: list[str]) -> int:
     from tode.errors import InputError
 
     budget = QUICK if args.quick else FULL
-    if args.frames is not None:
-        if args.frames < MIN_SCENES * budget.views_per_scene:
-            raise InputError(f"--frames must be at least {MIN_SCENES * budget.views_per_scene}"
-                             f" ({MIN_SCENES} scenes, so every split has one), got "
-                             f"{args.frames}")
-        budget = replace(budget, frames=args.frames)
+    if args.total_frames is not None:
+        if args.total_frames < MIN_SCENES * budget.views_per_scene:
+            raise InputError(f"--total-frames must be at least "
+                             f"{MIN_SCENES * budget.views_per_scene} ({MIN_SCENES} scenes, so "
+                             f"every split has one), got {args.total_frames}")
+        budget = replace(budget, frames=args.total_frames)
     if args.epochs is not None:
         if args.epochs < 1:
             raise InputError(f"--epochs must be >= 1, got {args.epochs}")
@@ -82,7 +83,7 @@ def main(argv: list[str]) -> int:
           f"splits {rendered['samples']}", flush=True)
     if any(rendered["samples"].get(s, 0) == 0 for s in (TRAIN_SPLIT, VAL_SPLIT, TEST_SPLIT)):
         raise InputError(f"{data_dir}: the rendered set lacks a {TRAIN_SPLIT}, {VAL_SPLIT} or "
-                         f"{TEST_SPLIT} frame ({rendered['samples']}); render more --frames")
+                         f"{TEST_SPLIT} frame ({rendered['samples']}); render more --total-frames")
 
     from tode.engine.train import train
 

@@ -1,4 +1,4 @@
-"""``tode eval --checkpoint C | --model raw|nearest|inpaint --dataset KIND:ROOT[:SPLIT]
+"""``tode eval --checkpoint C | --fill raw|nearest|inpaint --dataset KIND:ROOT[:SPLIT]
 --protocol transcg|cleargrasp|tode [--out DIR] [--report]``: the paper's table (and, for a
 network with a transparency head, its mask's IoU, F1, precision and recall)."""
 
@@ -11,7 +11,11 @@ from typing import TYPE_CHECKING
 
 from tode.cli_args import (
     EXIT_OK,
+    add_alias,
+    add_dataset_argument,
     add_dataset_option_argument,
+    add_no_progress_argument,
+    add_size_argument,
     parse_dataset_options,
     parse_dataset_spec,
     parse_size,
@@ -36,12 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--checkpoint", help="our .ckpt or .safetensors, the authors' .tar, or "
                       f"a bundled model's name ({', '.join(list_pretrained())})")
-    what.add_argument("--model", choices=FILLS, help="a non-learned floor instead")
-    parser.add_argument("--dataset", required=True, metavar="KIND:ROOT[:SPLIT]")
+    fill = what.add_argument("--fill", choices=FILLS,
+                             help="a non-learned fill (a floor) instead of a checkpoint")
+    add_alias(what, "--model", fill)
+    add_dataset_argument(parser, "the dataset to evaluate")
     add_dataset_option_argument(parser)
     parser.add_argument("--protocol", required=True, choices=tuple(PROTOCOLS))
-    parser.add_argument("--size", metavar="WxH", help="input size (default: a checkpoint's "
-                        "recorded size, a fill's the protocol's)")
+    add_size_argument(parser, "input size (default: a checkpoint's recorded size, a fill's "
+                      "the protocol's)")
     parser.add_argument("--out", help="folder for metrics.json, frames.csv (and the report)")
     parser.add_argument("--report", action="store_true", help="also write report.html")
     parser.add_argument("--report-frames", type=int, default=DEFAULT_REPORT_FRAMES,
@@ -49,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--no-progress", action="store_true")
+    add_no_progress_argument(parser)
     return parser
 
 
@@ -102,8 +108,8 @@ def _evaluate(args: argparse.Namespace, protocol: Protocol, world: World) -> int
                      f"model {model.model_config.get('name')})")
     else:  # a fill has no preprocessing of its own: the protocol's size and range
         preprocessing = Preprocessing(size=protocol.size, depth_range=protocol.depth_range)
-        method = fill_method(args.model)
-        described = f"non-learned fill {args.model!r}"
+        method = fill_method(args.fill)
+        described = f"non-learned fill {args.fill!r}"
     if args.size:
         preprocessing = replace(preprocessing, size=parse_size(args.size))
     # the reader limits the input depth (once); GT is not range-limited: the protocol

@@ -1,11 +1,16 @@
-"""``tode train --config CFG [--set key=value ...] [--data NAME=PATH ...] [--resume auto|PATH]``."""
+"""``tode train --config CFG [--set KEY=VALUE ...] [--root NAME=PATH ...] [--resume auto|PATH]``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from tode.cli_args import EXIT_INTERNAL, EXIT_OK
+from tode.cli_args import (
+    EXIT_INTERNAL,
+    EXIT_OK,
+    add_no_progress_argument,
+    add_renamed_argument,
+)
 
 #: how the done line names each ``trainer.monitor`` score
 SCORE_NAMES = {"val/rmse": "val masked RMSE (m)", "val/mask_iou": "val mask IoU"}
@@ -20,28 +25,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE",
                         help="override a config key, e.g. --set optim.lr=1e-4 (YAML value)")
-    parser.add_argument("--data", action="append", default=[], metavar="NAME=PATH",
-                        help="folder of a dataset root the config names (else the "
-                             "environment variable TODE_<NAME>_ROOT)")
+    add_renamed_argument(parser, "--root", "--data", dest="roots", action="append", default=[],
+                         metavar="NAME=PATH",
+                         help="folder of a dataset root the config names (else the "
+                              "environment variable TODE_<NAME>_ROOT); repeatable")
     parser.add_argument("--resume", metavar="auto|PATH",
                         help="'auto': continue from <run_dir>/checkpoints/last.ckpt when it "
                              "exists; or a checkpoint path")
     parser.add_argument("--run-dir", help="run folder (overrides run_dir of the config)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress_argument(parser)
     return parser
 
 
 def main(argv: list[str]) -> int:
     """Entry point of ``tode train``; returns the exit code."""
     args = build_parser().parse_args(argv)
-    from tode.engine.config import load_config, parse_data_args, resolve_roots
+    from tode.engine.config import load_config, parse_root_args, resolve_roots
     from tode.engine.train import TrainingError, print_rank_zero, train
 
     overrides = list(args.overrides)
     if args.run_dir:
         overrides.append(f"run_dir={args.run_dir}")
     config = load_config(args.config, overrides)
-    roots = resolve_roots(config, parse_data_args(args.data))
+    roots = resolve_roots(config, parse_root_args(args.roots))
     try:
         result = train(config, roots, resume=args.resume, progress=not args.no_progress)
     except TrainingError as err:

@@ -5,7 +5,7 @@ raises :class:`~tode.errors.InputError` naming the dotted key (``optim.lr``) of 
 problem, so a typo never falls back silently to a default.
 
 Datasets name their root (``root: transcg``) instead of holding a path; the path comes
-from ``--data transcg=/path`` on the command line or the environment variable
+from ``--root transcg=/path`` on the command line or the environment variable
 ``TODE_TRANSCG_ROOT`` (see :func:`resolve_roots`), so configs travel between machines.
 """
 
@@ -43,7 +43,7 @@ ENV_PREFIX = "TODE_"
 ENV_SUFFIX = "_ROOT"
 #: the command-line flags whose text this module parses (named in its errors)
 OVERRIDE_FLAG = "--set"
-DATA_FLAG = "--data"
+ROOT_FLAG = "--root"
 
 
 @dataclass
@@ -310,7 +310,7 @@ def _validate(config: TrainConfig) -> None:
             if not ROOT_NAME.match(ds.root):
                 raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
                           "(lower-case letters, digits, '_'), not a path; give the path "
-                          f"with {DATA_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
+                          f"with {ROOT_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
     if not 0.0 <= data.photometric <= 1.0:
         raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
     if trainer.precision not in TRAINER_PRECISIONS:
@@ -449,14 +449,14 @@ def env_var(name: str) -> str:
     return f"{ENV_PREFIX}{name.upper()}{ENV_SUFFIX}"
 
 
-def parse_data_args(items: Sequence[str]) -> dict[str, str]:
+def parse_root_args(items: Sequence[str]) -> dict[str, str]:
     """``["transcg=/data/transcg", ...]`` -> {"transcg": "/data/transcg"} (paths as given)."""
     roots = {}
     for text in items:
-        name, path = parse_key_value(text, DATA_FLAG, example="transcg=/data/transcg",
+        name, path = parse_key_value(text, ROOT_FLAG, example="transcg=/data/transcg",
                                      yaml_value=False)
         if not ROOT_NAME.match(name) or not path:
-            raise InputError(f"{DATA_FLAG} {text!r}: expected NAME=PATH with a root name "
+            raise InputError(f"{ROOT_FLAG} {text!r}: expected NAME=PATH with a root name "
                              "(lower-case letters, digits, '_'), e.g. transcg=/data/transcg")
         roots[name] = path
     return roots
@@ -464,7 +464,7 @@ def parse_data_args(items: Sequence[str]) -> dict[str, str]:
 
 def resolve_roots(config: TrainConfig, given: Mapping[str, str] | None = None,
                   environ: Mapping[str, str] | None = None) -> dict[str, Path]:
-    """Paths of every root the config names: ``given`` (``--data``) first, then the
+    """Paths of every root the config names: ``given`` (``--root``) first, then the
     environment. Raises InputError naming each missing root and how to set it, or a root
     that is not a non-empty folder, before any training starts."""
     given = dict(given or {})
@@ -472,13 +472,13 @@ def resolve_roots(config: TrainConfig, given: Mapping[str, str] | None = None,
     names = sorted({ds.root for ds in (*config.data.train, *config.data.val)})
     unused = sorted(set(given) - set(names))
     if unused:
-        raise InputError(f"{DATA_FLAG} {', '.join(unused)}: not a root this config uses "
+        raise InputError(f"{ROOT_FLAG} {', '.join(unused)}: not a root this config uses "
                          f"(it uses: {', '.join(names) or 'none'})")
     roots, missing = {}, []
     for name in names:
         value = given.get(name) or environ.get(env_var(name))
         if not value:
-            missing.append(f"{name} ({DATA_FLAG} {name}=PATH or {env_var(name)})")
+            missing.append(f"{name} ({ROOT_FLAG} {name}=PATH or {env_var(name)})")
             continue
         path = Path(value).expanduser()
         if not path.is_dir():

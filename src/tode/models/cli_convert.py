@@ -7,8 +7,8 @@ import argparse
 from tode.cli_args import EXIT_OK
 
 
-def main(argv: list[str]) -> int:
-    """Convert the authors' ``.tar``/``.pth`` into our safetensors format."""
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode convert``."""
     parser = argparse.ArgumentParser(
         prog="tode convert",
         description="Convert the TODE-Trans authors' checkpoint (.tar/.pth) into tode's "
@@ -16,7 +16,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--official", required=True, metavar="IN",
                         help="the authors' checkpoint, e.g. transcg_checkpoint.tar")
     parser.add_argument("--out", required=True, metavar="OUT.safetensors")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    """Convert the authors' ``.tar``/``.pth`` into our safetensors format."""
+    args = build_parser().parse_args(argv)
 
     from tode.errors import InputError
     from tode.models import load_official_checkpoint, save_checkpoint

@@ -1,7 +1,7 @@
 """``tode live``: complete a RealSense stream as it comes.
 
     tode live [--serial S | --from-file REC.db3 [--real-time]] [--size 640x480] [--fps 30] \
-        [--record OUT.mcap] [--out DIR] [--rerun FILE.rrd] [--no-window] [--max-frames N] \
+        [--record OUT.mcap] [--out DIR] [--rerun FILE.rrd] [--no-window] [--limit N] \
         [model options of tode complete]
 
 Opens the first RealSense camera (or ``--serial``), or plays a recording
@@ -26,7 +26,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from tode.cli_args import EXIT_OK, parse_size
+from tode.cli_args import EXIT_OK, add_limit_argument, add_size_argument, parse_size
 from tode.errors import InputError
 from tode.robots.frames import RgbdFrame, Sink
 
@@ -113,7 +113,8 @@ class StopFlag:
         signal.signal(signal.SIGINT, self._previous)
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode live``."""
     from tode.deploy.cli_complete import add_model_arguments, add_overwrite_argument
     from tode.deploy.modes import modes_help
     from tode.robots.realsense import DEFAULT_FPS, DEFAULT_SIZE
@@ -128,12 +129,11 @@ def _build_parser() -> argparse.ArgumentParser:
     source.add_argument("--real-time", action="store_true",
                         help="play --from-file in real time, dropping frames the model cannot "
                         "keep up with (default: complete every recorded frame)")
-    source.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}",
-                        help="camera stream size WxH (default %(default)s)")
+    add_size_argument(source, "camera stream size (default %(default)s)",
+                      f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}")
     source.add_argument("--fps", type=int, default=DEFAULT_FPS,
                         help="camera frame rate (default %(default)s)")
-    source.add_argument("--max-frames", type=int, default=None,
-                        help="stop after completing this many frames")
+    add_limit_argument(source, "stop after completing N frames", old=("--max-frames",))
     outputs = parser.add_argument_group("outputs")
     outputs.add_argument("--no-window", action="store_true", help="run without the window")
     outputs.add_argument("--record", type=Path, metavar="OUT.mcap",
@@ -181,10 +181,10 @@ def _sinks(args: argparse.Namespace, depth_range: tuple[float, float]) -> list[S
 
 def main(argv: list[str]) -> int:
     """Run ``tode live``; returns the exit code (bad input raises InputError -> 2)."""
-    args = _build_parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     size = parse_size(args.size)
-    if args.max_frames is not None and args.max_frames < 1:
-        raise InputError(f"--max-frames must be >= 1, got {args.max_frames}")
+    if args.limit is not None and args.limit < 1:
+        raise InputError(f"--limit must be >= 1, got {args.limit}")
     if args.real_time and args.from_file is None:
         raise InputError("--real-time goes with --from-file (a camera is always real time)")
 
@@ -234,7 +234,7 @@ def main(argv: list[str]) -> int:
                 bar.update(1)
                 bar.set_postfix(dropped=source.dropped, refresh=False)
                 if (window is not None and window.closed) or (
-                        args.max_frames is not None and timer.frames >= args.max_frames):
+                        args.limit is not None and timer.frames >= args.limit):
                     break
             elapsed = time.perf_counter() - start
     finally:  # the bar ends its line before an error is printed

@@ -207,19 +207,13 @@ class TimedRunner:
 
 def completion_mask(completion: Any) -> np.ndarray | None:
     """The completion's transparency mask as (H,W) uint8 0-255 (probability x 255,
-    :func:`tode.viz.probability_grey`) at the completed depth's size (resized bilinearly if
-    the model gives it at another), or None when the model has no mask head
-    (``completion.mask`` absent or None)."""
+    :func:`tode.viz.probability_grey`), at the completed depth's size as
+    :class:`~tode.deploy.completer.Completion` gives it, or None when the model has no mask
+    head (``completion.mask`` absent or None)."""
     mask = getattr(completion, "mask", None)
     if mask is None:
         return None
-    mask = np.asarray(mask, dtype=np.float32)
-    height, width = completion.depth.shape
-    if mask.shape != (height, width):
-        import cv2
-
-        mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_LINEAR)
-    return probability_grey(mask)
+    return probability_grey(np.asarray(mask, dtype=np.float32))
 
 
 def complete_frame(completer: Any, frame: RgbdFrame, timer: StageTimer) -> Any:

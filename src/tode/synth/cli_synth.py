@@ -4,13 +4,33 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
-from tode.cli_args import EXIT_OK, SHARD_METAVAR, parse_shard
+from tode.cli_args import (
+    EXIT_OK,
+    SHARD_METAVAR,
+    SIZE_FLAG,
+    add_deprecated_argument,
+    add_limit_argument,
+    add_no_progress_argument,
+    add_renamed_argument,
+    add_size_argument,
+    parse_shard,
+    parse_size,
+)
 from tode.errors import InputError
 from tode.scale import EXECUTORS, LOCAL, RAY_INSTALL_HINT
 
+#: the rendered image size unless ``--size`` says otherwise
+DEFAULT_SIZE = "320x240"
+#: contact-sheet frames shown at most unless ``--limit`` says otherwise
+DEFAULT_PREVIEW_FRAMES = 8
+#: frames read at most per profile by ``tode synth stats`` unless ``--limit`` says otherwise
+DEFAULT_STATS_FRAMES = 1000
 
-def _render_parser() -> argparse.ArgumentParser:
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode synth`` (rendering)."""
     p = argparse.ArgumentParser(
         prog="tode synth",
         description="Render synthetic RGB-D frames of transparent objects (Mitsuba 3) with the "
@@ -19,9 +39,11 @@ def _render_parser() -> argparse.ArgumentParser:
                     "synth stats DIR' prints the raw depth's statistics per sensor profile.")
     p.add_argument("--out", required=True, help="dataset folder (new, empty, or a dataset "
                    "made with the same settings, which is then completed)")
-    p.add_argument("--frames", type=int, required=True, help="frames in the whole dataset")
-    p.add_argument("--width", type=int, default=320, help="image width, pixels")
-    p.add_argument("--height", type=int, default=240, help="image height, pixels")
+    add_renamed_argument(p, "--total-frames", "--frames", type=int, required=True, metavar="N",
+                         help="frames in the whole dataset (every shard together)")
+    add_size_argument(p, "image size, pixels (default %(default)s)", DEFAULT_SIZE)
+    add_deprecated_argument(p, "--width", f"{SIZE_FLAG} WxH", type=int)
+    add_deprecated_argument(p, "--height", f"{SIZE_FLAG} WxH", type=int)
     p.add_argument("--spp", type=int, default=16, help="samples per pixel of the colour image")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one core each)")
@@ -38,17 +60,39 @@ def _render_parser() -> argparse.ArgumentParser:
                    f"default) or ray (one Ray actor per CPU of the cluster ray.init() reaches: "
                    f"$RAY_ADDRESS, a 'ray start' cluster, else this machine; {RAY_INSTALL_HINT}"
                    "); the same files either way")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_no_progress_argument(p, old=("--quiet",))
     return p
 
 
-def _preview_parser() -> argparse.ArgumentParser:
+def build_preview_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode synth preview``."""
     p = argparse.ArgumentParser(prog="tode synth preview",
                                 description="Contact sheet: RGB, raw, GT depth, mask per frame.")
     p.add_argument("root", help="dataset folder")
     p.add_argument("--out", required=True, help="PNG to write")
-    p.add_argument("--frames", type=int, default=8, help="frames shown at most")
+    add_limit_argument(p, "frames shown at most (default %(default)s)",
+                       DEFAULT_PREVIEW_FRAMES, old=("--frames",))
     return p
+
+
+def build_stats_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``tode synth stats``."""
+    p = argparse.ArgumentParser(prog="tode synth stats",
+                                description="Raw-vs-GT depth statistics of a dataset per "
+                                            "sensor profile, pooled and their spread over "
+                                            "frames, next to the real cameras' ranges.")
+    p.add_argument("root", help="dataset folder (TransCG layout)")
+    add_limit_argument(p, "frames read at most per profile (default %(default)s)",
+                       DEFAULT_STATS_FRAMES, old=("--max-frames",))
+    p.add_argument("--grasping", action="store_true",
+                   help="only grasping views: camera 0.3-1.2 m from its target, the objects "
+                        "(frame.json)")
+    return p
+
+
+#: the subcommands of ``tode synth`` (its first argument) -> their parsers
+SUBCOMMAND_PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
+    "preview": build_preview_parser, "stats": build_stats_parser}
 
 
 def _coverage(lo: float, hi: float, p_lo: float, p_hi: float) -> str:
@@ -59,23 +103,13 @@ def _coverage(lo: float, hi: float, p_lo: float, p_hi: float) -> str:
 
 
 def _stats(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="tode synth stats",
-                                description="Raw-vs-GT depth statistics of a dataset per "
-                                            "sensor profile, pooled and their spread over "
-                                            "frames, next to the real cameras' ranges.")
-    p.add_argument("root", help="dataset folder (TransCG layout)")
-    p.add_argument("--max-frames", type=int, default=1000,
-                   help="frames read at most per profile (default 1000)")
-    p.add_argument("--grasping", action="store_true",
-                   help="only grasping views: camera 0.3-1.2 m from its target, the objects "
-                        "(frame.json)")
-    args = p.parse_args(argv)
+    args = build_stats_parser().parse_args(argv)
     from tode.synth.profiles import REGISTRY
     from tode.synth.sensor import GRASPING_DISTANCE_M, SPREAD_PERCENTILES, dataset_statistics
 
     distance = GRASPING_DISTANCE_M if args.grasping else None
     spread_names = [f"p{q:g}" for q in SPREAD_PERCENTILES]
-    for profile, stats in dataset_statistics(args.root, args.max_frames, distance).items():
+    for profile, stats in dataset_statistics(args.root, args.limit, distance).items():
         entry = REGISTRY.get(profile)
         real_name, ranges = (entry.real_name, entry.real_ranges) if entry else ("", {})
         views = " (grasping views)" if args.grasping else ""
@@ -96,23 +130,26 @@ def _stats(argv: list[str]) -> int:
 def main(argv: list[str]) -> int:
     """Entry point of ``tode synth ...`` (argv after "synth"); returns the exit code."""
     if argv and argv[0] == "preview":
-        args = _preview_parser().parse_args(argv[1:])
-        if args.frames < 1:
-            raise InputError(f"--frames must be at least 1, got {args.frames}")
+        args = build_preview_parser().parse_args(argv[1:])
+        if args.limit < 1:
+            raise InputError(f"--limit must be at least 1, got {args.limit}")
         from tode.synth.preview import write_contact_sheet
 
-        path = write_contact_sheet(args.root, args.out, max_frames=args.frames)
+        path = write_contact_sheet(args.root, args.out, max_frames=args.limit)
         print(f"wrote {path}")
         return EXIT_OK
     if argv and argv[0] == "stats":
         return _stats(argv[1:])
-    args = _render_parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
+    width, height = parse_size(args.size)
+    width = width if args.width is None else args.width  # the older --width / --height
+    height = height if args.height is None else args.height
     from tode.synth.dataset import render_dataset
 
-    s = render_dataset(args.out, frames=args.frames, width=args.width, height=args.height,
+    s = render_dataset(args.out, frames=args.total_frames, width=width, height=height,
                        spp=args.spp, seed=args.seed, workers=args.workers, shard=args.shard,
                        views_per_scene=args.views, sensor=args.sensor,
-                       progress=not args.quiet, executor=args.executor)
+                       progress=not args.no_progress, executor=args.executor)
     splits = ", ".join(f"{k} {v}" for k, v in s["samples"].items())
     print(f"synth: rendered {s['frames_rendered']} frames, skipped {s['frames_skipped']} "
           f"already on disk, in {s['seconds']:.1f} s ({s['seconds_per_frame']:.2f} s/frame "
