@@ -14,6 +14,11 @@ from typing import Any
 
 __all__ = ["index_dataset", "render_dataset"]
 
+#: samples per pixel of the colour image by default (``tode synth --spp``): the denoiser
+#: leaves no Monte Carlo noise from 4 on (docs/synth.md, "Photographic colour"), at a
+#: quarter of 16's cost
+DEFAULT_SPP = 4
+
 
 def __getattr__(name: str) -> Any:
     if name in __all__:

@@ -20,6 +20,7 @@ from tode.cli_args import (
 )
 from tode.errors import InputError
 from tode.scale import EXECUTORS, LOCAL, RAY_INSTALL_HINT
+from tode.synth import DEFAULT_SPP
 
 #: the rendered image size unless ``--size`` says otherwise
 DEFAULT_SIZE = "320x240"
@@ -44,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_size_argument(p, "image size, pixels (default %(default)s)", DEFAULT_SIZE)
     add_deprecated_argument(p, "--width", f"{SIZE_FLAG} WxH", type=int)
     add_deprecated_argument(p, "--height", f"{SIZE_FLAG} WxH", type=int)
-    p.add_argument("--spp", type=int, default=16, help="samples per pixel of the colour image")
+    p.add_argument("--spp", type=int, default=DEFAULT_SPP,
+                   help=f"samples per pixel of the colour image, denoised (default {DEFAULT_SPP})")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one core each)")
     p.add_argument("--views", type=int, default=4, help="camera views per scene")

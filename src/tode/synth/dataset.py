@@ -37,7 +37,7 @@ import numpy as np
 from tode.errors import InputError
 from tode.fileio import atomic_path, write_text_atomic
 from tode.scale import RAY, check_executor, ray_map, then
-from tode.synth import profiles
+from tode.synth import DEFAULT_SPP, profiles
 from tode.synth import scene as scenes
 from tode.synth.shapes import ALL_FAMILIES
 
@@ -329,7 +329,7 @@ def index_dataset(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def render_dataset(out_dir: str | os.PathLike[str], *, frames: int, width: int = 320,
-                   height: int = 240, spp: int = 16, seed: int = 0, workers: int = 1,
+                   height: int = 240, spp: int = DEFAULT_SPP, seed: int = 0, workers: int = 1,
                    shard: tuple[int, int] = (0, 1),
                    views_per_scene: int = DEFAULT_VIEWS_PER_SCENE,
                    sensor: str = DEFAULT_SENSOR, progress: bool = True,
