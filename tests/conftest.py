@@ -3,8 +3,10 @@
 import os
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -17,3 +19,33 @@ os.environ.setdefault("TODE_CACHE_DIR", tempfile.mkdtemp(prefix="tode-test-cache
 @pytest.fixture(autouse=True)
 def _seed() -> None:
     torch.manual_seed(0)
+
+
+#: the stand-in network's input size (width, height), pixels
+HALF_METRE_NETWORK_SIZE = (32, 24)
+
+
+class HalfMetreNetwork:
+    """A stand-in network: 0.5 m everywhere; counts the frames it completes (thread-safe)."""
+
+    def __init__(self) -> None:
+        self.model_config: dict = {}
+        self.frames = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        with self._lock:
+            self.frames += len(rgb)
+        return np.full_like(depth, 0.5)
+
+
+@pytest.fixture
+def network(monkeypatch: pytest.MonkeyPatch) -> HalfMetreNetwork:
+    """``tode complete`` with :class:`HalfMetreNetwork` as its model (no weights loaded)."""
+    from tode.deploy import cli_complete
+    from tode.deploy.completer import DepthCompleter
+
+    runner = HalfMetreNetwork()
+    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+        runner, HALF_METRE_NETWORK_SIZE, (0.1, 5.0)))
+    return runner

@@ -17,34 +17,10 @@ import pytest
 
 from tode.cli import main as tode_main
 from tode.cli_args import EXIT_BAD_INPUT, EXIT_OK
-from tode.deploy.completer import DepthCompleter
 from tode.deploy.outputs import MANIFEST_NAME, OutputRecord, check_inputs_kept, collides
 from tode.errors import InputError
 
-NETWORK_SIZE = (32, 24)
 W, H = 48, 36
-
-
-class _HalfMetre:
-    """A stand-in network: 0.5 m everywhere; counts the frames it completes."""
-
-    def __init__(self) -> None:
-        self.model_config: dict = {}
-        self.frames = 0
-
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        self.frames += len(rgb)
-        return np.full_like(depth, 0.5)
-
-
-@pytest.fixture
-def network(monkeypatch) -> _HalfMetre:
-    from tode.deploy import cli_complete
-
-    runner = _HalfMetre()
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
-        runner, NETWORK_SIZE, (0.1, 5.0)))
-    return runner
 
 
 def _pair(folder: Path, rgb_name: str, depth_name: str, seed: int = 0) -> tuple[Path, Path]:

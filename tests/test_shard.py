@@ -17,7 +17,6 @@ import pytest
 
 from tode.cli import main as tode_main
 from tode.cli_args import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, parse_shard
-from tode.deploy.completer import DepthCompleter
 from tode.deploy.outputs import (
     JOURNAL_NAME,
     LOCK_NAME,
@@ -27,35 +26,10 @@ from tode.deploy.outputs import (
 )
 from tode.scale import select_shard, shard_of
 
-NETWORK_SIZE = (32, 24)
 W, H = 48, 36
 FRAMES = 8
 #: frames each of the concurrent publishers writes
 PUBLISHED_PER_PROCESS = 25
-
-
-class _HalfMetre:
-    """A stand-in network: 0.5 m everywhere; counts the frames it completes (thread-safe)."""
-
-    def __init__(self) -> None:
-        self.model_config: dict = {}
-        self.frames = 0
-        self._lock = threading.Lock()
-
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        with self._lock:
-            self.frames += len(rgb)
-        return np.full_like(depth, 0.5)
-
-
-@pytest.fixture
-def network(monkeypatch) -> _HalfMetre:
-    from tode.deploy import cli_complete
-
-    runner = _HalfMetre()
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
-        runner, NETWORK_SIZE, (0.1, 5.0)))
-    return runner
 
 
 @pytest.fixture

@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from test_synth_content import _closed_and_outward
 
 from tode import viz
 from tode.cli import main as tode_main
@@ -43,16 +44,9 @@ def ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.parametrize("family", shapes.ALL_FAMILIES)
 def test_meshes_are_closed_and_outward(family: str) -> None:
     mesh = shapes.make_family(family, np.random.default_rng(1))
-    key = np.round(mesh.vertices / 1e-6).astype(np.int64)
-    _, merged = np.unique(key, axis=0, return_inverse=True)
-    F = merged.reshape(-1)[mesh.faces.astype(np.int64)]
-    edges = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    edges = edges[edges[:, 0] != edges[:, 1]]
-    directed = {tuple(e) for e in edges}
-    # closed and consistently oriented: every directed edge has its reverse exactly once
-    assert len(directed) == len(edges)
-    assert all((b, a) in directed for a, b in directed)
-    assert mesh.signed_volume() > 0
+    # closed and consistently oriented (every directed edge has its reverse exactly once),
+    # with a positive volume
+    assert _closed_and_outward(mesh)
     assert mesh.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-6)
 
 
