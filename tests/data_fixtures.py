@@ -275,3 +275,19 @@ def write_folder(root: Path, frames: int = 3, size: tuple[int, int] = SIZE,
         expected[frame_id] = {"rgb": rgb, "depth": units.astype(np.float32) / depth_scale,
                               "mask": mask, "K": K}
     return expected
+
+
+def write_random_pairs(root: Path, frames: int, size: tuple[int, int]) -> Path:
+    """``root/color/{i}.png`` (random uint8 RGB) + ``root/depth/{i}.png`` (random uint16
+    millimetres, 0.4-1.2 m) for i < ``frames``, each frame from its own seed ``i``, at
+    ``size`` (width, height); no intrinsics. Returns ``root``."""
+    width, height = size
+    for name in ("color", "depth"):
+        (root / name).mkdir(parents=True)
+    for i in range(frames):
+        rng = np.random.default_rng(i)
+        cv2.imwrite(str(root / "color" / f"{i}.png"),
+                    rng.integers(0, 256, (height, width, 3), dtype=np.uint8))
+        cv2.imwrite(str(root / "depth" / f"{i}.png"),
+                    rng.integers(400, 1200, (height, width)).astype(np.uint16))
+    return root

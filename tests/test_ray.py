@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
-import numpy as np
 import pytest
 import torch
+from data_fixtures import write_random_pairs
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'tode[ray]')")
 
@@ -80,15 +79,7 @@ def test_complete_on_ray_writes_the_local_runs_bytes_in_the_pinned_mode(tmp_path
     checkpoint = tmp_path / "tiny.safetensors"
     save_checkpoint(build_model("tode").eval(), checkpoint,
                     Preprocessing(size=NET_SIZE, depth_range=(0.1, 5.0)))
-    folder = tmp_path / "in"
-    for name in ("color", "depth"):
-        (folder / name).mkdir(parents=True)
-    for i in range(CAPTURES):
-        rng = np.random.default_rng(i)
-        cv2.imwrite(str(folder / "color" / f"{i}.png"),
-                    rng.integers(0, 256, (CAPTURE_H, CAPTURE_W, 3), dtype=np.uint8))
-        cv2.imwrite(str(folder / "depth" / f"{i}.png"),
-                    rng.integers(400, 1200, (CAPTURE_H, CAPTURE_W)).astype(np.uint16))
+    folder = write_random_pairs(tmp_path / "in", CAPTURES, (CAPTURE_W, CAPTURE_H))
     common = ["complete", "--checkpoint", str(checkpoint), "--folder", str(folder), "--npy"]
     local, on_ray = tmp_path / "local", tmp_path / "ray"
     assert tode_main([*common, "--out", str(local)]) == EXIT_OK

@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from data_fixtures import write_random_pairs
 
 from tode.cli import main as tode_main
 from tode.cli_args import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, parse_shard
@@ -35,16 +36,7 @@ PUBLISHED_PER_PROCESS = 25
 @pytest.fixture
 def inputs(tmp_path) -> Path:
     """A folder of :data:`FRAMES` pairs ``color/{id}.png`` + ``depth/{id}.png``."""
-    folder = tmp_path / "in"
-    for name in ("color", "depth"):
-        (folder / name).mkdir(parents=True)
-    for i in range(FRAMES):
-        rng = np.random.default_rng(i)
-        cv2.imwrite(str(folder / "color" / f"{i}.png"),
-                    rng.integers(0, 256, (H, W, 3), dtype=np.uint8))
-        cv2.imwrite(str(folder / "depth" / f"{i}.png"),
-                    rng.integers(400, 1200, (H, W)).astype(np.uint16))
-    return folder
+    return write_random_pairs(tmp_path / "in", FRAMES, (W, H))
 
 
 def _run(*argv: object) -> tuple[int, str]:
