@@ -28,17 +28,16 @@ from typing import Any
 import cv2
 import numpy as np
 from bench_report import ROOT, command_line, machine_line
-from pretrained import MM_PER_M, read_synth_frame
+from mask_signal import check_split, scored_pixels
+from pretrained import MM_PER_M, read_synth_frame, split_folders
 from scipy import ndimage
 
 from tode.data.io import read_depth_png_units, read_rgb
 from tode.deploy import DepthCompleter
-from tode.metrics import valid_gt
 from tode.models import load_checkpoint, save_checkpoint
 from tode.pretrained import pretrained_path
 
 REAL_D435 = ROOT.parent / "shared" / "real" / "transcg-collector-d435"
-PROTOCOL = "transcg"
 #: a hole pixel at least this far (pixels, at the frame's size) from any raw reading is
 #: filled from the coarse pyramid levels: where the squares showed
 LARGE_HOLE_PX = 6
@@ -61,12 +60,9 @@ def _second_difference(depth: np.ndarray) -> np.ndarray:
 
 
 def _frames(data: Path, split: str) -> list[Frame]:
-    meta = json.loads((data / "metadata.json").read_text())
-    if split not in meta:
-        raise SystemExit(f"{data}: no split {split!r} (has: {', '.join(sorted(meta))})")
-    folders = [f for sid in meta[split] for f in sorted((data / f"scene{sid}").iterdir())
-               if f.is_dir() and f.name.isdigit()]
-    return [(rgb, raw, gt) for rgb, raw, gt, _ in map(read_synth_frame, folders)]
+    check_split(data, split)
+    return [(rgb, raw, gt) for rgb, raw, gt, _ in
+            map(read_synth_frame, split_folders(data, split))]
 
 
 def _scores(completer: DepthCompleter, frames: list[Frame]) -> dict[str, float]:
@@ -75,7 +71,7 @@ def _scores(completer: DepthCompleter, frames: list[Frame]) -> dict[str, float]:
     for rgb, raw_mm, gt in frames:
         out = completer.complete(rgb, raw_mm, depth_scale=MM_PER_M, policy="fill-missing")
         lo, hi = completer.depth_range
-        hole = (raw_mm == 0) & valid_gt_np(gt) & (gt >= lo) & (gt <= hi)
+        hole = (raw_mm == 0) & scored_pixels(gt) & (gt >= lo) & (gt <= hi)
         large = hole & (ndimage.distance_transform_edt(raw_mm == 0) >= LARGE_HOLE_PX)
         sq_all.append((out.depth[hole].astype(np.float64) - gt[hole]) ** 2)
         sq_large.append((out.depth[large].astype(np.float64) - gt[large]) ** 2)
@@ -97,13 +93,6 @@ def _scores(completer: DepthCompleter, frames: list[Frame]) -> dict[str, float]:
             "large_hole_roughness_mm": mean_mm(rough), "gt_roughness_mm": mean_mm(rough_gt),
             "hole_pixels": int(sum(p.size for p in sq_all)),
             "large_hole_pixels": int(sum(p.size for p in sq_large))}
-
-
-def valid_gt_np(gt_m: np.ndarray) -> np.ndarray:
-    """(H,W) bool: the pixels of the (H,W) GT metres the protocol scores."""
-    import torch
-
-    return valid_gt(torch.from_numpy(gt_m), PROTOCOL).numpy()
 
 
 def _completers(folder: Path) -> dict[str, DepthCompleter]:

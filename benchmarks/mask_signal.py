@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 import torch
 from bench_report import ROOT, command_line, machine_line
-from pretrained import MM_PER_M, PROTOCOL, d435_mask, read_synth_frame
+from pretrained import MM_PER_M, PROTOCOL, d435_mask, read_synth_frame, split_folders
 from torchmetrics.functional.classification import binary_average_precision
 
 from tode.data.io import read_depth_png_units, read_rgb
@@ -46,16 +46,20 @@ Frame = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 def _frames(data: Path, split: str) -> list[Frame]:
     """(rgb uint8, raw uint16 mm, mask bool, scored bool: GT the protocol scores) of
     every frame of ``split``."""
+    check_split(data, split)
+    return [(rgb, raw, mask, scored_pixels(gt)) for rgb, raw, gt, mask in
+            map(read_synth_frame, split_folders(data, split))]
+
+
+def check_split(data: Path, split: str) -> None:
+    """Stop with a one-line message when the ``tode synth`` set ``data`` lists no
+    ``split``."""
     meta = json.loads((data / "metadata.json").read_text())
     if split not in meta:
         raise SystemExit(f"{data}: no split {split!r} (has: {', '.join(sorted(meta))})")
-    folders = [f for sid in meta[split] for f in sorted((data / f"scene{sid}").iterdir())
-               if f.is_dir() and f.name.isdigit()]
-    return [(rgb, raw, mask, _scored(gt)) for rgb, raw, gt, mask in
-            map(read_synth_frame, folders)]
 
 
-def _scored(gt_m: np.ndarray) -> np.ndarray:
+def scored_pixels(gt_m: np.ndarray) -> np.ndarray:
     """(H,W) bool: the pixels of the (H,W) GT metres the protocol scores."""
     return valid_gt(torch.from_numpy(gt_m), PROTOCOL).numpy()
 
@@ -101,7 +105,7 @@ def main() -> None:
         gt = cv2.imread(str(REAL_D435 / "depth-gt.png"), cv2.IMREAD_UNCHANGED)
         sets["real D435 (one frame)"] = [(read_rgb(REAL_D435 / "rgb.png"), raw,
                                           d435_mask(raw, gt),
-                                          _scored(gt.astype(np.float32) / MM_PER_M))]
+                                          scored_pixels(gt.astype(np.float32) / MM_PER_M))]
     results: dict[str, Any] = {"command": command_line(), "machine": machine_line(),
                                "model": (args.checkpoint or pretrained_path()).name,
                                "sets": {}}

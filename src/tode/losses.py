@@ -139,7 +139,7 @@ class TodeLoss(nn.Module):
             if logit is None:
                 raise ValueError("mask_weight or dice_weight > 0 needs the transparency "
                                  "logit (a network with mask_head)")
-            weighted, seg = self.segmentation(logit, mask, gt)
+            weighted, seg = self._segmentation(logit, mask, valid)
             loss = loss + weighted
         return {"loss": loss, "depth": depth.detach(), "normal": normal.detach(),
                 "mask": seg.detach()}
@@ -151,6 +151,11 @@ class TodeLoss(nn.Module):
         (the term added to the loss, ``mask_weight`` x BCE + ``dice_weight`` x (1 - Dice);
         the same terms unweighted, BCE [+ (1 - Dice)], for logging)."""
         valid = torch.nan_to_num(gt, nan=0.0, posinf=0.0, neginf=0.0) >= MIN_GT_DEPTH
+        return self._segmentation(logit, mask, valid)
+
+    def _segmentation(self, logit: torch.Tensor, mask: torch.Tensor, valid: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`segmentation` over the pixels ``valid`` (N,1,H,W bool)."""
         target = mask.to(logit.dtype)
         bce = masked_mean(F.binary_cross_entropy_with_logits(logit, target, reduction="none"),
                           valid)
