@@ -174,3 +174,19 @@ def test_workers_give_the_same_samples(tmp_path: Path) -> None:
     for key in ("rgb", "depth", "K", "mask"):
         assert torch.equal(serial[key], parallel[key])
     assert [m["epoch"] for m in parallel["meta"]] == [2] * len(ds)
+
+
+def test_colour_dropout_blacks_out_the_colour_only_at_its_rate() -> None:
+    item = make_item()
+    dropped = T.ColourDropout(0.3)(dict(item), Always())
+    assert torch.count_nonzero(dropped["rgb"]) == 0
+    for key in ("depth", "depth_gt", "mask", "K"):
+        assert torch.equal(dropped[key], item[key])
+    rng = np.random.default_rng(5)
+    blacked = sum(not T.ColourDropout(0.3)(dict(item), rng)["rgb"].any() for _ in range(2000))
+    assert 0.27 < blacked / 2000 < 0.33  # binomial sd at n=2000: 0.010
+    recipe = T.default_train_transform(colour_dropout=0.3)
+    assert isinstance(recipe.transforms[-1], T.ColourDropout)
+    assert not any(isinstance(t, T.ColourDropout) for t in T.default_train_transform().transforms)
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        T.ColourDropout(1.5)

@@ -331,6 +331,25 @@ class PhotometricAugment:
         return item
 
 
+class ColourDropout:
+    """With probability ``p``, the whole colour image black (zeros; depth, masks and K
+    untouched), so that a network trained on renders also learns the cues of the depth
+    alone and cannot lean on a renderer's colour for every frame (not in the paper)."""
+
+    def __init__(self, p: float) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        self.p = p
+
+    def __repr__(self) -> str:
+        return f"ColourDropout(p={self.p})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() < self.p:
+            item["rgb"] = torch.zeros_like(item["rgb"])
+        return item
+
+
 def _ellipse_labels(shape: tuple[int, int], centres: np.ndarray,
                     rng: np.random.Generator) -> np.ndarray:
     """Label image: 0 outside, i + 1 inside ellipse i (later ellipses paint over earlier)."""
@@ -391,19 +410,22 @@ class InpaintEllipseDepth:
 
 
 def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
-                            photometric: float = 0.0) -> Compose:
+                            photometric: float = 0.0, colour_dropout: float = 0.0) -> Compose:
     """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
     jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
     (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
     the inpaint-and-ellipse depth fill. ``photometric`` > 0 (not in the paper; for
     training on synthetic data) first applies :class:`PhotometricAugment` at that
-    strength; at 0 (the default) the transform is exactly the authors'."""
+    strength, and ``colour_dropout`` > 0 (likewise) ends with :class:`ColourDropout` at that
+    probability; at 0 (the defaults) the transform is exactly the authors'."""
     colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
                                              [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
                          p=COLOUR_PROBABILITY)
     steps: list[TransformFn] = [colour, RandomHorizontalFlip(0.5), RandomVerticalFlip(0.5)]
     if photometric > 0:
         steps.insert(0, PhotometricAugment(photometric))
+    if colour_dropout > 0:
+        steps.append(ColourDropout(colour_dropout))
     if depth_augmentation:
         steps.insert(0, InpaintEllipseDepth())
     return Compose(steps, seed=seed)

@@ -112,6 +112,9 @@ class DataConfig:
     #: synthetic-to-real training (hue, contrast, gamma, white balance, greyscale, blur,
     #: noise, JPEG, cutout; ``tode.data.transforms.PhotometricAugment``); 0 = off (paper)
     photometric: float = 0.0
+    #: with ``augment``, the probability that a training frame's colour is all black
+    #: (``tode.data.transforms.ColourDropout``): the depth's own cues learnt too; 0 = off
+    colour_dropout: float = 0.0
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -313,6 +316,8 @@ def _validate(config: TrainConfig) -> None:
                           f"with {ROOT_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
     if not 0.0 <= data.photometric <= 1.0:
         raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
+    if not 0.0 <= data.colour_dropout <= 1.0:
+        raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
     if trainer.precision not in TRAINER_PRECISIONS:
         raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
                                        f"{', '.join(TRAINER_PRECISIONS)}")

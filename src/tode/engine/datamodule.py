@@ -28,7 +28,8 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
     augmentation when ``data.augment`` (with the depth augmentation when
     ``data.depth_augmentation``). ``max_frames`` keeps that many evenly spaced frames."""
     transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation,
-                                         photometric=data.photometric)
+                                         photometric=data.photometric,
+                                         colour_dropout=data.colour_dropout)
                  if (train and data.augment) else None)
     try:
         dataset: Dataset = open_dataset(
