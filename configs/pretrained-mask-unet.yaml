@@ -11,8 +11,9 @@
 #   tode synth --out data/photo320 --total-frames 2400 --size 320x240 --spp 4 --views 2 \
 #       --seed 23 --sensor mix --workers 2
 #   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320
-# (resumable with --resume auto). The checkpoint is chosen by the validation mask IoU on
-# `val` (never a test split); its threshold by tode.engine.calibrate on the same split.
+# (resumable with --resume auto). The checkpoint is chosen by the validation mask average
+# precision on `val` (never a test split); its threshold by tode.engine.calibrate on the
+# same split.
 run_dir: runs/pretrained-mask-unet
 seed: 11
 deterministic: false
@@ -40,19 +41,23 @@ data:
   # strong photometric augmentation (hue, contrast, gamma, white balance, greyscale, blur,
   # noise, JPEG, cutout) for synthetic-to-real transfer
   photometric: 0.8
+  # and 30% of the frames with the colour black: the depth's own cues learnt too (the
+  # pilot on the colour alone was misled on the real D435 frame: docs/experiments.md)
+  colour_dropout: 0.3
   batch_size: 8
   workers: 1
 optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [10]
+  milestones: [6]
   gamma: 0.1
 trainer:
-  epochs: 14
-  max_minutes: 80
+  epochs: 8
+  max_minutes: 75
   val_every_n_epochs: 1
-  monitor: val/mask_iou
+  # threshold-free: the threshold is calibrated on val afterwards
+  monitor: val/mask_ap
   precision: "32"
   accelerator: cpu
   devices: 1

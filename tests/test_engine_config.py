@@ -191,4 +191,4 @@ def test_every_monitor_has_a_name_in_the_done_line() -> None:
     from tode.engine.config import MONITORS
 
     assert set(SCORE_NAMES) == set(MONITORS)
-    assert MONITORS == {"val/rmse": "min", "val/mask_iou": "max"}
+    assert MONITORS == {"val/rmse": "min", "val/mask_iou": "max", "val/mask_ap": "max"}

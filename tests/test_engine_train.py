@@ -232,7 +232,7 @@ def test_training_with_the_mask_head_logs_it_and_saves_a_head_checkpoint(
     csv_text = (tmp_path / "run" / "csv" / "version_0" / "metrics.csv").read_text()
     rows = [line.split(",") for line in csv_text.strip().splitlines()]
     header = rows[0]
-    assert "train/mask_step" in header and "val/mask_iou" in header
+    assert "train/mask_step" in header and "val/mask_iou" in header and "val/mask_ap" in header
 
     def column(name: str) -> list[float]:
         i = header.index(name)
@@ -240,8 +240,8 @@ def test_training_with_the_mask_head_logs_it_and_saves_a_head_checkpoint(
 
     assert len(column("train/mask_step")) == 2
     assert all(np.isfinite(column("train/mask_step") + column("train/loss_step")))
-    (iou,) = column("val/mask_iou")
-    assert 0.0 <= iou <= 1.0
+    (iou,), (ap,) = column("val/mask_iou"), column("val/mask_ap")
+    assert 0.0 <= iou <= 1.0 and 0.0 <= ap <= 1.0
     model = load_checkpoint(result.last_checkpoint)
     assert model.model_config == {"name": "tode", "residual": "filled", "mask_head": True}
     rgb, depth = torch.rand(1, 3, 48, 64), torch.rand(1, 1, 48, 64)

@@ -146,3 +146,10 @@ def test_mask_scores_on_a_hand_made_example() -> None:
     streaming.update(logit[:1], target[:1], gt[:1])
     streaming.update(logit[1:], target[1:], gt[1:])
     assert list(streaming.compute().values()) == pytest.approx(pooled)
+    # the scored pixels' probabilities: every pixel but the one without valid GT
+    from tode.metrics import scored_mask_probabilities
+    prob, scored_target = scored_mask_probabilities(logit, target, gt, "cleargrasp")
+    assert prob.shape == scored_target.shape == (3 * h * w - 1,)
+    assert int(scored_target.sum()) == 10  # the unscored pixel had logit 3: the top is 2
+    assert float(prob.max()) == pytest.approx(1 / (1 + math.exp(-2)))
+    assert int((prob >= 0.5).sum()) == 8 + 3

@@ -165,6 +165,22 @@ class DepthMetrics(Metric):
         return _summary(self.sums.cpu(), int(self.frames), int(self.empty_frames))
 
 
+def _scored_mask_pixels(prob: torch.Tensor, target: torch.Tensor | np.ndarray,
+                        gt: torch.Tensor | np.ndarray, protocol: str
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(N,H,W) ``prob`` (any dtype), target (bool) and the pixels ``protocol`` scores, all at
+    the protocol's resolution (nearest)."""
+    proto = get_protocol(protocol)
+    prob_t = _as_batch(prob, "logit")
+    target_t, gt_t = _as_batch(target, "target"), _as_batch(gt, "gt")
+    if not (prob_t.shape == target_t.shape == gt_t.shape):
+        raise ValueError(f"logit {tuple(prob_t.shape)}, target {tuple(target_t.shape)} and gt "
+                         f"{tuple(gt_t.shape)} must have the same shape")
+    prob_t, target_t, gt_t = (resize_nearest(x, proto.size) for x in (prob_t, target_t, gt_t))
+    pixels = valid_gt(gt_t.detach().to(torch.float64), proto)
+    return prob_t, target_t.bool(), pixels
+
+
 def mask_counts(logit: torch.Tensor, target: torch.Tensor | np.ndarray,
                 gt: torch.Tensor | np.ndarray, protocol: str = "transcg") -> torch.Tensor:
     """Per-frame confusion counts of a predicted transparency mask.
@@ -180,17 +196,22 @@ def mask_counts(logit: torch.Tensor, target: torch.Tensor | np.ndarray,
     Returns:
         (N,3) int64: true positives, false positives, false negatives (pixels).
     """
-    proto = get_protocol(protocol)
-    pred_t = _as_batch(torch.sigmoid(logit.detach().float()) >= MASK_THRESHOLD, "logit")
-    target_t, gt_t = _as_batch(target, "target"), _as_batch(gt, "gt")
-    if not (pred_t.shape == target_t.shape == gt_t.shape):
-        raise ValueError(f"logit {tuple(pred_t.shape)}, target {tuple(target_t.shape)} and gt "
-                         f"{tuple(gt_t.shape)} must have the same shape")
-    pred_t, target_t, gt_t = (resize_nearest(x, proto.size) for x in (pred_t, target_t, gt_t))
-    pixels = valid_gt(gt_t.detach().to(torch.float64), proto)
-    pred_b, target_b = pred_t & pixels, target_t.bool() & pixels
+    pred_t, target_b, pixels = _scored_mask_pixels(
+        torch.sigmoid(logit.detach().float()) >= MASK_THRESHOLD, target, gt, protocol)
+    pred_b, target_b = pred_t & pixels, target_b & pixels
     counts = [(pred_b & target_b), (pred_b & ~target_b), (~pred_b & target_b)]
     return torch.stack([c.sum(dim=(1, 2)) for c in counts], dim=1).to(torch.int64)
+
+
+def scored_mask_probabilities(logit: torch.Tensor, target: torch.Tensor | np.ndarray,
+                              gt: torch.Tensor | np.ndarray, protocol: str = "transcg"
+                              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The transparency probabilities and targets of the pixels :func:`mask_counts`
+    scores (same arguments): two 1-D tensors, float32 sigmoid(logit) and bool, for
+    threshold-free scores such as average precision."""
+    prob_t, target_b, pixels = _scored_mask_pixels(torch.sigmoid(logit.detach().float()),
+                                                   target, gt, protocol)
+    return prob_t[pixels], target_b[pixels]
 
 
 def mask_scores(counts: torch.Tensor) -> torch.Tensor:

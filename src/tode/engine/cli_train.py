@@ -13,7 +13,8 @@ from tode.cli_args import (
 )
 
 #: how the done line names each ``trainer.monitor`` score
-SCORE_NAMES = {"val/rmse": "val masked RMSE (m)", "val/mask_iou": "val mask IoU"}
+SCORE_NAMES = {"val/rmse": "val masked RMSE (m)", "val/mask_iou": "val mask IoU",
+               "val/mask_ap": "val mask average precision"}
 
 
 def build_parser() -> argparse.ArgumentParser:

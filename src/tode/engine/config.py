@@ -160,7 +160,8 @@ class TrainerConfig:
     #: run validation every N epochs
     val_every_n_epochs: int = 1
     #: the validation score that chooses ``best.ckpt``: one of :data:`MONITORS`
-    #: ("val/mask_iou" needs a transparency head)
+    #: ("val/mask_iou" and the threshold-free average precision "val/mask_ap" need a
+    #: transparency head)
     monitor: str = "val/rmse"
 
 
@@ -189,7 +190,9 @@ class TrainConfig:
 
 
 #: the validation scores ``trainer.monitor`` may name, each with the direction that is better
-MONITORS: dict[str, str] = {"val/rmse": "min", "val/mask_iou": "max"}
+MONITORS: dict[str, str] = {"val/rmse": "min", "val/mask_iou": "max", "val/mask_ap": "max"}
+#: the monitors that score a transparency head
+MASK_MONITORS = ("val/mask_iou", "val/mask_ap")
 
 #: the YAML keys of ``data`` that make :attr:`DataConfig.preprocessing`, with their types
 PREPROCESSING_KEYS: dict[str, Any] = {"size": list[int], "depth_range": list[float],
@@ -355,11 +358,11 @@ def _validate(config: TrainConfig) -> None:
                       f"has none (set model.options.{MASK_HEAD_OPTION}: true)")
     if trainer.monitor not in MONITORS:
         raise bad("trainer.monitor", f"{trainer.monitor!r} is not one of {', '.join(MONITORS)}")
-    if trainer.monitor == "val/mask_iou" and not mask_head:
+    if trainer.monitor in MASK_MONITORS and not mask_head:
         raise bad("trainer.monitor", f"{trainer.monitor!r} scores a transparency head, but the "
                   f"model has none (set model.options.{MASK_HEAD_OPTION}: true)")
     if (config.loss.mask_weight > 0 or config.loss.dice_weight > 0
-            or trainer.monitor == "val/mask_iou"):
+            or trainer.monitor in MASK_MONITORS):
         _check_object_masks(config.data, bad)
     if config.model.train_only is not None and not config.model.train_only:
         raise bad("model.train_only", "is empty: name the submodules to train, or leave "

@@ -18,13 +18,18 @@ from typing import Any
 
 import lightning as L
 import torch
+from torchmetrics.classification import BinaryAveragePrecision
 
 from tode.data.preprocess import Preprocessing
 from tode.errors import InputError
 from tode.losses import TodeLoss
-from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics
+from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics, scored_mask_probabilities
 from tode.models import build_model, split_output
 from tode.models.tode_trans import MASK_HEAD_MODULE
+
+#: probability thresholds of the validation average precision ("val/mask_ap"): binned, so
+#: that its state stays (thresholds, 2, 2) whatever the number of pixels, and sums under DDP
+AP_THRESHOLDS = 201
 
 
 class NonFiniteLossError(RuntimeError):
@@ -65,6 +70,8 @@ class TodeModule(L.LightningModule):
         self.val_metrics = DepthMetrics(protocol)
         self.has_mask_head = bool(getattr(self.model, "mask_head", False))
         self.val_mask_metrics = MaskMetrics(protocol) if self.has_mask_head else None
+        self.val_mask_ap = (BinaryAveragePrecision(thresholds=AP_THRESHOLDS)
+                            if self.has_mask_head else None)
         if self.has_mask_head and not (self.loss_fn.mask_weight or self.loss_fn.dice_weight):
             # no loss term reaches the head: freeze it, so that DDP (every trainable
             # parameter must get a gradient) runs and AdamW's weight decay leaves it as it is
@@ -144,6 +151,9 @@ class TodeModule(L.LightningModule):
         self.val_metrics.update(depth, batch["depth_gt"], batch["mask"])
         if self.val_mask_metrics is not None and logit is not None:
             self.val_mask_metrics.update(logit, batch["mask"], batch["depth_gt"])
+            prob, target = scored_mask_probabilities(logit, batch["mask"], batch["depth_gt"],
+                                                     self.val_mask_metrics.protocol)
+            self.val_mask_ap.update(prob, target.long())
 
     def on_validation_epoch_end(self) -> None:
         values = self.val_metrics.compute()
@@ -156,6 +166,8 @@ class TodeModule(L.LightningModule):
             # pooled over the epoch's scored pixels; NaN when none is masked or predicted
             logged["val/mask_iou"] = self.val_mask_metrics.compute()["mask_iou"]
             self.val_mask_metrics.reset()
+            logged["val/mask_ap"] = float(self.val_mask_ap.compute())
+            self.val_mask_ap.reset()
         self.log("val/rmse", logged.pop("val/rmse"), prog_bar=True)
         self.log_dict(logged)
 
