@@ -41,23 +41,24 @@ DEFAULT_REPEATS = 5
 DRIVER = r"""
 import json, sys, time
 t0 = time.perf_counter()
-from tode.deploy import cli_complete
+from tode.deploy import cli_complete, model_options
 from tode.deploy.completer import DepthCompleter  # noqa: F401  (what the command imports)
+from tode.deploy.files import PairFiles, Reader, output_paths, write_outputs
 from tode.data.io import read_intrinsics
 t1 = time.perf_counter()
 args = cli_complete.build_parser().parse_args(sys.argv[1:])
-completer = cli_complete.load_completer(args, "tode complete", 1)
+completer = model_options.load_completer(args, "tode complete", 1)
 t2 = time.perf_counter()
-frames, intrinsics_path = cli_complete._frames_from_args(args)
-reader = cli_complete.Reader(read_intrinsics(intrinsics_path), intrinsics_path, None, "error")
-capture, prepared = reader.prepare(frames[0], completer)
+pair = PairFiles(args.rgb.stem, args.rgb, args.depth)
+reader = Reader(read_intrinsics(args.intrinsics), args.intrinsics, None, "error")
+frame = reader.read(pair)
+prepared = completer.prepare_metres(frame.rgb, frame.depth, frame.K, frame.mask)
 t3 = time.perf_counter()
 completion = next(iter(completer.complete_prepared([prepared])))
 t4 = time.perf_counter()
 args.out.mkdir(parents=True, exist_ok=True)
-paths = cli_complete._output_paths(args.out, frames[0].name, False, False, True, True,
-                                   completion.mask is not None)
-cli_complete.write_outputs(paths, capture, completion, completer.depth_range)
+paths = output_paths(args.out, pair.name, False, False, True, True, completion.mask is not None)
+write_outputs(paths, frame.rgb, frame.write_scale, completion)
 t5 = time.perf_counter()
 print(json.dumps({"imports_s": t1 - t0, "load_model_s": t2 - t1, "read_check_s": t3 - t2,
                   "complete_s": t4 - t3, "write_outputs_s": t5 - t4,

@@ -42,10 +42,10 @@ class HalfMetreNetwork:
 @pytest.fixture
 def network(monkeypatch: pytest.MonkeyPatch) -> HalfMetreNetwork:
     """``tode complete`` with :class:`HalfMetreNetwork` as its model (no weights loaded)."""
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
     from tode.deploy.completer import DepthCompleter
 
     runner = HalfMetreNetwork()
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+    monkeypatch.setattr(model_options, "load_completer", lambda *_a, **_k: DepthCompleter(
         runner, HALF_METRE_NETWORK_SIZE, (0.1, 5.0)))
     return runner

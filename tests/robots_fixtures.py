@@ -198,8 +198,8 @@ class ConstantRunner:
 
 def stand_in_model(monkeypatch: pytest.MonkeyPatch, seconds: float = 0.0) -> None:
     """Make the commands load a :class:`ConstantRunner` at 64x48 instead of a model."""
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
     from tode.deploy.completer import DepthCompleter
 
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_args, **_kw: DepthCompleter(
+    monkeypatch.setattr(model_options, "load_completer", lambda *_args, **_kw: DepthCompleter(
         ConstantRunner(seconds), (64, 48)))

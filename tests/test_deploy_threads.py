@@ -20,9 +20,9 @@ from test_deploy import _frame
 from test_deploy_modes import NET_SIZE, _tiny_checkpoint
 
 from tode.deploy import Completion, DepthCompleter
+from tode.deploy import loop as loop_module
+from tode.deploy.loop import StageTimer
 from tode.deploy.runners import OpenVinoRunner
-from tode.robots import frames as frames_module
-from tode.robots.frames import StageTimer
 
 #: threads sharing one completer
 THREADS = 4
@@ -147,7 +147,7 @@ class _ThreadClock:
 def test_stage_timer_sums_every_threads_stages_and_frames(monkeypatch: pytest.MonkeyPatch
                                                           ) -> None:
     clock = _ThreadClock()
-    monkeypatch.setattr(frames_module, "time", clock)
+    monkeypatch.setattr(loop_module, "time", clock)
     timer = StageTimer()
 
     def hammer(index: int) -> None:

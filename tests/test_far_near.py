@@ -55,9 +55,9 @@ class _GlassRunner:
 
 @pytest.fixture
 def stand_in(monkeypatch) -> None:
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
 
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+    monkeypatch.setattr(model_options, "load_completer", lambda *_a, **_k: DepthCompleter(
         _GlassRunner(), NETWORK_SIZE, MODEL_RANGE))
 
 

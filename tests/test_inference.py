@@ -256,7 +256,8 @@ def test_complete_prepared_takes_a_frame_only_when_its_batch_runs(completer) -> 
 
 
 def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> None:
-    from tode.deploy.cli_complete import build_parser, load_completer
+    from tode.deploy.cli_complete import build_parser
+    from tode.deploy.model_options import load_completer
     from tode.robots.cli_live import build_parser as live_parser
 
     assert DepthCompleter.from_checkpoint(checkpoint).batch_size == DEFAULT_BATCH_SIZE
@@ -268,7 +269,8 @@ def test_one_batch_size_default_for_the_library_and_the_commands(checkpoint) -> 
 
 def test_the_api_runs_the_commands_default_mode_and_exact_f32_when_asked(checkpoint, capsys
                                                                         ) -> None:
-    from tode.deploy.cli_complete import build_parser, load_completer
+    from tode.deploy.cli_complete import build_parser
+    from tode.deploy.model_options import load_completer
     from tode.deploy.modes import EXACT_MODE
     from tode.deploy.runners import TorchRunner
 
@@ -402,8 +404,7 @@ def test_cli_writes_the_mask_of_a_mask_head_model(tmp_path, head_checkpoint, cap
 def test_write_outputs_removes_the_visualisation_of_a_failed_frame(tmp_path) -> None:
     """The visualisation is written in a second thread: when another output of the frame
     fails, the frame leaves no file, the visualisation included."""
-    from tode.data.capture import Capture
-    from tode.deploy import cli_complete
+    from tode.deploy.files import output_paths, write_outputs
 
     rgb, depth_mm = _frame(32, 24)
     depth = depth_mm.astype(np.float32) / 1000
@@ -411,14 +412,14 @@ def test_write_outputs_removes_the_visualisation_of_a_failed_frame(tmp_path) -> 
     class Broken:
         def __init__(self) -> None:
             self.depth, self.raw, self.mask = depth, depth, None
+            self.raw_valid, self.weight, self.auto_weight = depth > 0, None, None
 
         def pointcloud(self, rgb: np.ndarray):
             raise OSError("disk full")
 
-    paths = cli_complete._output_paths(tmp_path, "cap", False, False, True, True)
-    capture = Capture(rgb, depth, 1000.0, None, np.eye(3))
+    paths = output_paths(tmp_path, "cap", False, False, True, True)
     with pytest.raises(OSError, match="disk full"):
-        cli_complete.write_outputs(paths, capture, Broken(), (0.1, 10.0))
+        write_outputs(paths, rgb, 1000.0, Broken())
     assert list(tmp_path.iterdir()) == []
 
 

@@ -217,26 +217,28 @@ def test_no_copy_and_the_rerun_log_read_back_with_rerun(tmp_path, capsys, monkey
     assert np.allclose(points.reshape(-1, 3)[:, 2], 1.0) and points.size == 320 * 180 * 3
 
 
+class _MaskHeadRunner(ConstantRunner):
+    """A stand-in network with a mask head: 1 m everywhere and the transparency logit 0
+    (probability 0.5, stored as round(0.5 x 255) = 128 in the mask PNG)."""
+
+    mask_head = True
+
+    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.ones_like(depth), np.zeros_like(depth)], axis=1)
+
+
 def test_a_models_mask_goes_to_the_bag_the_log_and_the_window(tmp_path, capsys,
                                                              monkeypatch) -> None:
     pytest.importorskip("rerun", reason="rerun-sdk (the 'rerun' extra) is not installed")
     from rerun.chunk import RrdReader
 
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
     from tode.deploy.completer import DepthCompleter
     from tode.robots.window import live_panel
 
-    class MaskingCompleter(DepthCompleter):
-        """Gives a mask of probability 0.5 at the input size, as a mask head's
-        ``Completion.mask`` is."""
-
-        def complete(self, *args, **kwargs):
-            completion = super().complete(*args, **kwargs)
-            completion.mask = np.full(completion.depth.shape, 0.5, np.float32)
-            return completion
-
-    completer = MaskingCompleter(ConstantRunner(), (64, 48))
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: completer)
+    # a mask head's probability 0.5 everywhere, at the input size (Completion.mask)
+    completer = DepthCompleter(_MaskHeadRunner(), (64, 48))
+    monkeypatch.setattr(model_options, "load_completer", lambda *_a, **_k: completer)
     bag, out, rrd = tmp_path / "in", tmp_path / "out.mcap", tmp_path / "m.rrd"
     items = frames(1)
     write_bag(bag, "mcap", items, extra_topic=False)
@@ -351,22 +353,12 @@ def test_live_in_real_time_drops_frames_it_cannot_keep_up_with(tmp_path, capsys,
     assert f"completed {count} frame(s)" in stdout and "0 dropped" in stdout, stdout
 
 
-class _MaskHeadRunner(ConstantRunner):
-    """A stand-in network with a mask head: 1 m everywhere and the transparency logit 0
-    (probability 0.5, stored as round(0.5 x 255) = 128 in the mask PNG)."""
-
-    mask_head = True
-
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.ones_like(depth), np.zeros_like(depth)], axis=1)
-
-
 def test_live_out_writes_the_files_tode_complete_writes_the_mask_included(tmp_path, capsys,
                                                                          monkeypatch) -> None:
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
     from tode.deploy.completer import DepthCompleter
 
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+    monkeypatch.setattr(model_options, "load_completer", lambda *_a, **_k: DepthCompleter(
         _MaskHeadRunner(), (64, 48)))
     items = frames(1)
     rgb, depth, K = items[0]
@@ -485,7 +477,7 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     import os
     import signal
 
-    from tode.deploy import cli_complete
+    from tode.deploy import model_options
     from tode.deploy.completer import DepthCompleter
 
     class InterruptingRunner(ConstantRunner):
@@ -504,7 +496,7 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     # background, Python's default handler otherwise)
     before = signal.getsignal(signal.SIGINT)
     recording = make_recording(tmp_path / "rec.db3", frames(6))
-    monkeypatch.setattr(cli_complete, "load_completer", lambda *_a, **_k: DepthCompleter(
+    monkeypatch.setattr(model_options, "load_completer", lambda *_a, **_k: DepthCompleter(
         InterruptingRunner(), (64, 48)))
     record, rrd = tmp_path / "out.mcap", tmp_path / "out.rrd"
     code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",

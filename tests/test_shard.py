@@ -105,13 +105,13 @@ def test_shards_one_after_the_other_and_at_once_give_the_bytes_of_one_run(
 
 def test_a_killed_shard_leaves_whole_frames_and_its_rerun_does_the_rest(
         tmp_path, inputs, network, monkeypatch) -> None:
-    from tode.deploy import cli_complete
+    from tode.deploy import files
 
     whole = tmp_path / "whole"
     assert _run("--folder", inputs, "--out", whole, "--shard", "0/1")[0] == EXIT_OK
     expected = _contents(whole)
     out = tmp_path / "out"
-    write = cli_complete.write_outputs
+    write = files.write_outputs
     calls = []
 
     def dies_at_the_fourth_frame(paths, *args):
@@ -121,9 +121,9 @@ def test_a_killed_shard_leaves_whole_frames_and_its_rerun_does_the_rest(
             raise KeyboardInterrupt
         write(paths, *args)
 
-    monkeypatch.setattr(cli_complete, "write_outputs", dies_at_the_fourth_frame)
+    monkeypatch.setattr(files, "write_outputs", dies_at_the_fourth_frame)
     assert _run("--folder", inputs, "--out", out, "--shard", "0/1")[0] == EXIT_INTERRUPTED
-    monkeypatch.setattr(cli_complete, "write_outputs", write)
+    monkeypatch.setattr(files, "write_outputs", write)
     left = _contents(out)
     done = {name.split("_")[0] for name in left if name.endswith("_depth.png")}
     assert len(done) == 3  # the three frames published, whole, and nothing else

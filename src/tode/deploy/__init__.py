@@ -3,6 +3,11 @@
 Modules:
 
 - :mod:`tode.deploy.completer`: :class:`DepthCompleter` and :class:`Completion`;
+- :mod:`tode.deploy.loop`: the one frame loop of ``tode complete`` and ``tode live``
+  (sources, the completer, sinks; the per-stage timer);
+- :mod:`tode.deploy.files`: frames read from users' files and completions written to files;
+- :mod:`tode.deploy.model_options`: the model flags of those commands and the completer they
+  load;
 - :mod:`tode.deploy.runners`: the engines (torch, onnxruntime, openvino) behind one
   interface, their registry and precisions;
 - :mod:`tode.deploy.modes`: the measured modes per CPU family and this CPU's default;

@@ -64,6 +64,7 @@ from tode.data.preprocess import (
 from tode.deploy.modes import ModeChoice, choose_mode
 from tode.deploy.policies import (
     Policy,
+    auto_weight,
     check_mask_given,
     check_policy,
     complete_by_policy,
@@ -127,6 +128,12 @@ class Completion:
             under the policy (0: the raw depth exactly, 1: the network's), or None.
         passed_through: True when the frame had no raw depth inside the model's range:
             ``depth`` is then the raw depth itself and ``weight`` is 0 everywhere.
+        raw_valid: (H,W) bool, the raw readings (``raw`` > 0, at any range), as the policy
+            took them.
+        auto_weight: (H,W) float32 in [0, 1], the weight the ``auto`` policy gives the
+            network from ``mask`` alone (:func:`tode.deploy.policies.auto_weight`: the
+            transparent region grown and feathered), worked out once for the policy and
+            the picture of ``tode complete``; None for a network without the head.
     """
 
     depth: np.ndarray
@@ -137,6 +144,8 @@ class Completion:
     mask: np.ndarray | None = None
     weight: np.ndarray | None = None
     passed_through: bool = False
+    raw_valid: np.ndarray | None = None
+    auto_weight: np.ndarray | None = None
 
     def pointcloud(self, rgb: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """(M,3) float32 camera-frame points in metres of the completed depth's valid pixels
@@ -163,6 +172,22 @@ def _check_K(K: Any) -> np.ndarray:
         raise InputError(f"intrinsics hold {np.abs(K).max():.3g} pixels, beyond any camera's "
                          f"(at most {MAX_INTRINSICS_PX:g})")
     return K
+
+
+def _checked_rgb(rgb: Any) -> np.ndarray:
+    """``rgb`` as an array; InputError unless it is (H,W,3) uint8."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(f"rgb must be (H,W,3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
+    return rgb
+
+
+def _check_mask_type(mask: Any) -> None:
+    """InputError unless ``mask`` is None or (H,W) / (H,W,1) of bools or numbers."""
+    if mask is not None and (np.ndim(mask) not in (2, 3)
+                             or np.asarray(mask).dtype.kind not in "biuf"):
+        raise InputError(f"mask must be (H,W) bool or numbers, got shape "
+                         f"{np.shape(mask)} {np.asarray(mask).dtype}")
 
 
 def _sigmoid(logit: np.ndarray) -> np.ndarray:
@@ -399,14 +424,26 @@ class DepthCompleter:
         every check of :meth:`complete` but the policy's, the one place the sizes of
         colour, depth and mask are compared. Arguments as :meth:`complete`; bad input
         raises :class:`InputError`. :meth:`complete_prepared` completes the result."""
-        rgb = np.asarray(rgb)
-        if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise InputError(f"rgb must be (H,W,3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
-        if mask is not None and (np.ndim(mask) not in (2, 3)
-                                 or np.asarray(mask).dtype.kind not in "biuf"):
-            raise InputError(f"mask must be (H,W) bool or numbers, got shape "
-                             f"{np.shape(mask)} {np.asarray(mask).dtype}")
-        raw = depth_to_metres(depth, depth_scale, nonfinite)
+        rgb = _checked_rgb(rgb)
+        _check_mask_type(mask)
+        return self._prepare(rgb, depth_to_metres(depth, depth_scale, nonfinite), K, mask)
+
+    def prepare_metres(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None,
+                       mask: Any = None) -> PreparedFrame:
+        """:meth:`prepare` of a frame whose depth a source has already converted once:
+        ``depth`` (H,W) float32 metres, 0 = missing, no NaN/inf
+        (:func:`tode.data.io.depth_to_metres` as the file readers and the robot sources
+        apply it), used as it is; the other checks as :meth:`prepare`."""
+        rgb = _checked_rgb(rgb)
+        _check_mask_type(mask)
+        if not isinstance(depth, np.ndarray) or depth.dtype != np.float32 or depth.ndim != 2:
+            raise InputError(f"depth in metres must be an (H,W) float32 array, got "
+                             f"{np.shape(depth)} {getattr(depth, 'dtype', type(depth))}")
+        return self._prepare(rgb, depth, K, mask)
+
+    def _prepare(self, rgb: np.ndarray, raw: np.ndarray, K: Any, mask: Any) -> PreparedFrame:
+        """The checks of :meth:`prepare` on the depth ``raw`` (H,W) float32 metres, and the
+        network inputs."""
         if raw.shape != rgb.shape[:2]:
             raise InputError(f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is "
                              f"{raw.shape[1]}x{raw.shape[0]} pixels")
@@ -431,22 +468,25 @@ class DepthCompleter:
         lo, hi = self.depth_range
         net = np.clip(out_net[0], lo, hi).astype(np.float32)
         raw = frame.raw
+        raw_valid = raw > 0
         resize = Upsampler(self.upsample, frame.rgb, net.shape)
-        probability = None
+        probability = auto = None
         if self.mask_head:
             probability = _sigmoid(resize(out_net[1].astype(np.float32)))
+            auto = auto_weight(probability)
         passed_through = not self.in_model_range(raw).any()
         if passed_through:  # nothing anchors the network: the user's depth as it is
             full, weight = raw.copy(), np.zeros(raw.shape, np.float32)
         else:
             full, weight = complete_by_policy(policy, np.clip(resize.depth(net), lo, hi), raw,
-                                              frame.mask, raw > 0, probability,
-                                              self.depth_range)
+                                              frame.mask, raw_valid, probability,
+                                              self.depth_range, auto)
         K_net = None if frame.K is None else scale_intrinsics(frame.K, raw.shape[::-1],
                                                               self.size)
         return Completion(depth=full.astype(np.float32), network_depth=net, raw=raw,
                           K=frame.K, K_net=K_net, mask=probability, weight=weight,
-                          passed_through=passed_through)
+                          passed_through=passed_through, raw_valid=raw_valid,
+                          auto_weight=auto)
 
     def check(self, rgb: np.ndarray, depth: np.ndarray, K: Any = None, mask: Any = None,
               depth_scale: float | None = None, policy: Policy | None = None,

@@ -177,11 +177,13 @@ def auto_weight(probability: np.ndarray) -> np.ndarray:
     return np.clip((grow + feather - distance) / feather, 0.0, 1.0).astype(np.float32)
 
 
-def network_weight(probability: np.ndarray, raw_valid: np.ndarray) -> np.ndarray:
+def network_weight(probability: np.ndarray, raw_valid: np.ndarray,
+                   auto: np.ndarray | None = None) -> np.ndarray:
     """(H,W) float32 in [0, 1]: the weight ``auto`` gives the network: :func:`auto_weight`
-    of the transparency ``probability`` where the raw depth is valid (``raw_valid``), 1
-    where it is not."""
-    return np.where(raw_valid, auto_weight(probability), np.float32(1))
+    of the transparency ``probability`` (``auto``: that weight, worked out already) where
+    the raw depth is valid (``raw_valid``), 1 where it is not."""
+    return np.where(raw_valid, auto_weight(probability) if auto is None else auto,
+                    np.float32(1))
 
 
 def out_of_range(raw: np.ndarray, depth_range: tuple[float, float]) -> np.ndarray:
@@ -224,9 +226,11 @@ def blend_by_weight(network: np.ndarray, raw: np.ndarray, weight: np.ndarray) ->
 def policy_weight(policy: Policy, network: np.ndarray, raw: np.ndarray,
                   mask: np.ndarray | None, raw_valid: np.ndarray,
                   probability: np.ndarray | None = None,
-                  depth_range: tuple[float, float] | None = None) -> np.ndarray:
+                  depth_range: tuple[float, float] | None = None,
+                  auto: np.ndarray | None = None) -> np.ndarray:
     """(H,W) float32 in [0, 1]: the network's share of each output pixel under ``policy``
-    (0: the raw depth exactly, 1: the network's). Arguments as :func:`apply_policy`."""
+    (0: the raw depth exactly, 1: the network's). Arguments as :func:`apply_policy`;
+    ``auto``: :func:`auto_weight` of ``probability`` when the caller has it already."""
     if policy == "fill-mask":
         return np.asarray(mask, bool).astype(np.float32)
     if policy == "fill-missing":
@@ -234,7 +238,7 @@ def policy_weight(policy: Policy, network: np.ndarray, raw: np.ndarray,
     if policy in MASK_HEAD_POLICIES:
         if probability is None:
             raise ValueError(f"policy {policy!r} needs the network's transparency probability")
-        weight = network_weight(probability, raw_valid)
+        weight = network_weight(probability, raw_valid, auto)
         if depth_range is not None:
             weight = keep_out_of_range(weight, network, raw, depth_range)
         return weight
@@ -244,11 +248,12 @@ def policy_weight(policy: Policy, network: np.ndarray, raw: np.ndarray,
 def complete_by_policy(policy: Policy, network: np.ndarray, raw: np.ndarray,
                        mask: np.ndarray | None, raw_valid: np.ndarray,
                        probability: np.ndarray | None = None,
-                       depth_range: tuple[float, float] | None = None
-                       ) -> tuple[np.ndarray, np.ndarray]:
+                       depth_range: tuple[float, float] | None = None,
+                       auto: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(depth, weight): the (H,W) metres of :func:`apply_policy` and the (H,W) float32
-    network share of :func:`policy_weight` it was blended with."""
-    weight = policy_weight(policy, network, raw, mask, raw_valid, probability, depth_range)
+    network share of :func:`policy_weight` it was blended with (``auto`` as there)."""
+    weight = policy_weight(policy, network, raw, mask, raw_valid, probability, depth_range,
+                           auto)
     if policy == "auto-anchored":
         kept = raw_valid & (weight <= 0)
         if depth_range is not None:

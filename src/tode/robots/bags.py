@@ -29,9 +29,7 @@ import io
 import shutil
 import sqlite3
 import struct
-import sys
 import tempfile
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,16 +37,9 @@ from typing import Any
 
 import numpy as np
 
+from tode.deploy.loop import FrameFailure, Progress, SourceFrame, StageTimer
 from tode.errors import InputError, first_line
-from tode.robots.frames import (
-    NS_PER_S,
-    RgbdFrame,
-    Sinks,
-    StageTimer,
-    complete_frame,
-    completion_mask,
-    require,
-)
+from tode.robots.frames import NS_PER_S, RgbdFrame, completion_mask, require, source_frame
 
 #: the RealSense ROS 2 wrapper's topics (realsense-ros 4.x, ``align_depth.enable:=true``)
 DEFAULT_RGB_TOPIC = "/camera/camera/color/image_raw"
@@ -601,35 +592,90 @@ class BagOutput:
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
+class BagSource:
+    """The frames of a :class:`BagInput` (scanned) as a source of the frame loop
+    (:func:`tode.deploy.loop.complete_frames`): each pair named by its stamp, titled
+    ``frame N`` (its position among the pairs), depth converted to metres once
+    (:func:`~tode.robots.frames.source_frame`), the :class:`BagFrame` kept as its
+    ``origin``; a pair that does not decode is a :class:`~tode.deploy.loop.FrameFailure`.
+    ``copier`` as :meth:`BagInput.frames` takes it. Reading and decoding are the stage
+    ``"decode"``."""
+
+    stage = "decode"
+
+    def __init__(self, bag: BagInput,
+                 copier: Callable[[Any], Callable[[Any, int, bytes], None]] | None = None
+                 ) -> None:
+        self.bag = bag
+        self.copier = copier
+
+    def __iter__(self) -> Iterator[SourceFrame | FrameFailure]:
+        for item in self.bag.frames(self.copier):
+            if item.frame is None:
+                yield FrameFailure(item.name, item.name, InputError(item.error or ""))
+            else:
+                yield source_frame(item.frame, item.name, item)
+
+
+class BagCompletions:
+    """The :class:`~tode.deploy.loop.Sink` of ``tode complete --bag``: each completion
+    of a :class:`BagSource` frame into ``output`` (:meth:`BagOutput.write_completion`,
+    with the input depth's encoding, camera info and log time), the stage
+    ``"encode+write"``."""
+
+    stage = "encode+write"
+
+    def __init__(self, output: BagOutput) -> None:
+        self.output = output
+
+    def write(self, frame: SourceFrame, completion: Any) -> None:
+        """Write the frame's completion (``frame.origin`` is its :class:`BagFrame`)."""
+        item: BagFrame = frame.origin
+        assert item.frame is not None  # a BagSource yields decoded pairs only as frames
+        self.output.write_completion(item.frame, completion, item.depth_encoding, item.info,
+                                     item.log_ns)
+
+    def close(self) -> None:
+        """Finish the bag and move it into place."""
+        self.output.close()
+
+    def discard(self) -> None:
+        """Remove the unfinished bag."""
+        self.output.discard()
+
+
 class BagSink:
-    """The :class:`~tode.robots.frames.Sink` of ``tode live --record``: per frame the
-    input colour (``rgb8``) and depth (``16UC1``, or ``32FC1`` for float depth) on the
-    RealSense wrapper's topics with their camera info, and the completion on tode's
-    topics, so ``tode complete --bag`` reads the recording with its default topics."""
+    """The :class:`~tode.deploy.loop.Sink` of ``tode live --record``: per frame the
+    input colour (``rgb8``) and depth (``16UC1``, or ``32FC1`` for float depth) as the
+    camera gave them (the frame's ``origin``, an :class:`~tode.robots.frames.RgbdFrame`)
+    on the RealSense wrapper's topics with their camera info, and the completion on
+    tode's topics, so ``tode complete --bag`` reads the recording with its default
+    topics."""
 
     stage = "record"
 
     def __init__(self, path: str | Path) -> None:
         self.bag = BagOutput(path)
 
-    def write(self, frame: RgbdFrame, completion: Any) -> None:
+    def write(self, frame: SourceFrame, completion: Any) -> None:
         """Write one frame's input and completion, logged at the frame's stamp."""
-        if frame.K is None:
+        given: RgbdFrame = frame.origin
+        if given.K is None:
             raise InputError("a bag needs the camera intrinsics K")
-        store, stamp = self.bag.store, frame.stamp_ns
-        frame_id = frame.frame_id or DEFAULT_FRAME_ID
-        frame = RgbdFrame(frame.rgb, frame.depth, frame.depth_scale, frame.K, stamp,
-                          frame.index, frame_id)
-        height, width = frame.depth.shape
-        info = CameraInfo.pinhole(frame.K, width, height, stamp)
-        encoding = FLOAT_DEPTH_ENCODING if frame.depth_scale is None else "16UC1"
-        depth = frame.depth if frame.depth_scale is None else frame.depth.astype(np.uint16)
-        self.bag.write(DEFAULT_RGB_TOPIC, image_message(store, frame.rgb, "rgb8", stamp,
+        store, stamp = self.bag.store, given.stamp_ns
+        frame_id = given.frame_id or DEFAULT_FRAME_ID
+        given = RgbdFrame(given.rgb, given.depth, given.depth_scale, given.K, stamp,
+                          given.index, frame_id)
+        height, width = given.depth.shape
+        info = CameraInfo.pinhole(given.K, width, height, stamp)
+        encoding = FLOAT_DEPTH_ENCODING if given.depth_scale is None else "16UC1"
+        depth = given.depth if given.depth_scale is None else given.depth.astype(np.uint16)
+        self.bag.write(DEFAULT_RGB_TOPIC, image_message(store, given.rgb, "rgb8", stamp,
                                                         frame_id), stamp)
         self.bag.write(DEFAULT_DEPTH_TOPIC, image_message(store, depth, encoding, stamp,
                                                           frame_id), stamp)
         self.bag.write(DEFAULT_INFO_TOPIC, info_message(store, info, stamp, frame_id), stamp)
-        self.bag.write_completion(frame, completion, encoding, info, stamp)
+        self.bag.write_completion(given, completion, encoding, info, stamp)
 
     def close(self) -> None:
         """Finish the bag."""
@@ -644,50 +690,31 @@ def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
                  sinks: list[Any] | None = None, timer: StageTimer | None = None,
                  progress: bool = True) -> tuple[int, list[str], float]:
     """Complete every pair of ``bag`` into the bag ``out`` (and ``sinks``, e.g. an
-    ``.rrd`` log); returns (frames completed, one line per failed frame, seconds the
-    frames took: reading, completing and writing them).
+    ``.rrd`` log) with the frame loop (:func:`tode.deploy.loop.complete_frames`, a
+    :class:`BagSource` into :class:`BagCompletions`); returns (frames completed, one line
+    per failed frame, seconds the frames took: reading, completing and writing them).
 
     ``copy``: also write every input message. Frames that cannot be decoded or completed
     are left out of the completion topics, counted and named (by stamp). If none can be
     completed, or anything else fails (Ctrl-C included), no output is left behind.
-    Stages timed in ``timer``: decode, complete (with network inside it when the
-    completer's runner is a :class:`~tode.robots.frames.TimedRunner`), encode+write, and
-    each sink's stage.
+    Stages timed in ``timer``: decode, complete (with network inside it), encode+write,
+    and each sink's stage.
     """
-    from tqdm import tqdm
+    from tode.deploy.loop import complete_frames
 
     timer = timer or StageTimer()
     if not bag.pairs:
         bag.scan()
     output = BagOutput(out)
-    failed: list[str] = []
-    # on a terminal only (a log gets no bar), and wiped when it closes, so that an error
-    # stays the one line on stderr
-    bar = tqdm(total=len(bag.pairs), desc="completing", unit="frame", file=sys.stderr,
-               disable=None if progress else True, leave=False)
-    start = time.perf_counter()
-    try:
-        with contextlib.closing(bar), Sinks(list(sinks or []), timer) as others:
-            for item in bag.frames(output.copier if copy else None, timer):
-                bar.update(1)
-                if item.frame is None:
-                    failed.append(f"{item.name}: {item.error}")
-                    continue
-                try:
-                    completion = complete_frame(completer, item.frame, timer)
-                except InputError as err:
-                    failed.append(f"{item.name}: {err}")
-                    continue
-                with timer.stage("encode+write"):
-                    output.write_completion(item.frame, completion, item.depth_encoding,
-                                            item.info, item.log_ns)
-                others.write(item.frame, completion)
-                timer.lap()
-            if not timer.frames:
-                raise InputError(f"{bag.path}: no frame could be completed ({len(failed)} "
-                                 f"failed; first: {failed[0] if failed else 'none'})")
-    except BaseException:
-        output.discard()
-        raise
-    output.close()
-    return timer.frames, failed, time.perf_counter() - start
+
+    def nothing_done(failed: list[str]) -> InputError:
+        return InputError(f"{bag.path}: no frame could be completed ({len(failed)} failed; "
+                          f"first: {failed[0] if failed else 'none'})")
+
+    source = BagSource(bag, output.copier if copy else None)
+    result = complete_frames(completer, source, [BagCompletions(output), *(sinks or [])],
+                             timer=timer, skip=lambda _frame, _error: None,
+                             progress=Progress("completing", len(bag.pairs),
+                                               None if progress else True),
+                             nothing_done=nothing_done)
+    return result.done, result.failed, result.seconds

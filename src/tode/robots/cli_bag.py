@@ -1,6 +1,7 @@
 """``tode complete --bag IN --out OUT``: complete the frames of a ROS bag into a new bag,
 and ``--rerun FILE.rrd`` (any input) for the 3D log. :func:`add_arguments` adds the
-options to ``tode complete``'s parser, :func:`run` runs the bag mode
+options to ``tode complete``'s parser, :func:`run` runs the bag mode: the frame loop
+(:func:`tode.deploy.loop.complete_frames`) from the bag's frames into the new bag
 (:func:`tode.robots.bags.complete_bag`)."""
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """The bag mode of ``tode complete`` (after ``--out`` was checked)."""
-    from tode.deploy.cli_complete import load_completer
+    from tode.deploy import model_options
+    from tode.deploy.loop import StageTimer, warm_up
     from tode.robots.bags import BagInput, complete_bag
-    from tode.robots.frames import StageTimer, TimedRunner, warm_up
     from tode.robots.rerun_log import RerunLog
 
     if args.rgb or args.depth or args.folder or args.mask:
@@ -54,14 +55,13 @@ def run(args: argparse.Namespace) -> int:
     bag = BagInput(args.bag, args.rgb_topic, args.depth_topic, args.info_topic,
                    args.depth_scale)
     bag.scan()  # a bad bag is refused before the model loads
-    completer = load_completer(args, "tode complete")
+    completer = model_options.load_completer(args, "tode complete")
     warm_up(completer)
     timer = StageTimer()
-    completer.runner = TimedRunner(completer.runner, timer)
     sinks = [] if args.rerun is None else [RerunLog(args.rerun)]
     try:
         done, failed, seconds = complete_bag(completer, bag, args.out, copy=not args.no_copy,
-                                    sinks=sinks, timer=timer)
+                                             sinks=sinks, timer=timer)
     except BaseException:
         for sink in sinks:
             sink.discard()

@@ -21,19 +21,21 @@ import argparse
 import re
 import signal
 import sys
-import time
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING
 
 from tode.cli_args import EXIT_OK, add_limit_argument, add_size_argument, parse_size
 from tode.errors import InputError
-from tode.robots.frames import RgbdFrame, Sink
+from tode.robots.frames import STREAM_NAME_DIGITS
 
-#: frame names of ``--out``: the index in the stream, zero-padded
-OUT_NAME_DIGITS = 6
-#: the names of ``--out``'s files (index, then ``_`` or ``.``)
-OUT_NAME = re.compile(rf"\d{{{OUT_NAME_DIGITS}}}[_.]")
+if TYPE_CHECKING:
+    from tode.deploy.completer import Completion
+    from tode.deploy.loop import Sink, SourceFrame
+
+#: the names of ``--out``'s files: the frame's name (its index in the stream, zero-padded,
+#: :class:`~tode.robots.frames.StreamSource`), then ``_`` or ``.``
+OUT_NAME = re.compile(rf"\d{{{STREAM_NAME_DIGITS}}}[_.]")
 #: ``--out``: the record of the files written is saved every this many frames
 RECORD_EVERY = 30
 #: the settings tag of ``--out``'s files in the record (a stream is never resumed)
@@ -50,8 +52,7 @@ class FolderSink:
 
     stage = "files"
 
-    def __init__(self, out: Path, depth_range: tuple[float, float], viz: bool = True,
-                 overwrite: bool = False) -> None:
+    def __init__(self, out: Path, viz: bool = True, overwrite: bool = False) -> None:
         from tode.deploy.outputs import MANIFEST_NAME, OutputRecord
 
         if out.exists() and not out.is_dir():
@@ -65,21 +66,17 @@ class FolderSink:
                 raise InputError(f"{path}: exists and is not an unchanged output of tode (it "
                                  "is kept: move it away or choose another --out)")
         out.mkdir(parents=True, exist_ok=True)
-        self.out, self.depth_range, self.viz = out, depth_range, viz
+        self.out, self.viz = out, viz
         self._unsaved = 0
 
-    def write(self, frame: RgbdFrame, completion: Any) -> None:
+    def write(self, frame: SourceFrame, completion: Completion) -> None:
         """Write the frame's files (each atomically; none if one fails)."""
-        from tode.data.folder import Capture
-        from tode.deploy.cli_complete import _output_paths, write_outputs
+        from tode.deploy.files import output_paths, write_outputs
 
-        name = f"{frame.index:0{OUT_NAME_DIGITS}d}"
-        scale = frame.depth_scale or 1000.0
-        paths = _output_paths(self.out, name, False, False, self.viz, frame.K is not None,
-                              completion.mask is not None)
-        write_outputs(paths, Capture(frame.rgb, completion.raw, scale, None, frame.K),
-                      completion, self.depth_range)
-        self.record.add(name, paths.values(), LIVE_SETTINGS)
+        paths = output_paths(self.out, frame.name, False, False, self.viz, frame.K is not None,
+                             completion.mask is not None)
+        write_outputs(paths, frame.rgb, frame.write_scale, completion)
+        self.record.add(frame.name, paths.values(), LIVE_SETTINGS)
         self._unsaved += 1
         if self._unsaved >= RECORD_EVERY:
             self.close()
@@ -115,13 +112,11 @@ class StopFlag:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tode live``."""
-    from tode.deploy.cli_complete import add_model_arguments, add_overwrite_argument
-    from tode.deploy.modes import modes_help
+    from tode.deploy.files import add_overwrite_argument
+    from tode.deploy.model_options import add_model_arguments, command_parser
     from tode.robots.realsense import DEFAULT_FPS, DEFAULT_SIZE
 
-    parser = argparse.ArgumentParser(
-        prog="tode live", description="Complete a RealSense stream (or recording) live.",
-        epilog=modes_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = command_parser("tode live", "Complete a RealSense stream (or recording) live.")
     source = parser.add_argument_group("source")
     source.add_argument("--serial", help="the camera's serial number (default: the first)")
     source.add_argument("--from-file", type=Path, metavar="REC",
@@ -152,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _sinks(args: argparse.Namespace, depth_range: tuple[float, float]) -> list[Sink]:
+def _sinks(args: argparse.Namespace) -> list[Sink]:
     """The outputs asked for, opened (each removed again if a later one fails)."""
     from tode.robots.bags import BagSink
     from tode.robots.rerun_log import RerunLog
@@ -162,8 +157,7 @@ def _sinks(args: argparse.Namespace, depth_range: tuple[float, float]) -> list[S
     if args.record is not None:
         makers.append(lambda: BagSink(args.record))
     if args.out is not None:
-        makers.append(lambda: FolderSink(args.out, depth_range, not args.no_viz,
-                                         args.overwrite))
+        makers.append(lambda: FolderSink(args.out, not args.no_viz, args.overwrite))
     if args.rerun is not None:
         makers.append(lambda: RerunLog(args.rerun))
     if not args.no_window:
@@ -188,61 +182,40 @@ def main(argv: list[str]) -> int:
     if args.real_time and args.from_file is None:
         raise InputError("--real-time goes with --from-file (a camera is always real time)")
 
-    from tqdm import tqdm
-
-    from tode.deploy.cli_complete import load_completer
-    from tode.robots.frames import Sinks, StageTimer, TimedRunner, complete_frame, warm_up
+    from tode.deploy import model_options
+    from tode.deploy.loop import Progress, StageTimer, complete_frames, warm_up
+    from tode.robots.frames import StreamSource
     from tode.robots.realsense import RealSenseSource
     from tode.robots.window import LiveWindow
 
-    source = RealSenseSource(args.serial, args.from_file,
+    camera = RealSenseSource(args.serial, args.from_file,
                              True if args.real_time else None, size, args.fps)
     # the notes are printed once the source and the outputs are open, so that a bad
     # recording or camera stays the one line on stderr
     notes: list[str] = []
     if args.no_window and not (args.record or args.out or args.rerun):
         notes.append("tode live: no window and no output: only the frame rate is shown")
-    completer = load_completer(args, "tode live", notes=notes)
+    completer = model_options.load_completer(args, "tode live", notes=notes)
     warm_up(completer)
     timer = StageTimer()
-    completer.runner = TimedRunner(completer.runner, timer)
-    window: LiveWindow | None = None
-    failed = 0
     stop = StopFlag()
-    bar: Any = None
     try:
-        with source, Sinks(_sinks(args, completer.depth_range), timer) as outputs:
+        with camera:
+            sinks = _sinks(args)
             for note in notes:
                 print(note, file=sys.stderr)
-            bar = tqdm(desc="live", unit="frame", file=sys.stderr)
-            window = next((s for s in outputs.sinks if isinstance(s, LiveWindow)), None)
-            start = time.perf_counter()
-            frames = iter(source)
-            while True:
-                with timer.stage("next frame"):  # waiting for the producer thread
-                    frame = next(frames, None)
-                if frame is None or stop.stop:
-                    break
-                try:
-                    completion = complete_frame(completer, frame, timer)
-                except InputError as err:
-                    failed += 1
-                    bar.write(f"tode live: frame {frame.index} failed: {err}", file=sys.stderr)
-                    continue
-                outputs.write(frame, completion)
-                timer.lap()
-                bar.update(1)
-                bar.set_postfix(dropped=source.dropped, refresh=False)
-                if (window is not None and window.closed) or (
-                        args.limit is not None and timer.frames >= args.limit):
-                    break
-            elapsed = time.perf_counter() - start
-    finally:  # the bar ends its line before an error is printed
-        if bar is not None:
-            bar.close()
+            window = next((s for s in sinks if isinstance(s, LiveWindow)), None)
+            result = complete_frames(
+                completer, StreamSource(camera), sinks, timer=timer,
+                skip=lambda frame, err: f"tode live: {frame.title} failed: {err}",
+                progress=Progress("live", disable=False, leave=True),
+                stop=lambda: stop.stop or (window is not None and window.closed),
+                limit=args.limit)
+    finally:
         stop.restore()
-    fps = timer.frames / elapsed if elapsed > 0 else 0.0
-    print(f"completed {timer.frames} frame(s) in {elapsed:.1f} s: {fps:.1f} frames per "
-          f"second kept up; {source.dropped} dropped, {failed} failed")
+    seconds = result.seconds
+    fps = result.done / seconds if seconds > 0 else 0.0
+    print(f"completed {result.done} frame(s) in {seconds:.1f} s: {fps:.1f} frames per "
+          f"second kept up; {result.dropped} dropped, {len(result.failed)} failed")
     print(f"tode live: {timer.summary()}", file=sys.stderr)
     return EXIT_OK

@@ -1,36 +1,48 @@
-"""What the robot tools share: the frame every source yields, the outputs' protocol, the
-per-stage timer and the import of an optional package.
+"""What the robot tools share: the frame a camera or a bag gives, the import of an
+optional package, and the frames of a stream as the frame loop takes them.
 
-A source (a RealSense camera or recording, :mod:`tode.robots.realsense`; a ROS bag,
-:mod:`tode.robots.bags`) yields :class:`RgbdFrame` objects; the completer turns each into a
-:class:`~tode.deploy.completer.Completion`; every output (a bag, a folder of files, an
-``.rrd`` log, the window) is a :class:`Sink` that takes the pair.
+A camera or recording (:mod:`tode.robots.realsense`) or a ROS bag (:mod:`tode.robots.bags`)
+gives :class:`RgbdFrame` objects, depth in the sensor's units; :class:`StreamSource` makes
+each a :class:`~tode.deploy.loop.SourceFrame` (:func:`source_frame`: depth converted to
+metres once, there) for the one frame loop, :func:`tode.deploy.loop.complete_frames`;
+every output (a bag, a folder of files, an ``.rrd`` log, the window) is a
+:class:`~tode.deploy.loop.Sink`. The loop's names (``Sink``, ``Sinks``, ``StageTimer``,
+``TimedRunner``, ``warm_up``, ``COMPLETE_STAGE``) are still importable from here.
 """
 
 from __future__ import annotations
 
-import contextlib
 import importlib
-import threading
-import time
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from types import ModuleType
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from tode.data.preprocess import preprocessing_of
+from tode.deploy.loop import (
+    COMPLETE_STAGE,
+    FrameFailure,
+    Sink,
+    Sinks,
+    SourceFrame,
+    StageTimer,
+    TimedRunner,
+    warm_up,
+)
 from tode.errors import InputError
 from tode.viz import probability_grey
 
+__all__ = ["COMPLETE_STAGE", "EXTRAS", "NS_PER_S", "RgbdFrame", "Sink", "Sinks",
+           "StageTimer", "StreamSource", "TimedRunner", "completion_mask", "require",
+           "source_frame", "warm_up"]
+
 #: nanoseconds per second (ROS stamps are seconds + nanoseconds)
 NS_PER_S = 1_000_000_000
-#: the stage of :class:`StageTimer` that times ``DepthCompleter.complete`` (resizing, the
-#: network, the policy)
-COMPLETE_STAGE = "complete"
 #: the optional extras of pyproject.toml, by the module each one brings
 EXTRAS = {"pyrealsense2": "realsense", "rosbags": "ros", "rerun": "rerun"}
+#: zero-padded digits of a stream frame's name (its index)
+STREAM_NAME_DIGITS = 6
 
 
 def require(module: str) -> ModuleType:
@@ -46,7 +58,8 @@ def require(module: str) -> ModuleType:
 
 @dataclass
 class RgbdFrame:
-    """One colour + depth frame, depth aligned to the colour image.
+    """One colour + depth frame as a camera or a bag gives it, depth aligned to the colour
+    image.
 
     Attributes:
         rgb: (H,W,3) uint8 RGB.
@@ -69,140 +82,44 @@ class RgbdFrame:
     frame_id: str = ""
 
 
-class Sink(Protocol):
-    """An output of completed frames. ``write`` takes each frame with its completion;
-    ``close`` finishes the output (everything written so far stays intact); ``discard``
-    removes an unfinished output (a run that failed leaves none behind). ``stage`` names
-    its time in a :class:`StageTimer`."""
+def source_frame(frame: RgbdFrame, name: str, origin: Any = None
+                 ) -> SourceFrame | FrameFailure:
+    """``frame`` as the frame loop takes it, named ``name`` and titled ``frame N`` (its
+    index): depth converted to metres once (:func:`tode.data.io.depth_to_metres`, NaN/inf
+    = missing, as sensors mean it); ``origin`` (default ``frame``) is kept for the sinks
+    that write the input back. A depth the conversion refuses is a
+    :class:`~tode.deploy.loop.FrameFailure`."""
+    from tode.data.io import depth_to_metres
 
-    stage: str
-
-    def write(self, frame: RgbdFrame, completion: Any) -> None: ...
-
-    def close(self) -> None: ...
-
-    def discard(self) -> None: ...
-
-
-class Sinks:
-    """Several sinks as one, used as a context manager: closed when the block ends
-    normally, discarded when it raises. Each sink's writes are timed in ``timer`` under its
-    ``stage``."""
-
-    def __init__(self, sinks: list[Sink], timer: StageTimer | None = None) -> None:
-        self.sinks = sinks
-        self.timer = timer or StageTimer()
-
-    def write(self, frame: RgbdFrame, completion: Any) -> None:
-        """Write the frame to every sink in turn."""
-        for sink in self.sinks:
-            with self.timer.stage(sink.stage):
-                sink.write(frame, completion)
-
-    def __enter__(self) -> Sinks:
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
-        for sink in self.sinks:
-            if kind is None:
-                sink.close()
-            else:
-                sink.discard()
+    title = f"frame {frame.index}"
+    try:
+        metres = depth_to_metres(frame.depth, frame.depth_scale, "missing")
+    except InputError as err:
+        return FrameFailure(name, title, err)
+    return SourceFrame(name, title, frame.rgb, metres, frame.depth_scale, frame.K, None,
+                       frame.stamp_ns, frame.index, "", frame if origin is None else origin)
 
 
-@dataclass
-class StageTimer:
-    """Wall time spent per stage (seconds, summed over frames), and the frames done.
+class StreamSource:
+    """A stream of :class:`RgbdFrame` (a camera or recording,
+    :class:`~tode.robots.realsense.RealSenseSource`) as a source of the frame loop: each
+    frame named by its zero-padded index (:func:`source_frame`); the time waiting for the
+    next one is the stage ``"next frame"``, and the stream's ``dropped`` count is the
+    source's."""
 
-    A stage may run inside another (``within``): its time is then part of the outer
-    stage's and is shown beside it. Thread-safe: :meth:`stage` and :meth:`lap` may run on
-    several threads at once (a frame loop and a producer thread, or workers completing
-    frames in parallel); every update is made under one lock, so the sums and the frame
-    count are those of all the threads' blocks and marks. A stage timed on several threads
-    at once sums each thread's time (its seconds can exceed the wall time)."""
+    stage = "next frame"
 
-    seconds: dict[str, float] = field(default_factory=dict)
-    within: dict[str, str] = field(default_factory=dict)
-    frames: int = 0
-    #: wall seconds from each completed frame to the next (see :meth:`lap`)
-    laps: list[float] = field(default_factory=list)
-    _last: float | None = None
-    #: held while any field above is read or updated
-    _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False,
-                                  compare=False)
+    def __init__(self, stream: Iterable[RgbdFrame]) -> None:
+        self.stream = stream
 
-    def lap(self) -> None:
-        """Mark a frame done: counts it and keeps the time since the previous mark (the
-        first mark only starts the clock of the second)."""
-        with self._lock:
-            now = time.perf_counter()
-            if self._last is not None:
-                self.laps.append(now - self._last)
-            self._last = now
-            self.frames += 1
+    @property
+    def dropped(self) -> int:
+        """The frames the stream dropped to keep up (0 for one that drops none)."""
+        return int(getattr(self.stream, "dropped", 0))
 
-    def median_lap_ms(self) -> float | None:
-        """The median time between completed frames, milliseconds (robust to a pause of
-        the whole process, which a mean over the run is not); None before two frames."""
-        with self._lock:
-            laps = list(self.laps)
-        return 1000 * float(np.median(laps)) if laps else None
-
-    @contextlib.contextmanager
-    def stage(self, name: str, within: str | None = None) -> Iterator[None]:
-        """Add the time the block takes to ``name`` (a part of the stage ``within``)."""
-        if within is not None:
-            with self._lock:
-                self.within[name] = within
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            elapsed = time.perf_counter() - start
-            with self._lock:
-                self.seconds[name] = self.seconds.get(name, 0.0) + elapsed
-
-    def per_frame_ms(self) -> dict[str, float]:
-        """Milliseconds per completed frame of each stage."""
-        with self._lock:
-            return {name: 1000 * s / max(self.frames, 1) for name, s in self.seconds.items()}
-
-    def summary(self) -> str:
-        """One line: milliseconds per frame of each stage, in the order first timed,
-        inner stages in brackets after their outer one."""
-        if not self.frames:
-            return "no frame completed"
-        ms = self.per_frame_ms()
-        with self._lock:
-            within = dict(self.within)
-        parts = []
-        for name, value in ms.items():
-            if name in within:
-                continue
-            inner = [f"{n} {v:.1f}" for n, v in ms.items() if within.get(n) == name]
-            parts.append(f"{name} {value:.1f}" + (f" (of which {', '.join(inner)})"
-                                                  if inner else ""))
-        line = "ms per frame: " + ", ".join(parts)
-        median = self.median_lap_ms()
-        if median is not None:
-            line += f"; median {median:.1f} ms from frame to frame ({1000 / median:.1f} fps)"
-        return line
-
-
-class TimedRunner:
-    """A :class:`~tode.deploy.runners.Runner` whose calls are timed as the stage
-    ``"network"`` of ``timer`` (inside :data:`COMPLETE_STAGE`); everything else passes
-    through."""
-
-    def __init__(self, runner: Any, timer: StageTimer) -> None:
-        self.runner = runner
-        self.timer = timer
-        self.model_config = runner.model_config
-        self.preprocessing = preprocessing_of(runner)
-
-    def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        with self.timer.stage("network", within=COMPLETE_STAGE):
-            return self.runner(rgb, depth)
+    def __iter__(self) -> Iterator[SourceFrame | FrameFailure]:
+        for frame in self.stream:
+            yield source_frame(frame, f"{frame.index:0{STREAM_NAME_DIGITS}d}")
 
 
 def completion_mask(completion: Any) -> np.ndarray | None:
@@ -214,20 +131,3 @@ def completion_mask(completion: Any) -> np.ndarray | None:
     if mask is None:
         return None
     return probability_grey(np.asarray(mask, dtype=np.float32))
-
-
-def complete_frame(completer: Any, frame: RgbdFrame, timer: StageTimer) -> Any:
-    """``completer.complete`` on one frame (NaN/inf depth = missing, as sensors mean it),
-    timed as :data:`COMPLETE_STAGE`; bad frames raise :class:`InputError`."""
-    with timer.stage(COMPLETE_STAGE):
-        return completer.complete(frame.rgb, frame.depth, frame.K,
-                                  depth_scale=frame.depth_scale, nonfinite="missing")
-
-
-def warm_up(completer: Any) -> None:
-    """One forward pass of ``completer``'s runner at the network size, so that an engine's
-    first-call cost (OpenVINO compiles the network for each input shape) is paid before
-    the first frame, not by it."""
-    width, height = completer.size
-    completer.runner(np.zeros((1, 3, height, width), np.float32),
-                     np.ones((1, 1, height, width), np.float32))

@@ -20,14 +20,16 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tode.errors import InputError
-from tode.robots.frames import NS_PER_S, RgbdFrame, completion_mask, require
+from tode.robots.frames import NS_PER_S, completion_mask, require
+
+if TYPE_CHECKING:
+    from tode.deploy.loop import SourceFrame
 
 RRD_SUFFIX = ".rrd"
 APPLICATION_ID = "tode"
@@ -69,9 +71,9 @@ def _blueprint(images_logged: tuple[str, ...], size: tuple[int, int], depth_m: f
 class RerunLog:
     """An ``.rrd`` log of completed frames (see the module's docstring for its entities).
 
-    Use :meth:`log` per frame (or :meth:`write` with an
-    :class:`~tode.robots.frames.RgbdFrame`), then :meth:`close`; :meth:`discard` leaves
-    no file. ``path`` must end in ``.rrd``.
+    Use :meth:`log` per frame (or, as a :class:`~tode.deploy.loop.Sink` of the frame loop,
+    :meth:`write`), then :meth:`close`; :meth:`discard` leaves no file. ``path`` must end
+    in ``.rrd``.
     """
 
     stage = "rerun"
@@ -134,9 +136,10 @@ class RerunLog:
             points, colors = pointcloud_from_depth(sub, K, rgb[::step, ::step])
             rec.log("world/points", rr.Points3D(points, colors=colors, radii=POINT_RADIUS_UI))
 
-    def write(self, frame: RgbdFrame, completion: Any) -> None:
-        """:meth:`log` a frame of a stream (named by its index, at its stamp)."""
-        self.log(f"frame {frame.index}", frame.rgb, completion, frame.stamp_ns)
+    def write(self, frame: SourceFrame, completion: Any) -> None:
+        """:meth:`log` a frame of the frame loop (by its title, at its stamp if it has
+        one)."""
+        self.log(frame.title, frame.rgb, completion, frame.stamp_ns)
 
     def close(self) -> None:
         """Write everything out and move the file into place."""
@@ -151,27 +154,3 @@ class RerunLog:
         with contextlib.suppress(Exception):
             self.rec.disconnect()
         self.tmp.unlink(missing_ok=True)
-
-
-class NoLog:
-    """What :func:`open_log` gives without a path: logging does nothing."""
-
-    def log(self, name: str, rgb: np.ndarray, completion: Any, stamp_ns: int | None = None
-            ) -> None:
-        """Nothing."""
-
-
-@contextlib.contextmanager
-def open_log(path: str | os.PathLike[str] | None) -> Iterator[RerunLog | NoLog]:
-    """A :class:`RerunLog` of ``path`` closed at the end of the block (discarded if it
-    raises), or a :class:`NoLog` when ``path`` is None."""
-    if path is None:
-        yield NoLog()
-        return
-    log = RerunLog(path)
-    try:
-        yield log
-    except BaseException:
-        log.discard()
-        raise
-    log.close()

@@ -9,12 +9,15 @@ ends the run.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tode.errors import InputError
-from tode.robots.frames import RgbdFrame, completion_mask
+from tode.robots.frames import completion_mask
+
+if TYPE_CHECKING:
+    from tode.deploy.loop import SourceFrame
 
 #: the window is at most this wide (pixels); tiles are shrunk to fit
 WINDOW_MAX_WIDTH = 1600
@@ -60,7 +63,7 @@ def live_panel(rgb: np.ndarray, completion: Any, max_width: int = WINDOW_MAX_WID
 
 
 class LiveWindow:
-    """A window that shows each completed frame (a :class:`~tode.robots.frames.Sink`);
+    """A window that shows each completed frame (a :class:`~tode.deploy.loop.Sink`);
     :attr:`closed` turns True when the user closes it."""
 
     stage = "window"
@@ -91,7 +94,7 @@ class LiveWindow:
     def _on_close(self) -> None:
         self.closed = True
 
-    def write(self, frame: RgbdFrame, completion: Any) -> None:
+    def write(self, frame: SourceFrame, completion: Any) -> None:
         """Show the frame and handle the window's events."""
         from PIL import Image
 
