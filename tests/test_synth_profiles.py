@@ -58,10 +58,11 @@ def _planar(points: np.ndarray, view: View) -> np.ndarray:
 def _clean(p: stereo.StereoParams, **failure_modes: tuple[float, float]
            ) -> stereo.StereoParams:
     """``p`` with clean, smooth glass and permissive thresholds (no per-scene failure
-    modes), except the ``failure_modes`` given."""
+    modes, no glass states), except the ``failure_modes`` given."""
     clean = {"haze_gap_m": (1e3, 1e3), "roughness": (0.0, 0.0), "surface_scatter": (0.0, 0.0),
              "glint_level": (0.0, 0.0), "texture_threshold": (0.0, 0.0),
-             "score_threshold": (0.0, 0.0), "uniqueness_range": (10.0, 10.0)}
+             "score_threshold": (0.0, 0.0), "uniqueness_range": (10.0, 10.0),
+             "glass_states": ()}
     return dataclasses.replace(p, **{**clean, **failure_modes})
 
 
@@ -186,6 +187,38 @@ def test_stereo_opaque_error_is_the_native_cameras(plain_scene) -> None:
         errors.append(np.median(np.abs(raw[valid] - res.depth[valid])))
     native, coarse = errors
     assert native <= 0.0015 < 2 * native < coarse
+
+
+def test_stereo_glass_states_are_drawn_per_scene_by_their_shares() -> None:
+    """A scene's glass state replaces only the ranges it names; its other failure modes
+    are what the profile's own ranges give (so a scene outside every state draws exactly
+    what a profile without states draws), and the states come up at their shares."""
+    p = profiles.PROFILES["d435"]
+    assert p.glass_states and sum(s.probability for s in p.glass_states) < 1
+    assert stereo.glass_state(p, 0.0) is p.glass_states[0]
+    assert stereo.glass_state(p, 0.999) is None
+    plain = dataclasses.replace(p, glass_states=())
+    counts: dict[str, int] = {}
+    n = 3000
+    for i in range(n):
+        c = stereo.draw_conditions(p, np.random.default_rng(i))
+        base = stereo.draw_conditions(plain, np.random.default_rng(i))
+        rng = np.random.default_rng(i)
+        assert stereo.draw_base_conditions(p, rng) == base
+        state = stereo.glass_state(p, float(rng.random()))
+        name = "none" if state is None else state.name
+        counts[name] = counts.get(name, 0) + 1
+        for key in ("haze_gap_m", "roughness", "surface_scatter", "glint_level",
+                    "score_threshold"):
+            bounds = None if state is None else getattr(state, key)
+            if bounds is None:
+                assert getattr(c, key) == getattr(base, key), (name, key)
+            else:
+                assert bounds[0] <= getattr(c, key) <= bounds[1], (name, key)
+        assert (c.texture_threshold, c.uniqueness, c.subpixel_px) == (
+            base.texture_threshold, base.uniqueness, base.subpixel_px)
+    for state in p.glass_states:
+        assert abs(counts[state.name] / n - state.probability) < 0.03, (state.name, counts)
 
 
 def test_d415_leaves_the_colour_views_edges_empty(plain_scene) -> None:

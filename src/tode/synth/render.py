@@ -54,7 +54,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 3: camera elevations up to 88 degrees (nearly top-down views), distances 0.35-1.0 m
 #: 4: photographic colour and new content (denoised few-sample renders through a camera
 #:    model, natural textures; lights, room and objects)
-RENDERER_VERSION = 4
+#: 5: d435 / d415 glass states per scene (clear, frosted, blind: stereo.GlassState)
+RENDERER_VERSION = 5
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

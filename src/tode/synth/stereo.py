@@ -17,7 +17,8 @@ Per frame (see docs/synth.md, "Sensor profiles"):
    do not have. Refraction of the projector's light itself is not followed.
 3. **Ambient** infrared: the colour render's luminance (left; a ``ambient_spp`` render for
    the right imager), scaled to ``ambient_level``.
-4. **Glass** (:func:`through_glass`, per scene :class:`GlassConditions`): where an
+4. **Glass** (:func:`through_glass`, per scene :class:`GlassConditions`, drawn from the
+   profile's ranges or from the scene's :class:`GlassState`: clear, frosted, blind): where an
    imager's ray crossed glass, scattering by rough or dirty glass blurs what lies behind
    it the more, the farther behind, with a view-dependent intensity pattern; dirt on the
    glass scatters dots back at the glass's own depth; the projector glints off it.
@@ -75,6 +76,39 @@ SCATTER_SIGMA_PX = 2.0
 ROUGH_SIGMA_PX = 1.0
 #: the random stream (per scene) of the glass and matcher conditions
 _TAG_CONDITIONS = 1
+
+
+@dataclass(frozen=True)
+class GlassState:
+    """A kind of scene glass, drawn per scene with ``probability``: the ranges it draws
+    the glass and matcher failure modes from instead of :class:`StereoParams`' own (None:
+    the profile's range). Real glass is anything from clean and read straight through,
+    to smudged, frosted or dirty glass read as a surface, to glass a camera barely reads."""
+
+    name: str
+    probability: float
+    haze_gap_m: tuple[float, float] | None = None
+    roughness: tuple[float, float] | None = None
+    surface_scatter: tuple[float, float] | None = None
+    glint_level: tuple[float, float] | None = None
+    score_threshold: tuple[float, float] | None = None
+
+
+#: the default glass states (docs/synth.md, "The failure modes modelled"): in 45% of the
+#: scenes the glass is at one of the two extremes real D4xx frames show, read cleanly
+#: (``frosted``: frosted or dirty glass matched as a surface, what lies behind blurred
+#: away) or barely read (``blind``: scattering, view-dependent glass and a strict match
+#: score, almost all holes); in 25% it is clean glass the pair reads through (``clear``);
+#: the other 30% draw from the profile's own ranges
+DEFAULT_GLASS_STATES: tuple[GlassState, ...] = (
+    GlassState("clear", 0.25, haze_gap_m=(1.0, 3.0), surface_scatter=(0.0, 0.05),
+               glint_level=(0.0, 1.0), score_threshold=(0.0, 0.1)),
+    GlassState("frosted", 0.25, haze_gap_m=(0.001, 0.005), roughness=(0.0, 0.3),
+               surface_scatter=(1.0, 2.0), score_threshold=(0.3, 0.5)),
+    GlassState("blind", 0.2, haze_gap_m=(0.002, 0.01), roughness=(2.0, 3.0),
+               surface_scatter=(0.0, 0.0), glint_level=(1.5, 3.0),
+               score_threshold=(0.2, 0.4)),
+)
 
 
 @dataclass(frozen=True)
@@ -143,6 +177,9 @@ class StereoParams:
     #: StereoSGBM's uniquenessRatio (the D4xx "second peak" threshold); sensors.md's
     #: check and SAPIEN use 10-15
     uniqueness_range: tuple[float, float] = (5.0, 25.0)
+    #: kinds of scene glass that replace some of the ranges above in a share of the scenes
+    #: (the rest, 1 - their probabilities, draws from the ranges above)
+    glass_states: tuple[GlassState, ...] = DEFAULT_GLASS_STATES
 
     def to_dict(self) -> dict:
         """JSON-able parameters (for the dataset's metadata)."""
@@ -169,8 +206,34 @@ class GlassConditions:
     subpixel_px: float        #: disparity precision at NATIVE_FOCAL_PX, pixels RMS
 
 
+#: the fields a GlassState may replace, in the order they are drawn
+_STATE_FIELDS = ("haze_gap_m", "roughness", "surface_scatter", "glint_level", "score_threshold")
+
+
+def glass_state(p: StereoParams, u: float) -> GlassState | None:
+    """The state of ``p.glass_states`` that a uniform ``u`` in [0, 1) picks by their
+    probabilities, None for the rest (the profile's own ranges)."""
+    edge = 0.0
+    for state in p.glass_states:
+        edge += state.probability
+        if u < edge:
+            return state
+    return None
+
+
 def draw_conditions(p: StereoParams, rng: np.random.Generator) -> GlassConditions:
-    """The failure modes of one scene, each uniform in its ``p`` range."""
+    """The failure modes of one scene, each uniform in its ``p`` range, then the scene's
+    glass state (:func:`glass_state`) and, for the fields it sets, uniform in its ranges."""
+    c = draw_base_conditions(p, rng)
+    state = glass_state(p, float(rng.random()))
+    if state is None:
+        return c
+    return dataclasses.replace(c, **{k: draw_range(rng, getattr(state, k))
+                                     for k in _STATE_FIELDS if getattr(state, k) is not None})
+
+
+def draw_base_conditions(p: StereoParams, rng: np.random.Generator) -> GlassConditions:
+    """The failure modes of one scene from ``p``'s own ranges (before its glass state)."""
     return GlassConditions(
         haze_gap_m=draw_range(rng, p.haze_gap_m), roughness=draw_range(rng, p.roughness),
         surface_scatter=draw_range(rng, p.surface_scatter),
