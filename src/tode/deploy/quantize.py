@@ -1,14 +1,24 @@
-"""INT8: post-training quantization of an ONNX export with ONNX Runtime's quantizer
-(``onnxruntime.quantization.quantize_static``, QDQ format), run by the ``int8`` precision
-of the onnxruntime and openvino engines (:mod:`tode.deploy.runners`).
+"""INT8: post-training quantization of an ONNX export, run by the ``int8`` precision of
+the onnxruntime and openvino engines (:mod:`tode.deploy.runners`), by one of two methods,
+which the checkpoint's calibration file names (:func:`calibration_method`):
 
-ONNX Runtime's quantizer rather than NNCF: it ships with onnxruntime (NNCF is one more
-large dependency) and its QDQ files run in both engines (OpenVINO executes a QDQ ONNX
-file's quantized operators in int8).
+- ``onnxruntime`` (:data:`METHOD_ONNXRUNTIME`): ONNX Runtime's quantizer
+  (``onnxruntime.quantization.quantize_static``, QDQ format) on the decoder's first three
+  stages, from the ranges of the calibration file; described below.
+- ``nncf`` (:data:`METHOD_NNCF`): the whole network but the layers listed in
+  :data:`tode.deploy.nncf_int8.NNCF_FLOAT_PREFIXES`, with NNCF's transformer model type
+  (SmoothQuant, LayerNorm and Softmax in float; :mod:`tode.deploy.nncf_int8`); the
+  calibration file is then a QDQ record (:mod:`tode.deploy.qdq_record`) from which the
+  quantized graph is rebuilt with onnx and numpy alone. NNCF itself (the ``int8`` extra)
+  is needed only to calibrate.
 
-What is quantized (:func:`float_nodes` keeps the rest in float), chosen by what the
-bundled model loses on the novel-shape synthetic split (``benchmarks/speed.py`` judges the
-result like every mode):
+Both write QDQ files, which run in both engines (OpenVINO executes a QDQ ONNX file's
+quantized operators in int8).
+
+The ``onnxruntime`` method: what is quantized (:func:`float_nodes` keeps the rest in
+float), chosen by what the bundled model loses on the novel-shape synthetic split (a
+split that also reports accuracy; ``benchmarks/int8.py`` judges both methods on the
+validation splits, :mod:`tode.deploy.validation`):
 
 - int8: the convolutions of the decoder's first three upsampling stages (``up1``-``up3``);
   weights per output channel, signed, activations unsigned, ranges by min/max over the
@@ -21,12 +31,14 @@ result like every mode):
   +3.0% and delta 1.05 by -2.2 points (120 frames), without it +0.13% and -0.09 points;
   the transparency head of a model with ``mask_head`` (its probability is thresholded, and
   its quantization was never measured).
-The calibration (each quantized tensor's range) is computed once from frames of a
-``tode synth`` set (:func:`compute_int8_calibration`, ``python -m tode.deploy.quantize``,
-:mod:`tode.deploy.cli_quantize`) and kept beside
-the checkpoint as ``<stem>.int8-calibration.json`` (:func:`calibration_path`; the bundled
-models ship theirs), so that quantizing at run time needs no data: the first int8 run of a
-checkpoint quantizes its export and keeps the result in the cache folder.
+
+The calibration (each quantized tensor's range, or the NNCF record) is computed once from
+frames of a ``tode synth`` set's ``fit`` split (:func:`compute_int8_calibration`,
+:func:`tode.deploy.nncf_int8.compute_nncf_calibration`, ``python -m tode.deploy.quantize``,
+:mod:`tode.deploy.cli_quantize`) and kept beside the checkpoint as
+``<stem>.int8-calibration.json`` (:func:`calibration_path`; the bundled models ship
+theirs), so that quantizing at run time needs no data: the first int8 run of a checkpoint
+quantizes its export and keeps the result in the cache folder.
 """
 
 from __future__ import annotations
@@ -46,6 +58,12 @@ from tode.errors import InputError
 
 #: beside a checkpoint ``x.safetensors``: ``x.int8-calibration.json``
 CALIBRATION_SUFFIX = ".int8-calibration.json"
+#: the quantization methods (what a calibration file holds, :func:`calibration_method`)
+METHOD_ONNXRUNTIME = "onnxruntime"
+METHOD_NNCF = "nncf"
+METHODS = (METHOD_ONNXRUNTIME, METHOD_NNCF)
+#: what ``python -m tode.deploy.quantize`` computes without ``--method``
+DEFAULT_METHOD = METHOD_ONNXRUNTIME
 #: the operators quantized (those of :func:`float_nodes` excepted)
 QUANTIZED_OPS = ("Conv",)
 #: node-name prefixes kept in float: the patch embedding, the last upsampling stage, the
@@ -113,26 +131,75 @@ def _quantize(onnx_path: Path, out_path: Path, calibration: Path,
     onnx.save(quantized, str(out_path))
 
 
-def _calibration_tensors(calibration: Path) -> set[str]:
+def _read_calibration(calibration: Path) -> dict[str, Any]:
     try:
         record = json.loads(calibration.read_text(encoding="utf-8"))
-        return set(record["data"])
+        if not isinstance(record, dict):
+            raise TypeError("not a JSON object")
+        if record.get("CLS") != _qdq_record_cls():
+            set(record["data"])
+        return record
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"{calibration}: not an int8 calibration ({err})") from None
 
 
+def _qdq_record_cls() -> str:
+    from tode.deploy.qdq_record import RECORD_CLS
+
+    return RECORD_CLS
+
+
+def calibration_method(calibration: Path) -> str:
+    """The method (:data:`METHODS`) of the int8 calibration file ``calibration``: ``nncf``
+    for a QDQ record, ``onnxruntime`` for ONNX Runtime's ranges; InputError when it is
+    not a calibration."""
+    record = _read_calibration(calibration)
+    return METHOD_NNCF if record.get("CLS") == _qdq_record_cls() else METHOD_ONNXRUNTIME
+
+
+def _apply_record(onnx_path: Path, out_path: Path, record: dict[str, Any],
+                  calibration: Path) -> None:
+    """The QDQ record ``record`` (read from ``calibration``) applied to the float export
+    ``onnx_path``, written to ``out_path`` and marked int8 in its metadata."""
+    import onnx
+
+    from tode.deploy.qdq_record import apply_record
+
+    proto = onnx.load(str(onnx_path))
+    dims = proto.graph.input[0].type.tensor_type.shape.dim
+    size = [int(dims[3].dim_value), int(dims[2].dim_value)]
+    if list(record.get("size", size)) != size:
+        width, height = record["size"]
+        raise InputError(f"{calibration}: its int8 record was made for the {width}x{height} "
+                         f"export, this one is {size[0]}x{size[1]}: make one for this size "
+                         "with python -m tode.deploy.quantize CHECKPOINT DATA --method nncf "
+                         f"--size {size[0]}x{size[1]} (it replaces this file)")
+    try:
+        quantized = apply_record(proto, record)
+    except InputError as err:
+        raise InputError(f"{calibration}: {err}") from None
+    metadata = {prop.key: prop.value for prop in proto.metadata_props}
+    metadata[META_PRECISION] = "int8"
+    onnx.helper.set_model_props(quantized, metadata)
+    onnx.save(quantized, str(out_path))
+
+
 def quantize_onnx(onnx_path: Path, out_path: Path, calibration: Path) -> None:
     """Quantize the float export ``onnx_path`` into ``out_path`` (atomically) with the
-    ranges of the calibration file ``calibration``; InputError when it is missing, not a
-    calibration, or made for another export."""
+    calibration file ``calibration``: ONNX Runtime's ranges, or an NNCF QDQ record
+    (:func:`calibration_method`); InputError when it is missing, not a calibration, or
+    made for another export (an NNCF record: also another size)."""
     from tode.fileio import atomic_path
 
     if not calibration.is_file():
         raise InputError(f"{calibration}: no int8 calibration for this model (make one with "
                          "python -m tode.deploy.quantize CHECKPOINT DATA)")
-    _calibration_tensors(calibration)
+    record = _read_calibration(calibration)
     with atomic_path(out_path) as tmp:
-        _quantize(onnx_path, tmp, calibration)
+        if record.get("CLS") == _qdq_record_cls():
+            _apply_record(onnx_path, tmp, record, calibration)
+        else:
+            _quantize(onnx_path, tmp, calibration)
 
 
 def quantized_export(onnx_path: Path, model_file: Path, cache: bool,
@@ -194,21 +261,53 @@ def compute_int8_calibration(onnx_path: Path,
             tmp.write_bytes(cache.read_bytes())
 
 
-def dataset_frames(model: Any, data: Path, split: str, count: int
-                   ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Up to ``count`` frames (evenly spaced) of ``split`` of the ``tode synth`` set at
-    ``data``, as the network inputs of ``model`` (its ``preprocessing``: size, colour
-    resizing, raw depth outside its depth range missing)."""
+def frame_indices(length: int, count: int, exclude: Iterable[int] = ()) -> np.ndarray:
+    """Up to ``count`` indices of ``range(length)``, evenly spaced over those not in
+    ``exclude`` (sorted, int64): the calibration frames, and the selection frames of
+    accuracy control (excluding the calibration frames)."""
+    candidates = np.setdiff1d(np.arange(length), np.fromiter(exclude, dtype=np.int64))
+    if len(candidates) == 0 or count <= 0:
+        return np.zeros(0, dtype=np.int64)
+    picks = np.unique(np.linspace(0, len(candidates) - 1, min(count, len(candidates)))
+                      .round().astype(int))
+    return candidates[picks].astype(np.int64)
+
+
+def _split_dataset(model: Any, data: Path, split: str, preprocessing: Any = None) -> Any:
     from tode.data import open_dataset
 
-    dataset = open_dataset("transcg", data, split, preprocessing=model.preprocessing,
-                           camera="d435")
-    picks = np.unique(np.linspace(0, len(dataset) - 1, min(count, len(dataset)))
-                      .round().astype(int))
+    return open_dataset("transcg", data, split,
+                        preprocessing=preprocessing or model.preprocessing,
+                        limit_gt=False, camera="d435")
+
+
+def dataset_frames(model: Any, data: Path, split: str, count: int,
+                   preprocessing: Any = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to ``count`` frames (evenly spaced, :func:`frame_indices`) of ``split`` of the
+    ``tode synth`` set at ``data``, as the network inputs of ``model`` (its
+    ``preprocessing``, or ``preprocessing``: size, colour resizing, raw depth outside its
+    depth range missing): (rgb (1,3,h,w) in [0, 1], depth (1,1,h,w) metres) pairs."""
+    dataset = _split_dataset(model, data, split, preprocessing)
     frames = []
-    for i in picks:
+    for i in frame_indices(len(dataset), count):
         item = dataset[int(i)]
         frames.append((item["rgb"][None].numpy(), item["depth"][None].numpy()))
+    return frames
+
+
+def selection_frames(model: Any, data: Path, split: str, count: int, calibration_count: int
+                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Up to ``count`` frames of ``split`` other than the ``calibration_count`` frames
+    :func:`dataset_frames` calibrates on, evenly spaced: (rgb (1,3,h,w), depth (1,1,h,w),
+    GT depth (1,1,h,w) metres, transparent mask (1,1,h,w) bool), the frames accuracy
+    control scores layers on."""
+    dataset = _split_dataset(model, data, split)
+    calibration = frame_indices(len(dataset), calibration_count)
+    frames = []
+    for i in frame_indices(len(dataset), count, calibration.tolist()):
+        item = dataset[int(i)]
+        frames.append((item["rgb"][None].numpy(), item["depth"][None].numpy(),
+                       item["depth_gt"][None].numpy(), item["mask"][None].numpy()))
     return frames
 
 
