@@ -50,11 +50,11 @@ optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [6]
+  milestones: [7]
   gamma: 0.1
 trainer:
-  epochs: 8
-  max_minutes: 75
+  epochs: 10
+  max_minutes: 70
   val_every_n_epochs: 1
   # threshold-free: the threshold is calibrated on val afterwards
   monitor: val/mask_ap
