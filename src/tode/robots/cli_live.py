@@ -210,7 +210,7 @@ def main(argv: list[str]) -> int:
                 skip=lambda frame, err: f"tode live: {frame.title} failed: {err}",
                 progress=Progress("live", disable=False, leave=True),
                 stop=lambda: stop.stop or (window is not None and window.closed),
-                limit=args.limit, overlap=True)
+                limit=args.limit)
     finally:
         stop.restore()
     seconds = result.seconds
