@@ -63,6 +63,7 @@ from tode.data.preprocess import (
 )
 from tode.deploy.modes import ModeChoice, choose_mode
 from tode.deploy.policies import (
+    MASK_HEAD_POLICIES,
     Policy,
     auto_weight,
     check_mask_given,
@@ -133,7 +134,8 @@ class Completion:
         auto_weight: (H,W) float32 in [0, 1], the weight the ``auto`` policy gives the
             network from ``mask`` alone (:func:`tode.deploy.policies.auto_weight`: the
             transparent region grown and feathered), worked out once for the policy and
-            the picture of ``tode complete``; None for a network without the head.
+            the picture of ``tode complete``; None for a network without the head or a
+            policy that does not use it.
     """
 
     depth: np.ndarray
@@ -473,7 +475,8 @@ class DepthCompleter:
         probability = auto = None
         if self.mask_head:
             probability = _sigmoid(resize(out_net[1].astype(np.float32)))
-            auto = auto_weight(probability)
+            if policy in MASK_HEAD_POLICIES:  # only the policies that use it pay for it
+                auto = auto_weight(probability)
         passed_through = not self.in_model_range(raw).any()
         if passed_through:  # nothing anchors the network: the user's depth as it is
             full, weight = raw.copy(), np.zeros(raw.shape, np.float32)

@@ -125,13 +125,16 @@ def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
     its :class:`~tode.deploy.completer.Completion`, depth tiles on one colour scale; a
     model with a mask head adds a fifth tile, the (H,W) transparency probability in grey
     with the outline of the region where the ``auto`` policy uses the network (the grown
-    and feathered mask, ``Completion.auto_weight`` > 0, less the pixels where the policy's
-    ``Completion.weight`` kept the raw depth)."""
+    and feathered mask, ``Completion.auto_weight`` > 0, worked out here where the policy
+    did not, less the pixels where the policy's ``Completion.weight`` kept the raw
+    depth)."""
     from tode import viz
+    from tode.deploy.policies import auto_weight
 
     raw, completed = completion.raw, completion.depth
     lo, hi = viz.depth_range([raw, completed])
-    change = np.where(completion.raw_valid, completed - raw, np.nan).astype(np.float32)
+    raw_valid = raw > 0 if completion.raw_valid is None else completion.raw_valid
+    change = np.where(raw_valid, completed - raw, np.nan).astype(np.float32)
     finite = np.abs(change[np.isfinite(change)])
     vmax = max(CHANGE_FLOOR_M, float(np.percentile(finite, CHANGE_PERCENTILE))
                if finite.size else CHANGE_FLOOR_M)
@@ -139,7 +142,8 @@ def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
              viz.error_colorize(change, vmax)]
     titles = ["RGB", "raw (black = missing)", "completed", f"change, ±{vmax:.3g} m"]
     if completion.mask is not None:
-        region = completion.auto_weight > 0
+        region = (auto_weight(completion.mask) if completion.auto_weight is None
+                  else completion.auto_weight) > 0
         if completion.weight is not None:
             region &= completion.weight > 0
         tiles.append(viz.probability_colorize(completion.mask, region))
