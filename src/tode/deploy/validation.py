@@ -4,9 +4,10 @@ of the bundled model's renders and the real D435 frame with ground truth), a mod
 the accuracy when
 
 - its masked RMSE (``transcg`` protocol, averaged over the frames) is within
-  :data:`RMSE_CHANGE_PCT` = 1% of float32's,
+  :data:`~tode.deploy.modes.RMSE_CHANGE_PCT` = 1% of float32's,
 - its delta 1.05 (percent of masked pixels, averaged over the frames) within
-  :data:`DELTA_105_CHANGE_PT` = 0.5 points (the bounds of :mod:`tode.deploy.modes`), and
+  :data:`~tode.deploy.modes.DELTA_105_CHANGE_PT` = 0.5 points (the bounds of every mode),
+  and
 - its mask IoU (prediction >= 0.5 against the transparent mask, pooled over every scored
   pixel of every frame) within :data:`MASK_IOU_CHANGE` = 0.01 of float32's (for a model with
   a mask head).
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tode.deploy.modes import DELTA_105_CHANGE_PT, RMSE_CHANGE_PCT
+from tode.deploy.modes import is_accuracy_preserving
 
 #: a mode keeps the accuracy when its pooled mask IoU moves by at most this much
 MASK_IOU_CHANGE = 0.01
@@ -56,8 +57,11 @@ def pooled(values: np.ndarray, nonempty: np.ndarray, counts: np.ndarray | None =
     delta = float(values[keep, DELTA_105_COLUMN].mean()) if frames else math.nan
     iou = None
     if counts is not None:
-        tp, fp, fn = np.asarray(counts, dtype=np.float64).reshape(-1, 3).sum(axis=0)
-        iou = float(tp / (tp + fp + fn)) if tp + fp + fn > 0 else math.nan
+        import torch
+
+        from tode.metrics import pooled_mask_scores
+
+        iou = pooled_mask_scores(torch.as_tensor(np.asarray(counts, np.int64)))["mask_iou"]
     return Scores(rmse, delta, iou, frames)
 
 
@@ -74,13 +78,13 @@ class Verdict:
 
 def judge(candidate: Scores, reference: Scores) -> Verdict:
     """The verdict of ``candidate`` against float32's ``reference`` on the same frames:
-    passes when the RMSE moved by at most :data:`RMSE_CHANGE_PCT` % of the reference's,
-    delta 1.05 by at most :data:`DELTA_105_CHANGE_PT` points and, where both have a mask,
-    the IoU by at most :data:`MASK_IOU_CHANGE` (either way)."""
+    passes when the RMSE and delta 1.05 changes keep the accuracy by the rule of every mode
+    (:func:`tode.deploy.modes.is_accuracy_preserving`: 1% and 0.5 points) and, where both
+    have a mask, the IoU moved by at most :data:`MASK_IOU_CHANGE` (either way)."""
     rmse_change = 100.0 * (candidate.rmse - reference.rmse) / reference.rmse
     delta_change = candidate.delta_105 - reference.delta_105
     iou_change = (None if candidate.mask_iou is None or reference.mask_iou is None
                   else candidate.mask_iou - reference.mask_iou)
-    passes = (abs(rmse_change) <= RMSE_CHANGE_PCT and abs(delta_change) <= DELTA_105_CHANGE_PT
+    passes = (is_accuracy_preserving(rmse_change, delta_change)
               and (iou_change is None or abs(iou_change) <= MASK_IOU_CHANGE))
     return Verdict(rmse_change, delta_change, iou_change, bool(passes))
