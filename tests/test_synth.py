@@ -425,3 +425,46 @@ def test_cli_render_preview_and_errors(ds: Path, tmp_path: Path,
                       "--spp", "1", "--no-progress"]) == 0
     assert "rendered 1 frames" in capsys.readouterr().out
     assert (out / "scene1" / "0" / "depth1.png").is_file()
+
+
+def _frame_files(height: int = 4, width: int = 5) -> dict:
+    return {"rgb": np.zeros((height, width, 3), np.uint8),
+            "raw": np.full((height, width), 0.5), "gt": np.full((height, width), 0.5),
+            "mask": np.zeros((height, width), bool),
+            "normals": np.dstack([np.zeros((height, width, 2)), np.ones((height, width))]),
+            "meta": {"frame": 0}}
+
+
+def test_a_frame_written_meanwhile_by_another_process_is_a_named_error(tmp_path: Path) -> None:
+    dataset._write_frame(tmp_path, 2, 2, _frame_files())
+    first = (tmp_path / "scene2" / "0" / "rgb1.png").read_bytes()
+    with pytest.raises(InputError, match=r"scene2/0: written by another process .* second "
+                                         "tode synth"):
+        dataset._write_frame(tmp_path, 2, 2, _frame_files())
+    assert (tmp_path / "scene2" / "0" / "rgb1.png").read_bytes() == first
+    assert [p.name for p in (tmp_path / "scene2").iterdir()] == ["0"]  # no temporary left
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_render_worker_ends_when_the_run_that_started_it_is_gone() -> None:
+    import subprocess
+    import sys
+    import time
+
+    # the run: starts a worker that watches it, prints the worker's pid and ends at once
+    worker = ("import sys, time; from tode.synth.dataset import exit_with_parent; "
+              "exit_with_parent(int(sys.argv[1]), 0.05); time.sleep(60)")
+    run = ("import os, subprocess, sys; p = subprocess.Popen([sys.executable, '-c', "
+           f"{worker!r}, str(os.getpid())], stdout=subprocess.DEVNULL, "
+           "stderr=subprocess.DEVNULL); print(p.pid, flush=True)")
+    pid = int(subprocess.run([sys.executable, "-c", run], capture_output=True, text=True,
+                             check=True, timeout=60).stdout)
+    stat = Path(f"/proc/{pid}/stat")
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        # gone, or a zombie its new parent has not reaped yet: it runs no more
+        if not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            return
+        time.sleep(0.1)
+    subprocess.run(["kill", "-9", str(pid)], check=False)
+    pytest.fail("the orphaned worker kept running")

@@ -27,6 +27,7 @@ import json
 import multiprocessing
 import os
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -58,6 +59,8 @@ FRAME_FILES = ("rgb1.png", "depth1.png", "depth1-gt.png", "depth1-gt-mask.png",
                "depth1-gt-sn.png", "frame.json")
 #: uncompressed bytes per pixel of one frame's PNGs (3 + 2 + 2 + 1 + 3), for the space check
 BYTES_PER_PIXEL = 11
+#: how often a render worker checks that the run that started it is still alive, seconds
+PARENT_POLL_S = 1.0
 GENERATOR_NAME = "tode.synth"
 
 
@@ -165,6 +168,10 @@ def _write_frame(out: Path, frame: int, views: int, files: dict[str, Any]) -> No
     except OSError as err:
         shutil.rmtree(tmp, ignore_errors=True)
         _raise_disk_error(final, err)
+        if err.errno in (errno.ENOTEMPTY, errno.EEXIST) and final.is_dir():
+            raise InputError(f"{final}: written by another process while this one rendered "
+                             "it; is a second tode synth writing into the same folder?"
+                             ) from None
         raise
 
 
@@ -255,9 +262,31 @@ def _render_scene(task: tuple[Path, int, list[int], dict[str, Any]],
     return times
 
 
+def exit_with_parent(parent: int | None = None, poll_s: float = PARENT_POLL_S
+                     ) -> threading.Thread:
+    """Start a daemon thread that ends this process (exit code 1) once process ``parent``
+    (default: the one that started this process) is no longer its parent, checked every
+    ``poll_s`` seconds: a render worker of a run stopped by SIGTERM (a job scheduler's time
+    limit, ``kill``) would otherwise finish its scene into the folder, where a rerun may
+    already be writing the same frames."""
+    if parent is None:
+        started_by = multiprocessing.parent_process()
+        parent = started_by.pid if started_by is not None else os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
 def _worker_init() -> None:
     from tode.synth import render
 
+    exit_with_parent()
     render.ensure_variant()
     render.set_single_thread()
 
