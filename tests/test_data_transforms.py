@@ -190,3 +190,71 @@ def test_colour_dropout_blacks_out_the_colour_only_at_its_rate() -> None:
     assert not any(isinstance(t, T.ColourDropout) for t in T.default_train_transform().transforms)
     with pytest.raises(ValueError, match="in \\[0, 1\\]"):
         T.ColourDropout(1.5)
+
+
+class FixedDraws(Always):
+    """Every probability fires; integer draws are the given values (a pair for a shift)."""
+
+    def __init__(self, integers: object) -> None:
+        self.values = integers
+
+    def integers(self, low, high=None, size=None):
+        return self.values
+
+
+def test_aspect_squash_stretches_a_16_9_band_to_the_frame_with_k_exact() -> None:
+    item = make_item(width=16, height=12)
+    out = T.AspectSquash(0.5)(dict(item), FixedDraws(2))
+    # band: 16 / (16/9) = 9 rows from row 2, stretched to 12 (nearest: source row
+    # 2 + floor(y * 9 / 12))
+    rows = 2 + np.floor(np.arange(12) * 9 / 12).astype(int)
+    for key in ("depth", "depth_gt", "mask"):
+        assert out[key].shape == item[key].shape and out[key].dtype == item[key].dtype
+        assert torch.equal(out[key], item[key][:, rows])
+    assert out["rgb"].shape == (3, 12, 16)
+    # bilinear: the mean of a column stays within the band's range of that column
+    band = item["rgb"][:, 2:11]
+    assert torch.all(out["rgb"] >= band.amin(1, keepdim=True) - 1e-6)
+    assert torch.all(out["rgb"] <= band.amax(1, keepdim=True) + 1e-6)
+    expected_K = np.array([[7.0, 0, 3.2], [0, 6.0 * 12 / 9, (2.1 - 2) * 12 / 9], [0, 0, 1]])
+    np.testing.assert_allclose(out["K"].numpy(), expected_K, rtol=1e-6)
+
+
+def test_aspect_squash_leaves_wide_frames_and_unlucky_draws_alone() -> None:
+    wide = make_item(width=16, height=8)  # 2:1 is wider than 16:9
+    out = T.AspectSquash(1.0)(dict(wide), FixedDraws(0))
+    for key in ("rgb", "depth", "mask", "K"):
+        assert torch.equal(out[key], wide[key])
+    item = make_item(width=16, height=12)
+    kept = T.AspectSquash(0.0)(dict(item), np.random.default_rng(0))
+    assert torch.equal(kept["depth"], item["depth"])
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        T.AspectSquash(2.0)
+
+
+def test_colour_shift_moves_the_colour_against_everything_else() -> None:
+    item = make_item(width=8, height=6)
+    out = T.ColourShift(3)(dict(item), FixedDraws(np.array([2, -1])))
+    rgb = item["rgb"].numpy()
+    for y in range(6):
+        for x in range(8):
+            # content moves right by 2 and up by 1; the edges repeat
+            src_y, src_x = min(max(y + 1, 0), 5), min(max(x - 2, 0), 7)
+            np.testing.assert_array_equal(out["rgb"][:, y, x].numpy(), rgb[:, src_y, src_x])
+    for key in ("depth", "depth_gt", "mask", "K"):
+        assert torch.equal(out[key], item[key])
+    shifts = {tuple(int(v) for v in np.random.default_rng(i).integers(-3, 4, 2))
+              for i in range(200)}
+    assert max(max(abs(a), abs(b)) for a, b in shifts) == 3
+    with pytest.raises(ValueError, match=">= 0"):
+        T.ColourShift(-1)
+
+
+def test_the_recipe_places_the_synthetic_to_real_steps() -> None:
+    recipe = T.default_train_transform(photometric=0.5, aspect_squash=0.5, colour_shift=2,
+                                       colour_dropout=0.3)
+    kinds = [type(t) for t in recipe.transforms]
+    assert kinds[:2] == [T.AspectSquash, T.PhotometricAugment]
+    assert kinds[-2:] == [T.ColourShift, T.ColourDropout]
+    plain = [type(t) for t in T.default_train_transform().transforms]
+    assert T.AspectSquash not in plain and T.ColourShift not in plain

@@ -59,6 +59,9 @@ def test_unknown_key_is_named(data: dict, key: str) -> None:
     ({"deterministic": "yes"}, "deterministic"),
     ({"trainer": {"precision": "64"}}, "trainer.precision"),
     ({"data": {"train": [{"kind": "transcg", "root": "/abs/path"}]}}, r"data.train\[0\].root"),
+    ({"data": {"aspect_squash": 1.5}}, "data.aspect_squash"),
+    ({"data": {"colour_shift": -2}}, "data.colour_shift"),
+    ({"data": {"colour_shift": 1.5}}, "data.colour_shift"),
 ])
 def test_wrong_type_or_value_is_named(data: dict, key: str) -> None:
     with pytest.raises(InputError, match=rf"config key '{key}'"):

@@ -28,6 +28,7 @@ from tode.data.sample import Item
 from tode.geometry import (
     crop_intrinsics,
     flip_intrinsics,
+    scale_intrinsics,
 )
 
 TransformFn = Callable[[Item, np.random.Generator], Item]
@@ -78,6 +79,11 @@ PHOTO_CUTOUT_SIZE = (0.05, 0.2)
 #: white balance, as one), greyscale, blur, noise, JPEG, cutout
 PHOTO_PROBABILITIES = {"colour": 0.8, "grey": 0.1, "blur": 0.3, "noise": 0.4, "jpeg": 0.5,
                        "cutout": 0.2}
+#: the aspect ratio (width / height) of the streams users film with: RealSense D4xx and
+#: L515 colour at 1280x720 / 640x360, Azure Kinect colour at 1920x1080. Their frames are
+#: resized to the network's 4:3 size without keeping the aspect ratio (as the public
+#: datasets' tools do), so every object there is stretched up-down by 4/3
+WIDE_STREAM_ASPECT = 16.0 / 9.0
 
 
 def item_rng(seed: int, meta: dict[str, Any]) -> np.random.Generator:
@@ -350,6 +356,79 @@ class ColourDropout:
         return item
 
 
+class AspectSquash:
+    """With probability ``p``, the frame as a camera of aspect ratio ``aspect`` (width /
+    height) would give it after the resize to this frame's size: a full-width band of
+    ``width / aspect`` rows (at a random height) stretched back to the frame's height, so a
+    network trained on 4:3 renders also sees the up-down stretch of a 16:9 stream resized
+    to 4:3 (not in the paper). Colour is resized bilinearly, depth, GT and masks by nearest
+    neighbour (no depth made up between a surface and a hole); K follows exactly. A frame
+    already wider than ``aspect`` is left alone."""
+
+    def __init__(self, p: float, aspect: float = WIDE_STREAM_ASPECT) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        if aspect <= 0:
+            raise ValueError(f"aspect must be > 0, got {aspect}")
+        self.p = p
+        self.aspect = aspect
+
+    def __repr__(self) -> str:
+        return f"AspectSquash(p={self.p}, aspect={self.aspect:.4g})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() >= self.p:
+            return item
+        width, height = image_size(item)
+        band = round(width / self.aspect)
+        if band >= height:
+            return item
+        top = int(rng.integers(0, height - band + 1))
+        for key in _spatial_keys(item):
+            value = item[key]
+            crop = value[..., top:top + band, :]
+            interpolation = cv2.INTER_LINEAR if key == "rgb" else cv2.INTER_NEAREST
+            planes = crop.reshape(-1, band, width).numpy()
+            resized = np.stack([cv2.resize(plane.astype(np.float32) if plane.dtype == bool
+                                           else plane, (width, height),
+                                           interpolation=interpolation)
+                                for plane in planes])
+            item[key] = torch.from_numpy(resized.astype(planes.dtype)).reshape(
+                *value.shape[:-2], height, width)
+        K = crop_intrinsics(item["K"].double().numpy(), 0, top)
+        _set_K(item, scale_intrinsics(K, (width, band), (width, height)))
+        return item
+
+
+class ColourShift:
+    """With probability ``p``, the colour image moved by a whole number of pixels (up to
+    ``max_px`` each way, edges repeated) against the depth, GT, masks and K, which stay:
+    real captures whose depth is not registered to the colour (two streams with their own
+    intrinsics, a baseline between the sensors) are misaligned by a few pixels, and the
+    mask must follow the depth it replaces (not in the paper)."""
+
+    def __init__(self, max_px: int, p: float = 1.0) -> None:
+        if max_px < 0:
+            raise ValueError(f"max_px must be >= 0, got {max_px}")
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        self.max_px = int(max_px)
+        self.p = p
+
+    def __repr__(self) -> str:
+        return f"ColourShift(max_px={self.max_px}, p={self.p})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if self.max_px == 0 or rng.random() >= self.p:
+            return item
+        dx, dy = (int(v) for v in rng.integers(-self.max_px, self.max_px + 1, 2))
+        width, height = image_size(item)
+        cols = np.clip(np.arange(width) - dx, 0, width - 1)
+        rows = np.clip(np.arange(height) - dy, 0, height - 1)
+        item["rgb"] = item["rgb"][:, rows][:, :, cols].contiguous()
+        return item
+
+
 def _ellipse_labels(shape: tuple[int, int], centres: np.ndarray,
                     rng: np.random.Generator) -> np.ndarray:
     """Label image: 0 outside, i + 1 inside ellipse i (later ellipses paint over earlier)."""
@@ -410,20 +489,27 @@ class InpaintEllipseDepth:
 
 
 def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
-                            photometric: float = 0.0, colour_dropout: float = 0.0) -> Compose:
+                            photometric: float = 0.0, colour_dropout: float = 0.0,
+                            aspect_squash: float = 0.0, colour_shift: int = 0) -> Compose:
     """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
     jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
     (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
-    the inpaint-and-ellipse depth fill. ``photometric`` > 0 (not in the paper; for
-    training on synthetic data) first applies :class:`PhotometricAugment` at that
-    strength, and ``colour_dropout`` > 0 (likewise) ends with :class:`ColourDropout` at that
-    probability; at 0 (the defaults) the transform is exactly the authors'."""
+    the inpaint-and-ellipse depth fill. For training on synthetic data (none in the paper):
+    ``aspect_squash`` > 0 first applies :class:`AspectSquash` with that probability,
+    ``photometric`` > 0 then :class:`PhotometricAugment` at that strength; after the flips,
+    ``colour_shift`` > 0 moves the colour by up to that many pixels
+    (:class:`ColourShift`), and ``colour_dropout`` > 0 ends with :class:`ColourDropout` at
+    that probability. At the defaults (0) the transform is exactly the authors'."""
     colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
                                              [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
                          p=COLOUR_PROBABILITY)
     steps: list[TransformFn] = [colour, RandomHorizontalFlip(0.5), RandomVerticalFlip(0.5)]
     if photometric > 0:
         steps.insert(0, PhotometricAugment(photometric))
+    if aspect_squash > 0:
+        steps.insert(0, AspectSquash(aspect_squash))
+    if colour_shift > 0:
+        steps.append(ColourShift(colour_shift))
     if colour_dropout > 0:
         steps.append(ColourDropout(colour_dropout))
     if depth_augmentation:

@@ -115,6 +115,14 @@ class DataConfig:
     #: with ``augment``, the probability that a training frame's colour is all black
     #: (``tode.data.transforms.ColourDropout``): the depth's own cues learnt too; 0 = off
     colour_dropout: float = 0.0
+    #: with ``augment``, the probability that a training frame is cut to a 16:9 band and
+    #: stretched back, as a 16:9 camera's frame is resized to the network's 4:3
+    #: (``tode.data.transforms.AspectSquash``); 0 = off
+    aspect_squash: float = 0.0
+    #: with ``augment``, the colour moved against the depth by up to this many pixels of
+    #: the network size, as in captures whose depth is not registered to the colour
+    #: (``tode.data.transforms.ColourShift``); 0 = off
+    colour_shift: int = 0
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -321,6 +329,10 @@ def _validate(config: TrainConfig) -> None:
         raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
     if not 0.0 <= data.colour_dropout <= 1.0:
         raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
+    if not 0.0 <= data.aspect_squash <= 1.0:
+        raise bad("data.aspect_squash", f"{data.aspect_squash} is not in [0, 1]")
+    if data.colour_shift < 0:
+        raise bad("data.colour_shift", f"{data.colour_shift} is not >= 0 pixels")
     if trainer.precision not in TRAINER_PRECISIONS:
         raise bad("trainer.precision", f"{trainer.precision!r} is not one of "
                                        f"{', '.join(TRAINER_PRECISIONS)}")

@@ -29,7 +29,9 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
     ``data.depth_augmentation``). ``max_frames`` keeps that many evenly spaced frames."""
     transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation,
                                          photometric=data.photometric,
-                                         colour_dropout=data.colour_dropout)
+                                         colour_dropout=data.colour_dropout,
+                                         aspect_squash=data.aspect_squash,
+                                         colour_shift=data.colour_shift)
                  if (train and data.augment) else None)
     try:
         dataset: Dataset = open_dataset(
