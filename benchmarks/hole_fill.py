@@ -34,6 +34,7 @@ from scipy import ndimage
 
 from tode.data.io import read_depth_png_units, read_rgb
 from tode.deploy import DepthCompleter
+from tode.deploy.modes import EXACT_MODE
 from tode.models import load_checkpoint, save_checkpoint
 from tode.pretrained import pretrained_path
 
@@ -104,7 +105,7 @@ def _completers(folder: Path) -> dict[str, DepthCompleter]:
         model.model_config = {**model.model_config, "residual": residual}
         path = folder / f"{residual}.safetensors"
         save_checkpoint(model, path)
-        out[label] = DepthCompleter.from_checkpoint(path, engine="torch", precision="f32")
+        out[label] = DepthCompleter.from_checkpoint(path, mode=EXACT_MODE.name)
     return out
 
 

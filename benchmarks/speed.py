@@ -62,6 +62,7 @@ from tode.deploy.cpu import current_cpu, describe, family_key, native_precisions
 from tode.deploy.export import example_inputs, fold_batchnorm  # noqa: E402
 from tode.deploy.modes import (  # noqa: E402
     DELTA_105_CHANGE_PT,
+    EXACT_MODE,
     MODES_FILE,
     RMSE_CHANGE_PCT,
     Mode,
@@ -89,7 +90,7 @@ M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 128 * KIB
 AUTHORS = "authors' TODE-Trans"
 #: the mode every other is judged against
-REFERENCE_MODE = Mode("torch", "f32")
+REFERENCE_MODE = EXACT_MODE
 TORCH_BF16 = "bf16 autocast"
 AUTHORS_ENGINE = "authors' network (eager)"
 #: the targets: the fastest accuracy-preserving mode at or below this fraction of the

@@ -574,7 +574,7 @@ def test_cli_decodes_and_resizes_each_frame_once(tmp_path, checkpoint, capsys,
     _folder_of(root, ["a", "b", "c"])
     colour = _count_calls(monkeypatch, folder, "read_rgb")
     depth = _count_calls(monkeypatch, folder, "read_depth_file")
-    resized = _count_calls(monkeypatch, completer_module, "network_inputs")
+    resized = _count_calls(monkeypatch, Preprocessing, "network_inputs")
     checks = _count_calls(monkeypatch, completer_module, "check_policy")
     passes = _count_calls(monkeypatch, TorchRunner, "__call__")
     code, err = _complete(["--checkpoint", str(checkpoint), "--engine", "torch", "--folder",

@@ -1,16 +1,22 @@
-"""Atomic file writing (nothing a user has is ever left half-written) and the check that a
-folder is writable."""
+"""Atomic file writing (nothing a user has is ever left half-written), the check that a
+folder is writable, and the one reader of our safetensors weights' header."""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from tode.errors import InputError
+from tode.names import META_DATA, META_MODEL
+
+if TYPE_CHECKING:
+    from tode.data.preprocess import Preprocessing
 
 #: the mode ``open()`` creates files with, before the umask
 _DEFAULT_MODE = 0o666
@@ -105,3 +111,30 @@ def check_writable(folder: str | os.PathLike[str], what: str = "folder") -> None
             os.unlink(probe)
     except OSError as err:
         raise InputError(f"{folder}: {what} is not writable ({err.strerror or err})") from err
+
+
+def read_safetensors_header(path: str | os.PathLike[str]
+                            ) -> tuple[dict[str, Any], Preprocessing] | None:
+    """(model config, preprocessing) that our safetensors weights record in their metadata
+    (keys :data:`tode.names.META_MODEL` and :data:`tode.names.META_DATA`, as
+    :func:`tode.models.save_checkpoint` writes them), read from the file's header alone,
+    without torch or the weights: the one reader of that header, for
+    :func:`tode.models.load_checkpoint` and the ONNX engines. None for a file without
+    :data:`~tode.names.META_MODEL`; a file safetensors cannot read raises
+    :class:`~tode.errors.InputError`, a bad recorded preprocessing
+    :class:`~tode.data.preprocess.PreprocessingError` naming the file (the package default
+    for what the file does not record: :meth:`Preprocessing.from_dict
+    <tode.data.preprocess.Preprocessing.from_dict>`)."""
+    from safetensors import SafetensorError, safe_open
+
+    from tode.data.preprocess import Preprocessing
+
+    try:
+        with safe_open(str(path), framework="numpy") as fh:
+            metadata = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as err:
+        raise InputError(f"{path}: not a readable safetensors file ({err})") from err
+    if META_MODEL not in metadata:
+        return None
+    return (json.loads(metadata[META_MODEL]),
+            Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")), path))

@@ -11,15 +11,7 @@ from typing import Any
 from torch.utils.data import Dataset
 
 from tode.data.kinds import ON_ERROR_CHOICES
-from tode.data.preprocess import (
-    DEFAULT_DEPTH_RANGE,
-    DEFAULT_RGB_RESIZE,
-    Preprocessing,
-    RgbResize,
-    check_depth_range,
-    check_rgb_resize,
-    check_size,
-)
+from tode.data.preprocess import Preprocessing, RgbResize
 from tode.data.sample import Item, RawFrame, finalize
 from tode.errors import InputError
 
@@ -52,35 +44,42 @@ class Unset:
 #: a preprocessing option left out (``size``, ``depth_range``, ``rgb_resize``): its
 #: default, or the value of ``preprocessing=``
 UNSET = Unset()
+#: the reader options that may be None, beyond what a Preprocessing holds: ``size``
+#: (native resolution) and ``depth_range`` (every finite depth kept)
+NONE_OPTIONS = ("size", "depth_range")
 
 
 def resolve_preprocessing(size: Sequence[int] | Unset | None,
                           depth_range: Sequence[float] | Unset | None,
                           rgb_resize: str | Unset, preprocessing: Preprocessing | None
-                          ) -> tuple[tuple[int, int] | None, tuple[float, float] | None,
-                                     RgbResize]:
-    """(size, depth_range, rgb_resize) of a reader: ``preprocessing``'s, or the options one
-    by one (checked by :class:`~tode.data.preprocess.Preprocessing`'s validator; a left-out
-    size is native, a left-out range :data:`DEFAULT_DEPTH_RANGE`, None keeps every finite
-    depth; a left-out colour resizing :data:`DEFAULT_RGB_RESIZE`). InputError for both at
-    once."""
+                          ) -> tuple[Preprocessing, bool, bool]:
+    """(preprocessing, native, limit) of a reader, the arguments of
+    :func:`~tode.data.sample.finalize`: its :class:`~tode.data.preprocess.Preprocessing`,
+    whether it keeps the frames' own resolution and whether it limits the depth to that
+    preprocessing's range. That is ``preprocessing`` (at its size, limited), or the options
+    given one by one over the package default (:meth:`Preprocessing.override
+    <tode.data.preprocess.Preprocessing.override>`, the one override rule and validator):
+    a left-out or None size is native, a left-out range
+    :data:`~tode.data.preprocess.DEFAULT_DEPTH_RANGE`, None keeps every finite depth, a
+    left-out colour resizing :data:`~tode.data.preprocess.DEFAULT_RGB_RESIZE`. InputError
+    for both at once."""
+    options = {name: value for name, value in (("size", size), ("depth_range", depth_range),
+                                               ("rgb_resize", rgb_resize))
+               if value is not UNSET}
     if preprocessing is not None:
         if not isinstance(preprocessing, Preprocessing):
             raise InputError("preprocessing must be a tode.data.preprocess.Preprocessing, got "
                              f"{type(preprocessing).__name__}")
-        given = [name for name, value in (("size", size), ("depth_range", depth_range),
-                                          ("rgb_resize", rgb_resize)) if value is not UNSET]
-        if given:
-            raise InputError(f"give preprocessing= or {', '.join(f'{n}=' for n in given)}, "
+        if options:
+            raise InputError(f"give preprocessing= or {', '.join(f'{n}=' for n in options)}, "
                              "not both")
-        return preprocessing.size, preprocessing.depth_range, preprocessing.rgb_resize
-    size = None if isinstance(size, Unset) or size is None else check_size(size)
-    if isinstance(depth_range, Unset):
-        depth_range = DEFAULT_DEPTH_RANGE
-    depth_range = None if depth_range is None else check_depth_range(depth_range)
-    rgb_resize = check_rgb_resize(DEFAULT_RGB_RESIZE if isinstance(rgb_resize, Unset)
-                                  else rgb_resize)
-    return size, depth_range, rgb_resize
+        return preprocessing, False, True
+    resolved = Preprocessing().override(**{
+        name: value for name, value in options.items()
+        if value is not None or name not in NONE_OPTIONS})
+    native = options.get("size") is None
+    limit = "depth_range" not in options or options["depth_range"] is not None
+    return resolved, native, limit
 
 
 def check_common_options(transform: Callable[[Item], Item] | None, on_error: str) -> None:
@@ -125,8 +124,11 @@ class FrameDataset(Dataset):
                  transform: Callable[[Item], Item] | None = None, on_error: str = "raise",
                  rgb_resize: RgbResize | Unset = UNSET,
                  preprocessing: Preprocessing | None = None, limit_gt: bool = True) -> None:
-        self.size, self.depth_range, self.rgb_resize = resolve_preprocessing(
+        self._preprocessing, native, limit = resolve_preprocessing(
             size, depth_range, rgb_resize, preprocessing)
+        self.size = None if native else self._preprocessing.size
+        self.depth_range = self._preprocessing.depth_range if limit else None
+        self.rgb_resize = self._preprocessing.rgb_resize
         check_common_options(transform, on_error)
         self.limit_gt = bool(limit_gt)
         self.root = Path(root)
@@ -160,8 +162,8 @@ class FrameDataset(Dataset):
 
     def load(self, index: int) -> Item:
         """Item ``index`` resized and range-limited, without the transform; errors raise."""
-        return finalize(self.read_raw(index), self.size, self.depth_range, self.rgb_resize,
-                        self.limit_gt)
+        return finalize(self.read_raw(index), self._preprocessing, native=self.size is None,
+                        limit=self.depth_range is not None, limit_gt=self.limit_gt)
 
     def __getitem__(self, index: int) -> Item:
         if not 0 <= index < len(self):

@@ -1,12 +1,14 @@
 """The one path from a frame's colour and raw depth to the network's inputs at size S.
 
-Training readers (:func:`tode.data.sample.finalize`), ``tode eval`` and
-:class:`tode.DepthCompleter` all call :func:`network_inputs` (or its two halves
+What a network was trained with is one :class:`Preprocessing` value, and it is the
+transform: training readers (:func:`tode.data.sample.finalize`), ``tode eval`` and
+:class:`tode.DepthCompleter` all call :meth:`Preprocessing.network_inputs` (built on
 :func:`prepare_colour` and :func:`prepare_depth`), so a frame gives the network the same
-tensors whichever way it arrives. What a network was trained with is one
-:class:`Preprocessing` value: the training config holds it, checkpoints and exports
-record it (metadata ``tode.data``), a loaded network and every runner carry it as
-``.preprocessing``, and readers, ``tode eval`` and ``DepthCompleter`` take it from there.
+tensors whichever way it arrives, and explicit options change a preprocessing only
+through :meth:`Preprocessing.override` (the one override rule). The training config holds
+it, checkpoints and exports record it (metadata ``tode.data``), a loaded network and every
+runner carry it as ``.preprocessing``, and readers, ``tode eval`` and ``DepthCompleter``
+take it from there.
 
 The rules, in the authors' order:
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from numbers import Real
 from typing import Any, Literal, get_args
 
@@ -117,6 +119,34 @@ class Preprocessing:
         object.__setattr__(self, "depth_range", check_depth_range(self.depth_range))
         check_rgb_resize(self.rgb_resize)
 
+    def override(self, **given: Any) -> Preprocessing:
+        """The one override rule: this preprocessing with each option ``given`` (``size``,
+        ``depth_range``, ``rgb_resize``, as the fields) in place of its own, checked by the
+        one validator (a bad value raises :class:`PreprocessingError` naming it, a name
+        that is not a field TypeError); an option left out keeps this one's value.
+        ``DepthCompleter`` applies its arguments over its runner's preprocessing, readers
+        their options over the package default, :meth:`from_dict` a record's values over
+        the package default; each passes only the options it was given."""
+        return replace(self, **given)
+
+    def network_inputs(self, rgb: np.ndarray, depth: np.ndarray,
+                       size: tuple[int, int] | None = None, *,
+                       depth_scale: float | None = None, limit: bool = True
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The transform: a frame's colour (H,W,3) uint8 and raw depth (H,W) -> the
+        network's inputs, colour (3,h,w) float32 in [0,1] and depth (1,h,w) float32
+        metres (0 = missing), at ``size`` (width, height) pixels, :attr:`size` unless
+        given (the frame's own (W, H) for native resolution: nothing is resized). Colour
+        is resized as :attr:`rgb_resize` says, depth nearest; depth outside
+        :attr:`depth_range` becomes 0 (only non-finite depth with ``limit=False``: a reader
+        opened with ``depth_range=None``). ``depth`` is metres, or integer units of
+        1/``depth_scale`` metre when ``depth_scale`` is given. See the module docstring
+        for the rules."""
+        size = self.size if size is None else size
+        colour = prepare_colour(rgb, size, self.rgb_resize)
+        raw = prepare_depth(depth, size, self.depth_range if limit else None, depth_scale)
+        return np.ascontiguousarray(colour.transpose(2, 0, 1)), raw[None]
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form, as checkpoints and exports record it (``tode.data``)."""
         return {"size": list(self.size), "depth_range": list(self.depth_range),
@@ -136,9 +166,8 @@ class Preprocessing:
                 raise PreprocessingError("recorded preprocessing must be a mapping, got "
                                          f"{type(data).__name__}")
             data = data or {}
-            defaults = cls()
-            return cls(**{name: getattr(defaults, name) if data.get(name) is None
-                          else data[name] for name in PREPROCESSING_FIELDS})
+            return cls().override(**{name: data[name] for name in PREPROCESSING_FIELDS
+                                     if data.get(name) is not None})
         except PreprocessingError as err:
             if source is None:
                 raise
@@ -231,14 +260,3 @@ def prepare_depth(depth: np.ndarray, size: tuple[int, int] | None,
         depth = units_to_metres(depth, depth_scale)
     return limit_depth(depth, depth_range)
 
-
-def network_inputs(rgb: np.ndarray, depth: np.ndarray, size: tuple[int, int] | None,
-                   depth_range: tuple[float, float] | None,
-                   rgb_resize: RgbResize = DEFAULT_RGB_RESIZE,
-                   depth_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A frame's colour (H,W,3) uint8 and raw depth (H,W) -> the network's inputs at
-    ``size`` (width, height): colour (3,h,w) float32 in [0,1] and depth (1,h,w) float32
-    metres (0 = missing). See the module docstring for the rules."""
-    colour = prepare_colour(rgb, size, rgb_resize)
-    raw = prepare_depth(depth, size, depth_range, depth_scale)
-    return np.ascontiguousarray(colour.transpose(2, 0, 1)), raw[None]

@@ -20,13 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from tode.data.preprocess import (
-    DEFAULT_RGB_RESIZE,
-    RgbResize,
-    network_inputs,
-    prepare_depth,
-    resize_nearest_np,
-)
+from tode.data.preprocess import Preprocessing, prepare_depth, resize_nearest_np
 from tode.errors import InputError
 from tode.geometry import scale_intrinsics
 
@@ -72,20 +66,23 @@ class RawFrame:
                     f"colour image {self.files.get('rgb', '')} is {width}x{height}")
 
 
-def finalize(raw: RawFrame, size: tuple[int, int] | None,
-             depth_range: tuple[float, float] | None,
-             rgb_resize: RgbResize = DEFAULT_RGB_RESIZE, limit_gt: bool = True) -> Item:
+def finalize(raw: RawFrame, preprocessing: Preprocessing, *, native: bool = False,
+             limit: bool = True, limit_gt: bool = True) -> Item:
     """Turn a decoded frame into an item: check sizes, then colour and raw depth through
-    :func:`tode.data.preprocess.network_inputs`, GT and mask nearest-resized the same way
-    (GT range-limited like the depth when ``limit_gt``, else only its non-finite values
-    are 0), K scaled exactly; make tensors."""
+    :meth:`Preprocessing.network_inputs <tode.data.preprocess.Preprocessing.network_inputs>`
+    at ``preprocessing.size`` (the frame's own with ``native``), GT and mask
+    nearest-resized the same way (GT range-limited like the depth when ``limit_gt``, else
+    only its non-finite values are 0), K scaled exactly; make tensors. ``limit=False``
+    keeps every finite depth, raw and GT (a reader opened with ``depth_range=None``)."""
     raw.check_sizes()
-    rgb, depth = network_inputs(raw.rgb, raw.depth, size, depth_range, rgb_resize,
-                                raw.depth_scale)
-    depth_gt = prepare_depth(raw.depth_gt, size, depth_range if limit_gt else None,
+    size = raw.size if native else preprocessing.size
+    rgb, depth = preprocessing.network_inputs(raw.rgb, raw.depth, size,
+                                              depth_scale=raw.depth_scale, limit=limit)
+    depth_gt = prepare_depth(raw.depth_gt, size,
+                             preprocessing.depth_range if limit and limit_gt else None,
                              raw.depth_scale)
     mask, K = raw.mask, raw.K
-    if size is not None and tuple(size) != raw.size:
+    if size != raw.size:
         K = scale_intrinsics(K, raw.size, size)
         mask = resize_nearest_np(mask, size)
     return {

@@ -18,7 +18,8 @@ steps 1-2, :meth:`DepthCompleter.complete_prepared` steps 3-4):
    metre) or float metres; the same H, W; no NaN/inf (unless ``nonfinite="missing"``); at
    least one valid (> 0) depth. Failures raise :class:`tode.errors.InputError`.
 2. Colour and raw depth become the network's inputs exactly as the training loaders make
-   them (:func:`tode.data.preprocess.network_inputs`, with the runner's
+   them (:meth:`Preprocessing.network_inputs
+   <tode.data.preprocess.Preprocessing.network_inputs>` of the runner's
    :class:`~tode.data.preprocess.Preprocessing`, the one the checkpoint or export
    records: :attr:`DepthCompleter.preprocessing`): resized to the network size (default
    320x240; aspect ratio NOT kept, as the public datasets' tools resize 1280x720 to
@@ -58,7 +59,6 @@ from tode.data.io import NonFinite, depth_to_metres
 from tode.data.preprocess import (
     RgbResize,
     in_depth_range,
-    network_inputs,
     preprocessing_of,
 )
 from tode.deploy.modes import ModeChoice, choose_mode
@@ -76,13 +76,16 @@ from tode.deploy.runners import (
     RunOptions,
     check_engine,
     checkpoint_header,
-    has_mask_head,
+    either,
+    engine_for_file,
     is_onnx_file,
+    onnx_engines,
     output_channels,
 )
 from tode.deploy.upsample import DEFAULT_UPSAMPLE, Upsample, Upsampler, check_upsample
 from tode.errors import InputError
 from tode.geometry import pointcloud_from_depth, scale_intrinsics
+from tode.models.heads import has_mask_head
 
 #: frames per forward pass, of the library (:class:`DepthCompleter`) and of ``tode complete
 #: --batch-size`` alike: one, because on the CPU a larger batch did not raise the
@@ -250,14 +253,15 @@ class DepthCompleter:
                  batch_size: int = DEFAULT_BATCH_SIZE,
                  upsample: Upsample = DEFAULT_UPSAMPLE) -> None:
         #: whether the network predicts the transparency mask (``Completion.mask``)
-        self.mask_head = bool(getattr(runner, "mask_head", False))
+        self.mask_head = has_mask_head(runner)
         policy = check_policy(policy or default_policy(self.mask_head), mask_head=self.mask_head)
         _check_count("batch_size", batch_size)
         given = {"size": size, "depth_range": depth_range, "rgb_resize": rgb_resize}
-        #: what a frame goes through on its way to the network (checked by
-        #: :class:`~tode.data.preprocess.Preprocessing`)
-        self.preprocessing = replace(preprocessing_of(runner),
-                                     **{k: v for k, v in given.items() if v is not None})
+        #: what a frame goes through on its way to the network: the runner's, with the
+        #: arguments given (not None) over it (the one override rule,
+        #: :meth:`~tode.data.preprocess.Preprocessing.override`)
+        self.preprocessing = preprocessing_of(runner).override(
+            **{k: v for k, v in given.items() if v is not None})
         self.runner = runner
         self.policy = policy
         self.model_config = dict(model_config or {})
@@ -321,8 +325,9 @@ class DepthCompleter:
                 accuracy-preserving one measured (:func:`tode.deploy.modes.choose_mode`;
                 torch f32 on a CUDA device). :attr:`mode` and :attr:`mode_description` say
                 which ran.
-            engine: instead of ``mode``: "torch", "onnxruntime" or "openvino" (see
-                :data:`tode.deploy.runners.ENGINES`). The last two run an ONNX file:
+            engine: instead of ``mode``: a registered engine, "torch", "onnxruntime" or
+                "openvino" (:func:`tode.deploy.runners.engine_names`). The last two run an
+                ONNX file:
                 ``path`` itself, ``onnx``, or else the checkpoint exported at the network
                 size once and kept in :func:`tode.deploy.cache.cache_dir` (no separate
                 ``tode export`` step; later calls on the same file and size reuse it).
@@ -356,8 +361,9 @@ class DepthCompleter:
             raise InputError(f"{path}: checkpoint not found")
         choice = choose_mode(mode, engine, precision, device, checkpoint=path)
         is_onnx = is_onnx_file(path)
-        if is_onnx and choice.mode.engine == "torch":  # an ONNX file runs in ONNX Runtime
-            choice = replace(choice, mode=replace(choice.mode, engine="onnxruntime"))
+        # an ONNX file given to the torch engine runs in ONNX Runtime
+        choice = replace(choice, mode=replace(choice.mode,
+                                              engine=engine_for_file(choice.mode.engine, path)))
         engine, precision = choice.mode.engine, choice.mode.precision
         spec = check_engine(engine, precision, device)
         _check_count("threads", threads)
@@ -365,7 +371,7 @@ class DepthCompleter:
         check_upsample(upsample)
         if onnx is not None and (is_onnx or not spec.runs_onnx):
             raise InputError("onnx=<file.onnx> goes with a checkpoint and engine "
-                             "'onnxruntime' or 'openvino'")
+                             f"{either(onnx_engines())}")
         options = RunOptions(precision=precision, device=device, threads=threads,
                              size=None if size is None else (int(size[0]), int(size[1])),
                              onnx=None if onnx is None else Path(onnx))
@@ -375,7 +381,7 @@ class DepthCompleter:
         header = checkpoint_header(path) if spec.runs_onnx and not is_onnx else None
         if header is not None:
             config = header[0]
-            mask_head = bool(config.get("mask_head", False))
+            mask_head = has_mask_head(config)
         elif not is_onnx:
             from tode.models import load_checkpoint
 
@@ -460,8 +466,7 @@ class DepthCompleter:
                                  f"{raw.shape[1]}x{raw.shape[0]} pixels")
             mask = mask.astype(bool)
         K_checked = None if K is None else _check_K(K)
-        rgb_net, depth_net = network_inputs(rgb, raw, self.size, self.depth_range,
-                                            self.rgb_resize)
+        rgb_net, depth_net = self.preprocessing.network_inputs(rgb, raw)
         return PreparedFrame(rgb_net, depth_net, rgb, raw, mask, K_checked)
 
     def _finish(self, out_net: np.ndarray, frame: PreparedFrame, policy: Policy

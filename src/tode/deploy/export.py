@@ -30,10 +30,10 @@ from torch import nn
 
 from tode.data.preprocess import preprocessing_of
 from tode.deploy.onnx_format import ONNX_INPUTS, onnx_metadata, onnx_outputs
-from tode.deploy.runners import has_mask_head
 from tode.errors import InputError
 from tode.fileio import atomic_path
 from tode.models.common import MIN_SIZE, split_output
+from tode.models.heads import has_mask_head
 
 #: the ONNX operator set we export to
 ONNX_OPSET = 17

@@ -31,6 +31,7 @@ import numpy as np
 
 from tode.data.preprocess import preprocessing_of
 from tode.errors import InputError
+from tode.models.heads import has_mask_head
 
 if TYPE_CHECKING:
     from tode.deploy.completer import Completion, DepthCompleter, PreparedFrame
@@ -247,7 +248,7 @@ class TimedRunner:
         self.timer = timer
         self.model_config = runner.model_config
         self.preprocessing = preprocessing_of(runner)
-        self.mask_head = bool(getattr(runner, "mask_head", False))
+        self.mask_head = has_mask_head(runner)
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
         with self.timer.stage(NETWORK_STAGE, within=COMPLETE_STAGE):

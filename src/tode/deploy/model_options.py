@@ -56,7 +56,13 @@ def add_model_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGrou
     :func:`load_completer` reads them."""
     from tode.deploy.modes import DEFAULT_CUDA_MODE
     from tode.deploy.policies import DEFAULT_MASK_HEAD_POLICY, DEFAULT_POLICY, POLICIES
-    from tode.deploy.runners import ENGINES, PRECISIONS, engines_help
+    from tode.deploy.runners import (
+        checkpoint_engines,
+        engine_names,
+        engines_help,
+        onnx_engines,
+        precision_names,
+    )
     from tode.deploy.upsample import DEFAULT_UPSAMPLE, UPSAMPLERS
     from tode.pretrained import BUNDLED, DEFAULT_PRETRAINED, list_pretrained
 
@@ -82,18 +88,19 @@ def add_model_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGrou
                         f"(default {DEFAULT_UPSAMPLE}: bilinear, then a guided filter on the "
                         "colour image that moves depth steps onto colour edges; bilinear: "
                         "the bilinear resize alone)")
-    parser.add_argument("--engine", choices=ENGINES, default=None,
+    parser.add_argument("--engine", choices=engine_names(), default=None,
                         help="default: the fastest accuracy-preserving mode this CPU runs "
                         f"(below; {DEFAULT_CUDA_MODE.engine} with --device cuda). "
                         f"{engines_help()}. The ONNX engines run an .onnx (--checkpoint or "
                         "--onnx; else the checkpoint is exported once and cached)")
-    parser.add_argument("--onnx", type=Path, help="ONNX file for the onnxruntime / openvino "
+    parser.add_argument("--onnx", type=Path, help=f"ONNX file for the {' / '.join(onnx_engines())} "
                         "engines when --checkpoint is not one")
-    parser.add_argument("--precision", choices=PRECISIONS, default=None,
+    parser.add_argument("--precision", choices=precision_names(), default=None,
                         help="compute precision (default: the default mode's without --engine, "
                         "else f32), one the engine supports (see --engine); the measured cost "
                         "of each mode is below")
-    parser.add_argument("--device", default="cpu", help="torch device (torch engine)")
+    parser.add_argument("--device", default="cpu",
+                        help=f"torch device ({' / '.join(checkpoint_engines())} engine)")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads")
 
 
@@ -117,6 +124,7 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
     the line is appended there instead (for the caller to print once the inputs are
     checked, so that a bad input stays a one-line error)."""
     from tode.deploy.completer import DEFAULT_BATCH_SIZE, DepthCompleter
+    from tode.deploy.runners import ENGINE_REGISTRY
     from tode.pretrained import DEFAULT_PRETRAINED
 
     name = args.checkpoint or DEFAULT_PRETRAINED
@@ -132,10 +140,9 @@ def load_completer(args: argparse.Namespace, prog: str, batch_size: int | None =
         upsample=args.upsample)
     choice = completer.mode_choice
     assert choice is not None  # from_checkpoint sets it
-    if args.threads and choice.mode.engine == "torch":  # the ONNX engines take theirs
-        import torch
-
-        torch.set_num_threads(args.threads)
+    set_threads = ENGINE_REGISTRY[choice.mode.engine].set_threads
+    if args.threads and set_threads is not None:  # the other engines' runners take theirs
+        set_threads(args.threads)
     ran = getattr(completer.runner, "precision_ran", choice.mode.precision)
     if bundled or choice.reason or ran != choice.mode.precision:  # named and got: quiet
         line = f"{prog}: {bundled}{completer.mode_description}"

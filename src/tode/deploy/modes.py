@@ -17,7 +17,7 @@ really runs:
    differs, say bf16 compiled at f32, is no evidence) and where this CPU has units for it
    (:func:`tode.deploy.cpu.native_precisions`: bf16 only with BF16 units, int8 with INT8);
 2. on a CPU family with measured latencies: the fastest such mode at the model's size;
-3. on any other CPU (the fallback): the first mode of :data:`FALLBACK_ORDER` that is
+3. on any other CPU (the fallback): the first mode of :func:`fallback_order` that is
    accuracy-preserving in every row that measured it and that this CPU runs natively;
 4. nothing measured at all: OpenVINO f32 (the same arithmetic as the checkpoint).
 
@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from tode.deploy.cpu import CpuInfo, current_cpu, describe, family_key, native_precisions
-from tode.deploy.runners import DEFAULT_PRECISION, ENGINE_REGISTRY, INT8
+from tode.deploy.runners import DEFAULT_PRECISION, ENGINE_REGISTRY, INT8, checkpoint_engines
 from tode.errors import InputError
 
 MODES_FILE = Path(__file__).with_name("modes.json")
@@ -64,19 +64,31 @@ class Mode:
 #: this percentage of float32's, and its delta 1.05 by at most these points
 RMSE_CHANGE_PCT = 1.0
 DELTA_105_CHANGE_PT = 0.5
-#: the fallback's order for a CPU without measured latencies: the modes expected fastest
-#: first where the CPU has the units (int8 and bf16 kernels do several times the work per
-#: instruction of f32 ones), the exact ones last
-FALLBACK_ORDER = (Mode("openvino", "int8"), Mode("openvino", "bf16"), Mode("openvino", "f32"),
-                  Mode("onnxruntime", "f32"), Mode("torch", "f32"))
-#: when nothing is measured: the checkpoint's own arithmetic, compiled
-UNMEASURED_DEFAULT = Mode("openvino", "f32")
+
+
+def fallback_order() -> tuple[Mode, ...]:
+    """The fallback's order for a CPU without measured latencies, from the engine
+    registry: the engines by their ``fallback_rank`` (lowest first; those without one are
+    never a fallback), each at its ``fallback_precisions``: the modes expected fastest
+    first where the CPU has the units (int8 and bf16 kernels do several times the work per
+    instruction of f32 ones), the exact ones last."""
+    ranks = {e.name: e.fallback_rank for e in ENGINE_REGISTRY.values()
+             if e.fallback_rank is not None}
+    return tuple(Mode(name, p) for name in sorted(ranks, key=ranks.__getitem__)
+                 for p in ENGINE_REGISTRY[name].fallback_precisions)
+
+
+#: the fallback's order with the registry as it is at import (:func:`fallback_order`)
+FALLBACK_ORDER = fallback_order()
+#: when nothing is measured: the checkpoint's own arithmetic, compiled (the first-ranked
+#: engine of the fallback at f32)
+UNMEASURED_DEFAULT = Mode(FALLBACK_ORDER[0].engine, DEFAULT_PRECISION)
+#: the exact mode: the checkpoint's own float32 arithmetic in the first engine that runs
+#: checkpoints, PyTorch (``DepthCompleter.from_checkpoint(..., mode=EXACT_MODE.name)``,
+#: ``tode complete --engine torch --precision f32``)
+EXACT_MODE = Mode(checkpoint_engines()[0], DEFAULT_PRECISION)
 #: what ``tode complete`` runs on a CUDA device (no CUDA mode measured yet: the exact one)
-DEFAULT_CUDA_MODE = Mode("torch", "f32")
-#: the exact mode: the checkpoint's own float32 arithmetic in PyTorch
-#: (``DepthCompleter.from_checkpoint(..., mode=EXACT_MODE.name)``, ``tode complete --engine
-#: torch --precision f32``)
-EXACT_MODE = Mode("torch", "f32")
+DEFAULT_CUDA_MODE = EXACT_MODE
 #: why the CUDA default was chosen (the stderr line's phrase)
 CUDA_REASON = "the exact mode on a CUDA device (no CUDA mode is measured yet)"
 #: what an int8 mode computes in: only part of the network is quantized
@@ -184,7 +196,7 @@ def default_mode(cpu: CpuInfo | None = None, rows: list[dict[str, Any]] | None =
         return Choice(Mode.parse(fastest), "the fastest accuracy-preserving mode measured "
                       "on this CPU")
     preserving = preserving_everywhere(rows)
-    for mode in FALLBACK_ORDER:
+    for mode in fallback_order():
         if (mode.name in preserving and runs_natively(mode, cpu)
                 and (available is None or available(mode))):
             return Choice(mode, "this CPU's speed is not measured: the first "

@@ -71,6 +71,8 @@ from tode.deploy.onnx_format import (
 )
 from tode.deploy.signal_stack import keep_signal_stack
 from tode.errors import InputError
+from tode.fileio import read_safetensors_header
+from tode.models.heads import has_mask_head
 
 TORCH_PRECISIONS = ("f32", "bf16", "f16")
 #: torch precisions that need a CUDA device
@@ -110,12 +112,6 @@ class Runner(Protocol):
     precision_ran: str
 
     def __call__(self, rgb: np.ndarray, depth: np.ndarray) -> np.ndarray: ...
-
-
-def has_mask_head(model: Any) -> bool:
-    """Whether the network ``model`` outputs (N,2,H,W), depth and the transparency logit
-    (TODE-Trans built with ``mask_head=True``), rather than (N,1,H,W) depth."""
-    return bool(getattr(model, "mask_head", False))
 
 
 def output_channels(mask_head: bool) -> int:
@@ -414,9 +410,15 @@ class Engine:
         precisions: those it supports, the first its default.
         summary: one line for ``--help`` (what it runs, on what).
         build: its runner from a checkpoint or an ONNX file (see :meth:`open`).
-        runs_onnx: whether it runs an exported ONNX file (made from a checkpoint on
-            demand) rather than the checkpoint itself.
+        runs_onnx: its file kind: whether it runs an exported ONNX file (made from a
+            checkpoint on demand) rather than the checkpoint itself.
         cuda_only: its precisions that need a CUDA device.
+        set_threads: how its CPU threads are set for the whole process (torch's
+            ``torch.set_num_threads``); None: its runner takes ``RunOptions.threads``.
+        fallback_rank: its place in the default mode's fallback on a CPU without measured
+            latencies (:func:`tode.deploy.modes.fallback_order`: lower first); None: never
+            a fallback.
+        fallback_precisions: the precisions that fallback tries, expected fastest first.
     """
 
     name: str
@@ -425,6 +427,9 @@ class Engine:
     build: Builder
     runs_onnx: bool
     cuda_only: tuple[str, ...] = ()
+    set_threads: Callable[[int], None] | None = None
+    fallback_rank: int | None = None
+    fallback_precisions: tuple[str, ...] = (DEFAULT_PRECISION,)
 
     def open(self, path: Path, options: RunOptions | None = None, model: Any = None
              ) -> Runner:
@@ -458,30 +463,18 @@ def _load(path: Path, device: str, model: Any) -> Any:
 
 def checkpoint_header(path: Path) -> tuple[dict[str, Any], Preprocessing] | None:
     """(model config, preprocessing) of a ``.safetensors`` checkpoint of ours, read from
-    its metadata without torch or the weights (the preprocessing as
-    :func:`tode.models.load_checkpoint` reads it); None for other formats (their metadata
-    is inside a torch pickle) or a file without our metadata."""
+    its header without torch or the weights (:func:`tode.fileio.read_safetensors_header`,
+    as :func:`tode.models.load_checkpoint` reads it); None for other formats (their
+    metadata is inside a torch pickle) or a file without our metadata."""
     if Path(path).suffix != ".safetensors":
         return None
-    from safetensors import SafetensorError, safe_open
-
-    from tode.names import META_DATA, META_MODEL
-
-    try:
-        with safe_open(str(path), framework="numpy") as fh:
-            metadata = fh.metadata() or {}
-    except (SafetensorError, OSError, ValueError) as err:
-        raise InputError(f"{path}: not a readable safetensors file ({err})") from err
-    if META_MODEL not in metadata:
-        return None
-    return (json.loads(metadata[META_MODEL]),
-            Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")), path))
+    return read_safetensors_header(path)
 
 
 def _build_torch(path: Path, options: RunOptions, model: Any) -> Runner:
     if is_onnx_file(path) or options.onnx is not None:
         raise InputError(f"{options.onnx or path}: the torch engine runs checkpoints, not ONNX "
-                         "files (engine 'onnxruntime' or 'openvino' runs them)")
+                         f"files (engine {either(onnx_engines())} runs them)")
     return TorchRunner(_load(path, options.device, model), options.device, options.precision)
 
 
@@ -547,20 +540,70 @@ def _build_openvino(path: Path, options: RunOptions, model: Any) -> Runner:
                               _compiled_cache(options))
 
 
-#: engine name -> :class:`Engine`
+def _set_torch_threads(threads: int) -> None:
+    """The torch engine's CPU threads, for the whole process."""
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+#: engine name -> :class:`Engine`; the fallback ranks: OpenVINO first (its int8 and bf16
+#: kernels where the CPU has the units), then ONNX Runtime, the exact torch f32 last
 ENGINE_REGISTRY: dict[str, Engine] = {
     "torch": Engine("torch", TORCH_PRECISIONS, "the checkpoint in PyTorch (f16 on CUDA only)",
-                    _build_torch, runs_onnx=False, cuda_only=CUDA_ONLY_PRECISIONS),
+                    _build_torch, runs_onnx=False, cuda_only=CUDA_ONLY_PRECISIONS,
+                    set_threads=_set_torch_threads, fallback_rank=2),
     "onnxruntime": Engine("onnxruntime", ONNXRUNTIME_PRECISIONS,
                           "an ONNX export in ONNX Runtime on the CPU", _build_onnxruntime,
-                          runs_onnx=True),
+                          runs_onnx=True, fallback_rank=1),
     "openvino": Engine("openvino", OPENVINO_PRECISIONS,
                        "an ONNX export in OpenVINO on the CPU (compiled once, cached)",
-                       _build_openvino, runs_onnx=True),
+                       _build_openvino, runs_onnx=True, fallback_rank=0,
+                       fallback_precisions=(INT8, "bf16", DEFAULT_PRECISION)),
 }
-ENGINES = tuple(ENGINE_REGISTRY)
+
+
+def engine_names() -> tuple[str, ...]:
+    """The registered engines, in registry order (what ``--engine`` takes)."""
+    return tuple(ENGINE_REGISTRY)
+
+
+def precision_names() -> tuple[str, ...]:
+    """Every precision some registered engine supports, in order (``--precision``)."""
+    return tuple(dict.fromkeys(p for e in ENGINE_REGISTRY.values() for p in e.precisions))
+
+
+def onnx_engines() -> tuple[str, ...]:
+    """The registered engines that run ONNX files, in registry order."""
+    return tuple(e.name for e in ENGINE_REGISTRY.values() if e.runs_onnx)
+
+
+def checkpoint_engines() -> tuple[str, ...]:
+    """The registered engines that run the checkpoint itself, in registry order."""
+    return tuple(e.name for e in ENGINE_REGISTRY.values() if not e.runs_onnx)
+
+
+def either(names: tuple[str, ...]) -> str:
+    """``'a'``, ``'a' or 'b'``, ``'a', 'b' or 'c'``: names for a message."""
+    quoted = [f"'{name}'" for name in names]
+    return " or ".join([", ".join(quoted[:-1]), quoted[-1]] if len(quoted) > 1 else quoted)
+
+
+def engine_for_file(engine: str, path: Path) -> str:
+    """The engine that runs ``path`` when ``engine`` was chosen: ``engine`` itself, but for
+    an ONNX file given to an engine that runs checkpoints, the first registered engine
+    that runs ONNX files."""
+    spec = ENGINE_REGISTRY.get(engine)
+    if is_onnx_file(path) and spec is not None and not spec.runs_onnx:
+        return onnx_engines()[0]
+    return engine
+
+
+#: the engines and precisions of the registry as it is at import
+#: (:func:`engine_names`, :func:`precision_names` read it as it is now)
+ENGINES = engine_names()
 #: every precision some engine supports, in order
-PRECISIONS = tuple(dict.fromkeys(p for e in ENGINE_REGISTRY.values() for p in e.precisions))
+PRECISIONS = precision_names()
 
 
 def engines_help() -> str:
@@ -574,7 +617,7 @@ def check_engine(engine: str, precision: str = DEFAULT_PRECISION, device: str | 
     """The registered ``engine`` if it supports ``precision`` (on ``device``, for the
     CUDA-only torch precisions); InputError naming the choices otherwise."""
     if engine not in ENGINE_REGISTRY:
-        raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        raise InputError(f"engine must be one of {', '.join(engine_names())}, got {engine!r}")
     spec = ENGINE_REGISTRY[engine]
     if precision not in spec.precisions:
         raise InputError(f"precision {precision!r} is not supported by the {engine} engine "

@@ -21,7 +21,8 @@ from tode.cli_args import (
     parse_size,
 )
 from tode.errors import InputError
-from tode.names import FILLS, MASK_HEAD_OPTION, MASK_POLICY_OBJECTS, MASK_POLICY_REFERENCE
+from tode.models.heads import has_mask_head
+from tode.names import FILLS, MASK_POLICY_OBJECTS, MASK_POLICY_REFERENCE
 from tode.pretrained import checkpoint_path, list_pretrained
 from tode.protocols import PROTOCOLS, get_protocol
 
@@ -102,7 +103,7 @@ def _evaluate(args: argparse.Namespace, protocol: Protocol, world: World) -> int
         # colour at 320x240, [0, 10] m)
         preprocessing = model.preprocessing
         name = Path(args.checkpoint).stem
-        mask_head = bool(model.model_config.get(MASK_HEAD_OPTION, False))
+        mask_head = has_mask_head(model)
         method = model_method(model, name, device=device)
         described = (f"checkpoint {args.checkpoint} ({model.checkpoint_info['format']}, "
                      f"model {model.model_config.get('name')})")

@@ -25,6 +25,7 @@ from tode.errors import InputError
 from tode.losses import TodeLoss
 from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics, scored_mask_probabilities
 from tode.models import build_model, split_output
+from tode.models.heads import has_mask_head
 from tode.models.tode_trans import MASK_HEAD_MODULE
 
 #: probability thresholds of the validation average precision ("val/mask_ap"): binned, so
@@ -68,7 +69,7 @@ class TodeModule(L.LightningModule):
         self.model.preprocessing = Preprocessing.from_dict(preprocessing)
         self.loss_fn = TodeLoss(**loss)
         self.val_metrics = DepthMetrics(protocol)
-        self.has_mask_head = bool(getattr(self.model, "mask_head", False))
+        self.has_mask_head = has_mask_head(self.model)
         self.val_mask_metrics = MaskMetrics(protocol) if self.has_mask_head else None
         self.val_mask_ap = (BinaryAveragePrecision(thresholds=AP_THRESHOLDS)
                             if self.has_mask_head else None)

@@ -33,6 +33,7 @@ from tode.engine.module import NonFiniteLossError, TodeModule
 from tode.errors import InputError
 from tode.fileio import atomic_path, check_writable, write_text_atomic
 from tode.models import load_checkpoint
+from tode.models.heads import has_mask_head
 from tode.models.tode_trans import SAME_WEIGHTS_RESIDUAL
 from tode.names import MASK_HEAD_INPUTS_OPTION, MASK_HEAD_OPTION
 from tode.pretrained import checkpoint_path
@@ -157,7 +158,7 @@ def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool
             out[RESIDUAL_OPTION] = SAME_WEIGHTS_RESIDUAL.get(residual, residual)
         return out
 
-    return (wanted.get(MASK_HEAD_OPTION) is True and not source.get(MASK_HEAD_OPTION, False)
+    return (has_mask_head(wanted) and not has_mask_head(source)
             and others(source) == others(wanted))
 
 

@@ -15,12 +15,12 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, safe_open, save_file
+from safetensors.torch import load_file, save_file
 from torch import nn
 
 from tode.data.preprocess import AUTHORS_PREPROCESSING, Preprocessing
 from tode.errors import InputError
-from tode.fileio import atomic_path
+from tode.fileio import atomic_path, read_safetensors_header
 from tode.models.registry import build_model
 from tode.names import META_DATA, META_MODEL, META_VERSION
 
@@ -142,21 +142,19 @@ def save_checkpoint(model: nn.Module, path: str | os.PathLike[str],
 
 
 def _load_safetensors(path: Path) -> nn.Module:
+    header = read_safetensors_header(path)
     try:
-        with safe_open(str(path), framework="pt") as fh:
-            metadata = fh.metadata() or {}
         state = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as err:
         raise InputError(f"{path}: not a readable safetensors file ({err})") from err
-    if META_MODEL not in metadata:
+    if header is None:
         raise InputError(f"{path}: safetensors file without tode model metadata "
                          f"('{META_MODEL}'); was it written by tode?")
-    config = json.loads(metadata[META_MODEL])
+    config, preprocessing = header
     model = build_model(**config)
     _load_strict(model, state, path)
     model.checkpoint_info = {"format": "safetensors", "path": str(path)}
-    model.preprocessing = Preprocessing.from_dict(json.loads(metadata.get(META_DATA, "{}")),
-                                                  path)
+    model.preprocessing = preprocessing
     return model
 
 

@@ -57,6 +57,7 @@ from tode.models.common import (
     float32_layer,
     pad_to_multiple,
 )
+from tode.models.heads import DEPTH_ONLY
 from tode.models.registry import register_model
 
 #: channels of the RGB input
@@ -158,6 +159,9 @@ class DFNet(nn.Module):
         bn_eps: the epsilon of every BatchNorm: "standard" (PyTorch's 1e-5) or a
             positive number.
     """
+
+    #: the network's heads (:mod:`tode.models.heads`)
+    heads = DEPTH_ONLY
 
     def __init__(self, hidden_channels: int = DEFAULT_HIDDEN_CHANNELS,
                  dense_layers: int = DEFAULT_DENSE_LAYERS, growth: int = DEFAULT_GROWTH,

@@ -39,6 +39,7 @@ from tode.models.common import (
     float32_layer,
     pad_to_multiple,
 )
+from tode.models.heads import DEPTH_ONLY
 from tode.models.registry import register_model
 
 #: channels of the network input: RGB + depth
@@ -116,6 +117,9 @@ class RGBDFCN(nn.Module):
         bn_eps: the epsilon of every BatchNorm (encoder and decoder): "standard"
             (PyTorch's 1e-5) or a positive number.
     """
+
+    #: the network's heads (:mod:`tode.models.heads`)
+    heads = DEPTH_ONLY
 
     def __init__(self, decoder_channels: Sequence[int] = DEFAULT_DECODER_CHANNELS,
                  bn_eps: BnEps = "standard") -> None:

@@ -24,6 +24,7 @@ from tode.models.common import (
     float32_layer,
     pad_to_multiple,
 )
+from tode.models.heads import MASK_HEAD, heads_for
 from tode.models.mask_unet import MaskUNetHead
 from tode.models.registry import register_model
 from tode.models.swin import SwinEncoder, init_linear_and_norm
@@ -305,7 +306,8 @@ class TodeTrans(nn.Module):
             nn.Conv2d(HEAD_CHANNELS, 1, 3, padding=1),
             nn.ReLU(),
         )
-        self.mask_head = bool(mask_head)
+        #: the network's heads (:mod:`tode.models.heads`), declared once
+        self.heads = heads_for(mask_head)
         self.mask_head_inputs = mask_head_inputs
         if self.mask_head and mask_head_inputs in ("unet", "unet+features"):
             stage_dims = self.encoder.dims[:3] if mask_head_inputs == "unet+features" else None
@@ -337,6 +339,11 @@ class TodeTrans(nn.Module):
         if self.inputs == "depth":
             return depth
         return torch.cat([rgb, depth], dim=1)
+
+    @property
+    def mask_head(self) -> bool:
+        """Whether the network has the transparency head (:attr:`heads`)."""
+        return MASK_HEAD in self.heads
 
     @property
     def mask_head_reads_input_only(self) -> bool:
