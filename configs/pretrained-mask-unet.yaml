@@ -4,16 +4,21 @@
 # on the colour, the raw depth and its validity (mask_head_inputs: unet, 0.94 M parameters,
 # no layer shared with the depth network). Only the head trains, so training steps skip the
 # depth network's forward pass (tode.engine.module: head_only); validation runs all of it.
-# Data: the photographic renders (RENDERER_VERSION 4: opaque vessels, glass-free scenes,
-# hard negatives, denoised colour through a camera model), rendered at twice the training
-# size and read at 160x120, with a seed no earlier stage rendered with, so that `val`
-# holds scenes no stage of the model ever trained on:
+# Data: the photographic renders, rendered at twice the training size and read at 160x120,
+# with seeds no earlier stage rendered with, so that `val` holds scenes no stage of the
+# model ever trained on. `synthetic`: RENDERER_VERSION 4 (opaque vessels, glass-free
+# scenes, hard negatives, denoised colour through a camera model), the first 944 frames of
 #   tode synth --out data/photo320 --total-frames 2400 --size 320x240 --spp 4 --views 2 \
 #       --seed 23 --sensor mix --workers 2
-#   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320
+# (stopped there); `synthetic5`: RENDERER_VERSION 5 (the d435/d415 glass states too)
+#   tode synth --out data/photo320v5b --total-frames 640 --size 320x240 --spp 4 --views 2 \
+#       --seed 31 --sensor mix --workers 2
+# then
+#   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320 \
+#       --root synthetic5=data/photo320v5b
 # (resumable with --resume auto). The checkpoint is chosen by the validation mask average
-# precision on `val` (never a test split); its threshold by tode.engine.calibrate on the
-# same split.
+# precision on both `val` splits (never a test split); its threshold by
+# tode.engine.calibrate on the same splits.
 run_dir: runs/pretrained-mask-unet
 seed: 11
 deterministic: false
@@ -30,10 +35,15 @@ loss:
   mask_weight: 1.0
   dice_weight: 1.0
 data:
+  # each set drawn in proportion to its frames (528 and 358 fit frames)
   train:
-    - {kind: transcg, root: synthetic, split: fit, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic, split: fit, weight: 528,
+       options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic5, split: fit, weight: 358,
+       options: {camera: d435, mask_policy: objects}}
   val:
     - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic5, split: val, options: {camera: d435, mask_policy: objects}}
   size: [160, 120]
   depth_range: [0.3, 1.5]
   rgb_resize: area
@@ -44,17 +54,21 @@ data:
   # and 30% of the frames with the colour black: the depth's own cues learnt too (the
   # pilot on the colour alone was misled on the real D435 frame: docs/experiments.md)
   colour_dropout: 0.3
+  # half the frames as a 16:9 stream reaches the network (stretched up-down by 4/3), and
+  # the colour moved against the depth by up to 3 pixels (unregistered captures)
+  aspect_squash: 0.5
+  colour_shift: 3
   batch_size: 8
   workers: 1
 optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [7]
+  milestones: [9]
   gamma: 0.1
 trainer:
-  epochs: 10
-  max_minutes: 70
+  epochs: 12
+  max_minutes: 75
   val_every_n_epochs: 1
   # threshold-free: the threshold is calibrated on val afterwards
   monitor: val/mask_ap
