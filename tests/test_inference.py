@@ -613,3 +613,31 @@ def test_cli_a_bad_frame_after_completed_ones_leaves_no_output(tmp_path, checkpo
             assert [p.name for p in out.iterdir()] == ["mine.txt"]
             assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "rs"]
 
+
+
+def test_no_progress_hides_the_bar_of_complete_and_live(tmp_path, checkpoint, capsys,
+                                                        monkeypatch) -> None:
+    from tode.deploy import loop
+    from tode.robots import cli_live
+
+    root = tmp_path / "rs"
+    for i in range(2):
+        _write_pair(root, f"frame{i}", seed=i)
+    _intrinsics(root / "intrinsics.json")
+    seen: list = []
+    real = loop.complete_frames
+
+    def recording(*args, progress=None, **kwargs):
+        seen.append(progress.disable)
+        return real(*args, progress=progress, **kwargs)
+
+    monkeypatch.setattr(loop, "complete_frames", recording)
+    for flags, out in (([], "shown"), (["--no-progress"], "hidden")):
+        code, err = _complete(["--checkpoint", str(checkpoint), "--folder", str(root),
+                               "--out", str(tmp_path / out), *flags], capsys)
+        assert code == 0, err
+    # a terminal decides (None) without the flag; never a bar with it
+    assert seen == [None, True]
+    live = cli_live.build_parser()
+    assert live.parse_args(["--no-progress"]).no_progress
+    assert not live.parse_args([]).no_progress

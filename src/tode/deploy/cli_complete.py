@@ -50,7 +50,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from tode.cli_args import EXIT_OK, SHARD_METAVAR, parse_on_error, parse_shard
+from tode.cli_args import (
+    EXIT_OK,
+    SHARD_METAVAR,
+    add_no_progress_argument,
+    parse_on_error,
+    parse_shard,
+)
 
 # the names this module held before the frame loop had its own modules, still imported
 # from here (tode.deploy.files, tode.deploy.model_options)
@@ -138,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="treat NaN/inf depth as missing instead of refusing the file")
     parser.add_argument("--on-error", type=parse_on_error, default="raise", metavar="raise|skip",
                         help="folder mode: stop at a bad frame (default) or skip and count it")
+    add_no_progress_argument(parser)
     parser.add_argument("--shard", type=parse_shard, default=None, metavar=SHARD_METAVAR,
                         help="folder mode: complete only share i (0-based) of N, e.g. one task "
                         "of a job array: frame NAME is in share sha256(NAME) mod N; shards may "
@@ -366,7 +373,8 @@ def _complete_here(args: argparse.Namespace, completer: DepthCompleter, job: Fol
     result = complete_frames(
         completer, FilesSource(frames, job.reader), sinks,
         skip=None if job.on_error == "raise" else _skipped, note=note,
-        progress=Progress("completing", len(frames), True if len(frames) < 2 else None),
+        progress=Progress("completing", len(frames),
+                          True if args.no_progress or len(frames) < 2 else None),
         nothing_done=lambda failed: _no_usable_frame(len(failed)))
     if args.shard is not None:
         record.compact()
@@ -383,7 +391,7 @@ def _complete_on_ray(args: argparse.Namespace, completer: DepthCompleter, job: F
     done = skipped = 0
     for result in ray_map(FrameWorker, (spec, job), frames, desc="completing",
                           unit="frame", cpus_per_worker=float(args.threads or 1),
-                          progress=len(frames) > 1):
+                          progress=len(frames) > 1 and not args.no_progress):
         done += result.done
         skipped += result.skipped
         for note in result.notes:

@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     sinks = [] if args.rerun is None else [RerunLog(args.rerun)]
     try:
         done, failed, seconds = complete_bag(completer, bag, args.out, copy=not args.no_copy,
-                                             sinks=sinks, timer=timer)
+                                             sinks=sinks, timer=timer,
+                                             progress=not args.no_progress)
     except BaseException:
         for sink in sinks:
             sink.discard()

@@ -25,7 +25,13 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from tode.cli_args import EXIT_OK, add_limit_argument, add_size_argument, parse_size
+from tode.cli_args import (
+    EXIT_OK,
+    add_limit_argument,
+    add_no_progress_argument,
+    add_size_argument,
+    parse_size,
+)
 from tode.errors import InputError
 from tode.robots.frames import STREAM_NAME_DIGITS
 
@@ -131,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_limit_argument(source, "stop after completing N frames", old=("--max-frames",))
     outputs = parser.add_argument_group("outputs")
     outputs.add_argument("--no-window", action="store_true", help="run without the window")
+    add_no_progress_argument(outputs)
     outputs.add_argument("--record", type=Path, metavar="OUT.mcap",
                          help="write a ROS 2 bag (.mcap / .db3 file, or a folder): input "
                          "colour, depth and camera info on the RealSense wrapper's topics, "
@@ -208,7 +215,7 @@ def main(argv: list[str]) -> int:
             result = complete_frames(
                 completer, StreamSource(camera), sinks, timer=timer,
                 skip=lambda frame, err: f"tode live: {frame.title} failed: {err}",
-                progress=Progress("live", disable=False, leave=True),
+                progress=Progress("live", disable=args.no_progress, leave=True),
                 stop=lambda: stop.stop or (window is not None and window.closed),
                 limit=args.limit)
     finally:
