@@ -390,7 +390,7 @@ class DepthCompleter:
             mask_head = has_mask_head(model)
         if policy is not None and spec.runs_onnx and not is_onnx:  # before an export (seconds)
             check_policy(policy, mask_head=mask_head)
-        runner = spec.open(path, options, model)
+        runner = spec.build(path, options, model)  # engine and precision checked above
         if is_onnx:
             config = runner.model_config
         onnx_size = runner.preprocessing.size if spec.runs_onnx else None
