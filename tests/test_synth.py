@@ -468,3 +468,66 @@ def test_a_render_worker_ends_when_the_run_that_started_it_is_gone() -> None:
         time.sleep(0.1)
     subprocess.run(["kill", "-9", str(pid)], check=False)
     pytest.fail("the orphaned worker kept running")
+
+
+def test_smudge_weight_peaks_at_its_patches_and_fades_away() -> None:
+    from tode.synth import materials
+
+    vertices = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    smudge = {"patches": [[0.0, 0.0, 0.0, 0.01, 0.8]], "alpha": 0.3}
+    weight = materials.smudge_weight(smudge, vertices)
+    np.testing.assert_allclose(weight, [0.8, 0.8 * np.exp(-0.5), 0.0], atol=1e-6)
+    drawn = materials.sample_smudge(np.random.default_rng(0), vertices)
+    lo, hi = materials.SMUDGE_PATCHES
+    assert lo <= len(drawn["patches"]) <= hi
+    for x, y, z, radius, strength in drawn["patches"]:
+        assert [x, y, z] in vertices.round(3).tolist()
+        assert materials.SMUDGE_RADIUS_M[0] <= radius <= materials.SMUDGE_RADIUS_M[1]
+        assert materials.SMUDGE_STRENGTH[0] <= strength <= materials.SMUDGE_STRENGTH[1]
+    bsdf = materials.to_mitsuba({"type": "dielectric", "ior": 1.5, "tint": [1, 1, 1],
+                                 "finish": "clear", "smudge": smudge})
+    assert bsdf["type"] == "blendbsdf"
+    assert bsdf["weight"] == {"type": "mesh_attribute", "name": materials.SMUDGE_ATTRIBUTE}
+    assert bsdf["bsdf_0"]["type"] == "dielectric"
+    assert bsdf["bsdf_1"] == {**bsdf["bsdf_0"], "type": "roughdielectric",
+                              "distribution": "ggx", "alpha": 0.3}
+
+
+def test_smudges_mark_clear_glass_only_and_leave_the_rest_of_a_scene(monkeypatch) -> None:
+    from tode.synth import materials
+
+    scenes = [scene.sample_scene(3, s) for s in range(40)]
+    clear = [o for sc in scenes for o in sc.objects
+             if o.transparent and o.material.get("finish") == "clear"]
+    smudged = [o for o in clear if "smudge" in o.material]
+    # binomial, n ~ 100 clear objects: sd ~ 0.05
+    assert 0.2 < len(smudged) / len(clear) < 0.5
+    assert not any("smudge" in o.material for sc in scenes for o in sc.objects
+                   if not o.transparent or o.material.get("finish") != "clear")
+    monkeypatch.setattr(materials, "SMUDGE_PROBABILITY", 0.0)
+    for s, with_smudges in enumerate(scenes):
+        without = scene.sample_scene(3, s).describe()
+        described = with_smudges.describe()
+        for obj in described["objects"]:
+            obj["material_params"].pop("smudge", None)
+        assert described == without
+
+
+def test_a_smudged_glass_renders_hazier_with_the_same_ground_truth() -> None:
+    from tode.synth import render
+
+    mesh = shapes.sphere(0.05).transformed(np.eye(3), np.array([0.0, 0.0, 0.05]))
+    clean = {"type": "dielectric", "ior": 1.5, "tint": [1, 1, 1], "finish": "clear"}
+    smudged = {**clean, "smudge": {"patches": [[0.0, -0.05, 0.05, 0.05, 0.9]], "alpha": 0.4}}
+    view = View(origin=np.array([0.0, -0.4, 0.3]), target=np.array([0.0, 0.0, 0.05]))
+    results = [render.SceneRenderer(_plain_scene([scene.ObjectSpec(
+        "glass0", "sphere", True, material, mesh, (0.0, 0.0), 0)]), W, H).render(view, 2, 0)
+        for material in (clean, smudged)]
+    a, b = results
+    np.testing.assert_array_equal(a.depth, b.depth)
+    np.testing.assert_array_equal(a.instance, b.instance)
+    glass = a.instance > 0
+    assert glass.sum() > 20
+    change = np.abs(a.radiance - b.radiance).mean(axis=-1)
+    # the film changes the glass, and (nearly) nothing else
+    assert change[glass].mean() > 10 * change[~glass].mean()

@@ -5,7 +5,9 @@ A spec is a plain dict with a ``"type"``:
   GGX roughness ``alpha``), ``thindielectric`` (a thin film); all with ``ior`` (1.33 water -
   1.6 dense flint glass) and a ``tint`` (linear RGB transmittance, 1 = clear); frosted
   glass is a ``roughdielectric`` with a high roughness (``finish`` "frosted"), a liquid a
-  ``dielectric`` of IOR 1.33 (``finish`` "liquid");
+  ``dielectric`` of IOR 1.33 (``finish`` "liquid"); clear glass may carry ``smudge``
+  (fingerprints and grease: patches where it is blended with a rough film of its own
+  glass, :func:`sample_smudge`);
 - opaque: ``diffuse`` (``colour``), ``plastic`` (``colour``, ``ior`` 1.5 coat, optional
   ``alpha``), ``metal`` (``metal`` name of Mitsuba's conductor table, ``alpha``), each with
   a ``finish`` naming the look it was drawn for (ceramic, steel, foil, cloth, ...; see
@@ -31,6 +33,16 @@ FROSTED_ROUGHNESS = (0.25, 0.5)
 LIQUID_IOR = 1.33
 LIQUID_TINT_PROBABILITY = 0.5
 LIQUID_TINT_MIN = 0.15
+#: smudges (fingerprints, grease) on clear glass: the share of clear glass objects that
+#: carry them, patches per object, a patch's radius (metres), its peak blend weight toward
+#: the smudged film, and the film's GGX roughness
+SMUDGE_PROBABILITY = 0.35
+SMUDGE_PATCHES = (2, 9)
+SMUDGE_RADIUS_M = (0.006, 0.02)
+SMUDGE_STRENGTH = (0.3, 0.9)
+SMUDGE_ROUGHNESS = (0.15, 0.4)
+#: the mesh's per-vertex smudge weight, as Mitsuba names a PLY's ``smudge_0`` property
+SMUDGE_ATTRIBUTE = "vertex_smudge"
 #: probability that a glass object is tinted, and the lowest transmittance of a tint channel
 TINT_PROBABILITY = 0.3
 TINT_MIN = 0.55
@@ -107,6 +119,28 @@ def sample_glass(rng: np.random.Generator) -> dict[str, Any]:
     return spec
 
 
+def sample_smudge(rng: np.random.Generator, vertices: np.ndarray) -> dict[str, Any]:
+    """Smudges for a glass object whose mesh has ``vertices`` (V,3) metres: patches centred
+    on random vertices, each ``[x, y, z, radius_m, strength]`` (world metres), and the
+    smudged film's roughness ``alpha``."""
+    count = int(rng.integers(SMUDGE_PATCHES[0], SMUDGE_PATCHES[1] + 1))
+    centres = vertices[rng.integers(0, len(vertices), count)]
+    patches = [_round([*c, rng.uniform(*SMUDGE_RADIUS_M), rng.uniform(*SMUDGE_STRENGTH)])
+               for c in centres]
+    return {"patches": patches, "alpha": _round(rng.uniform(*SMUDGE_ROUGHNESS))}
+
+
+def smudge_weight(smudge: dict[str, Any], vertices: np.ndarray) -> np.ndarray:
+    """(V,) float32 in [0, 1): the blend weight toward the smudged film at each of
+    ``vertices`` (V,3) metres: the strongest patch's Gaussian falloff (sigma = its
+    radius) there."""
+    weight = np.zeros(len(vertices))
+    for x, y, z, radius, strength in smudge["patches"]:
+        d2 = ((vertices - np.array([x, y, z])) ** 2).sum(axis=1)
+        weight = np.maximum(weight, strength * np.exp(-0.5 * d2 / radius ** 2))
+    return weight.astype(np.float32)
+
+
 def sample_liquid(rng: np.random.Generator) -> dict[str, Any]:
     """A liquid inside a vessel: smooth, IOR ``LIQUID_IOR``, clear water or tinted."""
     tint = [1.0, 1.0, 1.0]
@@ -181,6 +215,13 @@ def sample_opaque(rng: np.random.Generator, finishes: dict[str, float] = PRIMITI
 def to_mitsuba(spec: dict[str, Any]) -> dict[str, Any]:
     """The Mitsuba 3 BSDF dict of a material spec (plain dicts; ``mi.load_dict`` ready)."""
     kind = spec["type"]
+    if "smudge" in spec:
+        # the mesh carries the per-vertex weight (render.py writes it beside the vertices)
+        clean = {k: v for k, v in spec.items() if k != "smudge"}
+        film = {**clean, "type": "roughdielectric", "alpha": spec["smudge"]["alpha"]}
+        return {"type": "blendbsdf",
+                "weight": {"type": "mesh_attribute", "name": SMUDGE_ATTRIBUTE},
+                "bsdf_0": to_mitsuba(clean), "bsdf_1": to_mitsuba(film)}
     if kind in ("dielectric", "thindielectric", "roughdielectric"):
         bsdf: dict[str, Any] = {"type": kind, "int_ior": spec["ior"], "ext_ior": AIR_IOR,
                                 "specular_transmittance": {"type": "rgb", "value": spec["tint"]}}

@@ -55,7 +55,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 4: photographic colour and new content (denoised few-sample renders through a camera
 #:    model, natural textures; lights, room and objects)
 #: 5: d435 / d415 glass states per scene (clear, frosted, blind: stereo.GlassState)
-RENDERER_VERSION = 5
+#: 6: smudges on clear glass (materials.sample_smudge)
+RENDERER_VERSION = 6
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)
@@ -207,16 +208,20 @@ def _environment(mi: Any, seed: int, strength: float, kind: str = "sky",
 #: the binary PLY layout Mitsuba's own ``Mesh.write_ply`` produces (and its loader reads)
 _PLY_VERTEX = ("x", "y", "z", "nx", "ny", "nz")
 _PLY_COLOUR = ("color_0", "color_1", "color_2")  # loaded as the "vertex_color" attribute
+_PLY_SMUDGE = ("smudge_0",)  # loaded as materials.SMUDGE_ATTRIBUTE
 
 
-def _ply(name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None) -> str:
-    """Write ``mesh`` (and an optional per-vertex ``vertex_color`` attribute (V,3)) as a
-    binary PLY into ``folder``; returns the file name. Written with numpy in the layout of
-    Mitsuba's ``Mesh.write_ply`` because going through a Mitsuba ``Mesh`` object costs
-    about a fifth of a scene's loading time."""
-    columns = [mesh.vertices, mesh.normals] + ([colour] if colour is not None else [])
+def _ply(name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None,
+         smudge: np.ndarray | None = None) -> str:
+    """Write ``mesh`` (and optional per-vertex attributes: ``vertex_color`` (V,3), the
+    smudge weight (V,)) as a binary PLY into ``folder``; returns the file name. Written
+    with numpy in the layout of Mitsuba's ``Mesh.write_ply`` because going through a
+    Mitsuba ``Mesh`` object costs about a fifth of a scene's loading time."""
+    columns = [mesh.vertices, mesh.normals] + ([colour] if colour is not None else []) + (
+        [smudge[:, None]] if smudge is not None else [])
     vertices = np.ascontiguousarray(np.concatenate(columns, axis=1), dtype="<f4")
-    names = _PLY_VERTEX + (_PLY_COLOUR if colour is not None else ())
+    names = (_PLY_VERTEX + (_PLY_COLOUR if colour is not None else ())
+             + (_PLY_SMUDGE if smudge is not None else ()))
     faces = np.empty(len(mesh.faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     faces["n"] = 3
     faces["i"] = mesh.faces
@@ -230,11 +235,15 @@ def _ply(name: str, mesh: Any, folder: Path, colour: np.ndarray | None = None) -
     return str(path)
 
 
-def _mesh(mi: Any, name: str, mesh: Any, bsdf: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """A ``ply`` shape dict of ``mesh``, written into ``folder`` (which must exist until the
+def _mesh(mi: Any, name: str, mesh: Any, material: dict[str, Any], folder: Path
+          ) -> dict[str, Any]:
+    """A ``ply`` shape dict of ``mesh`` in ``material`` (a spec; a smudged glass's weight
+    written as a vertex attribute), written into ``folder`` (which must exist until the
     scene is loaded)."""
-    return {"type": "ply", "filename": _ply(name, mesh, folder), "face_normals": False,
-            "bsdf": bsdf}
+    smudge = (materials.smudge_weight(material["smudge"], mesh.vertices)
+              if "smudge" in material else None)
+    return {"type": "ply", "filename": _ply(name, mesh, folder, smudge=smudge),
+            "face_normals": False, "bsdf": materials.to_mitsuba(material)}
 
 
 def _rectangle_mesh(to_world: Any, inside: np.ndarray) -> shapes.Mesh:
@@ -375,7 +384,7 @@ def _scene_dict(mi: Any, spec: SceneSpec, folder: Path) -> dict[str, Any]:
     for i, light in enumerate(spec.lights):
         d[f"light{i}"] = _light(mi, light)
     for obj in spec.objects:
-        d[obj.name] = _mesh(mi, obj.name, obj.mesh, materials.to_mitsuba(obj.material), folder)
+        d[obj.name] = _mesh(mi, obj.name, obj.mesh, obj.material, folder)
     return d
 
 

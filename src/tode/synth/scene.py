@@ -108,6 +108,7 @@ _TAG_SCENE = 1
 _TAG_VIEW = 2
 _TAG_RENDER = 3
 _TAG_SENSOR = 4
+_TAG_SMUDGE = 5
 
 
 def stream(seed: int, tag: int, index: int) -> np.random.Generator:
@@ -380,6 +381,16 @@ def _lights(rng: np.random.Generator) -> list[Light]:
     return lights
 
 
+def _smudge(objects: list[ObjectSpec], rng: np.random.Generator) -> None:
+    """Give ``materials.SMUDGE_PROBABILITY`` of the clear glass objects (vessels and glass
+    lids; not liquids, not frosted glass) smudges, from a stream of their own, so the rest
+    of a scene is what it was without them."""
+    for obj in objects:
+        if (obj.transparent and obj.material.get("finish") == "clear"
+                and rng.random() < materials.SMUDGE_PROBABILITY):
+            obj.material["smudge"] = materials.sample_smudge(rng, obj.mesh.vertices)
+
+
 def sample_scene(seed: int, scene_index: int) -> SceneSpec:
     """The scene with 0-based ``scene_index`` of the dataset with ``seed``.
 
@@ -391,6 +402,7 @@ def sample_scene(seed: int, scene_index: int) -> SceneSpec:
     split = split_of(scene_index)
     no_glass = split != "test_novel" and rng.random() < NO_GLASS_SHARE
     objects = _objects(split, no_glass, rng)
+    _smudge(objects, stream(seed, _TAG_SMUDGE, scene_index))
     lights = _lights(rng)
     env_kind = materials.pick(rng, ENV_KINDS)
     env_tint = tuple(round(float(t), 3) for t in 1.0 + rng.uniform(-ENV_TINT, ENV_TINT, 3))
