@@ -1,6 +1,9 @@
 """Throughput on a robot: frames per second of ``tode complete --bag`` and of ``tode live
---from-file --no-window`` at 640x480 and 1280x720, in the default mode, and where the time
-goes (decode, network, the rest of the completion, encode and write).
+--from-file --no-window`` (without and with ``--out DIR``, the files ``tode complete``
+writes) at 640x480 and 1280x720, in the default mode, and where the time goes (decode,
+network, the rest of the completion, encode and write). Every command runs its frame loop
+overlapped (``complete_frames(overlap=True)``: reading, the network and writing on three
+threads), so the stages' times overlap and add up to more than the time a frame takes.
 
 Makes ``--frames`` frames from the D435 capture of ``../shared/real`` (1280x720, and
 resized to 640x480: colour by area, depth by nearest, K scaled), each shifted a pixel from
@@ -121,25 +124,29 @@ def measure(size: tuple[int, int], count: int, folder: Path) -> dict[str, dict]:
     seconds, fps = (float(v) for v in BAG_FPS.search(out).groups())
     rows = {"complete --bag": {"frames": count, "seconds": seconds, "fps": fps,
                                "median_fps": median_fps(err), "ms_per_frame": stages(err)}}
-    out, err = tode("live", "--from-file", recording, "--no-window")
-    done, seconds, fps, dropped = LIVE_FPS.search(out).groups()
-    rows["live --from-file --no-window"] = {"frames": int(done), "seconds": float(seconds),
-                                            "fps": float(fps), "dropped": int(dropped),
-                                            "median_fps": median_fps(err),
-                                            "ms_per_frame": stages(err)}
+    for command, extra in (("live --from-file --no-window", ()),
+                           ("live --from-file --no-window --out DIR",
+                            ("--out", folder / f"{name}-files"))):
+        out, err = tode("live", "--from-file", recording, "--no-window", *extra)
+        done, seconds, fps, dropped = LIVE_FPS.search(out).groups()
+        rows[command] = {"frames": int(done), "seconds": float(seconds), "fps": float(fps),
+                         "dropped": int(dropped), "median_fps": median_fps(err),
+                         "ms_per_frame": stages(err)}
     return rows
 
 
 def report(results: dict[str, dict[str, dict]], frames: int) -> str:
     """BENCHMARKS.md's section."""
-    fps_640 = min(row["median_fps"] for row in results["640x480"].values())
+    fps_640 = min(row["median_fps"] for command, row in results["640x480"].items()
+                  if "--out" not in command)
     verdict = "**met**" if fps_640 >= GOAL_FPS_640 else "**NOT met**"
     lines = [
         "## Throughput on a robot (`benchmarks/robots_throughput.py`)",
         "",
         f"Frames per second of `tode complete --bag` (a ROS 2 MCAP bag with the RealSense "
         f"wrapper's topics, output bag with the input copied) and `tode live --from-file "
-        f"--no-window` (a RealSense `.db3` recording, every frame) on {frames} frames of the "
+        f"--no-window` (a RealSense `.db3` recording, every frame; and with `--out DIR`, "
+        f"the per-frame files, not part of the goal) on {frames} frames of the "
         "D435 capture, in this CPU's default mode (the bundled model at 160x120; "
         "`tode.deploy.modes.default_mode`), "
         "over the frame loop (model loaded and warmed up before it), as the run's mean and "
@@ -147,7 +154,7 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
         "and resumes whole processes while other jobs run: the mean includes those pauses, "
         "the median does not, so the goal is judged on the median. Goal: "
         f"{GOAL_FPS_640:g} fps at 640x480: {verdict} ({fps_640:.1f} fps, the slower "
-        "command).",
+        "command without `--out`).",
         "",
         f"Machine: {machine_line()}. Command: `{command_line()}`",
         "",
@@ -165,7 +172,11 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
               "copies the frames meanwhile); *complete* is "
               "`DepthCompleter.complete`: resizing to and from the network size, the "
               "network (shown apart) and the policy; *encode+write* serialises and writes "
-              "the output bag's messages (the input messages are copied inside *decode*)."]
+              "the output bag's messages (the input messages are converted inside *decode* "
+              "and written with the completion); *files* writes `--out`'s depth, mask, "
+              "picture and point cloud. The three stages run at once on their own threads "
+              "(reading, the network, the sinks), so their times add up to more than the "
+              "time from frame to frame."]
     return "\n".join(lines)
 
 

@@ -180,9 +180,6 @@ def pointcloud_from_depth(depth: np.ndarray, K: np.ndarray, rgb: np.ndarray | No
         raise ValueError(f"depth must be (H,W), got shape {depth.shape}")
     # numpy, as backproject computes it (float32): writing a point cloud needs no torch
     K = _as_matrix(K).astype(np.float32)
-    v, u = np.indices(depth.shape, dtype=np.float32)
-    pts = np.stack([(u - K[0, 2]) * depth / K[0, 0], (v - K[1, 2]) * depth / K[1, 1], depth],
-                   axis=-1)
     valid = np.isfinite(depth) & (depth > 0)
     colors = None
     if rgb is not None:
@@ -190,7 +187,14 @@ def pointcloud_from_depth(depth: np.ndarray, K: np.ndarray, rgb: np.ndarray | No
         if rgb.shape[:2] != depth.shape:
             raise ValueError(f"colour {rgb.shape[:2]} and depth {depth.shape} sizes differ")
         colors = rgb[valid].astype(np.uint8)
-    return pts[valid].astype(np.float32), colors
+    # the valid pixels only, each with the same float32 operations as the whole grid
+    rows, cols = np.nonzero(valid)
+    v, u, z = rows.astype(np.float32), cols.astype(np.float32), depth[rows, cols]
+    pts = np.empty((z.size, 3), np.float32)
+    pts[:, 0] = (u - K[0, 2]) * z / K[0, 0]
+    pts[:, 1] = (v - K[1, 2]) * z / K[1, 1]
+    pts[:, 2] = z
+    return pts, colors
 
 
 def write_ply(path: str | os.PathLike[str], points: np.ndarray,

@@ -29,7 +29,7 @@ from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFilter, ImageFont
+from PIL import Image, ImageDraw, ImageFont
 
 from tode.fileio import atomic_path
 
@@ -206,10 +206,14 @@ def probability_colorize(probability_hw: np.ndarray,
         if region.shape != probability.shape:
             raise ValueError(f"region {region.shape} and probability {probability.shape} "
                              "differ in shape")
+        import cv2
+
         width = max(1, round(probability.shape[0] * OUTLINE_FRACTION))
-        inner = Image.fromarray(region.astype(np.uint8) * 255).filter(
-            ImageFilter.MinFilter(2 * width + 1))
-        out[region & (np.asarray(inner) == 0)] = OUTLINE_RGB
+        # the region shrunk by a square of 2 width + 1 (the minimum over it, the image's
+        # edge repeated: PIL's MinFilter, which was ten times slower at 640x480)
+        inner = cv2.erode(region.astype(np.uint8), np.ones((2 * width + 1,) * 2, np.uint8),
+                          borderType=cv2.BORDER_REPLICATE)
+        out[region & (inner == 0)] = OUTLINE_RGB
     return out
 
 

@@ -375,7 +375,7 @@ def _complete_here(args: argparse.Namespace, completer: DepthCompleter, job: Fol
         skip=None if job.on_error == "raise" else _skipped, note=note,
         progress=Progress("completing", len(frames),
                           True if args.no_progress or len(frames) < 2 else None),
-        nothing_done=lambda failed: _no_usable_frame(len(failed)))
+        nothing_done=lambda failed: _no_usable_frame(len(failed)), overlap=True)
     if args.shard is not None:
         record.compact()
     return result.done, len(result.failed)

@@ -197,7 +197,11 @@ def _check_mask_type(mask: Any) -> None:
 
 def _sigmoid(logit: np.ndarray) -> np.ndarray:
     """The probability of a logit, float32, without overflow for large negative logits."""
-    return np.exp(-np.logaddexp(np.float32(0), -logit)).astype(np.float32)
+    logit = np.asarray(logit, np.float32)
+    out = np.negative(logit)  # the same operations as exp(-logaddexp(0, -logit)), in place
+    np.logaddexp(np.float32(0), out, out=out)
+    np.negative(out, out=out)
+    return np.exp(out, out=out)
 
 
 def _check_count(name: str, value: int | None) -> None:

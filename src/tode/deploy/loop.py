@@ -299,8 +299,8 @@ def complete_frames(completer: DepthCompleter, source: Iterable[SourceFrame | Fr
                     skip: Skip | None = None, note: Note | None = None,
                     progress: Progress | None = None,
                     stop: Callable[[], bool] | None = None, limit: int | None = None,
-                    nothing_done: Callable[[list[str]], InputError] | None = None
-                    ) -> LoopResult:
+                    nothing_done: Callable[[list[str]], InputError] | None = None,
+                    overlap: bool = False) -> LoopResult:
     """Complete every frame of ``source`` and write it to every sink: the one loop.
 
     Args:
@@ -326,111 +326,300 @@ def complete_frames(completer: DepthCompleter, source: Iterable[SourceFrame | Fr
         limit: end after this many completed frames (None: every frame).
         nothing_done: the error raised (the sinks discarded) when no frame was completed
             (given the lines of ``failed``); None: an empty run is not an error.
+        overlap: run the three stages of the loop at once, each on its own thread
+            (:func:`_overlapped`): reading and preparing frame N+2 (a thread
+            ``tode-read``), the network and the rest of the completion of frame N+1 (a
+            thread ``tode-network``) and the sinks' writing of frame N (the caller's
+            thread, so that a window stays on it), with bounded queues between them
+            (:data:`READ_AHEAD`, :data:`WRITE_AHEAD` frames). The same completions reach
+            the sinks in the same order, with the same errors, lines and end as without
+            it; a stage may run ahead of the sinks by those queues' frames (read from the
+            source, never written, when the loop ends at ``limit`` or ``stop``; after
+            ``stop`` every frame whose completion had begun is still written). False:
+            one frame at a time, on the caller's thread.
     """
     timer = timer or StageTimer()
     with Sinks(sinks, timer) as outputs:  # discarded if anything below fails
-        return _loop(completer, source, outputs, timer, skip, note, progress, stop, limit,
-                     nothing_done)
+        run = _Run(completer, source, outputs, timer, skip, note, progress, stop, limit)
+        try:
+            if overlap:
+                _overlapped(run)
+            else:
+                _serial(run)
+            seconds = time.perf_counter() - run.start
+            if not run.done and nothing_done is not None:
+                raise nothing_done(run.failed)
+        finally:  # the bar ends its line before an error is printed
+            run.bar.close()
+    return LoopResult(run.done, run.failed, seconds, int(getattr(source, "dropped", 0)))
 
 
-def _loop(completer: DepthCompleter, source: Iterable[SourceFrame | FrameFailure],
-          outputs: Sinks, timer: StageTimer, skip: Skip | None, note: Note | None,
-          progress: Progress | None, stop: Callable[[], bool] | None, limit: int | None,
-          nothing_done: Callable[[list[str]], InputError] | None) -> LoopResult:
-    """The body of :func:`complete_frames` (arguments as there), inside its sinks."""
-    from tqdm import tqdm
+#: frames an overlapped loop (``complete_frames(overlap=True)``) may hold read and
+#: prepared ahead of the network ...
+READ_AHEAD = 1
+#: ... and completed ahead of the sinks
+WRITE_AHEAD = 2
+#: how often (seconds) a thread of an overlapped loop blocked on a queue checks whether
+#: the loop has ended
+QUEUE_POLL_S = 0.1
 
-    timed = copy.copy(completer)
-    timed.runner = TimedRunner(completer.runner, timer)
-    stage = getattr(source, "stage", SOURCE_STAGE)
-    items = iter(source)
+
+class _Run:
+    """The state of one :func:`complete_frames` call shared by its stages (arguments as
+    there): the timed copy of the completer, the progress bar, the frames done and
+    failed, and what the sinks' side does with each frame."""
+
+    def __init__(self, completer: DepthCompleter,
+                 source: Iterable[SourceFrame | FrameFailure], outputs: Sinks,
+                 timer: StageTimer, skip: Skip | None, note: Note | None,
+                 progress: Progress | None, stop: Callable[[], bool] | None,
+                 limit: int | None) -> None:
+        from tqdm import tqdm
+
+        self.timed = copy.copy(completer)
+        self.timed.runner = TimedRunner(completer.runner, timer)
+        self.source, self.outputs, self.timer = source, outputs, timer
+        self.skip, self.note, self.stop, self.limit = skip, note, stop, limit
+        self.stage = getattr(source, "stage", SOURCE_STAGE)
+        self.failed: list[str] = []
+        self.done = 0
+        shown = progress or Progress("", disable=True)
+        self.bar = tqdm(total=shown.total, desc=shown.desc, unit="frame", file=sys.stderr,
+                        disable=shown.disable, leave=shown.leave)
+        self.start = time.perf_counter()
+
+    def stopped(self) -> bool:
+        return self.stop is not None and self.stop()
+
+    def fail(self, item: SourceFrame | FrameFailure, error: InputError) -> None:
+        """Leave ``item`` out under the error policy (or raise ``error``)."""
+        if self.skip is None:
+            raise error
+        self.failed.append(f"{item.name}: {error}")
+        line = self.skip(item, error)
+        if line is not None:
+            self.bar.write(line, file=sys.stderr)
+
+    def prepare(self, item: SourceFrame) -> PreparedFrame | InputError:
+        """The frame's network inputs, timed as :data:`COMPLETE_STAGE`, or the error that
+        leaves it out."""
+        with self.timer.stage(COMPLETE_STAGE):
+            try:
+                return self.timed.prepare_metres(item.rgb, item.depth, item.K, item.mask)
+            except InputError as err:
+                return InputError(f"{item.where}: {err}") if item.where else err
+
+    def write(self, item: SourceFrame, completion: Completion, stop: bool = True) -> bool:
+        """Hand one completed frame to the sinks, its note and the bar; True when the loop
+        ends after it (``limit``, or ``stop`` where ``stop`` is true)."""
+        self.outputs.write(item, completion)
+        line = None if self.note is None else self.note(item, completion)
+        if line is not None:
+            self.bar.write(line, file=sys.stderr)
+        self.timer.lap()
+        self.done += 1
+        self.bar.update(1)
+        if hasattr(self.source, "dropped"):
+            self.bar.set_postfix(dropped=self.source.dropped, refresh=False)
+        return (self.limit is not None and self.done >= self.limit) or (stop
+                                                                        and self.stopped())
+
+
+def _serial(run: _Run) -> None:
+    """The loop one frame at a time on the caller's thread."""
+    items = iter(run.source)
     pending: deque[SourceFrame] = deque()
-    failed: list[str] = []
     # the seconds of the step in hand spent in the source and on preparing frames, timed
     # as stages of their own and not again as the completer's
     elsewhere = [0.0]
     # set when the source itself raised: its error ends the run, whatever the policy
     source_failed = [False]
-    shown = progress or Progress("", disable=True)
-    bar = tqdm(total=shown.total, desc=shown.desc, unit="frame", file=sys.stderr,
-               disable=shown.disable, leave=shown.leave)
-
-    def fail(item: SourceFrame | FrameFailure, error: InputError) -> None:
-        if skip is None:
-            raise error
-        failed.append(f"{item.name}: {error}")
-        line = skip(item, error)
-        if line is not None:
-            bar.write(line, file=sys.stderr)
-
-    def prepare(item: SourceFrame | FrameFailure) -> PreparedFrame | None:
-        """The item's network inputs, or None when it is left out."""
-        if isinstance(item, FrameFailure):
-            fail(item, item.error)
-            return None
-        with timer.stage(COMPLETE_STAGE):
-            try:
-                frame = timed.prepare_metres(item.rgb, item.depth, item.K, item.mask)
-            except InputError as err:
-                fail(item, InputError(f"{item.where}: {err}") if item.where else err)
-                return None
-        pending.append(item)
-        return frame
 
     def prepared() -> Iterator[PreparedFrame]:
         while True:
             start = time.perf_counter()
             try:
                 try:
-                    with timer.stage(stage):
+                    with run.timer.stage(run.stage):
                         item = next(items, None)
                 except BaseException:
                     source_failed[0] = True
                     raise
-                if item is None or (stop is not None and stop()):
+                if item is None or run.stopped():
                     return
-                frame = prepare(item)
+                if isinstance(item, FrameFailure):
+                    run.fail(item, item.error)
+                    continue
+                frame = run.prepare(item)
+                if isinstance(frame, InputError):
+                    run.fail(item, frame)
+                    continue
+                pending.append(item)
             finally:
                 elsewhere[0] += time.perf_counter() - start
-            if frame is not None:
-                yield frame
+            yield frame
 
-    done = 0
-    start = time.perf_counter()
-    try:
-        stream = timed.complete_prepared(prepared())
-        while True:
-            elsewhere[0] = 0.0
-            began = time.perf_counter()
+    stream = run.timed.complete_prepared(prepared())
+    while True:
+        elsewhere[0] = 0.0
+        began = time.perf_counter()
+        try:
+            completion = next(stream, None)
+        except InputError as err:
+            # the batch in hand failed past its preparation (its forward pass, or what
+            # the policy needs of each frame): each of its frames is left out
+            if run.skip is None or source_failed[0] or not pending:
+                raise
+            while pending:
+                run.fail(pending.popleft(), err)
+            stream = run.timed.complete_prepared(prepared())
+            continue
+        if completion is None:
+            return
+        run.timer.add(COMPLETE_STAGE, time.perf_counter() - began - elsewhere[0])
+        if run.write(pending.popleft(), completion):
+            return
+
+
+class _SourceError(Exception):
+    """Raised inside the network stage of :func:`_overlapped` when the source raised."""
+
+
+class _Channel:
+    """A bounded queue between two stages of :func:`_overlapped`, whose ``put`` and
+    ``get`` give up once the loop has ended (``ended`` is set)."""
+
+    def __init__(self, size: int, ended: threading.Event) -> None:
+        import queue
+
+        self.queue: Any = queue.Queue(maxsize=size)
+        self.ended = ended
+        self.Full, self.Empty = queue.Full, queue.Empty
+
+    def put(self, event: tuple) -> bool:
+        while not self.ended.is_set():
             try:
-                completion = next(stream, None)
-            except InputError as err:
-                # the batch in hand failed past its preparation (its forward pass, or what
-                # the policy needs of each frame): each of its frames is left out
-                if skip is None or source_failed[0] or not pending:
-                    raise
-                while pending:
-                    fail(pending.popleft(), err)
-                stream = timed.complete_prepared(prepared())
+                self.queue.put(event, timeout=QUEUE_POLL_S)
+                return True
+            except self.Full:
                 continue
-            if completion is None:
-                break
-            timer.add(COMPLETE_STAGE, time.perf_counter() - began - elsewhere[0])
-            item = pending.popleft()
-            outputs.write(item, completion)
-            line = None if note is None else note(item, completion)
-            if line is not None:
-                bar.write(line, file=sys.stderr)
-            timer.lap()
-            done += 1
-            bar.update(1)
-            if hasattr(source, "dropped"):
-                bar.set_postfix(dropped=source.dropped, refresh=False)
-            if (limit is not None and done >= limit) or (stop is not None and stop()):
-                break
-        seconds = time.perf_counter() - start
-        if not done and nothing_done is not None:
-            raise nothing_done(failed)
-    finally:  # the bar ends its line before an error is printed
-        bar.close()
-    return LoopResult(done, failed, seconds, int(getattr(source, "dropped", 0)))
+        return False
+
+    def get(self) -> tuple | None:
+        while not self.ended.is_set():
+            try:
+                return self.queue.get(timeout=QUEUE_POLL_S)
+            except self.Empty:
+                continue
+        return None
+
+
+def _overlapped(run: _Run) -> None:
+    """The loop of ``complete_frames(overlap=True)``: three stages on three threads.
+
+    ``tode-read`` takes each item of the source (timed as its stage), checks ``stop`` and
+    prepares the frame; ``tode-network`` completes the prepared frames a batch at a time;
+    the caller's thread takes the events in the source's order: a frame left out (the
+    error policy), a completed frame (the sinks, note, bar, ``limit``), an error that
+    ends the run (raised here, on the caller's thread, where the sinks are then
+    discarded), the end. ``stop`` is checked where a frame is taken from the source and
+    where its completion would begin: the frames begun before it are finished and
+    written (as the one in hand is without ``overlap``), the others are not begun. Each
+    queue holds a few frames (:data:`READ_AHEAD`, :data:`WRITE_AHEAD`), so a slow stage
+    holds the others back instead of filling memory."""
+    ended = threading.Event()
+    to_network = _Channel(READ_AHEAD, ended)
+    to_sinks = _Channel(WRITE_AHEAD, ended)
+
+    def read() -> None:
+        items = iter(run.source)
+        try:
+            while not ended.is_set():
+                with run.timer.stage(run.stage):
+                    item = next(items, None)
+                if item is None or run.stopped():
+                    break
+                if isinstance(item, FrameFailure):
+                    to_network.put(("fail", item, item.error))
+                    continue
+                frame = run.prepare(item)
+                to_network.put(("fail", item, frame) if isinstance(frame, InputError)
+                               else ("frame", item, frame))
+            to_network.put(("end",))
+        except BaseException as err:  # the source's error ends the run, whatever the policy
+            to_network.put(("raise", err))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                with contextlib.suppress(Exception):
+                    close()
+
+    def network() -> None:
+        pending: deque[SourceFrame] = deque()
+        waited = [0.0]
+        source_error: list[BaseException] = []
+
+        def prepared() -> Iterator[PreparedFrame]:
+            while True:
+                start = time.perf_counter()
+                event = to_network.get()
+                if event is not None and event[0] == "fail":
+                    to_sinks.put(event)  # in the source's order, ahead of later frames
+                waited[0] += time.perf_counter() - start
+                if event is None or event[0] == "end":
+                    return
+                if event[0] == "raise":
+                    source_error.append(event[1])
+                    raise _SourceError
+                if event[0] == "frame":
+                    if run.stopped():  # as in _serial: no frame is begun after a stop
+                        return
+                    pending.append(event[1])
+                    yield event[2]
+
+        try:
+            stream = run.timed.complete_prepared(prepared())
+            while True:
+                waited[0] = 0.0
+                began = time.perf_counter()
+                try:
+                    completion = next(stream, None)
+                except _SourceError:
+                    to_sinks.put(("raise", source_error[0]))
+                    return
+                except InputError as err:
+                    # as in _serial: the batch in hand is left out, or the error ends the run
+                    if run.skip is None or not pending:
+                        raise
+                    while pending:
+                        to_sinks.put(("fail", pending.popleft(), err))
+                    stream = run.timed.complete_prepared(prepared())
+                    continue
+                if completion is None:
+                    to_sinks.put(("end",))
+                    return
+                run.timer.add(COMPLETE_STAGE, time.perf_counter() - began - waited[0])
+                to_sinks.put(("done", pending.popleft(), completion))
+        except BaseException as err:
+            to_sinks.put(("raise", err))
+
+    threads = [threading.Thread(target=read, name="tode-read", daemon=True),
+               threading.Thread(target=network, name="tode-network", daemon=True)]
+    for thread in threads:
+        thread.start()
+    try:
+        while True:
+            event = to_sinks.get()
+            assert event is not None  # only this thread ends the loop
+            if event[0] == "end":
+                return
+            if event[0] == "raise":
+                raise event[1]
+            if event[0] == "fail":
+                run.fail(event[1], event[2])
+            elif run.write(event[1], event[2], stop=False):  # a stop ends the stream
+                return
+    finally:
+        ended.set()
+        for thread in threads:
+            thread.join()

@@ -168,13 +168,22 @@ def auto_weight(probability: np.ndarray) -> np.ndarray:
     within the grow distance of such a pixel (Euclidean distance, :func:`auto_band_px`),
     ramping linearly to 0 over the feather band beyond, 0 farther away."""
     region = np.asarray(probability) >= AUTO_THRESHOLD
-    if not region.any():
-        return np.zeros(region.shape, np.float32)
-    # distance of every pixel to the nearest transparent one (0 inside)
-    distance = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2,
-                                     cv2.DIST_MASK_PRECISE)
+    weight = np.zeros(region.shape, np.float32)
+    rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
+    if not rows.size:
+        return weight
     grow, feather = auto_band_px(region.shape)
-    return np.clip((grow + feather - distance) / feather, 0.0, 1.0).astype(np.float32)
+    # only the box around the region, widened by the band, can get a weight above 0; the
+    # exact distance transform inside it is the whole image's there (every transparent
+    # pixel is inside the box), so the weight is the same bit for bit
+    band = int(np.ceil(grow + feather)) + 1
+    top, left = max(0, rows[0] - band), max(0, cols[0] - band)
+    box = (slice(top, rows[-1] + band + 1), slice(left, cols[-1] + band + 1))
+    # distance of every pixel to the nearest transparent one (0 inside)
+    distance = cv2.distanceTransform((~region[box]).astype(np.uint8), cv2.DIST_L2,
+                                     cv2.DIST_MASK_PRECISE)
+    weight[box] = np.clip((grow + feather - distance) / feather, 0.0, 1.0)
+    return weight
 
 
 def network_weight(probability: np.ndarray, raw_valid: np.ndarray,
@@ -219,8 +228,16 @@ def keep_out_of_range(weight: np.ndarray, network: np.ndarray, raw: np.ndarray,
 def blend_by_weight(network: np.ndarray, raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """(H,W) metres: ``weight`` x ``network`` + (1 - ``weight``) x ``raw``, with the
     network's value itself where the weight is 1 and the raw depth's exactly where it is 0."""
-    blend = weight * network + (1 - weight) * raw
-    return np.where(weight >= 1, network, np.where(weight <= 0, raw, blend))
+    network, raw, weight = np.broadcast_arrays(network, raw, weight)
+    full = weight >= 1
+    out = np.where(full, network, raw).astype(np.result_type(weight, network, raw),
+                   copy=False)
+    # the blend is worked out only where it is used, the same float operations there
+    between = ~(full | (weight <= 0))
+    if between.any():
+        share = weight[between]
+        out[between] = share * network[between] + (1 - share) * raw[between]
+    return out
 
 
 def policy_weight(policy: Policy, network: np.ndarray, raw: np.ndarray,

@@ -30,6 +30,7 @@ import shutil
 import sqlite3
 import struct
 import tempfile
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,6 +198,9 @@ class BagFrame:
     log_ns: int
     name: str
     error: str | None = None
+    #: the input messages copied into the output bag (:meth:`BagOutput.copier`, deferred)
+    #: up to and with this pair, written before its completion
+    copied: int = 0
 
 
 def _open_reader(path: Path) -> Any:
@@ -526,6 +530,13 @@ class BagOutput:
         self.connections: dict[tuple[str, str], Any] = {}
         self.copied: dict[tuple[int, object], tuple[Any, Callable[[Any], Any]]] = {}
         self.counts: dict[str, int] = {}
+        #: copied messages not written yet (a deferred :meth:`copier`): connection, log
+        #: time, data, topic; appended by the thread that reads the input bag, written by
+        #: :meth:`write_copies` on the thread that writes the completions
+        self._copies: deque[tuple[Any, int, bytes, str]] = deque()
+        #: messages a deferred copier has queued so far, and how many of them are written
+        self.copies_queued = 0
+        self._copies_written = 0
 
     def _connection(self, topic: str, msgtype: str) -> Any:
         key = (topic, msgtype)
@@ -541,9 +552,13 @@ class BagOutput:
         self.writer.write(self._connection(topic, msgtype), log_ns, raw)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def copier(self, reader: Any) -> Callable[[Any, int, bytes], None]:
+    def copier(self, reader: Any, defer: bool = False) -> Callable[[Any, int, bytes], None]:
         """A ``copy`` callback for :meth:`BagInput.frames`: every message of ``reader``'s
-        bag written unchanged (ROS 1 messages converted to ROS 2)."""
+        bag written unchanged (ROS 1 messages converted to ROS 2). ``defer``: converted
+        as it is read, but only queued (counted in :attr:`copies_queued`) and written by
+        :meth:`write_copies` (and :meth:`close`), so that a bag read on one thread while
+        its completions are written on another gets its messages in the order of reading
+        and writing one frame at a time."""
         from rosbags.convert.converter import create_connections_converters
 
         # ROS 2 messages keep their bag's own definitions; ROS 1 ones become the ROS 2
@@ -559,10 +574,24 @@ class BagOutput:
         def copy(conn: Any, log_ns: int, raw: bytes) -> None:
             with _bag_errors(source):
                 converted = convmap[conn.msgtype](raw)
+            if defer:
+                self._copies.append((connmap[(conn.id, conn.owner)], log_ns, converted,
+                                     conn.topic))
+                self.copies_queued += 1
+                return
             self.writer.write(connmap[(conn.id, conn.owner)], log_ns, converted)
             self.counts[conn.topic] = self.counts.get(conn.topic, 0) + 1
 
         return copy
+
+    def write_copies(self, through: int | None = None) -> None:
+        """Write the messages a deferred :meth:`copier` queued, the first ``through`` of
+        all it has queued (None: every one queued so far)."""
+        while self._copies and (through is None or self._copies_written < through):
+            connection, log_ns, data, topic = self._copies.popleft()
+            self.writer.write(connection, log_ns, data)
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            self._copies_written += 1
 
     def write_completion(self, frame: RgbdFrame, completion: Any, depth_encoding: str,
                          info: CameraInfo, log_ns: int) -> None:
@@ -579,7 +608,9 @@ class BagOutput:
                                                      frame_id), log_ns)
 
     def close(self) -> None:
-        """Finish the bag and move it to :attr:`path`."""
+        """Finish the bag (the messages still queued by a deferred :meth:`copier`
+        written first) and move it to :attr:`path`."""
+        self.write_copies()
         self.writer.close()
         source = self.bag_dir / self.path.name if self.single_file else self.bag_dir
         source.rename(self.path)
@@ -598,19 +629,25 @@ class BagSource:
     ``frame N`` (its position among the pairs), depth converted to metres once
     (:func:`~tode.robots.frames.source_frame`), the :class:`BagFrame` kept as its
     ``origin``; a pair that does not decode is a :class:`~tode.deploy.loop.FrameFailure`.
-    ``copier`` as :meth:`BagInput.frames` takes it. Reading and decoding are the stage
-    ``"decode"``."""
+    ``output``: the bag every input message is copied into, by a deferred
+    :meth:`BagOutput.copier` (each pair's :attr:`BagFrame.copied` marks how far;
+    :class:`BagCompletions` writes the copies before the pair's completion), so the
+    output's messages come in one order whether the loop reads ahead or not. Reading and
+    decoding are the stage ``"decode"``."""
 
     stage = "decode"
 
-    def __init__(self, bag: BagInput,
-                 copier: Callable[[Any], Callable[[Any, int, bytes], None]] | None = None
-                 ) -> None:
+    def __init__(self, bag: BagInput, output: BagOutput | None = None) -> None:
         self.bag = bag
-        self.copier = copier
+        self.output = output
 
     def __iter__(self) -> Iterator[SourceFrame | FrameFailure]:
-        for item in self.bag.frames(self.copier):
+        output = self.output
+        copier = None if output is None else (
+            lambda reader: output.copier(reader, defer=True))
+        for item in self.bag.frames(copier):
+            if output is not None:
+                item.copied = output.copies_queued
             if item.frame is None:
                 yield FrameFailure(item.name, item.name, InputError(item.error or ""))
             else:
@@ -632,6 +669,7 @@ class BagCompletions:
         """Write the frame's completion (``frame.origin`` is its :class:`BagFrame`)."""
         item: BagFrame = frame.origin
         assert item.frame is not None  # a BagSource yields decoded pairs only as frames
+        self.output.write_copies(item.copied)  # the input messages read up to the pair
         self.output.write_completion(item.frame, completion, item.depth_encoding, item.info,
                                      item.log_ns)
 
@@ -688,7 +726,8 @@ class BagSink:
 
 def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
                  sinks: list[Any] | None = None, timer: StageTimer | None = None,
-                 progress: bool = True) -> tuple[int, list[str], float]:
+                 progress: bool = True, overlap: bool = True
+                 ) -> tuple[int, list[str], float]:
     """Complete every pair of ``bag`` into the bag ``out`` (and ``sinks``, e.g. an
     ``.rrd`` log) with the frame loop (:func:`tode.deploy.loop.complete_frames`, a
     :class:`BagSource` into :class:`BagCompletions`); returns (frames completed, one line
@@ -698,7 +737,8 @@ def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
     are left out of the completion topics, counted and named (by stamp). If none can be
     completed, or anything else fails (Ctrl-C included), no output is left behind.
     Stages timed in ``timer``: decode, complete (with network inside it), encode+write,
-    and each sink's stage.
+    and each sink's stage. ``overlap``: reading, the network and writing on three
+    threads at once (``complete_frames(overlap=True)``; the output is the same).
     """
     from tode.deploy.loop import complete_frames
 
@@ -711,10 +751,10 @@ def complete_bag(completer: Any, bag: BagInput, out: Path, copy: bool = True,
         return InputError(f"{bag.path}: no frame could be completed ({len(failed)} failed; "
                           f"first: {failed[0] if failed else 'none'})")
 
-    source = BagSource(bag, output.copier if copy else None)
+    source = BagSource(bag, output if copy else None)
     result = complete_frames(completer, source, [BagCompletions(output), *(sinks or [])],
                              timer=timer, skip=lambda _frame, _error: None,
                              progress=Progress("completing", len(bag.pairs),
                                                None if progress else True),
-                             nothing_done=nothing_done)
+                             nothing_done=nothing_done, overlap=overlap)
     return result.done, result.failed, result.seconds

@@ -217,7 +217,7 @@ def main(argv: list[str]) -> int:
                 skip=lambda frame, err: f"tode live: {frame.title} failed: {err}",
                 progress=Progress("live", disable=args.no_progress, leave=True),
                 stop=lambda: stop.stop or (window is not None and window.closed),
-                limit=args.limit)
+                limit=args.limit, overlap=True)
     finally:
         stop.restore()
     seconds = result.seconds

@@ -11,7 +11,9 @@ the colour stream's intrinsics and the device's own depth scale.
 A producer thread reads, aligns and copies the frames while the caller completes the
 previous one. In real time (a camera, or a recording with ``real_time=True``) it keeps
 only the newest frame, dropping older ones (:attr:`RealSenseSource.dropped`), so a slow
-model never falls behind the camera; a recording played otherwise yields every frame.
+model never falls behind the camera; a recording played otherwise yields every frame,
+its producer waiting for the caller (the playback is never paused: see
+:meth:`RealSenseSource._put`).
 
 :func:`write_recording` makes a recording from frames with pyrealsense2's software device
 and recorder (the tests and the benchmark use it; librealsense refuses suffixes other than
@@ -40,7 +42,8 @@ DEFAULT_SIZE = (640, 480)
 DEFAULT_FPS = 30
 #: a camera that sends no frameset for this long is an error
 FRAME_TIMEOUT_MS = 5000
-#: how often a recording's end is checked for while waiting for its next frameset
+#: how often a recording's end (and the stop flag, while the caller is behind) is checked
+#: for while waiting for the next frameset or for room in the queue
 PLAYBACK_POLL_MS = 200
 #: framesets the producer may read ahead of the caller when no frame is dropped
 READ_AHEAD = 2
@@ -241,28 +244,26 @@ class RealSenseSource:
 
     def _put(self, item: RgbdFrame | BaseException | None) -> None:
         """Hand ``item`` to the caller: in real time in place of a frame not taken yet;
-        otherwise wait for room, with a recording's playback paused meanwhile (it reads
-        ahead, and librealsense drops what its own queues cannot hold)."""
-        playback = None
-        try:
-            while not self._stop.is_set():
-                if self.real_time and isinstance(item, RgbdFrame):
-                    try:  # keep only the newest frame
-                        self._queue.get_nowait()
-                        self.dropped += 1
-                    except queue.Empty:
-                        pass
-                try:
-                    self._queue.put(item, timeout=PLAYBACK_POLL_MS / 1000)
-                    return
-                except queue.Full:
-                    if self.from_file is not None and not self.real_time and playback is None:
-                        playback = self._pipeline.get_active_profile().get_device(
-                        ).as_playback()
-                        playback.pause()
-        finally:
-            if playback is not None:
-                playback.resume()
+        otherwise wait for room (checking the stop flag every :data:`PLAYBACK_POLL_MS`).
+
+        A recording played not in real time is not paused while the caller is behind:
+        librealsense's playback then waits for its reader by itself (a consumer taking 6 s
+        a frame still got every frame of a 640x480 recording), while ``pause()`` and
+        ``resume()`` each blocked for about 10 s in that mode (librealsense 2.59), which
+        held a 10-frame recording behind a consumer slower than 200 ms a frame for 41 s
+        (issue #34)."""
+        while not self._stop.is_set():
+            if self.real_time and isinstance(item, RgbdFrame):
+                try:  # keep only the newest frame
+                    self._queue.get_nowait()
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+            try:
+                self._queue.put(item, timeout=PLAYBACK_POLL_MS / 1000)
+                return
+            except queue.Full:
+                continue
 
     def _produce(self) -> None:
         try:
