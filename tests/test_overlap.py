@@ -275,5 +275,5 @@ def test_a_recording_keeps_the_pace_of_a_slow_sink(tmp_path) -> None:
     # without a slow consumer: a start-up race of its own, seen before this change too)
     assert result.done >= count - 1 and result.dropped == 0
     assert sink.names == [f"{n:06d}" for n in range(result.done)]
-    rate = (count - 1) / (sink.began[-1] - sink.began[0])
+    rate = (len(sink.began) - 1) / (sink.began[-1] - sink.began[0])
     assert rate >= 0.9 / seconds, (rate, timer.summary())
