@@ -22,6 +22,7 @@ and recorder (the tests and the benchmark use it; librealsense refuses suffixes 
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 from collections.abc import Iterable, Iterator
@@ -131,6 +132,10 @@ class RealSenseSource:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._pipeline: Any = None
+        #: the recording's playback device, held from the start to :meth:`_stop_pipeline`
+        self._playback: Any = None
+        #: the thread that resumes a recording started paused (see :meth:`_start`)
+        self._resumer: threading.Thread | None = None
 
     def _what(self) -> str:
         return str(self.from_file) if self.from_file else (
@@ -147,8 +152,16 @@ class RealSenseSource:
                 # the playback's mode set before it plays (the device the pipeline then
                 # starts): switched after the start, the first frames were played in real
                 # time and some were lost
-                config.resolve(rs.pipeline_wrapper(self._pipeline)).get_device(
-                ).as_playback().set_real_time(self.real_time)
+                self._playback = config.resolve(rs.pipeline_wrapper(self._pipeline)
+                                                ).get_device().as_playback()
+                self._playback.set_real_time(self.real_time)
+                # started paused, resumed once every stream is started (__enter__):
+                # librealsense starts reading a recording when the first of its sensors
+                # starts and drops the frames of a sensor not started yet, so a playback
+                # otherwise lost its first depth (or colour) frame now and then (the
+                # other one then paired with the next frame's), and a one-frame
+                # recording its frame (2 to 3 plays in 100 under load)
+                self._playback.pause()
             else:
                 if self.serial:
                     config.enable_device(self.serial)
@@ -157,6 +170,7 @@ class RealSenseSource:
                 config.enable_stream(rs.stream.color, width, height, rs.format.rgb8, self.fps)
             profile = self._pipeline.start(config)
         except RuntimeError as err:
+            self._playback = None
             hint = "" if self.from_file else " (is it connected, by USB 3, and free?)"
             raise InputError(f"{self._what()}: cannot start{hint}: {first_line(err)}"
                              ) from None
@@ -190,20 +204,53 @@ class RealSenseSource:
         try:
             self._geometry(profile)
         except BaseException:
-            self._pipeline.stop()
+            self._stop_pipeline()
             raise
+
+    def _stop_pipeline(self) -> None:
+        """Stop the pipeline, and with a recording release its playback device only
+        once the device's own thread has done what the stop handed it.
+
+        ``pipeline.stop()`` closes the playback's sensors, which queues the disabling of
+        their streams on the playback device's thread; released by the pipeline at the
+        end of ``stop()``, the device was then destroyed under that thread while it still
+        ran that work (librealsense 2.59), and the process died now and then ("pure
+        virtual method called", "double free or corruption", SIGSEGV in
+        ``ros2_reader_base::disable_stream``), in the next test as often as not.
+        Holding the device past ``stop()`` and pausing it, which returns once its thread
+        has run everything queued before (and only sets a flag on a stopped playback),
+        leaves that thread idle when the device is released."""
+        try:
+            self._pipeline.stop()
+        finally:
+            if self._resumer is not None:  # it returns once the stop has stopped the reading
+                self._resumer.join()
+            playback, self._playback = self._playback, None
+            if playback is not None:
+                playback.pause()
+
+    def _resume(self) -> None:
+        """Resume the recording started paused: on a thread of its own, since librealsense
+        returns from ``resume()`` only once its reading thread gets to it, and that thread
+        waits for room in a playback not in real time, which the producer makes."""
+        with contextlib.suppress(RuntimeError):  # a playback already stopped
+            self._playback.resume()
 
     def __enter__(self) -> RealSenseSource:
         self._open()
         self._thread = threading.Thread(target=self._produce, name="realsense", daemon=True)
         self._thread.start()
+        if self._playback is not None:
+            self._resumer = threading.Thread(target=self._resume, name="realsense-resume",
+                                             daemon=True)
+            self._resumer.start()
         return self
 
     def __exit__(self, *_: object) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join()
-        self._pipeline.stop()
+        self._stop_pipeline()
 
     def _frame(self, frameset: Any) -> RgbdFrame | None:
         if self.align is not None:
