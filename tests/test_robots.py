@@ -414,6 +414,32 @@ def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkey
     assert asked == ["bilinear", "bilinear", "guided"]
 
 
+#: plays of the repeated-playback test: before the fix about 1 play in 50 lost a frame
+REPLAYS = 20
+
+
+def test_every_play_of_a_recording_gives_each_frame_whole(tmp_path) -> None:
+    # librealsense starts reading when the first sensor starts and drops the frames of
+    # one not started yet: the playback lost its first depth (or colour) frame and paired
+    # the other with the next frame's, and its device was destroyed in pipeline.stop()
+    # under its own thread (aborts). RealSenseSource starts the playback paused, resumes
+    # it once both streams run, and releases the device after its thread is idle. Timing:
+    # a regression shows in about a third of the runs of this test, never falsely.
+    from tode.robots.realsense import RealSenseSource
+
+    K = np.array([[50.0, 0.0, 16.0], [0.0, 50.0, 12.0], [0.0, 0.0, 1.0]])
+    rgb = np.arange(24 * 32 * 3, dtype=np.uint8).reshape(24, 32, 3)
+    items = [(np.roll(rgb, n, axis=1), np.full((24, 32), 800 + n, np.uint16), K)
+             for n in range(2)]
+    recording = make_recording(tmp_path / "two.db3", items)
+    for _ in range(REPLAYS):
+        with RealSenseSource(from_file=recording) as camera:
+            got = [(f.rgb, f.depth) for f in camera]
+        assert len(got) == len(items)
+        for (rgb_in, depth_in, _), (rgb_out, depth_out) in zip(items, got, strict=True):
+            assert np.array_equal(rgb_out, rgb_in) and np.array_equal(depth_out, depth_in)
+
+
 def test_live_refuses_a_missing_recording_in_one_line(tmp_path, capsys) -> None:
     pytest.importorskip("pyrealsense2", reason="pyrealsense2 cannot be imported")
     code, _, err = _run(capsys, "live", "--from-file", tmp_path / "none.db3", "--no-window")
