@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from robots_fixtures import ConstantRunner, frames, make_recording, read_topics, write_bag
+from test_frame_loop import ListSource
 
 from tode.deploy.completer import DepthCompleter
 from tode.deploy.loop import (
@@ -33,16 +34,6 @@ def _frame(index: int, depth_m: float = 1.0) -> SourceFrame:
     depth = np.where(rng.random((H, W)) < 0.1, 0.0, depth_m + rng.random((H, W))
                      ).astype(np.float32)
     return SourceFrame(f"f{index}", f"frame {index}", rgb, depth, 1000.0, index=index)
-
-
-class ListSource:
-    stage = "list"
-
-    def __init__(self, items: list) -> None:
-        self.items = items
-
-    def __iter__(self):
-        yield from self.items
 
 
 class RecordingSink:
