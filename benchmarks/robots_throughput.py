@@ -8,11 +8,17 @@ threads), so the stages' times overlap and add up to more than the time a frame 
 Makes ``--frames`` frames from the D435 capture of ``../shared/real`` (1280x720, and
 resized to 640x480: colour by area, depth by nearest, K scaled), each shifted a pixel from
 the one before; writes them as a ROS 2 bag (MCAP, the RealSense wrapper's topics) and as a
-RealSense recording (``.db3``, pyrealsense2's software device); then runs the two commands
-as a user would, one process each, and reads the figures they print: frames per second
-over the frame loop (the model loaded and warmed up before it) and milliseconds per frame
-of each stage. Writes ``benchmarks/results/robots/throughput.json`` and replaces this
-benchmark's section of BENCHMARKS.md (``--no-write`` to skip).
+RealSense recording (``.db3``, pyrealsense2's software device) whose depth stream reports
+intrinsics of its own (:data:`DEPTH_FOCAL_RATIO`, :data:`DEPTH_PRINCIPAL_SHIFT`, as the
+D415 capture's two streams differ), so that ``tode live`` aligns every frame as it would a
+camera's; then runs the two commands as a user would, one process each, and reads the
+figures they print: frames per second over the frame loop (the model loaded and warmed up
+before it), milliseconds per frame of each stage, and the latency of each frame from when
+it came in (a recording's frameset reaching the process) to when its outputs were written,
+median and p95. Judges the issue's targets (:data:`GOAL_FPS_640` with the default model;
+:data:`GOAL_FPS_FAST` with a fast model, not shipped yet). Writes
+``benchmarks/results/robots/throughput.json`` and replaces this benchmark's section of
+BENCHMARKS.md (``--no-write`` to skip).
 
 Run: ``.venv/bin/python benchmarks/robots_throughput.py [--frames 60]``
 """
@@ -50,6 +56,14 @@ from tode.robots.realsense import write_recording
 REAL = ROOT.parent / "shared" / "real" / "transcg-collector-d435"
 SIZES = [(640, 480), (1280, 720)]
 GOAL_FPS_640 = 15.0
+#: the goal of the fast model (issue #34 item 4) at 640x480; none is shipped yet
+GOAL_FPS_FAST = 30.0
+#: the recording's depth stream against its colour stream: focal lengths x this, principal
+#: point moved by these pixels at 640x360 (the D415 capture's streams: fx 443.9 against
+#: 454.4, cx +3.4, cy +13.4), scaled to the frame size
+DEPTH_FOCAL_RATIO = 443.9 / 454.4
+DEPTH_PRINCIPAL_SHIFT = (3.4, 13.4)
+DEPTH_SHIFT_SIZE = (640, 360)
 PERIOD_NS = 33_333_333
 RESULTS = ROOT / "benchmarks" / "results" / "robots" / "throughput.json"
 BAG_FPS = re.compile(r"in ([\d.]+) s \(([\d.]+) frames per second\)")
@@ -57,8 +71,10 @@ LIVE_FPS = re.compile(r"completed (\d+) frame\(s\) in ([\d.]+) s: ([\d.]+) frame
                       r"kept up; (\d+) dropped")
 STAGES = re.compile(r"ms per frame: (.*?)(?:; median|$)", re.MULTILINE)
 MEDIAN = re.compile(r"median ([\d.]+) ms from frame to frame \(([\d.]+) fps\)")
+LATENCY = re.compile(r"latency from frame in to written: median ([\d.]+), p95 ([\d.]+) ms")
 STAGE = re.compile(r"((?:[a-z+]+ )*?[a-z+]+) ([\d.]+)")
 INNER = "of which "
+LIVE_COMMAND = "live --from-file --no-window"
 
 
 def make_frames(size: tuple[int, int], count: int) -> list[RgbdFrame]:
@@ -74,6 +90,17 @@ def make_frames(size: tuple[int, int], count: int) -> list[RgbdFrame]:
         K = scale_intrinsics(K, native, size)
     return [RgbdFrame(np.roll(rgb, n, axis=1), np.roll(depth, n, axis=1), 1000.0, K,
                       n * PERIOD_NS, n, DEFAULT_FRAME_ID) for n in range(count)]
+
+
+def depth_intrinsics(K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The depth stream's intrinsics for colour intrinsics ``K`` at ``size`` (width,
+    height): as far from the colour's as the D415 capture's (:data:`DEPTH_FOCAL_RATIO`)."""
+    depth_K = np.array(K, dtype=np.float64)
+    depth_K[0, 0] *= DEPTH_FOCAL_RATIO
+    depth_K[1, 1] *= DEPTH_FOCAL_RATIO
+    depth_K[0, 2] += DEPTH_PRINCIPAL_SHIFT[0] * size[0] / DEPTH_SHIFT_SIZE[0]
+    depth_K[1, 2] += DEPTH_PRINCIPAL_SHIFT[1] * size[1] / DEPTH_SHIFT_SIZE[1]
+    return depth_K
 
 
 def write_bag(path: Path, frames: list[RgbdFrame]) -> None:
@@ -107,6 +134,12 @@ def median_fps(stderr: str) -> float:
     return float(MEDIAN.findall(stderr)[-1][1])
 
 
+def latency(stderr: str) -> dict[str, float]:
+    """The median and p95 latency (ms) of the summary line."""
+    median, p95 = LATENCY.findall(stderr)[-1]
+    return {"median_ms": float(median), "p95_ms": float(p95)}
+
+
 def stages(stderr: str) -> dict[str, float]:
     """The ``ms per frame`` line as {stage: ms}."""
     line = STAGES.findall(stderr)[-1]
@@ -119,26 +152,26 @@ def measure(size: tuple[int, int], count: int, folder: Path) -> dict[str, dict]:
     name = f"{size[0]}x{size[1]}"
     bag, recording = folder / f"{name}.mcap", folder / f"{name}.db3"
     write_bag(bag, frames)
-    write_recording(recording, frames)
+    write_recording(recording, frames, depth_K=depth_intrinsics(frames[0].K, size))
     out, err = tode("complete", "--bag", bag, "--out", folder / f"{name}-out.mcap")
     seconds, fps = (float(v) for v in BAG_FPS.search(out).groups())
     rows = {"complete --bag": {"frames": count, "seconds": seconds, "fps": fps,
-                               "median_fps": median_fps(err), "ms_per_frame": stages(err)}}
-    for command, extra in (("live --from-file --no-window", ()),
-                           ("live --from-file --no-window --out DIR",
+                               "median_fps": median_fps(err), "latency": latency(err),
+                               "ms_per_frame": stages(err)}}
+    for command, extra in ((LIVE_COMMAND, ()), (f"{LIVE_COMMAND} --out DIR",
                             ("--out", folder / f"{name}-files"))):
         out, err = tode("live", "--from-file", recording, "--no-window", *extra)
         done, seconds, fps, dropped = LIVE_FPS.search(out).groups()
         rows[command] = {"frames": int(done), "seconds": float(seconds), "fps": float(fps),
                          "dropped": int(dropped), "median_fps": median_fps(err),
-                         "ms_per_frame": stages(err)}
+                         "latency": latency(err), "ms_per_frame": stages(err)}
     return rows
 
 
 def report(results: dict[str, dict[str, dict]], frames: int) -> str:
     """BENCHMARKS.md's section."""
-    fps_640 = min(row["median_fps"] for command, row in results["640x480"].items()
-                  if "--out" not in command)
+    live_640 = results["640x480"][LIVE_COMMAND]
+    fps_640 = live_640["median_fps"]
     verdict = "**met**" if fps_640 >= GOAL_FPS_640 else "**NOT met**"
     lines = [
         "## Throughput on a robot (`benchmarks/robots_throughput.py`)",
@@ -152,21 +185,28 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
         "over the frame loop (model loaded and warmed up before it), as the run's mean and "
         "from the median time between completed frames. This machine's scheduler pauses "
         "and resumes whole processes while other jobs run: the mean includes those pauses, "
-        "the median does not, so the goal is judged on the median. Goal: "
-        f"{GOAL_FPS_640:g} fps at 640x480: {verdict} ({fps_640:.1f} fps, the slower "
-        "command without `--out`).",
+        "the median does not, so the goals are judged on the median. The latency of a "
+        "frame runs from when it came in (a recording's frameset reaching the process, "
+        "before its alignment; a bag's frame once read) to when its outputs were written. "
+        "The recording's depth stream has intrinsics of its own (as far from the colour's "
+        "as the D415 capture's), so `tode live` aligns every frame. Goals (`tode live "
+        f"--from-file --no-window`, 640x480): {GOAL_FPS_640:g} fps with the default model: "
+        f"{verdict} ({fps_640:.1f} fps; latency p95 {live_640['latency']['p95_ms']:.0f} ms); "
+        f"{GOAL_FPS_FAST:g} fps with the fast model: not measured (no fast model is "
+        "shipped: issue #34 item 4).",
         "",
         f"Machine: {machine_line()}. Command: `{command_line()}`",
         "",
         "| size | command | frames completed | fps over the run | fps, median frame to frame "
-        "| ms per frame: where the time goes |",
-        "|---|---|---:|---:|---:|---|",
+        "| latency median / p95 (ms) | ms per frame: where the time goes |",
+        "|---|---|---:|---:|---:|---:|---|",
     ]
     for size, rows in results.items():
         for command, row in rows.items():
             parts = ", ".join(f"{stage} {ms:.1f}" for stage, ms in row["ms_per_frame"].items())
             lines.append(f"| {size} | `tode {command}` | {row['frames']} | {row['fps']:.1f} | "
-                         f"{row['median_fps']:.1f} | {parts} |")
+                         f"{row['median_fps']:.1f} | {row['latency']['median_ms']:.0f} / "
+                         f"{row['latency']['p95_ms']:.0f} | {parts} |")
     lines += ["", "Stages: *decode* reads and decodes the messages (bag); *next frame* "
               "waits for the next aligned frame (live; a producer thread reads, aligns and "
               "copies the frames meanwhile); *complete* is "

@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -86,6 +87,37 @@ def test_frames_reach_every_sink_in_order_with_the_stages_timed() -> None:
         assert sink.ended == "closed"
     assert {"list", COMPLETE_STAGE, NETWORK_STAGE, "record"} <= set(timer.seconds)
     assert timer.within[NETWORK_STAGE] == COMPLETE_STAGE
+
+
+class SlowSink(RecordingSink):
+    """A sink that takes ``seconds`` a frame."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__()
+        self.seconds = seconds
+
+    def write(self, frame: SourceFrame, completion) -> None:
+        time.sleep(self.seconds)
+        super().write(frame, completion)
+
+
+@pytest.mark.parametrize("overlap", [False, True])
+def test_each_frames_latency_runs_from_when_it_came_in_to_its_sinks(overlap) -> None:
+    from dataclasses import replace
+
+    # frames a camera received 0.3 s before the loop takes them, and frames of a source
+    # without that moment (the latency starts when the loop takes them)
+    early = [replace(_frame(i), received_s=time.perf_counter() - 0.3) for i in range(3)]
+    timer = StageTimer()
+    complete_frames(_completer(), ListSource(early), [SlowSink(0.05)], timer=timer,
+                    overlap=overlap)
+    assert len(timer.latencies) == 3 and min(timer.latencies) >= 0.35
+    timer = StageTimer()
+    complete_frames(_completer(), ListSource([_frame(i) for i in range(3)]),
+                    [SlowSink(0.05)], timer=timer, overlap=overlap)
+    assert len(timer.latencies) == 3 and 0.05 <= min(timer.latencies) < 0.3
+    assert timer.latency_ms(95) >= timer.latency_ms(50) >= 50
+    assert "latency from frame in to written: median" in timer.summary()
 
 
 def test_the_callers_completer_is_left_as_it_was() -> None:

@@ -67,6 +67,9 @@ class SourceFrame:
         origin: the source's own record of the frame, for a sink that writes it back (the
             :class:`~tode.robots.frames.RgbdFrame` of a camera, the
             :class:`~tode.robots.bags.BagFrame` of a bag, the files of a pair).
+        received_s: when the frame reached this process (``time.perf_counter()``
+            seconds: a camera's frameset, before its producer thread aligned and queued
+            it), the start of its latency; None: when the loop took it from the source.
     """
 
     name: str
@@ -80,6 +83,7 @@ class SourceFrame:
     index: int = 0
     where: str = ""
     origin: Any = None
+    received_s: float | None = None
 
     @property
     def write_scale(self) -> float:
@@ -127,6 +131,11 @@ class Sink(Protocol):
     def discard(self) -> None: ...
 
 
+#: the percentiles of the frames' latency :meth:`StageTimer.summary` reports
+LATENCY_MEDIAN = 50.0
+LATENCY_TAIL = 95.0
+
+
 @dataclass
 class StageTimer:
     """Wall time spent per stage (seconds, summed over frames), and the frames done.
@@ -144,20 +153,33 @@ class StageTimer:
     frames: int = 0
     #: wall seconds from each completed frame to the next (see :meth:`lap`)
     laps: list[float] = field(default_factory=list)
+    #: each completed frame's latency, seconds: from when it reached the process (or the
+    #: loop took it) to when the sinks had it (see :meth:`lap`)
+    latencies: list[float] = field(default_factory=list)
     _last: float | None = None
     #: held while any field above is read or updated
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False,
                                   compare=False)
 
-    def lap(self) -> None:
+    def lap(self, since: float | None = None) -> None:
         """Mark a frame done: counts it and keeps the time since the previous mark (the
-        first mark only starts the clock of the second)."""
+        first mark only starts the clock of the second), and its latency, the time since
+        ``since`` (``time.perf_counter()`` seconds; None: not kept)."""
         with self._lock:
             now = time.perf_counter()
             if self._last is not None:
                 self.laps.append(now - self._last)
+            if since is not None:
+                self.latencies.append(now - since)
             self._last = now
             self.frames += 1
+
+    def latency_ms(self, percentile: float) -> float | None:
+        """The ``percentile`` (0-100) of the completed frames' latencies, milliseconds;
+        None before the first."""
+        with self._lock:
+            latencies = list(self.latencies)
+        return 1000 * float(np.percentile(latencies, percentile)) if latencies else None
 
     def median_lap_ms(self) -> float | None:
         """The median time between completed frames, milliseconds (robust to a pause of
@@ -209,6 +231,9 @@ class StageTimer:
         median = self.median_lap_ms()
         if median is not None:
             line += f"; median {median:.1f} ms from frame to frame ({1000 / median:.1f} fps)"
+        p50, p95 = self.latency_ms(LATENCY_MEDIAN), self.latency_ms(LATENCY_TAIL)
+        if p50 is not None and p95 is not None:
+            line += f"; latency from frame in to written: median {p50:.1f}, p95 {p95:.1f} ms"
         return line
 
 
@@ -383,6 +408,8 @@ class _Run:
         self.stage = getattr(source, "stage", SOURCE_STAGE)
         self.failed: list[str] = []
         self.done = 0
+        #: when each frame in flight came in (``time.perf_counter()``), by ``id``
+        self.arrived: dict[int, float] = {}
         shown = progress or Progress("", disable=True)
         self.bar = tqdm(total=shown.total, desc=shown.desc, unit="frame", file=sys.stderr,
                         disable=shown.disable, leave=shown.leave)
@@ -391,8 +418,16 @@ class _Run:
     def stopped(self) -> bool:
         return self.stop is not None and self.stop()
 
+    def took(self, item: SourceFrame | FrameFailure | None) -> None:
+        """Note when ``item`` came in: when it reached the process where its source says
+        (``received_s``), else now, as the loop takes it."""
+        if isinstance(item, SourceFrame):
+            self.arrived[id(item)] = (time.perf_counter() if item.received_s is None
+                                      else item.received_s)
+
     def fail(self, item: SourceFrame | FrameFailure, error: InputError) -> None:
         """Leave ``item`` out under the error policy (or raise ``error``)."""
+        self.arrived.pop(id(item), None)
         if self.skip is None:
             raise error
         self.failed.append(f"{item.name}: {error}")
@@ -416,7 +451,7 @@ class _Run:
         line = None if self.note is None else self.note(item, completion)
         if line is not None:
             self.bar.write(line, file=sys.stderr)
-        self.timer.lap()
+        self.timer.lap(self.arrived.pop(id(item), None))
         self.done += 1
         self.bar.update(1)
         if hasattr(self.source, "dropped"):
@@ -445,6 +480,7 @@ def _serial(run: _Run) -> None:
                 except BaseException:
                     source_failed[0] = True
                     raise
+                run.took(item)
                 if item is None or run.stopped():
                     return
                 if isinstance(item, FrameFailure):
@@ -537,6 +573,7 @@ def _overlapped(run: _Run) -> None:
             while not ended.is_set():
                 with run.timer.stage(run.stage):
                     item = next(items, None)
+                run.took(item)
                 if item is None or run.stopped():
                     break
                 if isinstance(item, FrameFailure):

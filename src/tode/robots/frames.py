@@ -71,6 +71,9 @@ class RgbdFrame:
         stamp_ns: the capture time in nanoseconds (the sensor's or the message header's).
         index: the frame's position in its source, from 0.
         frame_id: the ROS frame id of the camera (the optical frame of the colour image).
+        received_s: when the camera's frameset reached this process
+            (``time.perf_counter()`` seconds, the clock of the frame loop's latency), or
+            None where the source has no such moment (a bag).
     """
 
     rgb: np.ndarray
@@ -80,6 +83,7 @@ class RgbdFrame:
     stamp_ns: int
     index: int
     frame_id: str = ""
+    received_s: float | None = None
 
 
 def source_frame(frame: RgbdFrame, name: str, origin: Any = None
@@ -97,7 +101,8 @@ def source_frame(frame: RgbdFrame, name: str, origin: Any = None
     except InputError as err:
         return FrameFailure(name, title, err)
     return SourceFrame(name, title, frame.rgb, metres, frame.depth_scale, frame.K, None,
-                       frame.stamp_ns, frame.index, "", frame if origin is None else origin)
+                       frame.stamp_ns, frame.index, "", frame if origin is None else origin,
+                       frame.received_s)
 
 
 class StreamSource:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import queue
 import threading
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -253,6 +254,7 @@ class RealSenseSource:
         self._stop_pipeline()
 
     def _frame(self, frameset: Any) -> RgbdFrame | None:
+        received = time.perf_counter()
         if self.align is not None:
             frameset = self.align.process(frameset)
         colour, depth = frameset.get_color_frame(), frameset.get_depth_frame()
@@ -270,7 +272,8 @@ class RealSenseSource:
         self.received += 1
         return RgbdFrame(rgb, np.array(np.asanyarray(depth.get_data()), dtype=np.uint16),
                          self.depth_scale, self.K.copy(),
-                         round(colour.get_timestamp() * MS_TO_NS), index)
+                         round(colour.get_timestamp() * MS_TO_NS), index,
+                         received_s=received)
 
     def _next_frameset(self) -> Any:
         """The next frameset, or None at the end of a recording."""
