@@ -12,7 +12,8 @@ process, as a user runs the command, pinned to ``--cores`` CPUs (default 2), wit
    the outputs), once with an empty cache and once with the cache of the runs above.
 
 Results go to benchmarks/results/speed/cold_start.json and BENCHMARKS.md's
-``cold_start`` section. The target of issue #23: a cached run <= 2 s wall on 2 cores.
+``cold_start`` section. The targets: a cached run <= 2 s wall on 2 cores (issue #23), then
+<= 1 s (issue #34).
 
     python benchmarks/cold_start.py                      # the default mode
     python benchmarks/cold_start.py --engine torch       # another mode
@@ -34,7 +35,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "real" / "transcg-collector-d435"
 RESULTS = ROOT / "benchmarks" / "results" / "speed" / "cold_start.json"
-TARGET_CACHED_S = 2.0
+#: the cached run's wall-time targets of issue #23 and of issue #34, seconds
+TARGETS_CACHED_S = (2.0, 1.0)
 DEFAULT_REPEATS = 5
 
 #: the stages of one ``tode complete`` run, timed in a fresh process (prints JSON)
@@ -149,8 +151,10 @@ def main(argv: list[str] | None = None) -> int:
         f"Its stderr: `{mode_line.strip()}`", "",
         f"Wall time of the whole command (a fresh process): first run (empty cache: export "
         f"and compile) {first:.2f} s; cached, {args.repeats} runs: min {c['min_s']:.2f} / "
-        f"median {c['median_s']:.2f} / max {c['max_s']:.2f} s; target <= "
-        f"{TARGET_CACHED_S:g} s: {'met' if c['median_s'] <= TARGET_CACHED_S else 'NOT met'}.",
+        f"median {c['median_s']:.2f} / max {c['max_s']:.2f} s; "
+        + "; ".join(f"target <= {target:g} s: "
+                    f"{'met' if c['median_s'] <= target else 'NOT met'}"
+                    for target in TARGETS_CACHED_S) + ".",
         "", "Stages (seconds; the command's own functions in one process each; wall includes "
         "the interpreter's start):", "",
         "| run | imports | load model | read + check | complete | write outputs | wall |",

@@ -10,9 +10,15 @@ Then the engines for TODE-Trans with trained weights (the bundled model unless
 f16). Each is timed at batch 1 at the first size, next to the authors' network (the plain
 re-statement in ``tests/official_reference.py``, measured in the same run), and at the
 model's own size; and each is scored on the novel-shape test split of a ``tode synth`` set
-(``--data``, else frames rendered here) at the model's size and preprocessing. An engine
-whose masked RMSE moves by at most 1% of eager fp32's and whose delta 1.05 moves by at most
-0.5 points is *accuracy-preserving*; the largest pixel difference is reported beside.
+(``--data``, else frames rendered here) at the model's size and preprocessing, and on the
+real D435 frame. A mode is *accuracy-preserving* by the verdict rule of docs/inference.md
+(:mod:`tode.deploy.validation`, as ``benchmarks/int8.py`` applies it): pooled over each
+simulated camera's ``val_<camera>`` split of ``--data`` and the real frame, its masked RMSE
+within 1% of torch f32's, delta 1.05 within 0.5 points and mask IoU within 0.01 (a set
+without validation splits: the test split and the real frame, each within the first two
+bounds); the largest pixel difference is reported beside. Those verdicts go into
+``src/tode/deploy/modes.json``, from which ``tode complete`` and ``DepthCompleter`` choose
+this CPU's default mode.
 
 Timing: engines are timed in interleaved rounds (per round and engine, one untimed call then
 one timed call, so each is timed warm, whatever ran before it) and the median is reported,
@@ -72,6 +78,7 @@ from tode.deploy.modes import (  # noqa: E402
     row_cpu,
 )
 from tode.deploy.runners import ENGINE_REGISTRY, RunOptions  # noqa: E402
+from tode.deploy.validation import MASK_IOU_CHANGE  # noqa: E402
 from tode.errors import InputError  # noqa: E402
 from tode.fileio import write_text_atomic  # noqa: E402
 from tode.metrics import compute_metrics  # noqa: E402
@@ -101,6 +108,11 @@ TARGET_X_AUTHORS_BF16 = 0.2
 TARGET_NETWORK_MS = 15.0
 ACCURACY_PROTOCOL = "transcg"
 ACCURACY_SPLIT = "test_novel"
+#: which frames decided a mode's verdict (``verdict_rule`` of its record): the validation
+#: set pooled (tode.deploy.validation), or, without validation splits in --data, the test
+#: split and the real frame each on its own
+RULE_VALIDATION = "validation set pooled (tode.deploy.validation)"
+RULE_TEST_AND_REAL = "test_novel and the real frame, each within the bounds"
 #: frames of the accuracy split used (evenly spaced), and the set rendered without --data
 DEFAULT_ACCURACY_FRAMES = 200
 ACCURACY_RENDER_FRAMES = 100
@@ -464,6 +476,33 @@ def real_frame_scores(engines: dict[str, Engine], size: tuple[int, int],
     return scores
 
 
+def validation_verdicts(engines: dict[str, Engine], model: torch.nn.Module,
+                        data: Path | None) -> dict[str, dict[str, Any]] | None:
+    """Each mode's scores and verdict by the rule of :mod:`tode.deploy.validation` (pooled
+    over every frame of each simulated camera's ``val_<camera>`` split of ``data`` and the
+    real D435 frame: masked RMSE within 1%, delta 1.05 within 0.5 points, mask IoU within
+    0.01 of float32's), as ``benchmarks/int8.py`` applies it; None when ``data`` has no such
+    splits (then the test split and the real frame decide, each on its own)."""
+    from int8 import CAMERAS
+    from int8 import accuracy as pooled_accuracy
+
+    from tode.data import open_dataset
+
+    if data is None:
+        return None
+    try:
+        for camera in CAMERAS:
+            open_dataset("transcg", data, f"val_{camera}", preprocessing=model.preprocessing)
+    except (InputError, FileNotFoundError):
+        return None
+
+    def runner(engine: Engine) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        return lambda rgb, depth: engine(torch.from_numpy(rgb), torch.from_numpy(depth)).numpy()
+
+    return pooled_accuracy({name: runner(engine) for name, engine in engines.items()},
+                           model, data)
+
+
 def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool,
                  threads: int, checkpoint: Path, data: Path | None, max_frames: int,
                  modes: list[Mode], time_them: bool, variants: bool
@@ -506,6 +545,7 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
     for name, engine in own.items():
         scores[name], preds[name] = accuracy(engine, acc.frames, device)
     real = real_frame_scores(own, acc.size, acc.depth_range, recorded.rgb_resize)
+    validation = validation_verdicts(own, model, data)
     reference = scores[REFERENCE_MODE.name]
     rows, records = [], {}
     for name in own:
@@ -514,7 +554,10 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
         real_ok = True
         if real:
             real_rmse, real_delta, real_ok = verdict(real[name], real[REFERENCE_MODE.name])
-        preserving = synthetic_ok and real_ok
+        if validation is None:  # no validation splits: the test split and the real frame
+            preserving, rule = synthetic_ok and real_ok, RULE_TEST_AND_REAL
+        else:
+            preserving, rule = validation[name]["verdict"]["passes"], RULE_VALIDATION
         max_diff = float((preds[name] - preds[REFERENCE_MODE.name]).abs().max())
         timing, own_timing = times.get(name), own_times.get(name)
         x_authors = (None if timing is None or authors is None
@@ -528,6 +571,8 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
             "delta_105": scores[name]["delta_105"], "rmse_change_pct": rmse_change,
             "delta_105_change_pt": delta_change, "real_d435_rmse_change_pct": real_rmse,
             "real_d435_delta_105_change_pt": real_delta, "max_diff_m": max_diff,
+            "verdict_rule": rule,
+            "validation": None if validation is None else validation[name],
             "accuracy_preserving": preserving}
         verdict_text = notes.get(name) or ("accuracy-preserving" if preserving
                                            else "**loses accuracy**")
@@ -537,13 +582,13 @@ def engine_table(size: tuple[int, int], device: str, rounds: int, compile_: bool
         rows.append(f"| {name} | {ran.get(name, '-')} | {_ms(timing)} | {_ratio(x_authors)} | "
                     f"{_ms(own_timing)} | {scores[name]['rmse']:.4f} | {rmse_change:+.2f} | "
                     f"{delta_change:+.2f} | {_signed(real_rmse)} | {_signed(real_delta)} | "
-                    f"{max_diff:.1e} | {verdict_text} |")
+                    f"{_validation_cell(validation, name)} | {max_diff:.1e} | {verdict_text} |")
     if authors is not None:
         rows.append(f"| {AUTHORS_ENGINE} | f32 | {authors.ms()} | 1.00 | - | - | - | - | "
-                    "- | - | - | baseline (random weights: its speed, not its accuracy) |")
+                    "- | - | - | - | baseline (random weights: its speed, not its accuracy) |")
     for name, note in notes.items():
         if name not in own:
-            rows.append(f"| {name} | - | - | - | - | - | - | - | - | - | - | {note} |")
+            rows.append(f"| {name} | - | - | - | - | - | - | - | - | - | - | - | {note} |")
     mode_records = {n: r for n, r in records.items() if n in {m.name for m in modes}}
     return rows, targets(mode_records, size, acc.size), acc.description, mode_records
 
@@ -583,6 +628,16 @@ def targets(records: dict[str, dict[str, Any]], size: tuple[int, int],
 def _spread(record: dict[str, Any], key: str) -> str:
     """A record's ``key`` latency as ``"median (min-max)"`` ms."""
     return f"{record[key]:.1f} ({record[key + '_min']:.1f}-{record[key + '_max']:.1f})"
+
+
+def _validation_cell(validation: dict[str, dict[str, Any]] | None, name: str) -> str:
+    """The pooled validation changes of mode ``name``: RMSE %, delta 1.05 points, IoU."""
+    if validation is None:
+        return "-"
+    judged = validation[name]["verdict"]
+    iou = judged["mask_iou_change"]
+    return (f"{judged['rmse_change_pct']:+.2f} / {judged['delta_105_change_pt']:+.2f} / "
+            f"{'-' if iou is None else f'{iou:+.3f}'}")
 
 
 def _ms(value: Timing | None) -> str:
@@ -739,14 +794,17 @@ def main(argv: list[str] | None = None) -> int:
         f"as `tode complete` completes it; its transparent mask as benchmarks/pretrained.py "
         f"makes it): masked metrics ({ACCURACY_PROTOCOL} protocol), change from "
         f"{REFERENCE_MODE.name}; max diff is the largest pixel difference from it on the "
-        f"synthetic frames. A mode is accuracy-preserving when, on both, its RMSE moves by at "
-        f"most {RMSE_CHANGE_PCT:g}% of f32's and its delta 1.05 by at most "
-        f"{DELTA_105_CHANGE_PT:g} points.", "",
+        f"synthetic frames. The verdict: with validation splits in `--data`, the rule of "
+        f"docs/inference.md (tode.deploy.validation; every frame of each camera's "
+        f"`val_<camera>` split and the real frame, pooled: RMSE within {RMSE_CHANGE_PCT:g}% of "
+        f"f32's, delta 1.05 within {DELTA_105_CHANGE_PT:g} points, mask IoU within "
+        f"{MASK_IOU_CHANGE:g}; the validation column gives the three changes); without, the "
+        f"test split and the real frame each within the first two bounds.", "",
         f"| mode | ran | latency {size[0]}x{size[1]} (ms) | x authors' network | "
         "latency at the model's size (ms) | RMSE (m) | RMSE change (%) | delta 1.05 change (pt) "
-        "| real D435 RMSE change (%) | real D435 delta 1.05 change (pt) | max diff (m) | "
-        "verdict |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|", *engine_rows, "",
+        "| real D435 RMSE change (%) | real D435 delta 1.05 change (pt) | validation, pooled: "
+        "RMSE (%) / delta 1.05 (pt) / IoU change | max diff (m) | verdict |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|", *engine_rows, "",
         *[line + "  " for line in summary]])
     if sections:
         update_section("speed", "\n".join(["## Speed", "", *sections]), args.out)

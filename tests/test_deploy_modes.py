@@ -30,6 +30,7 @@ from tode.deploy.modes import (
     modes_help,
 )
 from tode.deploy.runners import ENGINE_REGISTRY
+from tode.deploy.validation import MASK_IOU_CHANGE
 from tode.models import build_model, save_checkpoint
 
 NET_SIZE = (64, 48)
@@ -102,6 +103,14 @@ def test_every_row_of_modes_json_records_its_cpu_and_a_registered_mode() -> None
         assert set(row["cpu"]) == {"model", "flags", "openvino_capabilities"}
         mode = Mode.parse(row["mode"])
         assert mode.precision in ENGINE_REGISTRY[mode.engine].precisions
+        validation = row.get("validation")
+        if validation is not None:  # the pooled validation set decided (docs/inference.md)
+            judged = validation["verdict"]
+            iou = judged["mask_iou_change"]
+            assert row["accuracy_preserving"] == (
+                is_accuracy_preserving(judged["rmse_change_pct"], judged["delta_105_change_pt"])
+                and (iou is None or abs(iou) <= MASK_IOU_CHANGE))
+            continue
         real = (row.get("real_d435_rmse_change_pct"), row.get("real_d435_delta_105_change_pt"))
         assert row["accuracy_preserving"] == (
             is_accuracy_preserving(row["rmse_change_pct"], row["delta_105_change_pt"])

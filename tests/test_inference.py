@@ -641,3 +641,18 @@ def test_no_progress_hides_the_bar_of_complete_and_live(tmp_path, checkpoint, ca
     live = cli_live.build_parser()
     assert live.parse_args(["--no-progress"]).no_progress
     assert not live.parse_args([]).no_progress
+
+
+def test_sigmoid_matches_float64_and_never_overflows():
+    """The completer's logit -> probability: 1 / (1 + exp(-x)) worked out in float64, to
+    float32's precision, for logits from -1e30 to 1e30 without a floating-point warning
+    (the clip keeps exp finite) and without touching its input."""
+    logit = np.array([[-1e30, -1e3, -80.5, -20.0, -1.0, 0.0, 0.5, 17.0, 90.0, 1e30]],
+                     np.float32)
+    before = logit.copy()
+    with np.errstate(all="raise"):
+        probability = completer_module._sigmoid(logit)
+    expected = 1.0 / (1.0 + np.exp(-np.clip(logit.astype(np.float64), -700, 700)))
+    assert probability.dtype == np.float32
+    np.testing.assert_allclose(probability, expected, rtol=1e-6, atol=1e-34)
+    np.testing.assert_array_equal(logit, before)

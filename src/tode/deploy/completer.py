@@ -195,13 +195,22 @@ def _check_mask_type(mask: Any) -> None:
                          f"{np.shape(mask)} {np.asarray(mask).dtype}")
 
 
+#: logits are clipped to +-this before the sigmoid: exp(80) is finite in float32 (5.5e34),
+#: its probability 1.8e-35 a normal float (no denormals), and the probability of a logit
+#: above 17 is 1 in float32 already
+SIGMOID_LOGIT_LIMIT = 80.0
+
+
 def _sigmoid(logit: np.ndarray) -> np.ndarray:
-    """The probability of a logit, float32, without overflow for large negative logits."""
-    logit = np.asarray(logit, np.float32)
-    out = np.negative(logit)  # the same operations as exp(-logaddexp(0, -logit)), in place
-    np.logaddexp(np.float32(0), out, out=out)
+    """The probability 1 / (1 + exp(-logit)) of a logit, float32, in place on a copy.
+    The logit is clipped first (:data:`SIGMOID_LOGIT_LIMIT`) so that exp never overflows;
+    numpy's logaddexp form took 4.8 ms a 640x480 frame against 0.6 ms for this one (2
+    cores of an AMD EPYC, family 25 model 1)."""
+    out = np.clip(np.asarray(logit, np.float32), -SIGMOID_LOGIT_LIMIT, SIGMOID_LOGIT_LIMIT)
     np.negative(out, out=out)
-    return np.exp(out, out=out)
+    np.exp(out, out=out)
+    out += np.float32(1)
+    return np.reciprocal(out, out=out)
 
 
 def _check_count(name: str, value: int | None) -> None:
