@@ -232,6 +232,45 @@ def test_d415_leaves_the_colour_views_edges_empty(plain_scene) -> None:
     assert outside.any() and not raw[:, outside].any()
 
 
+def test_d415_stream_resolution_sets_its_nearest_depth_and_left_band(plain_scene) -> None:
+    """A D4xx searches 126 disparities at any resolution: the D415's nearest depth is its
+    focal length at the stream's width (65-degree depth FOV) times the 55 mm baseline over
+    126 (0.44 m at 1280 px, 0.22 m at 640), one stream width drawn per scene after every
+    other condition (so those stay what a profile without the choice draws), and the band
+    without a match on the left is a tenth of the width at 1280 px, a fifth at 640."""
+    p = profiles.PROFILES["d415"]
+    expected = [(width / 2) / np.tan(np.radians(32.5)) * 0.055 / 126 for width in (1280, 848, 640)]
+    np.testing.assert_allclose(p.stream_min_range_m, expected, rtol=1e-12)
+    assert expected[0] == pytest.approx(0.4385, abs=1e-4)
+    plain = dataclasses.replace(p, stream_min_range_m=())
+    drawn = set()
+    for i in range(60):
+        c = stereo.draw_conditions(p, np.random.default_rng(i))
+        assert dataclasses.replace(c, min_range_m=None) == stereo.draw_conditions(
+            plain, np.random.default_rng(i))
+        drawn.add(c.min_range_m)
+    assert drawn == set(p.stream_min_range_m)
+    assert stereo.draw_conditions(profiles.PROFILES["d435"],
+                                  np.random.default_rng(0)).min_range_m is None
+    r, res = plain_scene
+    bands = []
+    for nearest in (expected[0], expected[2]):
+        one = dataclasses.replace(p, stream_min_range_m=(nearest,))
+        raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H, one, 5,
+                                     np.random.default_rng(2))
+        bands.append(int(np.argmax((raw > 0).mean(axis=0) > 0.5)))  # first column read
+    # the band is StereoSGBM's disparity count (a multiple of 16, at the infrared's
+    # resolution) in frame pixels: at 320 px wide a tenth and a fifth of the width; at this
+    # test's 96 px the rounding to 16 widens both
+    fx_ir = scene.intrinsics(W * p.ir_scale, H * p.ir_scale)[0, 0]
+    for band, nearest in zip(bands, (expected[0], expected[2]), strict=True):
+        count = np.ceil(fx_ir * 0.055 / nearest / 16) * 16
+        assert abs(band - count / p.ir_scale) <= 1, (band, count)
+    assert bands[0] < bands[1]
+    fx_320 = scene.intrinsics(640, 480)[0, 0]
+    assert [np.ceil(fx_320 * 0.055 / m / 16) * 16 / 640 for m in expected] == [0.1, 0.15, 0.2]
+
+
 # ---------------------------------------------------------------- time of flight
 def test_tof_reads_behind_the_glass_with_few_holes(glass_scene) -> None:
     r, res = glass_scene

@@ -27,7 +27,7 @@ import numpy as np
 
 from tode.synth import scene as scenes
 from tode.synth import sensor as heuristic_model
-from tode.synth.stereo import StereoParams, simulate_stereo
+from tode.synth.stereo import StereoParams, simulate_stereo, stream_min_range_m
 from tode.synth.tof import TofParams, simulate_tof
 
 if TYPE_CHECKING:
@@ -174,11 +174,21 @@ register_profile(CameraProfile(
     mix_weight=0.25, real_name="real D435", real_ranges=heuristic_model.REAL_D435_RANGES,
     simulated_ranges=_STEREO_SIMULATED, specular=True))
 # D415: 55 mm baseline, a narrower projector, depth field of view (65 degrees) narrower
-# than the colour camera's, and no widened imagers: the left band without a match stays
+# than the colour camera's, and no widened imagers: the left band without a match stays,
+# as wide as each scene's stream resolution makes it (a tenth of the width at 1280x720, a
+# fifth at 640x480: stereo.stream_min_range_m)
+D415_BASELINE_M = 0.055
+D415_DEPTH_FOV_DEG = 65.0
+#: the D415's depth stream widths a scene is drawn at: 1280x720 (its recommended mode, the
+#: real D415 capture's), 848x480 and 640x480
+D415_STREAM_WIDTHS_PX = (1280, 848, 640)
 register_profile(CameraProfile(
     "d415", "RealSense D415: the D435's model with its baseline, projector and depth FOV",
-    StereoParams(name="d415", baseline_m=0.055, projector_offset_m=0.0275,
-                 projector_fov_deg=67.0, wide_fov=False, depth_fov_deg=65.0), _stereo,
+    StereoParams(name="d415", baseline_m=D415_BASELINE_M, projector_offset_m=0.0275,
+                 projector_fov_deg=67.0, wide_fov=False, depth_fov_deg=D415_DEPTH_FOV_DEG,
+                 stream_min_range_m=tuple(
+                     stream_min_range_m(width, D415_DEPTH_FOV_DEG, D415_BASELINE_M)
+                     for width in D415_STREAM_WIDTHS_PX)), _stereo,
     mix_weight=0.2, real_name="real D435 (no D415 ranges measured)",
     real_ranges=heuristic_model.REAL_D435_RANGES, simulated_ranges=_STEREO_SIMULATED,
     specular=True))

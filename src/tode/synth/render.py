@@ -56,7 +56,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #:    model, natural textures; lights, room and objects)
 #: 5: d435 / d415 glass states per scene (clear, frosted, blind: stereo.GlassState)
 #: 6: smudges on clear glass (materials.sample_smudge)
-RENDERER_VERSION = 6
+#: 7: the d415's stream resolution per scene (its nearest depth and unmatched left band)
+RENDERER_VERSION = 7
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

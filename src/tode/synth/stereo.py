@@ -56,6 +56,9 @@ SGBM_DISPARITY_SCALE = 16.0
 NATIVE_WIDTH_PX = 848
 #: the D435's depth focal length at NATIVE_WIDTH_PX (SAPIEN's D435 preset, sensors.md)
 NATIVE_FOCAL_PX = 430.14
+#: disparities a D4xx vision processor searches at every stream resolution (Intel's D400
+#: datasheet: 126), which sets a stream's nearest depth and its unmatched left band
+D4XX_DISPARITY_SEARCH_PX = 126
 #: distance at which the projector's irradiance is ``projector_level`` (inverse square)
 PROJECTOR_REFERENCE_M = 0.5
 #: a surface point is lit by the projector if it is at most this much (plus a share of its
@@ -151,6 +154,14 @@ class StereoParams:
     speckle_window: int = 100          #: at NATIVE_WIDTH_PX, scaled with the image area
     speckle_range: int = 1
     min_range_m: float = 0.2
+    #: the nearest depth of each depth-stream width a scene may be streamed at, one drawn
+    #: per scene (:func:`stream_min_range_m`); empty: ``min_range_m`` for every scene. A
+    #: D4xx searches D4XX_DISPARITY_SEARCH_PX disparities at any resolution, so its
+    #: nearest depth and the left band without a match (that many columns) are a share of
+    #: the stream's width: a D415 at 1280x720 reads from 0.44 m with a tenth of the width
+    #: unmatched (the real D415 capture: 61 of its 640 columns), at 640x480 from 0.22 m
+    #: with a fifth (the ``d415`` profile's ``wide_fov=False`` keeps that band)
+    stream_min_range_m: tuple[float, ...] = ()
     max_range_m: float = 3.0
     quantisation_m: float = 0.001
     #: horizontal field of view of the depth (columns of the colour view outside it read
@@ -204,6 +215,9 @@ class GlassConditions:
     #: with its neighbours' disparity, which this rejects
     score_threshold: float
     subpixel_px: float        #: disparity precision at NATIVE_FOCAL_PX, pixels RMS
+    #: the nearest depth the matcher searches to, metres (it sets the disparity count and
+    #: so the left band without a match); None: the profile's ``min_range_m``
+    min_range_m: float | None = None
 
 
 #: the fields a GlassState may replace, in the order they are drawn
@@ -226,10 +240,13 @@ def draw_conditions(p: StereoParams, rng: np.random.Generator) -> GlassCondition
     glass state (:func:`glass_state`) and, for the fields it sets, uniform in its ranges."""
     c = draw_base_conditions(p, rng)
     state = glass_state(p, float(rng.random()))
-    if state is None:
-        return c
-    return dataclasses.replace(c, **{k: draw_range(rng, getattr(state, k))
-                                     for k in _STATE_FIELDS if getattr(state, k) is not None})
+    if state is not None:
+        c = dataclasses.replace(c, **{k: draw_range(rng, getattr(state, k))
+                                      for k in _STATE_FIELDS if getattr(state, k) is not None})
+    if p.stream_min_range_m:  # drawn last: the draws above stay those of version 6
+        c = dataclasses.replace(c, min_range_m=float(
+            p.stream_min_range_m[int(rng.integers(len(p.stream_min_range_m)))]))
+    return c
 
 
 def draw_base_conditions(p: StereoParams, rng: np.random.Generator) -> GlassConditions:
@@ -471,9 +488,19 @@ def snap_to_surfaces(depth: np.ndarray, surfaces: tuple[np.ndarray, ...], fx: fl
     return np.where(snapped, found + noise, depth)
 
 
-def _disparities(fx: float, p: StereoParams) -> int:
-    """StereoSGBM's disparity count (a multiple of 16) covering ``min_range_m``."""
-    return int(np.ceil(fx * p.baseline_m / p.min_range_m / 16.0)) * 16
+def _disparities(fx: float, p: StereoParams, min_range_m: float | None = None) -> int:
+    """StereoSGBM's disparity count (a multiple of 16) covering ``min_range_m`` (None:
+    the profile's)."""
+    nearest = p.min_range_m if min_range_m is None else min_range_m
+    return int(np.ceil(fx * p.baseline_m / nearest / 16.0)) * 16
+
+
+def stream_min_range_m(width_px: float, depth_fov_deg: float, baseline_m: float) -> float:
+    """The nearest depth (metres) of a D4xx depth stream ``width_px`` wide with horizontal
+    field of view ``depth_fov_deg`` and stereo ``baseline_m``: its focal length times the
+    baseline over the D4XX_DISPARITY_SEARCH_PX disparities it searches (Intel's MinZ)."""
+    focal_px = (width_px / 2) / np.tan(np.radians(depth_fov_deg) / 2)
+    return float(focal_px * baseline_m / D4XX_DISPARITY_SEARCH_PX)
 
 
 def match_score(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, block: int
@@ -501,7 +528,8 @@ def match(left: np.ndarray, right: np.ndarray, fx: float, p: StereoParams,
     ``c.texture_threshold`` (8-bit RMS) or matches the right one worse than
     ``c.score_threshold`` (:func:`match_score`), and disparities below the working
     range's, are dropped."""
-    count = _disparities(fx, p)
+    nearest = p.min_range_m if c.min_range_m is None else c.min_range_m
+    count = _disparities(fx, p, nearest)
     area = (left.shape[1] / NATIVE_WIDTH_PX) ** 2
     channels_block = p.block_size ** 2
     sgbm = cv2.StereoSGBM_create(
@@ -518,7 +546,7 @@ def match(left: np.ndarray, right: np.ndarray, fx: float, p: StereoParams,
     disparity[contrast < c.texture_threshold] = 0.0
     disparity[match_score(left, right, disparity, p.block_size) < c.score_threshold] = 0.0
     depth = np.where(disparity > 0, fx * p.baseline_m / np.maximum(disparity, 1e-9), 0.0)
-    depth[(depth < p.min_range_m) | (depth > p.max_range_m)] = 0.0
+    depth[(depth < nearest) | (depth > p.max_range_m)] = 0.0
     return depth
 
 
