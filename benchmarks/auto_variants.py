@@ -21,7 +21,8 @@ changes one thing:
 Scored per sensor profile on each of ``--splits`` of a ``tode synth --sensor mix`` set
 (the profile from each scene's metadata; a choice is made on ``val`` only): RMSE on the
 transparent mask (GT in the model's depth range) and outside it where the raw depth is
-valid, against the raw depth's there.
+valid, against the raw depth's there; and on the glass-free frames (no transparent object
+in the scene) the share of valid raw pixels kept exactly.
 The real D435 frame of ``../shared/real`` is completed too, as an anecdote (scored as
 ``benchmarks/pretrained.py`` does); it decides nothing.
 """
@@ -125,6 +126,9 @@ def profile_scores(completer: DepthCompleter, data: Path, split: str) -> dict[st
                                         [K] * len(items), depth_scale=MM_PER_M,
                                         policy="replace")
         sums = {name: [(0.0, 0), (0.0, 0)] for name in ("raw", *VARIANTS)}
+        # glass-free frames: valid raw pixels (any range) kept bit for bit, and their count
+        kept = dict.fromkeys(("raw", *VARIANTS), 0)
+        glass_free = [0, 0]
         for (_, _, gt, mask), completion in zip(items, done, strict=True):
             raw = completion.raw
             valid = (raw > 0) & (raw >= lo) & (raw <= hi)
@@ -133,15 +137,22 @@ def profile_scores(completer: DepthCompleter, data: Path, split: str) -> dict[st
             preds = {"raw": raw, **{name: combine(completion.depth, raw, completion.mask, v,
                                                   1.0, (lo, hi))
                                     for name, v in VARIANTS.items()}}
+            if not mask.any():
+                glass_free[0] += 1
+                glass_free[1] += int((raw > 0).sum())
             for name, pred in preds.items():
                 pixels = (inside & valid) if name == "raw" else inside
                 for k, region in enumerate((pixels, outside)):
                     s, n = _sse(pred, gt, region)
                     sums[name][k] = (sums[name][k][0] + s, sums[name][k][1] + n)
+                if not mask.any():
+                    kept[name] += int(((pred == raw) & (raw > 0)).sum())
         raw_outside = _rmse(sums["raw"][1])
-        out[profile] = {"frames": len(items), **{
+        out[profile] = {"frames": len(items), "glass_free_frames": glass_free[0], **{
             name: {"masked_rmse": _rmse(m), "outside_rmse": _rmse(o),
-                   "outside_vs_raw": _rmse(o) / raw_outside} for name, (m, o) in sums.items()}}
+                   "outside_vs_raw": _rmse(o) / raw_outside,
+                   "kept_exactly": kept[name] / glass_free[1] if glass_free[1] else None}
+            for name, (m, o) in sums.items()}}
     return out
 
 
@@ -174,13 +185,16 @@ def table(split: str, scores: dict[str, Any]) -> list[str]:
     """Markdown lines: every profile's and variant's figures on ``split``."""
     role = "where the policy is chosen" if split == CHOOSING_SPLIT else "reported only"
     lines = [f"Split `{split}` ({role}):", "",
-             "| profile (frames) | variant | masked RMSE | outside RMSE | outside / raw |",
-             "|---|---|---:|---:|---:|"]
+             "| profile (frames; glass-free) | variant | masked RMSE | outside RMSE | "
+             "outside / raw | valid raw kept exactly, glass-free frames |",
+             "|---|---|---:|---:|---:|---:|"]
     for profile, entry in scores.items():
         for name in ("raw", *VARIANTS):
             row = entry[name]
-            lines.append(f"| {profile} ({entry['frames']}) | {name} | {row['masked_rmse']:.4f}"
-                         f" | {row['outside_rmse']:.4f} | {row['outside_vs_raw']:.2f}x |")
+            kept = "-" if row["kept_exactly"] is None else f"{100 * row['kept_exactly']:.1f}%"
+            lines.append(f"| {profile} ({entry['frames']}; {entry['glass_free_frames']}) | "
+                         f"{name} | {row['masked_rmse']:.4f} | {row['outside_rmse']:.4f} | "
+                         f"{row['outside_vs_raw']:.2f}x | {kept} |")
     return [*lines, ""]
 
 
