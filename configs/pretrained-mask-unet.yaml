@@ -13,11 +13,14 @@
 # (stopped there); `synthetic5`: RENDERER_VERSION 5 (the d435/d415 glass states too)
 #   tode synth --out data/photo320v5b --total-frames 640 --size 320x240 --spp 4 --views 2 \
 #       --seed 31 --sensor mix --workers 2
-# then
+# `synthetic6`: RENDERER_VERSION 6 (smudges on clear glass), the first 801 frames of
+#   tode synth --out data/photo320v6 --total-frames 1200 --size 320x240 --spp 4 --views 2 \
+#       --seed 41 --sensor mix --workers 2
+# (stopped there; 225 fit scenes); then
 #   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320 \
-#       --root synthetic5=data/photo320v5b
+#       --root synthetic5=data/photo320v5b --root synthetic6=data/photo320v6
 # (resumable with --resume auto). The checkpoint is chosen by the validation mask average
-# precision on both `val` splits (never a test split); its threshold by
+# precision on the three `val` splits (never a test split); its threshold by
 # tode.engine.calibrate on the same splits.
 run_dir: runs/pretrained-mask-unet
 seed: 11
@@ -35,15 +38,18 @@ loss:
   mask_weight: 1.0
   dice_weight: 1.0
 data:
-  # each set drawn in proportion to its frames (528 and 358 fit frames)
+  # each set drawn in proportion to its frames (528, 358 and 449 fit frames; 450 as run 4 ran)
   train:
     - {kind: transcg, root: synthetic, split: fit, weight: 528,
        options: {camera: d435, mask_policy: objects}}
     - {kind: transcg, root: synthetic5, split: fit, weight: 358,
        options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic6, split: fit, weight: 450,
+       options: {camera: d435, mask_policy: objects}}
   val:
     - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
     - {kind: transcg, root: synthetic5, split: val, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic6, split: val, options: {camera: d435, mask_policy: objects}}
   size: [160, 120]
   depth_range: [0.3, 1.5]
   rgb_resize: area
@@ -64,10 +70,10 @@ optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [9]
+  milestones: [14]
   gamma: 0.1
 trainer:
-  epochs: 12
+  epochs: 18
   max_minutes: 75
   val_every_n_epochs: 1
   # threshold-free: the threshold is calibrated on val afterwards
