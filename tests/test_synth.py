@@ -355,6 +355,30 @@ def test_rerun_skips_and_repairs(ds: Path, tmp_path: Path) -> None:
                           _read(ds / "scene1" / "1" / "depth1.png"))
 
 
+def test_resume_refuses_a_dataset_of_another_renderer_version(tmp_path: Path) -> None:
+    """A run resumed into a set made by another renderer version (or before the version was
+    recorded) would mix two kinds of frames: a one-line error, nothing written."""
+    from tode.synth.render import RENDERER_VERSION
+
+    c = tmp_path / "c"
+    dataset.render_dataset(c, frames=2, width=W, height=H, spp=SPP, seed=3, views_per_scene=2,
+                           progress=False)
+    marker = c / dataset.SETTINGS_FILE
+    settings = json.loads(marker.read_text())
+    assert settings["renderer_version"] == RENDERER_VERSION
+    for old in (RENDERER_VERSION - 1, None):
+        if old is None:
+            del settings["renderer_version"]
+        else:
+            settings["renderer_version"] = old
+        marker.write_text(json.dumps(settings))
+        before = sorted(path.name for path in c.rglob("*"))
+        with pytest.raises(InputError, match="renderer_version"):
+            dataset.render_dataset(c, frames=4, width=W, height=H, spp=SPP, seed=3,
+                                   views_per_scene=2, progress=False)
+        assert sorted(path.name for path in c.rglob("*")) == before
+
+
 # ---------------------------------------------------------------- bad input
 @pytest.mark.parametrize("kwargs", [{"frames": 0}, {"frames": 2, "width": 4},
                                     {"frames": 2, "height": 100000}, {"frames": 2, "spp": 0},

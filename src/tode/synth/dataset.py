@@ -87,14 +87,20 @@ DEFAULT_SENSOR = "heuristic"
 def _settings(width: int, height: int, spp: int, seed: int, views: int,
               sensor: str) -> dict[str, Any]:
     from tode import __version__
+    from tode.synth.render import RENDERER_VERSION
 
-    settings = {"generator": GENERATOR_NAME, "tode_version": __version__, "seed": seed,
+    settings = {"generator": GENERATOR_NAME, "tode_version": __version__,
+                "renderer_version": RENDERER_VERSION, "seed": seed,
                 "width": width, "height": height, "spp": spp, "views_per_scene": views,
                 "fov_x_deg": scenes.FOV_X_DEG, "sensor": profiles.describe(sensor)}
     return json.loads(json.dumps(settings))  # tuples -> lists, as read back from disk
 
 
-_COMPARED = ("generator", "seed", "width", "height", "spp", "views_per_scene", "sensor")
+#: the settings a resumed run must share with the dataset on disk: a renderer version of
+#: its own would add frames of another kind to it (a set made before the version was
+#: recorded has none, and is resumed only by the code that made it)
+_COMPARED = ("generator", "renderer_version", "seed", "width", "height", "spp",
+             "views_per_scene", "sensor")
 
 
 def _prepare_folder(out: Path, settings: dict[str, Any]) -> None:
