@@ -486,14 +486,10 @@ def validation_verdicts(engines: dict[str, Engine], model: torch.nn.Module,
     from int8 import CAMERAS
     from int8 import accuracy as pooled_accuracy
 
-    from tode.data import open_dataset
+    from tode.data.transcg import available_splits
 
-    if data is None:
-        return None
-    try:
-        for camera in CAMERAS:
-            open_dataset("transcg", data, f"val_{camera}", preprocessing=model.preprocessing)
-    except (InputError, FileNotFoundError):
+    if data is None or not {f"val_{camera}" for camera in CAMERAS} <= set(
+            available_splits(data)):
         return None
 
     def runner(engine: Engine) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
