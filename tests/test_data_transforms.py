@@ -258,3 +258,64 @@ def test_the_recipe_places_the_synthetic_to_real_steps() -> None:
     assert kinds[-2:] == [T.ColourShift, T.ColourDropout]
     plain = [type(t) for t in T.default_train_transform().transforms]
     assert T.AspectSquash not in plain and T.ColourShift not in plain
+
+
+def _flat_scene(seed: int) -> dict:
+    """A 64x48 table at 1 m with a 0.1 m-tall opaque box and a glass cup (mask) that the
+    sensor lost (raw depth 0 there)."""
+    height, width = 48, 64
+    gt = np.full((height, width), 1.0, np.float32)
+    gt[10:22, 8:24] = 0.9          # the opaque box
+    gt[26:40, 36:52] = 0.92        # the glass cup
+    mask = np.zeros((height, width), bool)
+    mask[26:40, 36:52] = True
+    raw = np.where(mask, 0.0, gt).astype(np.float32)
+    rng = np.random.default_rng(seed)
+    return {"rgb": torch.from_numpy(rng.random((3, height, width)).astype(np.float32)),
+            "depth": torch.from_numpy(raw)[None], "depth_gt": torch.from_numpy(gt)[None],
+            "mask": torch.from_numpy(mask)[None],
+            "K": torch.tensor([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]),
+            "meta": {"source": "x.png", "index": 0, "epoch": 0}}
+
+
+def test_failure_swap_decouples_holes_from_the_glass() -> None:
+    item = _flat_scene(0)
+    mask = item["mask"][0].numpy()
+    box = np.zeros_like(mask)
+    box[10:22, 8:24] = True
+    on_box, through, share = [], [], []
+    for seed in range(40):
+        out = T.FailureSwap(1.0)(dict(item), np.random.default_rng(seed))
+        for key in ("rgb", "depth_gt", "mask", "K"):
+            assert torch.equal(out[key], item[key])
+        depth = out["depth"][0].numpy()
+        lost = (depth == 0) & ~mask
+        # false holes only where the raw depth was, and a share of the outside in range
+        share.append(lost.sum() / (~mask).sum())
+        assert np.array_equal(depth[~mask & ~lost], item["depth"][0].numpy()[~mask & ~lost])
+        on_box.append(lost[box].mean())
+        if (depth[mask] > 0).any():
+            # the one glass region is read through: the table's 1 m behind it, no holes
+            assert (depth[mask] > 0).all()
+            through.append(float(np.median(depth[mask])))
+    assert T.FALSE_HOLE_SHARE[0] - 0.01 <= min(share) and max(share) <= T.FALSE_HOLE_SHARE[1] + 0.01
+    # the box is 6% of the outside but draws far more than its share of the holes
+    assert np.mean(on_box) > 3 * np.mean(share)
+    # each glass region is read through with probability SEE_THROUGH_REGION_SHARE (0.5)
+    assert 10 <= len(through) <= 30
+    np.testing.assert_allclose(through, 1.0, atol=0.01)
+
+
+def test_failure_swap_off_and_rate() -> None:
+    item = _flat_scene(1)
+    assert T.FailureSwap(0.0)(dict(item), np.random.default_rng(0))["depth"] is item["depth"]
+    changed = sum(not torch.equal(T.FailureSwap(0.3)(dict(item), np.random.default_rng(s))
+                                  ["depth"], item["depth"]) for s in range(400))
+    # a frame is changed when either of two independent p=0.3 draws fires (the see-through
+    # one only when its region is chosen, half the time): 1 - 0.7 * (1 - 0.15) = 0.405
+    assert 0.33 < changed / 400 < 0.48  # binomial sd at n=400: 0.025
+    assert any(isinstance(t, T.FailureSwap)
+               for t in T.default_train_transform(failure_swap=0.5).transforms)
+    assert not any(isinstance(t, T.FailureSwap) for t in T.default_train_transform().transforms)
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        T.FailureSwap(-0.1)

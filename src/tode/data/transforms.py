@@ -79,6 +79,22 @@ PHOTO_CUTOUT_SIZE = (0.05, 0.2)
 #: white balance, as one), greyscale, blur, noise, JPEG, cutout
 PHOTO_PROBABILITIES = {"colour": 0.8, "grey": 0.1, "blur": 0.3, "noise": 0.4, "jpeg": 0.5,
                        "cutout": 0.2}
+#: :class:`FailureSwap`: the share of the frame outside the glass whose raw depth is
+#: zeroed (drawn uniformly), the blob field's coarse grid (one random value per this many
+#: pixels, smoothed up to the frame) and the share of glass regions read "through"
+FALSE_HOLE_SHARE = (0.02, 0.12)
+FALSE_HOLE_CELL_PX = 8
+#: false holes fall mostly on objects (where real sensors lose steel, foil, black plastic):
+#: a pixel whose GT is this much (metres) nearer than its box-filtered surroundings (this side,
+#: pixels) counts as object, and its blob score is raised by this many standard deviations
+OBJECT_HEIGHT_M = 0.01
+OBJECT_WINDOW_PX = 31
+OBJECT_HOLE_BONUS = 1.5
+SEE_THROUGH_REGION_SHARE = 0.5
+#: the see-through reading: the surroundings' depth inpainted (Navier-Stokes, this radius in
+#: pixels) into the glass, plus Gaussian noise of this sigma (metres)
+SEE_THROUGH_INPAINT_RADIUS = 5
+SEE_THROUGH_NOISE_M = 0.003
 #: the aspect ratio (width / height) of the streams users film with: RealSense D4xx and
 #: L515 colour at 1280x720 / 640x360, Azure Kinect colour at 1920x1080. Their frames are
 #: resized to the network's 4:3 size without keeping the aspect ratio (as the public
@@ -356,6 +372,72 @@ class ColourDropout:
         return item
 
 
+def _blob_field(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """Smooth random field (H, W) in float32: Gaussian values on a coarse grid of one per
+    :data:`FALSE_HOLE_CELL_PX` pixels, resized bicubically; its upper quantiles are blobs
+    of a few to a few tens of pixels, irregular as a sensor's holes on metal are."""
+    height, width = shape
+    coarse = rng.standard_normal((max(2, height // FALSE_HOLE_CELL_PX),
+                                  max(2, width // FALSE_HOLE_CELL_PX))).astype(np.float32)
+    return cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+
+
+class FailureSwap:
+    """The sensor's failures decoupled from the label, each with probability ``p`` per
+    frame (not in the paper): on a render every hole and see-through reading is glass, so a
+    mask head learns "the depth failed here" as its cue, and on real frames it marks steel,
+    foil and black plastic (which real sensors also lose) and misses glass the sensor reads.
+
+    - false holes: blobs covering a share :data:`FALSE_HOLE_SHARE` of the pixels outside
+      the transparent mask get raw depth 0 (mask and GT untouched: still not glass),
+      mostly on the opaque objects (:data:`OBJECT_HOLE_BONUS`);
+    - see-through: each connected glass region, with probability
+      :data:`SEE_THROUGH_REGION_SHARE`, gets the depth of its surroundings inpainted into
+      it (what a sensor reading the table through the glass returns) plus noise, and no
+      holes there (mask and GT untouched: still glass).
+
+    Only the raw depth changes; colour, GT, mask and K stay. Depths in metres, 0 = missing.
+    """
+
+    def __init__(self, p: float) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        self.p = p
+
+    def __repr__(self) -> str:
+        return f"FailureSwap(p={self.p})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        holes, see_through = rng.random() < self.p, rng.random() < self.p
+        mask = item["mask"][0].numpy()
+        if not holes and not (see_through and mask.any()):
+            return item
+        depth = item["depth"][0].numpy().copy()
+        if see_through and mask.any():
+            count, regions = cv2.connectedComponents(mask.astype(np.uint8))
+            chosen = np.flatnonzero(rng.random(count - 1) < SEE_THROUGH_REGION_SHARE) + 1
+            through = np.isin(regions, chosen)
+            surround = (depth > 0) & ~mask
+            if through.any() and surround.any():
+                unknown = (~surround).astype(np.uint8)
+                behind = cv2.inpaint(np.where(surround, depth, 0).astype(np.float32), unknown,
+                                     SEE_THROUGH_INPAINT_RADIUS, cv2.INPAINT_NS)
+                noise = rng.normal(0.0, SEE_THROUGH_NOISE_M, int(through.sum()))
+                depth[through] = np.maximum(behind[through] + noise, 0.0)
+        if holes:
+            outside = ~mask
+            field = _blob_field(depth.shape, rng)
+            gt = item["depth_gt"][0].numpy().astype(np.float32)
+            surroundings = cv2.blur(gt, (OBJECT_WINDOW_PX, OBJECT_WINDOW_PX))
+            field += OBJECT_HOLE_BONUS * float(field.std()) * (
+                (gt > 0) & (surroundings - gt > OBJECT_HEIGHT_M))
+            share = rng.uniform(*FALSE_HOLE_SHARE)
+            cut = np.quantile(field[outside], 1.0 - share) if outside.any() else np.inf
+            depth[outside & (field > cut)] = 0.0
+        item["depth"] = torch.from_numpy(depth.astype(np.float32))[None]
+        return item
+
+
 class AspectSquash:
     """With probability ``p``, the frame as a camera of aspect ratio ``aspect`` (width /
     height) would give it after the resize to this frame's size: a full-width band of
@@ -490,7 +572,8 @@ class InpaintEllipseDepth:
 
 def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
                             photometric: float = 0.0, colour_dropout: float = 0.0,
-                            aspect_squash: float = 0.0, colour_shift: int = 0) -> Compose:
+                            aspect_squash: float = 0.0, colour_shift: int = 0,
+                            failure_swap: float = 0.0) -> Compose:
     """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
     jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
     (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
@@ -498,8 +581,10 @@ def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
     ``aspect_squash`` > 0 first applies :class:`AspectSquash` with that probability,
     ``photometric`` > 0 then :class:`PhotometricAugment` at that strength; after the flips,
     ``colour_shift`` > 0 moves the colour by up to that many pixels
-    (:class:`ColourShift`), and ``colour_dropout`` > 0 ends with :class:`ColourDropout` at
-    that probability. At the defaults (0) the transform is exactly the authors'."""
+    (:class:`ColourShift`), ``failure_swap`` > 0 adds :class:`FailureSwap` (the raw depth's
+    failures decoupled from the label) at that probability, and ``colour_dropout`` > 0 ends
+    with :class:`ColourDropout` at that probability. At the defaults (0) the transform is
+    exactly the authors'."""
     colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
                                              [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
                          p=COLOUR_PROBABILITY)
@@ -510,6 +595,8 @@ def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
         steps.insert(0, AspectSquash(aspect_squash))
     if colour_shift > 0:
         steps.append(ColourShift(colour_shift))
+    if failure_swap > 0:
+        steps.append(FailureSwap(failure_swap))
     if colour_dropout > 0:
         steps.append(ColourDropout(colour_dropout))
     if depth_augmentation:

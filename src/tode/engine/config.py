@@ -123,6 +123,10 @@ class DataConfig:
     #: the network size, as in captures whose depth is not registered to the colour
     #: (``tode.data.transforms.ColourShift``); 0 = off
     colour_shift: int = 0
+    #: with ``augment``, the probability of each of the raw depth's two decoupled failures
+    #: (false holes on opaque surfaces, see-through readings on glass;
+    #: ``tode.data.transforms.FailureSwap``) on a training frame; 0 = off
+    failure_swap: float = 0.0
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -329,6 +333,8 @@ def _validate(config: TrainConfig) -> None:
         raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
     if not 0.0 <= data.colour_dropout <= 1.0:
         raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
+    if not 0.0 <= data.failure_swap <= 1.0:
+        raise bad("data.failure_swap", f"{data.failure_swap} is not in [0, 1]")
     if not 0.0 <= data.aspect_squash <= 1.0:
         raise bad("data.aspect_squash", f"{data.aspect_squash} is not in [0, 1]")
     if data.colour_shift < 0:

@@ -31,7 +31,8 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
                                          photometric=data.photometric,
                                          colour_dropout=data.colour_dropout,
                                          aspect_squash=data.aspect_squash,
-                                         colour_shift=data.colour_shift)
+                                         colour_shift=data.colour_shift,
+                                         failure_swap=data.failure_swap)
                  if (train and data.augment) else None)
     try:
         dataset: Dataset = open_dataset(
