@@ -341,3 +341,65 @@ def test_a_float64_model_runs_in_float64() -> None:
     with torch.no_grad():
         out = model(rgb, depth)
     assert out.dtype == torch.float64 and out.shape == (1, 2, 32, 32)
+
+
+#: a student's widths (issue #34 item 4): half-width decoder, 16-channel first stage, two
+#: blocks a stage
+STUDENT = {"embed_dim": 16, "depths": [2, 2, 2, 2], "num_heads": [2, 4, 8, 16],
+           "decoder_channels": [64, 64, 64, 32], "head_channels": 32, "mask_head_channels": 16}
+
+
+def _swin_block_params(dim: int, heads: int, window: int = 7, mlp: int = 4) -> int:
+    """One Swin block's parameters: 2 LayerNorms, qkv and proj Linears, the relative
+    position table ((2w-1)^2 x heads), and the MLP's two Linears."""
+    return (2 * 2 * dim + (dim * 3 * dim + 3 * dim) + (dim * dim + dim)
+            + (2 * window - 1) ** 2 * heads + (dim * mlp * dim + mlp * dim)
+            + (mlp * dim * dim + dim))
+
+
+def test_width_and_depth_options_build_the_encoder_and_decoder_they_name() -> None:
+    model = build_model("tode", **STUDENT).eval()
+    assert model.encoder.dims == (16, 32, 64, 128)
+    assert [len(stage.blocks) for stage in model.encoder.layers] == [2, 2, 2, 2]
+    # the encoder's parameters counted from the Swin definition: patch embedding (conv 2x2
+    # over 4 channels + its LayerNorm), the blocks, and each patch merging (LayerNorm over 4C,
+    # Linear 4C -> 2C without bias)
+    dims, expected = (16, 32, 64, 128), 4 * 16 * 2 * 2 + 16 + 2 * 16
+    for stage, (dim, heads) in enumerate(zip(dims, STUDENT["num_heads"], strict=True)):
+        if stage:
+            expected += 2 * 4 * dims[stage - 1] + 4 * dims[stage - 1] * dim
+        expected += 2 * _swin_block_params(dim, heads)
+    assert sum(p.numel() for p in model.encoder.parameters()) == expected
+    rgb, depth = _inputs(1, 72, 100)
+    with torch.no_grad():
+        features = model.decoder(*model.encoder(torch.cat([rgb, depth], 1)[..., :64, :96]))
+    assert features.shape == (1, 32, 64, 96)
+    assert model(rgb, depth).shape == (1, 1, 72, 100)
+    # the paper's widths stay the default
+    assert sum(p.numel() for p in build_model("tode", embed_dim=24).parameters()) \
+        == EXPECTED_PARAMS
+
+
+def test_a_student_with_a_mask_head_round_trips_through_its_checkpoint(tmp_path) -> None:
+    from tode.models import load_checkpoint, save_checkpoint
+
+    model = build_model("tode", mask_head=True, mask_head_inputs="pyramid+input",
+                        residual="filled-smooth", **STUDENT).eval()
+    assert model.mask_final.logit_conv.in_channels == 16
+    save_checkpoint(model, tmp_path / "student.safetensors")
+    loaded = load_checkpoint(tmp_path / "student.safetensors")
+    rgb, depth = _inputs(1, 48, 64)
+    with torch.no_grad():
+        assert torch.equal(model(rgb, depth), loaded(rgb, depth))
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ({"depths": [2, 2, 2]}, "depths must be 4 positive"),
+    ({"num_heads": [3, 6, 12, 0]}, "num_heads must be 4 positive"),
+    ({"decoder_channels": [64, 64, 64]}, "decoder_channels must be 4"),
+    ({"embed_dim": 20}, "stage 1's 20 channels .* not divisible by its 3 heads"),
+    ({"head_channels": 0}, "must be positive"),
+])
+def test_bad_widths_raise_one_line_value_errors(options: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        build_model("tode", **options)

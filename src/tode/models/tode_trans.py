@@ -8,6 +8,7 @@ Module and parameter names follow the authors' checkpoints (``encoder.``,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, Literal, get_args
 
 import torch
@@ -32,9 +33,17 @@ from tode.models.swin import SwinEncoder, init_linear_and_norm
 #: the last conv's weights are scaled by this when ``init_depth`` is set, so the network
 #: starts as a near-constant map of ``init_depth`` metres
 HEAD_INIT_SCALE = 1e-2
-#: output channels of the four decoder blocks, deepest first
+#: the paper's widths and depths (the defaults of :class:`TodeTrans`): the Swin encoder's
+#: first-stage channels (doubled at each of its four stages), blocks and attention heads
+#: per stage, the output channels of the four decoder blocks (deepest first) and the depth
+#: head's hidden channels
+EMBED_DIM = 24
+SWIN_DEPTHS = (2, 2, 6, 2)
+SWIN_HEADS = (3, 6, 12, 24)
 DECODER_CHANNELS = (128, 128, 128, 64)
 HEAD_CHANNELS = 64
+#: stages of the encoder and blocks of the decoder (one skip per stage)
+STAGES = 4
 #: hidden channels of the transparency (mask) head
 MASK_HEAD_CHANNELS = 32
 #: the submodule holding the transparency head (its weights are the keys ``mask_final.*``)
@@ -65,6 +74,23 @@ MASK_HEAD_INPUTS: tuple[str, ...] = get_args(MaskHeadInputs)
 PYRAMID_CHANNELS = 64
 #: ``pyramid+input``: channels of the input branch's convs at full and at half size
 INPUT_BRANCH_CHANNELS = (16, 32)
+
+
+def _check_widths(embed_dim: int, depths: Sequence[int], num_heads: Sequence[int],
+                  decoder_channels: Sequence[int], head_channels: int) -> None:
+    """ValueError naming the first width or depth option that cannot build a network."""
+    for name, values in (("depths", depths), ("num_heads", num_heads),
+                         ("decoder_channels", decoder_channels)):
+        if len(values) != STAGES or any(int(v) < 1 for v in values):
+            raise ValueError(f"{name} must be {STAGES} positive integers, got {list(values)}")
+    if embed_dim < 1 or head_channels < 1:
+        raise ValueError(f"embed_dim and the head channels must be positive, got "
+                         f"{embed_dim} and {head_channels}")
+    for stage, heads in enumerate(num_heads):
+        dim = embed_dim * 2**stage
+        if dim % heads:
+            raise ValueError(f"stage {stage + 1}'s {dim} channels (embed_dim {embed_dim} "
+                             f"x {2**stage}) are not divisible by its {heads} heads")
 
 
 def _eps(bn_eps: BnEps, slip_channels: int | None = None) -> float:
@@ -123,10 +149,11 @@ class DecoderBlock(nn.Module):
 class Decoder(nn.Module):
     """Four decoder blocks; skips are concatenated before blocks 2-4."""
 
-    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps) -> None:
+    def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps,
+                 channels: Sequence[int] = DECODER_CHANNELS) -> None:
         super().__init__()
         c1, c2, c3, c4 = encoder_dims
-        o1, o2, o3, o4 = DECODER_CHANNELS
+        o1, o2, o3, o4 = channels
         self.up1 = DecoderBlock(c4, o1, bn_eps)
         self.up2 = DecoderBlock(o1 + c3, o2, bn_eps)
         self.up3 = DecoderBlock(o2 + c2, o3, bn_eps)
@@ -134,7 +161,8 @@ class Decoder(nn.Module):
 
     def forward(self, f1: torch.Tensor, f2: torch.Tensor, f3: torch.Tensor, f4: torch.Tensor
                 ) -> torch.Tensor:
-        """Stage features (fused where fusion is on; f1 always unfused) -> (N,64,H,W)."""
+        """Stage features (fused where fusion is on; f1 always unfused) -> (N,C,H,W), C
+        the last block's channels (64 in the paper)."""
         x = self.up1(f4)
         x = self.up2(torch.cat([x, f3], dim=1))
         x = self.up3(torch.cat([x, f2], dim=1))
@@ -155,7 +183,8 @@ class MaskPyramidHead(nn.Module):
     """
 
     def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps,
-                 input_channels: int = 0) -> None:
+                 input_channels: int = 0, decoder_channels: int = DECODER_CHANNELS[-1],
+                 channels: int = MASK_HEAD_CHANNELS) -> None:
         super().__init__()
         eps = _eps(bn_eps)
         self.lateral = nn.ModuleList(nn.Conv2d(dim, PYRAMID_CHANNELS, 1) for dim in encoder_dims)
@@ -172,16 +201,15 @@ class MaskPyramidHead(nn.Module):
             self.branch_half = nn.Sequential(_conv_bn_relu(full, half, eps, 2),
                                              _conv_bn_relu(half, half, eps, 1))
         self.mid = nn.Sequential(
-            nn.Conv2d(PYRAMID_CHANNELS + half, MASK_HEAD_CHANNELS, 3, padding=1),
-            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=eps),
+            nn.Conv2d(PYRAMID_CHANNELS + half, channels, 3, padding=1),
+            nn.BatchNorm2d(channels, eps=eps),
             nn.ReLU(),
         )
         self.fine = nn.Sequential(
-            nn.Conv2d(MASK_HEAD_CHANNELS + DECODER_CHANNELS[-1] + full, MASK_HEAD_CHANNELS, 3,
-                      padding=1),
-            nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=eps),
+            nn.Conv2d(channels + decoder_channels + full, channels, 3, padding=1),
+            nn.BatchNorm2d(channels, eps=eps),
             nn.ReLU(),
-            nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
+            nn.Conv2d(channels, 1, 1),
         )
 
     @property
@@ -191,9 +219,10 @@ class MaskPyramidHead(nn.Module):
 
     def forward(self, features: torch.Tensor, stages: tuple[torch.Tensor, ...],
                 x: torch.Tensor | None = None) -> torch.Tensor:
-        """features (N,64,H,W) the decoder's last; stages the encoder's (fused) stage
-        features, (N,C_i,H/2^i,W/2^i) for i = 1..4; x (N,C,H,W) the network's input, read
-        by the input branch (when built with ``input_channels``) -> the logit (N,1,H,W)."""
+        """features (N,C,H,W) the decoder's last (``decoder_channels``); stages the
+        encoder's (fused) stage features, (N,C_i,H/2^i,W/2^i) for i = 1..4; x (N,C,H,W) the
+        network's input, read by the input branch (when built with ``input_channels``) ->
+        the logit (N,1,H,W)."""
         top = self.lateral[-1](stages[-1])
         for lateral, stage in zip(self.lateral[-2::-1], stages[-2::-1], strict=True):
             top = lateral(stage) + F.interpolate(top, size=stage.shape[-2:], mode="nearest")
@@ -233,7 +262,7 @@ class TodeTrans(nn.Module):
         fusion: use the feature fusion chain (False = the paper's "w/o FFM" ablation).
         inputs: "rgbd", or "rgb" / "depth" alone (the paper's modality ablation); the
             encoder's input channels follow.
-        drop_path_rate: stochastic depth, linear over the 12 Swin blocks.
+        drop_path_rate: stochastic depth, linear over the Swin blocks.
         pad_mode: how inputs are padded (bottom/right) up to a multiple of 16 pixels:
             "replicate" (edges), "zeros", "reflect" or "circular" (``nn.Conv2d``'s names).
         init_depth: metres the untrained network outputs everywhere (the last conv's
@@ -270,6 +299,15 @@ class TodeTrans(nn.Module):
             with the depth network (:class:`~tode.models.mask_unet.MaskUNetHead`); or
             "unet+features": that U-Net with the encoder's first three stage features
             added into its encoder.
+        embed_dim, depths, num_heads: the Swin encoder's first-stage channels (doubled at
+            each stage), and its blocks and attention heads per stage (four stages each;
+            every stage's channels divisible by its heads). The defaults are the paper's;
+            smaller ones make a faster student network (not in the paper; the authors'
+            weights need the defaults).
+        decoder_channels: the output channels of the four decoder blocks, deepest first;
+            head_channels: the depth head's hidden channels. Defaults the paper's.
+        mask_head_channels: the hidden channels of the "features" and "pyramid" heads
+            (:data:`MASK_HEAD_CHANNELS` by default; the U-Net has its own widths).
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -278,9 +316,16 @@ class TodeTrans(nn.Module):
     def __init__(self, bn_eps: BnEps = "standard", fusion: bool = True, inputs: Inputs = "rgbd",
                  drop_path_rate: float = 0.1, pad_mode: str = "replicate",
                  init_depth: float | None = 1.0, residual: Residual = False,
-                 mask_head: bool = False, mask_head_inputs: MaskHeadInputs = "features"
-                 ) -> None:
+                 mask_head: bool = False, mask_head_inputs: MaskHeadInputs = "features",
+                 embed_dim: int = EMBED_DIM, depths: Sequence[int] = SWIN_DEPTHS,
+                 num_heads: Sequence[int] = SWIN_HEADS,
+                 decoder_channels: Sequence[int] = DECODER_CHANNELS,
+                 head_channels: int = HEAD_CHANNELS,
+                 mask_head_channels: int = MASK_HEAD_CHANNELS) -> None:
         super().__init__()
+        _check_widths(embed_dim, depths, num_heads, decoder_channels,
+                      min(head_channels, mask_head_channels))
+        decoder_channels = tuple(int(c) for c in decoder_channels)
         if residual not in RESIDUAL_MODES:
             raise ValueError(f"residual must be one of {RESIDUAL_MODES}, got {residual!r}")
         if inputs not in INPUT_CHANNELS:
@@ -296,14 +341,16 @@ class TodeTrans(nn.Module):
         self.residual = residual
         self.fusion = fusion
         self.pad_mode = check_pad_mode(pad_mode)
-        self.encoder = SwinEncoder(in_chans=INPUT_CHANNELS[inputs], drop_path_rate=drop_path_rate)
+        self.encoder = SwinEncoder(in_chans=INPUT_CHANNELS[inputs], embed_dim=embed_dim,
+                                   depths=tuple(depths), num_heads=tuple(num_heads),
+                                   drop_path_rate=drop_path_rate)
         self.fuse = FusionGate()
-        self.decoder = Decoder(self.encoder.dims, bn_eps)
+        self.decoder = Decoder(self.encoder.dims, bn_eps, decoder_channels)
         self.final = nn.Sequential(
-            nn.Conv2d(DECODER_CHANNELS[-1], HEAD_CHANNELS, 3, padding=1),
-            nn.BatchNorm2d(HEAD_CHANNELS, eps=_eps(bn_eps, slip_channels=HEAD_CHANNELS)),
+            nn.Conv2d(decoder_channels[-1], head_channels, 3, padding=1),
+            nn.BatchNorm2d(head_channels, eps=_eps(bn_eps, slip_channels=head_channels)),
             nn.ReLU(),
-            nn.Conv2d(HEAD_CHANNELS, 1, 3, padding=1),
+            nn.Conv2d(head_channels, 1, 3, padding=1),
             nn.ReLU(),
         )
         #: the network's heads (:mod:`tode.models.heads`), declared once
@@ -316,15 +363,16 @@ class TodeTrans(nn.Module):
                                            stage_dims=stage_dims)
         elif self.mask_head and mask_head_inputs in ("pyramid", "pyramid+input"):
             branch = INPUT_CHANNELS[inputs] if mask_head_inputs == "pyramid+input" else 0
-            self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps, branch)
+            self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps, branch,
+                                              decoder_channels[-1], mask_head_channels)
         elif self.mask_head:
             # the input's channels and the one of the depth head's output
             extra = INPUT_CHANNELS[inputs] + 1 if mask_head_inputs == "features+input" else 0
             self.mask_final = nn.Sequential(
-                nn.Conv2d(DECODER_CHANNELS[-1] + extra, MASK_HEAD_CHANNELS, 3, padding=1),
-                nn.BatchNorm2d(MASK_HEAD_CHANNELS, eps=_eps(bn_eps)),
+                nn.Conv2d(decoder_channels[-1] + extra, mask_head_channels, 3, padding=1),
+                nn.BatchNorm2d(mask_head_channels, eps=_eps(bn_eps)),
                 nn.ReLU(),
-                nn.Conv2d(MASK_HEAD_CHANNELS, 1, 1),
+                nn.Conv2d(mask_head_channels, 1, 1),
             )
         self.apply(_init_weights)
         if init_depth is not None:
