@@ -370,3 +370,80 @@ def test_fine_tuning_into_a_head_allows_the_heads_own_options_only() -> None:
                                    "mask_head_inputs": "features+input"})
     assert not adds_mask_head(source, {**source, "mask_head_inputs": "features+input"})
     assert not adds_mask_head(source, {"name": "tode", "residual": "raw", "mask_head": True})
+
+
+#: a student's widths: every stage narrower and shallower than the paper's network
+STUDENT_WIDTHS = {"embed_dim": 8, "depths": [1, 1, 1, 1], "num_heads": [1, 2, 4, 8],
+                  "decoder_channels": [16, 16, 16, 8], "head_channels": 8,
+                  "mask_head_channels": 8}
+
+
+def _teacher(path: Path, size: tuple[int, int] = SIZE) -> torch.nn.Module:
+    """A random network with the head, saved at ``path`` with the fixture's preprocessing."""
+    from tode.data.preprocess import Preprocessing
+    from tode.models import build_model, save_checkpoint
+
+    torch.manual_seed(5)
+    teacher = build_model("tode", mask_head=True, init_depth=0.9).eval()
+    save_checkpoint(teacher, path, Preprocessing(size=size, depth_range=(0.3, 1.5),
+                                                 rgb_resize="area"))
+    return teacher
+
+
+def test_distillation_moves_the_student_to_the_teacher_and_saves_the_student_alone(
+        tmp_path: Path, fixture_root: Path) -> None:
+    """With the labels' weight 0 the student learns the teacher's outputs: its distance to
+    them falls; the checkpoint holds the student's weights only."""
+    from tode.data import collate, open_dataset
+    from tode.engine.train import build_module
+    from tode.models import split_output
+
+    teacher = _teacher(tmp_path / "teacher.safetensors")
+    raw = _head_config(tmp_path / "run")
+    raw["model"]["options"] |= STUDENT_WIDTHS
+    raw["trainer"] |= {"epochs": 6, "max_steps": 12, "val_every_n_epochs": 6}
+    raw["data"]["augment"] = False
+    raw["optim"] = {"lr": 3e-3, "weight_decay": 0.0}
+    raw["distill"] = {"teacher": str(tmp_path / "teacher.safetensors"), "label_weight": 0.0}
+    config = config_from_dict(raw)
+    frames = open_dataset("transcg", fixture_root, "train", size=SIZE, camera="d435",
+                          depth_range=(0.3, 1.5), mask_policy="objects")
+    batch = collate([frames[i] for i in range(len(frames))])
+    with torch.no_grad():
+        t_depth, t_logit = split_output(teacher(batch["rgb"], batch["depth"]))
+
+    def distance(student: torch.nn.Module) -> tuple[float, float]:
+        with torch.no_grad():
+            depth, logit = split_output(student.eval()(batch["rgb"], batch["depth"]))
+        return ((depth - t_depth).abs().mean().item(),
+                (torch.sigmoid(logit) - torch.sigmoid(t_logit)).abs().mean().item())
+
+    torch.manual_seed(config.seed)
+    before = distance(build_module(config).model)
+    result = train(config, {"fixture": fixture_root}, progress=False)
+    student = load_checkpoint(result.last_checkpoint)
+    after = distance(student)
+    assert after[0] < 0.5 * before[0] and after[1] < before[1]
+    state = _ckpt(result.last_checkpoint)["state_dict"]
+    assert set(state) == {f"model.{key}" for key in student.state_dict()}
+    header = (tmp_path / "run" / "csv" / "version_0" / "metrics.csv").read_text().split("\n")[0]
+    assert "train/distill_depth_step" in header and "train/distill_mask_step" in header
+
+
+def test_a_teacher_of_another_preprocessing_or_without_a_head_is_refused(
+        tmp_path: Path) -> None:
+    from tode.engine.train import build_module
+    from tode.models import build_model, save_checkpoint
+
+    _teacher(tmp_path / "wide.safetensors", size=(96, 64))
+    raw = _head_config(tmp_path / "run")
+    raw["distill"] = {"teacher": str(tmp_path / "wide.safetensors")}
+    with pytest.raises(InputError, match=r"wide\.safetensors: the teacher was trained with"):
+        build_module(config_from_dict(raw))
+    headless = build_model("tode")
+    save_checkpoint(headless, tmp_path / "headless.safetensors",
+                    build_module(config_from_dict(_head_config(tmp_path / "x"))).model
+                    .preprocessing)
+    raw["distill"] = {"teacher": str(tmp_path / "headless.safetensors")}
+    with pytest.raises(InputError, match="has no transparency head"):
+        build_module(config_from_dict(raw))

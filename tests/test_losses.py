@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from tode.geometry import normals_from_depth
-from tode.losses import DEFAULT_BETA, UNMASKED_WEIGHT, TodeLoss
+from tode.losses import DEFAULT_BETA, UNMASKED_WEIGHT, DistillLoss, TodeLoss
 from tode.metrics import frame_metrics
 
 K = torch.tensor([[200.0, 0.0, 31.5], [0.0, 200.0, 23.5], [0.0, 0.0, 1.0]])
@@ -140,3 +140,52 @@ def test_mask_term_gradient_reaches_the_logit_and_needs_one() -> None:
         loss(gt, gt, mask, K)
     with pytest.raises(ValueError, match="mask_weight"):
         TodeLoss(mask_weight=-1.0)
+
+
+def test_distill_loss_scores_the_student_against_the_teacher() -> None:
+    """Depth: per-image RMSE against the teacher's depth (mask + 0.01 x every pixel, the
+    frame's invalid GT included: the teacher predicts there); mask: cross-entropy against
+    the teacher's probability over the valid GT, computed here by hand."""
+    gt, mask = _scene()
+    gt[:, :, :4] = 0.0
+    g = torch.Generator().manual_seed(2)
+    teacher = gt.clone()
+    teacher[:, :, :4] = 0.7  # the teacher's depth where the label has none
+    pred = teacher + 0.01 * torch.randn(gt.shape, generator=g)
+    logit, t_logit = torch.randn(gt.shape, generator=g), torch.randn(gt.shape, generator=g)
+    weights = {"depth_weight": 0.5, "mask_weight": 2.0}
+    out = DistillLoss("rmse", beta=0.0, **weights)(pred, logit, teacher, t_logit, mask, gt, K)
+    sq = (pred - teacher).double().square()
+
+    def rmse(region: torch.Tensor) -> float:
+        return float(sum((sq[i][region[i]].mean() + 1e-8).sqrt() for i in range(2)) / 2)
+
+    depth = rmse(mask) + UNMASKED_WEIGHT * rmse(torch.ones_like(mask))
+    assert out["depth"].item() == pytest.approx(depth, rel=1e-5)
+    valid = gt >= 0.01
+    s, p = torch.sigmoid(logit[valid].double()), torch.sigmoid(t_logit[valid].double())
+    bce = -(p * s.log() + (1 - p) * (1 - s).log()).mean().item()
+    assert out["mask"].item() == pytest.approx(bce, rel=1e-5)
+    assert out["loss"].item() == pytest.approx(0.5 * depth + 2.0 * bce, rel=1e-5)
+
+
+def test_distill_loss_gradient_vanishes_at_the_teacher_and_needs_the_logits() -> None:
+    gt, mask = _scene()
+    t_logit = torch.randn(gt.shape, generator=torch.Generator().manual_seed(3))
+    pred = gt.clone().requires_grad_(True)
+    logit = t_logit.clone().requires_grad_(True)
+    loss = DistillLoss("rmse", dice_weight=1.0)
+    loss(pred, logit, gt, t_logit, mask, gt, K)["loss"].backward()
+    # the cross-entropy's gradient is sigmoid(logit) - p = 0; the RMSE's is 0 at 0 error;
+    # only the soft Dice, not minimal at a soft target, still pulls the logit
+    assert pred.grad.abs().max().item() < 1e-6
+    bce_only = t_logit.clone().requires_grad_(True)
+    DistillLoss("rmse")(gt, bce_only, gt, t_logit, mask, gt, K)["loss"].backward()
+    assert bce_only.grad.abs().max().item() < 1e-9
+    moved = (t_logit + 1.0).requires_grad_(True)
+    DistillLoss("rmse")(gt, moved, gt, t_logit, mask, gt, K)["loss"].backward()
+    assert (moved.grad > 0).all()  # every logit above the teacher's is pushed down
+    with pytest.raises(ValueError, match="logits of both"):
+        DistillLoss()(gt, None, gt, t_logit, mask, gt, K)
+    depth_only = DistillLoss(mask_weight=0.0)(gt, None, gt, None, mask, gt, K)
+    assert depth_only["mask"].item() == 0.0

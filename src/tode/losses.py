@@ -16,6 +16,9 @@ empty set are 0, so the loss stays finite on frames with no transparent pixel or
 GT. BCE is the mean binary cross-entropy of the transparency logit against the mask over
 the valid pixels (not in the paper; off with ``mask_weight`` 0, the default, which leaves
 the other terms exactly as they are).
+
+:class:`DistillLoss` is the same loss with a teacher network's outputs as the targets
+(knowledge distillation of a smaller student; not in the paper).
 """
 
 from __future__ import annotations
@@ -147,7 +150,8 @@ class TodeLoss(nn.Module):
     def segmentation(self, logit: torch.Tensor, mask: torch.Tensor, gt: torch.Tensor
                      ) -> tuple[torch.Tensor, torch.Tensor]:
         """The segmentation terms alone: logit (N,1,H,W) the transparency logit, mask
-        (N,1,H,W) bool, gt (N,1,H,W) metres (its valid pixels are the ones scored) ->
+        (N,1,H,W) bool, or probabilities in [0, 1] as soft targets (a teacher's), gt
+        (N,1,H,W) metres (its valid pixels are the ones scored) ->
         (the term added to the loss, ``mask_weight`` x BCE + ``dice_weight`` x (1 - Dice);
         the same terms unweighted, BCE [+ (1 - Dice)], for logging)."""
         valid = torch.nan_to_num(gt, nan=0.0, posinf=0.0, neginf=0.0) >= MIN_GT_DEPTH
@@ -166,3 +170,61 @@ class TodeLoss(nn.Module):
             weighted = weighted + self.dice_weight * dice
             plain = plain + dice
         return weighted, plain
+
+
+class DistillLoss(nn.Module):
+    """A student network's loss against a teacher's outputs on the same input:
+
+        loss = depth_weight * (D_t + beta * Nrm_t)
+               + mask_weight * BCE(logit, sigmoid(teacher_logit)) [+ dice_weight * (1 - Dice)]
+
+    with D_t and Nrm_t :class:`TodeLoss`'s depth and normal terms with the teacher's depth
+    as the target (its transparent-mask terms over the frame's mask, the rest over every
+    pixel the teacher predicts), and the segmentation terms against the teacher's
+    probability as a soft target over the pixels with valid GT, as the label's are. The
+    gradient of each term vanishes where the student matches the teacher.
+
+    Args:
+        depth_loss, beta: as :class:`TodeLoss`'s.
+        depth_weight: weight of the depth and normal terms.
+        mask_weight, dice_weight: weights of the soft-target cross-entropy and soft Dice
+            (0 = off; > 0 needs both networks' transparency logits).
+    """
+
+    def __init__(self, depth_loss: DepthLoss = "rmse", beta: float = DEFAULT_BETA,
+                 depth_weight: float = 1.0, mask_weight: float = 1.0,
+                 dice_weight: float = 0.0) -> None:
+        super().__init__()
+        if not depth_weight >= 0:
+            raise ValueError(f"depth_weight must be >= 0, got {depth_weight!r}")
+        self.depth_weight = depth_weight
+        self.depth_terms = TodeLoss(depth_loss, beta)
+        self.mask_terms = TodeLoss(depth_loss, beta, mask_weight=mask_weight,
+                                   dice_weight=dice_weight)
+
+    @property
+    def uses_mask(self) -> bool:
+        """Whether a segmentation term is on (the logits are then needed)."""
+        return bool(self.mask_terms.mask_weight or self.mask_terms.dice_weight)
+
+    def forward(self, pred: torch.Tensor, logit: torch.Tensor | None,
+                teacher_depth: torch.Tensor, teacher_logit: torch.Tensor | None,
+                mask: torch.Tensor, gt: torch.Tensor, K: torch.Tensor
+                ) -> dict[str, torch.Tensor]:
+        """pred, teacher_depth (N,1,H,W) metres; logit, teacher_logit (N,1,H,W) or None;
+        mask (N,1,H,W) bool, the frame's transparent mask; gt (N,1,H,W) metres, the
+        frame's GT (its valid pixels are the ones the segmentation terms score); K (N,3,3)
+        pixels. Returns {"loss", "depth", "normal", "mask"} (scalars; "depth", "normal"
+        and "mask" unweighted, "mask" 0 when off)."""
+        terms = self.depth_terms(pred, teacher_depth.detach(), mask, K)
+        loss = self.depth_weight * terms["loss"]
+        seg = torch.zeros((), device=pred.device, dtype=pred.dtype)
+        if self.uses_mask:
+            if logit is None or teacher_logit is None:
+                raise ValueError("the mask terms of distillation need the transparency "
+                                 "logits of both the student and the teacher")
+            weighted, seg = self.mask_terms.segmentation(
+                logit, torch.sigmoid(teacher_logit.detach()), gt)
+            loss = loss + weighted
+        return {"loss": loss, "depth": terms["depth"], "normal": terms["normal"],
+                "mask": seg.detach()}

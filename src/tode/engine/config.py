@@ -178,6 +178,27 @@ class TrainerConfig:
 
 
 @dataclass
+class DistillConfig:
+    """Knowledge distillation: the network trained to match a teacher's outputs as well
+    as the labels (:class:`tode.losses.DistillLoss`; a smaller student of a shipped
+    model). Off unless ``teacher`` is set."""
+
+    #: the teacher: a checkpoint path or a bundled model's name (``tode-synth-160-mask``);
+    #: frozen, in eval mode, never saved with the student; its preprocessing must be the
+    #: config's
+    teacher: str | None = None
+    #: weight of the depth and normal terms against the teacher's depth
+    depth_weight: float = 1.0
+    #: weights of the soft-target cross-entropy and soft Dice against the teacher's
+    #: transparency probability (both networks need a head when > 0)
+    mask_weight: float = 1.0
+    dice_weight: float = 0.0
+    #: weight of the usual loss against the labels (``loss``) beside them; 0 = the
+    #: teacher alone
+    label_weight: float = 1.0
+
+
+@dataclass
 class EvalConfig:
     """How validation scores the model."""
 
@@ -199,6 +220,7 @@ class TrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
 
 
 #: the validation scores ``trainer.monitor`` may name, each with the direction that is better
@@ -382,9 +404,29 @@ def _validate(config: TrainConfig) -> None:
     if (config.loss.mask_weight > 0 or config.loss.dice_weight > 0
             or trainer.monitor in MASK_MONITORS):
         _check_object_masks(config.data, bad)
+    _check_distill(config.distill, mask_head, bad)
     if config.model.train_only is not None and not config.model.train_only:
         raise bad("model.train_only", "is empty: name the submodules to train, or leave "
                   "the key out to train the whole network")
+
+
+def _check_distill(distill: DistillConfig, mask_head: bool,
+                   bad: Callable[[str, str], InputError]) -> None:
+    """The distillation weights: non-negative, one of them on, mask terms only with a head."""
+    weights = {key: getattr(distill, key) for key in
+               ("depth_weight", "mask_weight", "dice_weight", "label_weight")}
+    for key, weight in weights.items():
+        if not weight >= 0:
+            raise bad(f"distill.{key}", f"must be >= 0, got {weight}")
+    if distill.teacher is None:
+        return
+    if not any(weights.values()):
+        raise bad("distill", "every weight is 0: nothing would be trained")
+    for key in ("mask_weight", "dice_weight"):
+        if weights[key] > 0 and not mask_head:
+            raise bad(f"distill.{key}", f"{weights[key]} trains a transparency head, but "
+                      f"the model has none (set model.options.{MASK_HEAD_OPTION}: true, or "
+                      f"distill.{key}: 0)")
 
 
 def _check_object_masks(data: DataConfig, bad: Callable[[str, str], InputError]) -> None:

@@ -22,9 +22,9 @@ from torchmetrics.classification import BinaryAveragePrecision
 
 from tode.data.preprocess import Preprocessing
 from tode.errors import InputError
-from tode.losses import TodeLoss
+from tode.losses import DEFAULT_BETA, DistillLoss, TodeLoss
 from tode.metrics import METRIC_KEYS, DepthMetrics, MaskMetrics, scored_mask_probabilities
-from tode.models import build_model, split_output
+from tode.models import build_model, load_checkpoint, split_output
 from tode.models.heads import has_mask_head
 from tode.models.tode_trans import MASK_HEAD_MODULE
 
@@ -54,15 +54,24 @@ class TodeModule(L.LightningModule):
         train_only: names of the network's submodules to train (e.g. ``["mask_final"]``);
             the rest is frozen: no gradient, no weight decay, and its BatchNorm layers
             stay in eval mode, so their running statistics do not move. None trains all.
+        distill: knowledge distillation, as ``tode.engine.config.DistillConfig`` holds it
+            ({"teacher", "depth_weight", "mask_weight", "dice_weight", "label_weight"}):
+            each training step adds :class:`~tode.losses.DistillLoss` against the
+            teacher's outputs on the same batch to ``label_weight`` x the usual loss.
+            The teacher is frozen and in eval mode, and is not a submodule: it is not in
+            the checkpoints. None: off. Validation scores the labels only.
 
     Raises:
-        InputError: a ``train_only`` name is not a submodule of the network.
+        InputError: a ``train_only`` name is not a submodule of the network; the teacher
+            cannot be loaded, was trained with another preprocessing, or lacks the
+            transparency head its mask terms need.
     """
 
     def __init__(self, model: dict[str, Any], preprocessing: dict[str, Any],
                  loss: dict[str, Any], optim: dict[str, Any], schedule: dict[str, Any],
                  protocol: str = "transcg", config: dict[str, Any] | None = None,
-                 train_only: list[str] | None = None) -> None:
+                 train_only: list[str] | None = None,
+                 distill: dict[str, Any] | None = None) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.model = build_model(**model)
@@ -82,8 +91,32 @@ class TodeModule(L.LightningModule):
             self._freeze_all_but(train_only)
         # only a head that reads the network's input alone is trained: the depth network's
         # forward pass changes no loss term that has a gradient, so training steps skip it
-        self.head_only = (train_only == [MASK_HEAD_MODULE]
+        self.head_only = (train_only == [MASK_HEAD_MODULE] and distill is None
                           and getattr(self.model, "mask_head_reads_input_only", False))
+        self.label_weight = 1.0 if distill is None else float(distill["label_weight"])
+        self.distill_fn = None if distill is None else DistillLoss(
+            loss.get("depth_loss", "l1"), loss.get("beta", DEFAULT_BETA),
+            depth_weight=distill["depth_weight"], mask_weight=distill["mask_weight"],
+            dice_weight=distill["dice_weight"])
+        # held in a list, not as a submodule: its weights stay out of the state dict, the
+        # checkpoints and the optimizer
+        self._teacher: list[torch.nn.Module] = (
+            [] if distill is None else [self._load_teacher(distill["teacher"])])
+
+    def _load_teacher(self, name: str) -> torch.nn.Module:
+        """The frozen teacher network of ``name`` (a checkpoint path or a bundled name)."""
+        from tode.pretrained import checkpoint_path
+
+        path = checkpoint_path(name)
+        teacher = load_checkpoint(path).eval().requires_grad_(False)
+        ours = self.model.preprocessing.to_dict()
+        if teacher.preprocessing.to_dict() != ours:
+            raise InputError(f"{path}: the teacher was trained with preprocessing "
+                             f"{teacher.preprocessing.to_dict()}, the config's is {ours}")
+        if self.distill_fn.uses_mask and not has_mask_head(teacher):
+            raise InputError(f"{path}: the teacher has no transparency head, which "
+                             "distill.mask_weight / distill.dice_weight > 0 match")
+        return teacher
 
     def _freeze_all_but(self, names: list[str]) -> None:
         """Freeze every parameter and BatchNorm of the network but those of ``names``."""
@@ -127,8 +160,24 @@ class TodeModule(L.LightningModule):
         zero = torch.zeros((), device=loss.device)
         return {"loss": loss, "depth": zero, "normal": zero, "mask": plain.detach()}
 
+    def _distilled_losses(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """A training step's losses with distillation: ``label_weight`` x the label loss
+        plus the distillation terms (logged under "distill_*")."""
+        depth, logit, losses = self._losses(batch)
+        teacher = self._teacher[0].to(depth.device)
+        with torch.no_grad():
+            t_depth, t_logit = split_output(teacher(batch["rgb"], batch["depth"]))
+        terms = self.distill_fn(depth, logit, t_depth.float(),
+                                None if t_logit is None else t_logit.float(),
+                                batch["mask"], batch["depth_gt"], batch["K"])
+        return {**losses, "loss": self.label_weight * losses["loss"] + terms["loss"],
+                **{f"distill_{key}": terms[key] for key in ("depth", "normal", "mask")}}
+
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        losses = self._head_losses(batch) if self.head_only else self._losses(batch)[2]
+        if self.distill_fn is not None:
+            losses = self._distilled_losses(batch)
+        else:
+            losses = self._head_losses(batch) if self.head_only else self._losses(batch)[2]
         loss = losses["loss"]
         if not torch.isfinite(loss):
             raise NonFiniteLossError(
@@ -142,6 +191,8 @@ class TodeModule(L.LightningModule):
                   else {"train/depth": losses["depth"], "train/normal": losses["normal"]})
         if self.has_mask_head:
             logged["train/mask"] = losses["mask"]
+        logged |= {f"train/{key}": value for key, value in losses.items()
+                   if key.startswith("distill_")}
         self.log_dict(logged, on_step=True, on_epoch=True, batch_size=size, sync_dist=True)
         return loss
 

@@ -138,7 +138,8 @@ def build_module(config: TrainConfig) -> TodeModule:
         model={"name": config.model.name, **config.model.options},
         preprocessing=config.data.preprocessing.to_dict(),
         loss=plain["loss"], optim=plain["optim"], schedule=plain["schedule"],
-        protocol=config.eval.protocol, config=plain, train_only=config.model.train_only)
+        protocol=config.eval.protocol, config=plain, train_only=config.model.train_only,
+        distill=plain["distill"] if config.distill.teacher is not None else None)
 
 
 #: the model option whose fill variants run the same weights
