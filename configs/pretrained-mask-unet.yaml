@@ -6,23 +6,19 @@
 # depth network's forward pass (tode.engine.module: head_only); validation runs all of it.
 # Data: the photographic renders, rendered at twice the training size and read at 160x120,
 # with seeds no earlier stage rendered with, so that `val` holds scenes no stage of the
-# model ever trained on. `synthetic`: RENDERER_VERSION 4 (opaque vessels, glass-free
-# scenes, hard negatives, denoised colour through a camera model), the first 944 frames of
-#   tode synth --out data/photo320 --total-frames 2400 --size 320x240 --spp 4 --views 2 \
-#       --seed 23 --sensor mix --workers 2
-# (stopped there); `synthetic5`: RENDERER_VERSION 5 (the d435/d415 glass states too)
-#   tode synth --out data/photo320v5b --total-frames 640 --size 320x240 --spp 4 --views 2 \
-#       --seed 31 --sensor mix --workers 2
-# `synthetic6`: RENDERER_VERSION 6 (smudges on clear glass), the first 801 frames of
-#   tode synth --out data/photo320v6 --total-frames 1200 --size 320x240 --spp 4 --views 2 \
-#       --seed 41 --sensor mix --workers 2
-# (stopped there; 225 fit scenes); then
-#   tode train --config configs/pretrained-mask-unet.yaml --root synthetic=data/photo320 \
-#       --root synthetic5=data/photo320v5b --root synthetic6=data/photo320v6
+# model ever trained on. Runs 1-4 (docs/experiments.md; this file's history) read three
+# sets of RENDERER_VERSION 4-6 (seeds 23, 31, 41), lost with the machine that held them;
+# run 5 reads one set at RENDERER_VERSION 7 (the d415's stream resolution per scene), the
+# frames rendered before training began of
+#   tode synth --out data/photo320v7 --total-frames 2400 --size 320x240 --spp 4 --views 2 \
+#       --seed 51 --sensor mix --workers 2
+# and decouples the raw depth's failures from the label (data.failure_swap: false holes on
+# opaque objects, see-through readings on glass); then
+#   tode train --config configs/pretrained-mask-unet.yaml --root synthetic7=data/photo320v7
 # (resumable with --resume auto). The checkpoint is chosen by the validation mask average
-# precision on the three `val` splits (never a test split); its threshold by
-# tode.engine.calibrate on the same splits.
-run_dir: runs/pretrained-mask-unet
+# precision on the `val` split (never a test split); its threshold by
+# tode.engine.calibrate on the same split.
+run_dir: runs/mask-unet-r5
 seed: 11
 deterministic: false
 model:
@@ -38,18 +34,10 @@ loss:
   mask_weight: 1.0
   dice_weight: 1.0
 data:
-  # each set drawn in proportion to its frames (528, 358 and 449 fit frames; 450 as run 4 ran)
   train:
-    - {kind: transcg, root: synthetic, split: fit, weight: 528,
-       options: {camera: d435, mask_policy: objects}}
-    - {kind: transcg, root: synthetic5, split: fit, weight: 358,
-       options: {camera: d435, mask_policy: objects}}
-    - {kind: transcg, root: synthetic6, split: fit, weight: 450,
-       options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic7, split: fit, options: {camera: d435, mask_policy: objects}}
   val:
-    - {kind: transcg, root: synthetic, split: val, options: {camera: d435, mask_policy: objects}}
-    - {kind: transcg, root: synthetic5, split: val, options: {camera: d435, mask_policy: objects}}
-    - {kind: transcg, root: synthetic6, split: val, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic7, split: val, options: {camera: d435, mask_policy: objects}}
   size: [160, 120]
   depth_range: [0.3, 1.5]
   rgb_resize: area
@@ -64,17 +52,21 @@ data:
   # the colour moved against the depth by up to 3 pixels (unregistered captures)
   aspect_squash: 0.5
   colour_shift: 3
+  # half the frames with the depth's failures moved off the label: holes on opaque objects
+  # and see-through readings on glass (tode.data.transforms.FailureSwap), so that a hole
+  # alone does not say glass and a full reading does not say no glass
+  failure_swap: 0.5
   batch_size: 8
   workers: 1
 optim:
   lr: 1.0e-3
   weight_decay: 0.05
 schedule:
-  milestones: [14]
+  milestones: [18]
   gamma: 0.1
 trainer:
-  epochs: 18
-  max_minutes: 75
+  epochs: 24
+  max_minutes: 68
   val_every_n_epochs: 1
   # threshold-free: the threshold is calibrated on val afterwards
   monitor: val/mask_ap
