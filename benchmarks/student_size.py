@@ -44,20 +44,24 @@ from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path  # noqa: E402
 
 #: the student bar of issue #34: at most this share of the default's FLOPs
 FLOPS_BAR = 1 / 3
+
+
+def widths(embed_dim: int, depths: list[int], num_heads: list[int], decoder: list[int],
+           head: int, mask_head: int = 16) -> dict[str, Any]:
+    """TodeTrans's width and depth options (docs/model.md) as one candidate's dict."""
+    return {"embed_dim": embed_dim, "depths": depths, "num_heads": num_heads,
+            "decoder_channels": decoder, "head_channels": head,
+            "mask_head_channels": mask_head}
+
+
+#: the decoder channels (deepest first) of the students with a narrowed decoder
+NARROW_DECODER = [64, 64, 64, 32]
 #: candidate students: width and depth options over the default's model config
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "e16-d2222": {"embed_dim": 16, "depths": [2, 2, 2, 2], "num_heads": [2, 4, 8, 16],
-                  "decoder_channels": [64, 64, 64, 32], "head_channels": 32,
-                  "mask_head_channels": 16},
-    "e16-d2242": {"embed_dim": 16, "depths": [2, 2, 4, 2], "num_heads": [2, 4, 8, 16],
-                  "decoder_channels": [64, 64, 64, 32], "head_channels": 32,
-                  "mask_head_channels": 16},
-    "e24-d2222-narrow": {"embed_dim": 24, "depths": [2, 2, 2, 2], "num_heads": [3, 6, 12, 24],
-                         "decoder_channels": [64, 64, 64, 32], "head_channels": 32,
-                         "mask_head_channels": 16},
-    "e12-d2222": {"embed_dim": 12, "depths": [2, 2, 2, 2], "num_heads": [2, 4, 6, 12],
-                  "decoder_channels": [48, 48, 48, 24], "head_channels": 24,
-                  "mask_head_channels": 16},
+    "e16-d2222": widths(16, [2, 2, 2, 2], [2, 4, 8, 16], NARROW_DECODER, 32),
+    "e16-d2242": widths(16, [2, 2, 4, 2], [2, 4, 8, 16], NARROW_DECODER, 32),
+    "e24-d2222-narrow": widths(24, [2, 2, 2, 2], [3, 6, 12, 24], NARROW_DECODER, 32),
+    "e12-d2222": widths(12, [2, 2, 2, 2], [2, 4, 6, 12], [48, 48, 48, 24], 24),
 }
 DEFAULT_NAME = "default"
 ENGINES = ("torch", "openvino")
