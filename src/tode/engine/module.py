@@ -164,14 +164,19 @@ class TodeModule(L.LightningModule):
         """A training step's losses with distillation: ``label_weight`` x the label loss
         plus the distillation terms (logged under "distill_*")."""
         depth, logit, losses = self._losses(batch)
-        teacher = self._teacher[0].to(depth.device)
         with torch.no_grad():
-            t_depth, t_logit = split_output(teacher(batch["rgb"], batch["depth"]))
+            t_depth, t_logit = split_output(self._teacher[0](batch["rgb"], batch["depth"]))
         terms = self.distill_fn(depth, logit, t_depth.float(),
                                 None if t_logit is None else t_logit.float(),
                                 batch["mask"], batch["depth_gt"], batch["K"])
         return {**losses, "loss": self.label_weight * losses["loss"] + terms["loss"],
                 **{f"distill_{key}": terms[key] for key in ("depth", "normal", "mask")}}
+
+    def on_fit_start(self) -> None:
+        """The teacher to the device Lightning put the network on (it is no submodule, so
+        Lightning does not move it), once before training."""
+        for teacher in self._teacher:
+            teacher.to(self.device)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         if self.distill_fn is not None:
