@@ -15,10 +15,10 @@
 # and decouples the raw depth's failures from the label (data.failure_swap: false holes on
 # opaque objects, see-through readings on glass); then
 #   tode train --config configs/pretrained-mask-unet.yaml --root synthetic7=data/photo320v7
-# (resumable with --resume auto). The checkpoint is chosen by the validation mask average
+# (resumable with --resume auto). Run 6 is run 5 with one change: data.zoom (a nearer camera). The checkpoint is chosen by the validation mask average
 # precision on the `val` split (never a test split); its threshold by
 # tode.engine.calibrate on the same split.
-run_dir: runs/mask-unet-r5
+run_dir: runs/mask-unet-r6
 seed: 11
 deterministic: false
 model:
@@ -56,6 +56,10 @@ data:
   # and see-through readings on glass (tode.data.transforms.FailureSwap), so that a hole
   # alone does not say glass and a full reading does not say no glass
   failure_swap: 0.5
+  # 60% of the frames cut, before the resize, to a window 1/f of their size (f up to 2):
+  # the renders' grasping views show objects 2-3x smaller than close captures do
+  # (tode.data.transforms.RandomZoom)
+  zoom: 0.6
   batch_size: 8
   workers: 1
 optim:

@@ -99,7 +99,10 @@ class FrameDataset(Dataset):
     The preprocessing is ``preprocessing=`` (a :class:`~tode.data.preprocess.Preprocessing`,
     e.g. a network's ``model.preprocessing``) or the options ``size`` (None: native),
     ``depth_range`` (None: every finite depth) and ``rgb_resize``
-    (:func:`resolve_preprocessing`). GT is range-limited like the raw depth unless
+    (:func:`resolve_preprocessing`). ``raw_transform`` (e.g.
+    :class:`~tode.data.transforms.RandomZoom`) is called on each decoded
+    :class:`~tode.data.sample.RawFrame` at its stored resolution, before the resize;
+    ``transform`` on the finished item. GT is range-limited like the raw depth unless
     ``limit_gt`` is False (evaluation: the protocol decides which GT counts).
 
     With ``on_error="raise"`` a bad frame raises :class:`InputError`. With ``"skip"`` it is
@@ -123,6 +126,7 @@ class FrameDataset(Dataset):
                  depth_range: tuple[float, float] | Unset | None = UNSET,
                  transform: Callable[[Item], Item] | None = None, on_error: str = "raise",
                  rgb_resize: RgbResize | Unset = UNSET,
+                 raw_transform: Callable[[RawFrame], RawFrame] | None = None,
                  preprocessing: Preprocessing | None = None, limit_gt: bool = True) -> None:
         self._preprocessing, native, limit = resolve_preprocessing(
             size, depth_range, rgb_resize, preprocessing)
@@ -130,10 +134,14 @@ class FrameDataset(Dataset):
         self.depth_range = self._preprocessing.depth_range if limit else None
         self.rgb_resize = self._preprocessing.rgb_resize
         check_common_options(transform, on_error)
+        if raw_transform is not None and not callable(raw_transform):
+            raise InputError("raw_transform must be callable, got "
+                             f"{type(raw_transform).__name__}")
         self.limit_gt = bool(limit_gt)
         self.root = Path(root)
         self.frames = frames
         self.transform = transform
+        self.raw_transform = raw_transform
         self.on_error = on_error
         self.epoch = 0
         self.skipped: list[tuple[str, str]] = []
@@ -161,8 +169,12 @@ class FrameDataset(Dataset):
         return raw
 
     def load(self, index: int) -> Item:
-        """Item ``index`` resized and range-limited, without the transform; errors raise."""
-        return finalize(self.read_raw(index), self._preprocessing, native=self.size is None,
+        """Item ``index`` (through ``raw_transform`` when set) resized and range-limited,
+        without the transform; errors raise."""
+        raw = self.read_raw(index)
+        if self.raw_transform is not None:
+            raw = self.raw_transform(raw)
+        return finalize(raw, self._preprocessing, native=self.size is None,
                         limit=self.depth_range is not None, limit_gt=self.limit_gt)
 
     def __getitem__(self, index: int) -> Item:

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 SplitLister = Callable[[Path], list[str]]
 #: options every kind takes (see :class:`~tode.data.base.FrameDataset`)
 COMMON_OPTIONS = ("preprocessing", "size", "depth_range", "rgb_resize", "limit_gt", "transform",
-                  "on_error")
+                  "raw_transform", "on_error")
 #: values of the common ``on_error`` option: a bad frame raises, or is logged and skipped
 ON_ERROR_CHOICES = ("raise", "skip")
 REFERENCE_SEPARATOR = ":"
@@ -123,6 +123,8 @@ def open_dataset(kind: str, root: str | Path, split: str | None = None,
             loaders, or ``"area"``, the default; see :mod:`tode.data.preprocess`);
             ``limit_gt`` (default True: GT outside the depth range is 0 too; False for
             evaluation, where the protocol decides), ``transform`` (callable on items),
+            ``raw_transform`` (callable on each decoded frame before the resize, e.g.
+            :class:`~tode.data.transforms.RandomZoom`),
             ``on_error`` (one of :data:`ON_ERROR_CHOICES`), plus the kind's own (for
             example ``camera``, ``mask_policy``, ``depth_scale``).
 

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import cv2
 import numpy as np
 import torch
 
-from tode.data.sample import Item
+from tode.data.sample import Item, RawFrame
 from tode.geometry import (
     crop_intrinsics,
     flip_intrinsics,
@@ -100,6 +101,11 @@ SEE_THROUGH_NOISE_M = 0.003
 #: resized to the network's 4:3 size without keeping the aspect ratio (as the public
 #: datasets' tools do), so every object there is stretched up-down by 4/3
 WIDE_STREAM_ASPECT = 16.0 / 9.0
+#: :class:`RandomZoom`: the largest magnification (the crop's side is 1/factor of the
+#: frame's). The renders' grasping views (0.35-1.0 m, oblique) show objects 2-3x smaller
+#: than top-down captures at 0.4-0.6 m do (the two real frames of ../shared/real); 2 is
+#: as far as a render at twice the network's size keeps its full detail
+ZOOM_MAX_FACTOR = 2.0
 
 
 def item_rng(seed: int, meta: dict[str, Any]) -> np.random.Generator:
@@ -480,6 +486,49 @@ class AspectSquash:
         K = crop_intrinsics(item["K"].double().numpy(), 0, top)
         _set_K(item, scale_intrinsics(K, (width, band), (width, height)))
         return item
+
+
+class RandomZoom:
+    """With probability ``p``, a decoded frame cut to a window of its own aspect ratio, 1/f
+    of its width and height at a random place, f log-uniform in [1, ``max_factor``]
+    (not in the paper): the frame as a camera nearer the objects (or of a longer focal
+    length) sees it, so a network trained on renders of grasping views also sees objects
+    as large as close captures show them. Runs on a :class:`~tode.data.sample.RawFrame` at
+    its stored resolution, before the resize to the network's size (a frame rendered at
+    twice that size keeps its detail at f = 2); every array is cut alike and K follows
+    exactly (the resize after it scales K as for any frame).
+
+    Called ``zoom(raw)``, it draws from ``(seed, epoch, index, source)`` of ``raw.meta`` as
+    :class:`Compose` does, so a frame's crop does not depend on the DataLoader's workers.
+    """
+
+    def __init__(self, p: float, max_factor: float = ZOOM_MAX_FACTOR, seed: int = 0) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        if max_factor < 1.0:
+            raise ValueError(f"max_factor must be >= 1, got {max_factor}")
+        self.p = p
+        self.max_factor = float(max_factor)
+        self.seed = int(seed)
+
+    def __repr__(self) -> str:
+        return f"RandomZoom(p={self.p}, max_factor={self.max_factor:.4g}, seed={self.seed})"
+
+    def __call__(self, raw: RawFrame, rng: np.random.Generator | None = None) -> RawFrame:
+        if rng is None:
+            rng = item_rng(self.seed, raw.meta)
+        if rng.random() >= self.p:
+            return raw
+        factor = float(np.exp(rng.uniform(0.0, np.log(self.max_factor))))
+        width, height = raw.size
+        crop_w = max(1, round(width / factor))
+        crop_h = max(1, round(height / factor))
+        left = int(rng.integers(0, width - crop_w + 1))
+        top = int(rng.integers(0, height - crop_h + 1))
+        window = (slice(top, top + crop_h), slice(left, left + crop_w))
+        return replace(raw, rgb=raw.rgb[window], depth=raw.depth[window],
+                       depth_gt=raw.depth_gt[window], mask=raw.mask[window],
+                       K=crop_intrinsics(raw.K, left, top), meta=dict(raw.meta))
 
 
 class ColourShift:

@@ -127,6 +127,10 @@ class DataConfig:
     #: (false holes on opaque surfaces, see-through readings on glass;
     #: ``tode.data.transforms.FailureSwap``) on a training frame; 0 = off
     failure_swap: float = 0.0
+    #: with ``augment``, the probability that a training frame is cut to a window 1/f of
+    #: its size (f up to 2) before the resize, as a nearer camera sees the objects
+    #: (``tode.data.transforms.RandomZoom``); 0 = off
+    zoom: float = 0.0
     batch_size: int = 16
     val_batch_size: int | None = None
     workers: int = 4
@@ -357,6 +361,8 @@ def _validate(config: TrainConfig) -> None:
         raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
     if not 0.0 <= data.failure_swap <= 1.0:
         raise bad("data.failure_swap", f"{data.failure_swap} is not in [0, 1]")
+    if not 0.0 <= data.zoom <= 1.0:
+        raise bad("data.zoom", f"{data.zoom} is not in [0, 1]")
     if not 0.0 <= data.aspect_squash <= 1.0:
         raise bad("data.aspect_squash", f"{data.aspect_squash} is not in [0, 1]")
     if data.colour_shift < 0:

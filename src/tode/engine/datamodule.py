@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, RandomSampler, Subset
 
 from tode.data import MixedDataset, collate, open_dataset
-from tode.data.transforms import default_train_transform
+from tode.data.transforms import RandomZoom, default_train_transform
 from tode.engine.config import DataConfig, DatasetConfig
 from tode.engine.distributed import UnpaddedShardSampler
 from tode.errors import InputError
@@ -26,7 +26,8 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
     """Open one config dataset with the config's preprocessing (size, depth range and colour
     resizing; input and GT range-limited alike); the training sets get the default
     augmentation when ``data.augment`` (with the depth augmentation when
-    ``data.depth_augmentation``). ``max_frames`` keeps that many evenly spaced frames."""
+    ``data.depth_augmentation``, and a :class:`~tode.data.transforms.RandomZoom` of each
+    decoded frame when ``data.zoom`` > 0). ``max_frames`` keeps that many evenly spaced frames."""
     transform = (default_train_transform(seed=seed, depth_augmentation=data.depth_augmentation,
                                          photometric=data.photometric,
                                          colour_dropout=data.colour_dropout,
@@ -34,10 +35,11 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
                                          colour_shift=data.colour_shift,
                                          failure_swap=data.failure_swap)
                  if (train and data.augment) else None)
+    zoom = RandomZoom(data.zoom, seed=seed) if (train and data.augment and data.zoom > 0) else None
     try:
         dataset: Dataset = open_dataset(
             ds.kind, roots[ds.root], ds.split, preprocessing=data.preprocessing,
-            transform=transform, on_error=data.on_error, **ds.options)
+            transform=transform, raw_transform=zoom, on_error=data.on_error, **ds.options)
     except InputError as err:
         raise InputError(f"dataset {ds.kind}:{ds.root}{':' + ds.split if ds.split else ''}: "
                          f"{err}") from err
