@@ -15,6 +15,9 @@ import data_fixtures as fx
 
 from tode.data import collate, open_dataset
 from tode.data import transforms as T
+from tode.data.sample import RawFrame
+from tode.engine.config import config_from_dict
+from tode.engine.datamodule import open_configured
 from tode.geometry import backproject
 
 
@@ -319,3 +322,70 @@ def test_failure_swap_off_and_rate() -> None:
     assert not any(isinstance(t, T.FailureSwap) for t in T.default_train_transform().transforms)
     with pytest.raises(ValueError, match="in \\[0, 1\\]"):
         T.FailureSwap(-0.1)
+
+
+def make_raw(width: int = 16, height: int = 12) -> RawFrame:
+    rng = np.random.default_rng(4)
+    return RawFrame(rgb=rng.integers(0, 256, (height, width, 3), dtype=np.uint8),
+                    depth=rng.uniform(0.4, 1.2, (height, width)).astype(np.float32),
+                    depth_gt=rng.uniform(0.4, 1.2, (height, width)).astype(np.float32),
+                    mask=rng.random((height, width)) < 0.3,
+                    K=np.array([[12.0, 0, 7.5], [0, 12.0, 5.5], [0, 0, 1]]),
+                    meta={"source": "x.png", "index": 0, "epoch": 0})
+
+
+def test_random_zoom_cuts_every_array_alike_and_moves_k() -> None:
+    raw = make_raw()
+    # the largest factor (uniform at its upper bound: f = 2) at corner (3, 3)
+    out = T.RandomZoom(1.0)(raw, FixedDraws(3))
+    for name in ("rgb", "depth", "depth_gt", "mask"):
+        np.testing.assert_array_equal(getattr(out, name), getattr(raw, name)[3:9, 3:11])
+    np.testing.assert_allclose(out.K, [[12.0, 0, 4.5], [0, 12.0, 2.5], [0, 0, 1]])
+    assert out.size == (8, 6) and raw.size == (16, 12)
+    assert out.meta == raw.meta and out.meta is not raw.meta
+    assert T.RandomZoom(0.0)(raw) is raw
+    for bad in ({"p": 1.5}, {"p": 0.5, "max_factor": 0.5}):
+        with pytest.raises(ValueError):
+            T.RandomZoom(**bad)
+
+
+def test_random_zoom_through_a_dataset_sees_the_same_scene_nearer(tmp_path: Path) -> None:
+    fx.write_transcg(tmp_path)
+    plain = open_dataset("transcg", tmp_path, camera="d435", size=(64, 48))
+    zoomed = open_dataset("transcg", tmp_path, camera="d435", size=(64, 48),
+                          raw_transform=T.RandomZoom(1.0, seed=5))
+    again = open_dataset("transcg", tmp_path, camera="d435", size=(64, 48),
+                         raw_transform=T.RandomZoom(1.0, seed=5))
+    factors = []
+    for i in range(len(plain)):
+        before, after = plain[i], zoomed[i]
+        assert after["depth"].shape == before["depth"].shape
+        assert torch.equal(after["K"], again[i]["K"])
+        factors.append(after["K"][0, 0].item() / before["K"][0, 0].item())
+        # every zoomed pixel's ray meets the plain frame within a pixel of a pixel
+        # holding the same depth (nearest-neighbour resizes on both sides)
+        height, width = before["depth"].shape[-2:]
+        v, u = np.mgrid[0:height, 0:width]
+        rays = np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+        source = before["K"].double().numpy() @ np.linalg.inv(after["K"].double().numpy()) @ rays
+        u0, v0 = np.rint(source[0]).astype(int), np.rint(source[1]).astype(int)
+        plain_depth = np.pad(before["depth"][0].numpy(), 1, constant_values=-1.0)
+        near = np.stack([plain_depth[v0 + 1 + dv, u0 + 1 + du]
+                         for dv in (-1, 0, 1) for du in (-1, 0, 1)])
+        assert np.all((near == after["depth"][0].numpy().ravel()).any(axis=0))
+    assert all(1.0 <= f <= T.ZOOM_MAX_FACTOR + 0.1 for f in factors)
+    assert max(factors) > 1.05
+    zoomed.set_epoch(1)
+    assert any(not torch.equal(zoomed[i]["K"], again[i]["K"]) for i in range(len(plain)))
+
+
+def test_the_config_zooms_training_frames_only(tmp_path: Path) -> None:
+    fx.write_transcg(tmp_path)
+    config = config_from_dict({"data": {"zoom": 1.0, "size": [64, 48], "train": [
+        {"kind": "transcg", "root": "fixture", "split": "train"}]}})
+    entry = config.data.train[0]
+    train = open_configured(entry, {"fixture": tmp_path}, config.data, train=True, seed=2)
+    val = open_configured(entry, {"fixture": tmp_path}, config.data, train=False, seed=2)
+    assert isinstance(train.raw_transform, T.RandomZoom) and train.raw_transform.p == 1.0
+    assert val.raw_transform is None and val.transform is None
+    assert not torch.equal(train[0]["K"], val[0]["K"])

@@ -60,6 +60,7 @@ def test_unknown_key_is_named(data: dict, key: str) -> None:
     ({"trainer": {"precision": "64"}}, "trainer.precision"),
     ({"data": {"train": [{"kind": "transcg", "root": "/abs/path"}]}}, r"data.train\[0\].root"),
     ({"data": {"aspect_squash": 1.5}}, "data.aspect_squash"),
+    ({"data": {"zoom": -0.1}}, "data.zoom"),
     ({"data": {"colour_shift": -2}}, "data.colour_shift"),
     ({"data": {"colour_shift": 1.5}}, "data.colour_shift"),
 ])
