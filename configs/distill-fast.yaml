@@ -48,12 +48,15 @@ data:
 optim:
   lr: 1.0e-3
   weight_decay: 0.05
+# 20 epochs of the 1,025 fit frames of data/photo320v7 (2,560 steps, about 95 minutes at
+# 2.2 s a step on 2 cores), the drop at 15: half the first plan's 40, so that the run fits
+# two sessions of 2 cores; run in parts of max_minutes, each resumed with --resume auto
 schedule:
-  milestones: [30]
+  milestones: [15]
   gamma: 0.1
 trainer:
-  epochs: 40
-  max_minutes: 240
+  epochs: 20
+  max_minutes: 70
   val_every_n_epochs: 1
   monitor: val/rmse
   precision: "32"
