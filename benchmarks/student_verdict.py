@@ -105,7 +105,7 @@ def main() -> None:
         print(f"{split}: {json.dumps(sets[split])}", flush=True)
     if (REAL / D435).is_dir():
         sets["real D435 (a check, not the verdict)"] = {
-            name: real_d435(DepthCompleter.from_checkpoint(path, mode=EXACT_MODE))
+            name: real_d435(DepthCompleter.from_checkpoint(path, mode=EXACT_MODE.name))
             for name, path in files.items()}
     passes = all(sets[f"test_novel_{c}"]["verdict"]["passes"] for c in CAMERAS)
     record = {"command": command_line(), "machine": machine_line(),

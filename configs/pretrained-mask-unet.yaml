@@ -15,9 +15,10 @@
 # and decouples the raw depth's failures from the label (data.failure_swap: false holes on
 # opaque objects, see-through readings on glass); then
 #   tode train --config configs/pretrained-mask-unet.yaml --root synthetic7=data/photo320v7
-# (resumable with --resume auto). Run 6 is run 5 with one change: data.zoom (a nearer camera). The checkpoint is chosen by the validation mask average
-# precision on the `val` split (never a test split); its threshold by
-# tode.engine.calibrate on the same split.
+# (resumable with --resume auto). Run 6 is run 5 with one change, data.zoom (a nearer
+# camera): worse than run 5 on the renders and the real frames (docs/experiments.md).
+# The checkpoint is chosen by the validation mask average precision on the `val` split
+# (never a test split); its threshold by tode.engine.calibrate on the same split.
 run_dir: runs/mask-unet-r6
 seed: 11
 deterministic: false

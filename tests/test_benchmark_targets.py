@@ -145,3 +145,33 @@ def test_split_folders_takes_glass_free_scenes_and_empty_splits(tmp_path: Path) 
     assert split_folders(tmp_path, "test_known_d435", glass_free=True) == [
         tmp_path / "scene2" / "0", tmp_path / "scene3" / "0"]
     assert split_folders(tmp_path, "test_novel_d435") == []
+
+
+def test_the_student_verdict_needs_both_bars_on_a_split() -> None:
+    from student_verdict import verdict
+
+    teacher = {"rmse": 0.040, "mask_iou": 0.50}
+    # just inside 1.05x and 0.03
+    assert verdict({"rmse": 0.0419, "mask_iou": 0.471}, teacher)["passes"]
+    assert not verdict({"rmse": 0.0421, "mask_iou": 0.50}, teacher)["passes"]
+    assert not verdict({"rmse": 0.030, "mask_iou": 0.46}, teacher)["passes"]
+    figures = verdict({"rmse": 0.042, "mask_iou": 0.48}, teacher)
+    assert np.isclose(figures["rmse_ratio"], 1.05) and np.isclose(figures["iou_drop"], 0.02)
+
+
+def test_the_mask_variants_change_one_input_each() -> None:
+    from mask_variants import HUE_TURN_DEG, variants
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    rgb[0, 0] = (255, 0, 0)  # pure red: hue 0
+    depth = rng.integers(300, 900, (6, 8)).astype(np.uint16)
+    depth[1, 1] = 0
+    out = variants(rgb, depth)
+    assert list(out) == ["as captured", "grey", f"hue +{HUE_TURN_DEG} deg", "depth flat"]
+    grey, grey_depth = out["grey"]
+    assert (grey == grey[..., :1]).all() and grey_depth is depth
+    hue, _ = out[f"hue +{HUE_TURN_DEG} deg"]
+    assert tuple(hue[0, 0]) == (0, 255, 0)  # red turned by 120 degrees is green
+    colour, flat = out["depth flat"]
+    assert colour is rgb and (flat == int(np.median(depth[depth > 0]))).all()
