@@ -389,3 +389,14 @@ def test_the_config_zooms_training_frames_only(tmp_path: Path) -> None:
     assert isinstance(train.raw_transform, T.RandomZoom) and train.raw_transform.p == 1.0
     assert val.raw_transform is None and val.transform is None
     assert not torch.equal(train[0]["K"], val[0]["K"])
+
+
+def test_random_zoom_draws_apart_from_the_item_transform_of_the_same_seed() -> None:
+    # the zoom and the transform get one seed from the config: their first draws (each
+    # step's "does it fire") must not be the same numbers, or every frame the transform's
+    # first step takes would be zoomed too
+    metas = [{"source": "s.png", "index": i, "epoch": 0} for i in range(400)]
+    zoom = np.array([T.item_rng(7, m, T.ZOOM_STREAM).random() < 0.5 for m in metas])
+    item = np.array([T.item_rng(7, m).random() < 0.5 for m in metas])
+    assert 0.4 < (zoom == item).mean() < 0.6
+    assert T.item_rng(7, metas[0]).random() == T.item_rng(7, dict(metas[0])).random()

@@ -106,13 +106,20 @@ WIDE_STREAM_ASPECT = 16.0 / 9.0
 #: than top-down captures at 0.4-0.6 m do (the two real frames of ../shared/real); 2 is
 #: as far as a render at twice the network's size keeps its full detail
 ZOOM_MAX_FACTOR = 2.0
+#: :class:`RandomZoom`'s stream of :func:`item_rng`: its draws independent of the item
+#: transform's, which has the same seed and frame
+ZOOM_STREAM = 1
 
 
-def item_rng(seed: int, meta: dict[str, Any]) -> np.random.Generator:
-    """The generator for one frame: from (seed, epoch, index, crc32 of the source path)."""
+def item_rng(seed: int, meta: dict[str, Any], stream: int | None = None) -> np.random.Generator:
+    """The generator for one frame: from (seed, epoch, index, crc32 of the source path),
+    and ``stream`` when given, so that a second random step of the same frame and seed
+    (:class:`RandomZoom` beside :class:`Compose`) draws numbers of its own."""
     source = str(meta.get("source", ""))
     entropy = [int(seed), int(meta.get("epoch", 0)), int(meta.get("index", 0)),
                zlib.crc32(source.encode("utf-8"))]
+    if stream is not None:
+        entropy.append(int(stream))
     return np.random.default_rng(entropy)
 
 
@@ -499,7 +506,9 @@ class RandomZoom:
     exactly (the resize after it scales K as for any frame).
 
     Called ``zoom(raw)``, it draws from ``(seed, epoch, index, source)`` of ``raw.meta`` as
-    :class:`Compose` does, so a frame's crop does not depend on the DataLoader's workers.
+    :class:`Compose` does (so a frame's crop does not depend on the DataLoader's workers),
+    in a stream of its own (:data:`ZOOM_STREAM`): with the transform's seed it still draws
+    independently of the transform's steps.
     """
 
     def __init__(self, p: float, max_factor: float = ZOOM_MAX_FACTOR, seed: int = 0) -> None:
@@ -516,7 +525,7 @@ class RandomZoom:
 
     def __call__(self, raw: RawFrame, rng: np.random.Generator | None = None) -> RawFrame:
         if rng is None:
-            rng = item_rng(self.seed, raw.meta)
+            rng = item_rng(self.seed, raw.meta, ZOOM_STREAM)
         if rng.random() >= self.p:
             return raw
         factor = float(np.exp(rng.uniform(0.0, np.log(self.max_factor))))
