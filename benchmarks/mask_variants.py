@@ -8,11 +8,12 @@ transparent object, beside foil, a steel mug, a ball and a translucent cup) is c
 through ``DepthCompleter`` (torch f32) four times: as captured; with the colour grey (its
 luminance in all three channels); with the hue turned by :data:`HUE_TURN_DEG`; and with the
 raw depth replaced by one flat plane at its median (no object stands out, no hole), so that
-only the colour can say where an object is. The mask (probability >= 0.5) is drawn in red
-over the colour that went in, with the share of the frame it marks. A mask that does not
-move with the colour works from the depth; one that keeps its marks on a flat depth works
-from the colour. The D415's depth is not registered to its colour: marks made from the
-depth sit a few pixels off the objects, marks made from the colour on them.
+only the colour can say where an object is. The mask (probability >= 0.5) is drawn over
+the colour that went in (as benchmarks/pretrained.py draws masks), with the share of the
+frame it marks. A mask that does not move with the colour works from the depth; one that
+keeps its marks on a flat depth works from the colour. The D415's depth is not registered
+to its colour: marks made from the depth sit a few pixels off the objects, marks made from
+the colour on them.
 
 Writes ``OUT/d415_variants.png`` (one row per model) and ``OUT/d415_variants.json``.
 """
@@ -26,21 +27,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 from bench_report import ROOT, command_line, machine_line
-from pretrained import D415, MM_PER_M, REAL
+from pretrained import D415, MM_PER_M, REAL, mask_overlay
 
 from tode.data.io import read_depth_png_units, read_rgb
 from tode.deploy import DepthCompleter
 from tode.deploy.modes import EXACT_MODE
 from tode.fileio import write_text_atomic
 from tode.metrics import MASK_THRESHOLD
+from tode.pretrained import checkpoint_path
 from tode.viz import save_png
 
 #: the hue rotation of the third variant (OpenCV's 8-bit hue runs 0..180 for 360 degrees)
 HUE_TURN_DEG = 120
 OPENCV_HUE_STEPS = 180
 DEGREES = 360
-OVERLAY_RGB = np.array([255, 0, 0], np.float32)
-OVERLAY_ALPHA = 0.55
 #: each panel is shown at this width (pixels); a row label band of this height above it
 PANEL_WIDTH = 320
 LABEL_BAND_PX = 26
@@ -59,11 +59,10 @@ def variants(rgb: np.ndarray, depth_mm: np.ndarray) -> dict[str, tuple[np.ndarra
             "depth flat": (rgb, flat)}
 
 
-def overlay(rgb: np.ndarray, marked: np.ndarray, title: str) -> np.ndarray:
-    """``rgb`` with the ``marked`` pixels tinted red and ``title`` written on it."""
-    image = rgb.astype(np.float32)
-    image[marked] = (1 - OVERLAY_ALPHA) * image[marked] + OVERLAY_ALPHA * OVERLAY_RGB
-    image = image.astype(np.uint8)
+def panel(rgb: np.ndarray, prob: np.ndarray, title: str) -> np.ndarray:
+    """``rgb`` with the mask of ``prob`` drawn as benchmarks/pretrained.py draws it
+    (:func:`~pretrained.mask_overlay`), ``title`` written on it, at :data:`PANEL_WIDTH`."""
+    image = mask_overlay(rgb, prob)
     cv2.putText(image, title, (8, 24), FONT, 0.7, (255, 255, 255), 2)
     height = round(image.shape[0] * PANEL_WIDTH / image.shape[1])
     return cv2.resize(image, (PANEL_WIDTH, height), interpolation=cv2.INTER_AREA)
@@ -81,14 +80,13 @@ def main() -> None:
     rows, shares = [], {}
     for spec in args.model:
         label, _, path = spec.partition("=")
-        completer = (DepthCompleter.from_checkpoint(path, mode=EXACT_MODE.name)
-                     if Path(path).exists()
-                     else DepthCompleter.from_pretrained(path, mode=EXACT_MODE.name))
+        completer = DepthCompleter.from_checkpoint(checkpoint_path(path), mode=EXACT_MODE.name)
         panels, shares[label] = [], {}
         for name, (colour, depth) in variants(rgb, depth_mm).items():
-            marked = completer.complete(colour, depth, depth_scale=MM_PER_M).mask >= MASK_THRESHOLD
+            prob = completer.complete(colour, depth, depth_scale=MM_PER_M).mask
+            marked = prob >= MASK_THRESHOLD
             shares[label][name] = float(marked.mean())
-            panels.append(overlay(colour, marked, f"{name}: {100 * marked.mean():.1f}%"))
+            panels.append(panel(colour, prob, f"{name}: {100 * marked.mean():.1f}%"))
             print(f"{label}, {name}: {100 * marked.mean():.1f}% of the frame marked")
         strip = np.concatenate(panels, axis=1)
         band = np.full((LABEL_BAND_PX, strip.shape[1], 3), 255, np.uint8)

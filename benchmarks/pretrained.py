@@ -183,7 +183,7 @@ def _pooled_rmse(pred: np.ndarray, gt: np.ndarray, pixels: np.ndarray) -> float:
         if pixels.any() else float("nan")
 
 
-def _mask_scores(prob: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+def prob_mask_scores(prob: np.ndarray, mask: np.ndarray) -> dict[str, float]:
     """Pooled mask IoU, F1, precision and recall of ``prob >= MASK_THRESHOLD`` over every
     pixel (tode.metrics' arithmetic; its own pixel set is the protocol's valid GT)."""
     pred = prob >= MASK_THRESHOLD
@@ -220,7 +220,7 @@ def profile_split(completers: dict[str, DepthCompleter], data: Path, split: str
         row["outside_rmse"] = _pooled_rmse(depth, gts, outside)
         row["outside_vs_raw"] = row["outside_rmse"] / raw_outside
         if done[0].mask is not None:
-            row.update(_mask_scores(np.stack([c.mask for c in done]), masks))
+            row.update(prob_mask_scores(np.stack([c.mask for c in done]), masks))
         rows[name] = row
     return {"frames": len(frames), "outside_pixels": int(outside.sum()), "methods": rows}
 
@@ -337,7 +337,7 @@ def real(completers: dict[str, DepthCompleter], out: Path) -> dict[str, Any]:
             entry["outside_rmse"] = {m: _pooled_rmse(c.depth, gt, outside)
                                      for m, c in done.items()}
             if completion.mask is not None:
-                entry["mask_scores"] = _mask_scores(completion.mask, mask)
+                entry["mask_scores"] = prob_mask_scores(completion.mask, mask)
             entry.update({"mask_pixels": int(mask.sum()), "methods": scored})
             err = np.where(mask, completion.depth - gt, np.nan)
             tiles += [colorize(gt, vmin, vmax), error_colorize(err, ERROR_SCALE_M)]
@@ -407,7 +407,7 @@ def mask_iou_target(prob: np.ndarray | None, gt_mask: np.ndarray, where: str) ->
         return Target(target, where, "no mask head", MISSED)
     if not gt_mask.any():
         return Target(target, where, "no transparent pixel in the GT", NO_DATA)
-    iou = _mask_scores(prob, gt_mask)["mask_iou"]
+    iou = prob_mask_scores(prob, gt_mask)["mask_iou"]
     return Target(target, where, f"IoU {iou:.3f}", _met(iou >= TARGET_MASK_IOU), iou)
 
 
@@ -447,10 +447,10 @@ def real_mask_target(prob: np.ndarray | None, raw: np.ndarray, mask: np.ndarray,
     (None: no head), ``mask`` (H,W) bool the frame's transparent mask."""
     target = (f"mask IoU >= {TARGET_REAL_MASK_IOU} and >= {TARGET_REAL_IOU_OVER_HOLES:g}x "
               "the sensor holes' IoU")
-    holes = _mask_scores((raw == 0).astype(np.float32), mask)["mask_iou"]
+    holes = prob_mask_scores((raw == 0).astype(np.float32), mask)["mask_iou"]
     if prob is None:
         return Target(target, where, f"no mask head (holes' IoU {holes:.3f})", MISSED)
-    iou = _mask_scores(prob, mask)["mask_iou"]
+    iou = prob_mask_scores(prob, mask)["mask_iou"]
     ok = iou >= TARGET_REAL_MASK_IOU and iou >= TARGET_REAL_IOU_OVER_HOLES * holes
     return Target(target, where, f"IoU {iou:.3f}; holes (raw == 0) {holes:.3f}, "
                   f"{TARGET_REAL_IOU_OVER_HOLES:g}x: {TARGET_REAL_IOU_OVER_HOLES * holes:.3f}",

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 from bench_report import ROOT, command_line, machine_line
-from pretrained import D435, MM_PER_M, REAL, d435_mask
+from pretrained import D435, MM_PER_M, REAL, d435_mask, prob_mask_scores
 
 from tode.data import open_dataset
 from tode.data.io import read_depth_png_units, read_intrinsics, read_rgb
@@ -32,9 +32,9 @@ from tode.deploy import DepthCompleter
 from tode.deploy.modes import EXACT_MODE
 from tode.engine.evaluate import evaluate, model_method
 from tode.fileio import write_text_atomic
-from tode.metrics import MASK_THRESHOLD, compute_metrics
+from tode.metrics import compute_metrics
 from tode.models import load_checkpoint
-from tode.pretrained import DEFAULT_PRETRAINED, pretrained_path
+from tode.pretrained import DEFAULT_PRETRAINED, checkpoint_path
 
 CAMERAS = ("d435", "d415", "l515", "heuristic")
 PROTOCOL = "transcg"
@@ -42,11 +42,6 @@ PROTOCOL = "transcg"
 RMSE_RATIO = 1.05
 #: and its pooled mask IoU at most this much below the teacher's
 IOU_DROP = 0.03
-
-
-def checkpoint_file(path: str) -> Path:
-    """A checkpoint file, or the file of a bundled model's name."""
-    return Path(path) if Path(path).exists() else pretrained_path(path)
 
 
 def score(model: Any, dataset: Any) -> dict[str, float]:
@@ -69,9 +64,7 @@ def real_d435(completer: DepthCompleter) -> dict[str, float]:
     mask = d435_mask(raw_mm, gt_mm)
     rmse = compute_metrics(done.depth, gt_mm.astype(np.float32) / MM_PER_M, mask,
                            PROTOCOL)["rmse"]
-    marked = done.mask >= MASK_THRESHOLD
-    return {"rmse": float(rmse),
-            "mask_iou": float((marked & mask).sum() / max(1, (marked | mask).sum()))}
+    return {"rmse": float(rmse), "mask_iou": prob_mask_scores(done.mask, mask)["mask_iou"]}
 
 
 def verdict(student: dict[str, float], teacher: dict[str, float]) -> dict[str, Any]:
@@ -90,7 +83,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="a tode synth set")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/student_verdict")
     args = parser.parse_args()
-    files = {"student": checkpoint_file(args.student), "teacher": checkpoint_file(args.teacher)}
+    files = {"student": checkpoint_path(args.student), "teacher": checkpoint_path(args.teacher)}
     networks = {name: load_checkpoint(path).eval() for name, path in files.items()}
     preprocessing = networks["teacher"].preprocessing
     if networks["student"].preprocessing != preprocessing:
