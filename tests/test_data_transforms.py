@@ -18,6 +18,7 @@ from tode.data import transforms as T
 from tode.data.sample import RawFrame
 from tode.engine.config import config_from_dict
 from tode.engine.datamodule import open_configured
+from tode.errors import InputError
 from tode.geometry import backproject
 
 
@@ -400,3 +401,10 @@ def test_random_zoom_draws_apart_from_the_item_transform_of_the_same_seed() -> N
     item = np.array([T.item_rng(7, m).random() < 0.5 for m in metas])
     assert 0.4 < (zoom == item).mean() < 0.6
     assert T.item_rng(7, metas[0]).random() == T.item_rng(7, dict(metas[0])).random()
+
+
+@pytest.mark.parametrize("option", ["transform", "raw_transform"])
+def test_a_transform_that_cannot_be_called_is_named(tmp_path: Path, option: str) -> None:
+    fx.write_transcg(tmp_path)
+    with pytest.raises(InputError, match=f"^{option} must be callable, got int$"):
+        open_dataset("transcg", tmp_path, **{option: 3})

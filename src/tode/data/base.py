@@ -82,10 +82,12 @@ def resolve_preprocessing(size: Sequence[int] | Unset | None,
     return resolved, native, limit
 
 
-def check_common_options(transform: Callable[[Item], Item] | None, on_error: str) -> None:
+def check_common_options(transform: Callable[[Item], Item] | None, on_error: str,
+                         raw_transform: Callable[[RawFrame], RawFrame] | None = None) -> None:
     """Validate the options every kind takes besides the preprocessing."""
-    if transform is not None and not callable(transform):
-        raise InputError(f"transform must be callable, got {type(transform).__name__}")
+    for name, value in (("transform", transform), ("raw_transform", raw_transform)):
+        if value is not None and not callable(value):
+            raise InputError(f"{name} must be callable, got {type(value).__name__}")
     if on_error not in ON_ERROR_CHOICES:
         raise InputError(f"on_error must be one of {', '.join(ON_ERROR_CHOICES)}, "
                          f"got {on_error!r}")
@@ -133,10 +135,7 @@ class FrameDataset(Dataset):
         self.size = None if native else self._preprocessing.size
         self.depth_range = self._preprocessing.depth_range if limit else None
         self.rgb_resize = self._preprocessing.rgb_resize
-        check_common_options(transform, on_error)
-        if raw_transform is not None and not callable(raw_transform):
-            raise InputError("raw_transform must be callable, got "
-                             f"{type(raw_transform).__name__}")
+        check_common_options(transform, on_error, raw_transform)
         self.limit_gt = bool(limit_gt)
         self.root = Path(root)
         self.frames = frames
