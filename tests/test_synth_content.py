@@ -82,6 +82,52 @@ def test_lid_and_label_stand_off_the_glass(family: str) -> None:
     assert label_r.min() >= outer[at_band].max() + 0.9 * shapes.LABEL_GAP_M
 
 
+@pytest.mark.parametrize("family", shapes.THIN_WALL_FAMILIES)
+@pytest.mark.parametrize("seed", range(6))
+def test_thin_walled_vessel_keeps_the_outline_with_a_thin_wall(family: str, seed: int) -> None:
+    thick = shapes.make_object(family, np.random.default_rng(seed))
+    thin = shapes.make_object(family, np.random.default_rng(seed), thin_wall=True)
+    assert _closed_and_outward(thin.mesh)
+    assert thin.cavity is not None and thick.cavity is not None
+    # the same size: height and widest radius (ribs only press in; the thick wall's rim
+    # corner is rounded with a radius of up to 45% of its wall)
+    for shape in (thin, thick):
+        assert shape.mesh.vertices[:, 2].max() == pytest.approx(
+            thick.mesh.vertices[:, 2].max(), abs=1e-6)
+    radius = np.linalg.norm(thin.mesh.vertices[:, :2], axis=1)
+    assert radius.max() == pytest.approx(
+        np.linalg.norm(thick.mesh.vertices[:, :2], axis=1).max(), abs=2e-3)
+    # the wall: outer radius minus the cavity's at the cavity's own heights (above the
+    # floor's edge) lies in THIN_WALL_M, well under the thick vessel's 2 mm
+    outer = thin.mesh.vertices[thin.mesh.vertices[:, 2] > thin.floor_z + 0.005]
+    z_cavity, r_cavity = thin.cavity[1:, 1], thin.cavity[1:, 0]
+    inner_r = np.interp(outer[:, 2], z_cavity, r_cavity)
+    outside = np.linalg.norm(outer[:, :2], axis=1) > inner_r + 1e-6
+    wall = np.linalg.norm(outer[outside, :2], axis=1) - inner_r[outside]
+    assert wall.max() <= shapes.THIN_WALL_M[1] + 2e-4
+    assert thin.floor_z <= shapes.THIN_BOTTOM_M[1]
+
+
+def test_ribs_press_rings_into_the_straight_wall() -> None:
+    ribbed = []
+    for seed in range(20):
+        shape = shapes.make_object("tumbler", np.random.default_rng(seed), thin_wall=True)
+        plain = shapes.make_object("tumbler", np.random.default_rng(seed))
+        # a tumbler's wall is linear in height, so the plain cavity's radius minus the thin
+        # one's is the walls' difference (a constant) plus the ribs' grooves
+        z = shape.cavity[1:, 1]
+        dent = np.interp(z, plain.cavity[1:, 1], plain.cavity[1:, 0]) - shape.cavity[1:, 0]
+        groove = dent.max() - dent.min()
+        assert groove < 1e-6 or shapes.RIB_DEPTH_M[0] - 1e-4 < groove < shapes.RIB_DEPTH_M[1]
+        ribbed.append(bool(groove > 1e-6))
+    assert 0.3 < np.mean(ribbed) < 0.9  # RIB_SHARE of 20 tumblers
+
+
+def test_thin_wall_is_refused_for_other_families() -> None:
+    with pytest.raises(ValueError, match="no thin-walled form"):
+        shapes.make_object("bowl", np.random.default_rng(0), thin_wall=True)
+
+
 def test_tube_and_mug_are_closed() -> None:
     path = np.stack([np.cos(np.linspace(0, 2, 8)), np.zeros(8), np.sin(np.linspace(0, 2, 8))], 1)
     assert _closed_and_outward(shapes.tube(path * 0.05, 0.004))
@@ -118,7 +164,58 @@ def test_frosted_glass_and_liquid() -> None:
     assert water["ior"] == materials.LIQUID_IOR and water["type"] == "dielectric"
 
 
+def test_thin_plastic_is_clear_smooth_plastic() -> None:
+    from tode.synth import render
+
+    render.ensure_variant()
+    import mitsuba as mi
+
+    rng = np.random.default_rng(2)
+    specs = [materials.sample_thin_plastic(rng) for _ in range(200)]
+    lo, hi = materials.PLASTIC_IOR
+    assert all(s["type"] == "dielectric" and s["finish"] == "thin_plastic"
+               and lo <= s["ior"] <= hi for s in specs)
+    tinted = [s for s in specs if s["tint"] != [1.0, 1.0, 1.0]]
+    assert 0.1 < len(tinted) / len(specs) < 0.4
+    assert min(min(s["tint"]) for s in tinted) >= materials.PLASTIC_TINT_MIN
+    mi.load_dict(materials.to_mitsuba(specs[0]))
+
+
 # ---------------------------------------------------------------- scene content
+def test_thin_plastic_vessels_share(scenes: list[SceneSpec]) -> None:
+    vessels = [o for s in scenes for o in s.objects if o.part_of is None and o.transparent
+               and o.family in shapes.THIN_WALL_FAMILIES]
+    thin = [o for o in vessels if o.material["finish"] == "thin_plastic"]
+    assert abs(len(thin) / len(vessels) - scene.THIN_PLASTIC_SHARE) < 0.07
+    # never an opaque object, nor a family without a thin-walled form (a plastic jar's
+    # plastic lid is its part)
+    assert all(o.transparent and o.family in shapes.THIN_WALL_FAMILIES
+               for s in scenes for o in s.objects
+               if o.part_of is None and o.material.get("finish") == "thin_plastic")
+
+
+def test_thin_plastic_leaves_the_rest_of_the_scene(monkeypatch: pytest.MonkeyPatch) -> None:
+    with_plastic = [scene.sample_scene(0, i) for i in range(40)]
+    monkeypatch.setattr(scene, "THIN_PLASTIC_SHARE", 0.0)
+    without = [scene.sample_scene(0, i) for i in range(40)]
+    changed = 0
+    for a, b in zip(with_plastic, without, strict=True):
+        assert [(o.name, o.family, o.position, o.yaw_deg) for o in a.objects] == [
+            (o.name, o.family, o.position, o.yaw_deg) for o in b.objects]
+        assert (a.lights, a.table_texture, a.wall_texture) == (b.lights, b.table_texture,
+                                                                b.wall_texture)
+        for oa, ob in zip(a.objects, b.objects, strict=True):
+            vessel = oa.part_of or oa.name
+            if any(o.name == vessel and o.material.get("finish") == "thin_plastic"
+                   for o in a.objects):
+                changed += 1
+                continue
+            assert np.array_equal(oa.mesh.vertices, ob.mesh.vertices)
+            assert {k: v for k, v in oa.material.items() if k != "smudge"} == {
+                k: v for k, v in ob.material.items() if k != "smudge"}
+    assert changed > 0
+
+
 def test_no_glass_scenes_and_splits(scenes: list[SceneSpec]) -> None:
     without = [s for s in scenes if not s.has_glass]
     assert 0.12 < len(without) / len(scenes) < 0.24

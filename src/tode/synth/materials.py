@@ -5,7 +5,8 @@ A spec is a plain dict with a ``"type"``:
   GGX roughness ``alpha``), ``thindielectric`` (a thin film); all with ``ior`` (1.33 water -
   1.6 dense flint glass) and a ``tint`` (linear RGB transmittance, 1 = clear); frosted
   glass is a ``roughdielectric`` with a high roughness (``finish`` "frosted"), a liquid a
-  ``dielectric`` of IOR 1.33 (``finish`` "liquid"); clear glass may carry ``smudge``
+  ``dielectric`` of IOR 1.33 (``finish`` "liquid"), a thin plastic vessel's wall a
+  ``dielectric`` of a plastic's IOR (``finish`` "thin_plastic"); clear glass may carry ``smudge``
   (fingerprints and grease: patches where it is blended with a rough film of its own
   glass, :func:`sample_smudge`);
 - opaque: ``diffuse`` (``colour``), ``plastic`` (``colour``, ``ior`` 1.5 coat, optional
@@ -46,6 +47,12 @@ SMUDGE_ATTRIBUTE = "vertex_smudge"
 #: probability that a glass object is tinted, and the lowest transmittance of a tint channel
 TINT_PROBABILITY = 0.3
 TINT_MIN = 0.55
+#: thin-walled clear plastic (PET, polystyrene, polypropylene): its IOR range, and the
+#: share of it with the faint blue or green of a bottle's resin (each channel's
+#: transmittance at least PLASTIC_TINT_MIN)
+PLASTIC_IOR = (1.49, 1.59)
+PLASTIC_TINT_PROBABILITY = 0.25
+PLASTIC_TINT_MIN = 0.85
 #: opaque finishes, each drawn as (kind, colour range, roughness range):
 #: "ceramic": glazed (smooth or slightly rough plastic) or matte; white / pale with
 #:   CERAMIC_PALE_PROBABILITY, else coloured;
@@ -117,6 +124,16 @@ def sample_glass(rng: np.random.Generator) -> dict[str, Any]:
     if kind == "frosted":
         spec["alpha"] = _round(rng.uniform(*FROSTED_ROUGHNESS))
     return spec
+
+
+def sample_thin_plastic(rng: np.random.Generator) -> dict[str, Any]:
+    """A clear plastic spec for a thin-walled vessel (``finish`` "thin_plastic"): a smooth
+    ``dielectric`` of ``PLASTIC_IOR``, clear or faintly tinted."""
+    tint = [1.0, 1.0, 1.0]
+    if rng.random() < PLASTIC_TINT_PROBABILITY:
+        tint = _round(rng.uniform(PLASTIC_TINT_MIN, 1.0, 3))
+    return {"type": "dielectric", "ior": _round(rng.uniform(*PLASTIC_IOR)), "tint": tint,
+            "finish": "thin_plastic"}
 
 
 def sample_smudge(rng: np.random.Generator, vertices: np.ndarray) -> dict[str, Any]:

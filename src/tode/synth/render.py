@@ -57,7 +57,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 5: d435 / d415 glass states per scene (clear, frosted, blind: stereo.GlassState)
 #: 6: smudges on clear glass (materials.sample_smudge)
 #: 7: the d415's stream resolution per scene (its nearest depth and unmatched left band)
-RENDERER_VERSION = 7
+#: 8: thin-walled clear plastic vessels, some ribbed (scene.THIN_PLASTIC_SHARE)
+RENDERER_VERSION = 8
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

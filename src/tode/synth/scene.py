@@ -10,7 +10,8 @@ environment lights it; no camera ray can leave it, so ground truth has no holes)
 Content: the scene's main objects are drawn from the split's shape families, the first
 transparent (unless the scene is one of the ``NO_GLASS_SHARE`` scenes without glass), each
 other one opaque with ``OPAQUE_SHARE`` (ceramic, painted, metal, plastic), so that "an object
-on a table" is not "transparent"; beside them hard negatives (foil, mugs, balls, cloth,
+on a table" is not "transparent"; ``THIN_PLASTIC_SHARE`` of the transparent bottles, cups,
+tumblers and jars thin-walled clear plastic; beside them hard negatives (foil, mugs, balls, cloth,
 screens) and primitives. Vessels get parts, each its own ``ObjectSpec`` whose ``part_of``
 names the vessel: a liquid inside (transparent), a lid (glass or opaque), a label
 (opaque). Lights: area panels, point lights, a window in a wall, an environment.
@@ -51,6 +52,10 @@ GLASS_LID_SHARE = 0.35
 GLASS_LID_FAMILIES = ("jar",)
 LABEL_SHARE = 0.35
 LABEL_HEIGHT_SHARE = (0.35, 0.9)
+#: share of the transparent vessels of shapes.THIN_WALL_FAMILIES made of thin plastic
+#: (shapes.make_object's thin_wall, materials.sample_thin_plastic): clear PET bottles,
+#: disposable cups, which barely change what is seen through them
+THIN_PLASTIC_SHARE = 0.5
 #: material finishes of opaque objects by family (the others: materials.PRIMITIVE_FINISHES)
 FAMILY_FINISHES = {**{f: materials.VESSEL_FINISHES for f in shapes.VESSEL_FAMILIES},
                    "mug": materials.MUG_FINISHES, "ball": materials.BALL_FINISHES,
@@ -109,6 +114,10 @@ _TAG_VIEW = 2
 _TAG_RENDER = 3
 _TAG_SENSOR = 4
 _TAG_SMUDGE = 5
+_TAG_PLASTIC = 6
+
+#: the transparent finishes that take smudges (see ``_smudge``)
+SMUDGED_FINISHES = ("clear", "thin_plastic")
 
 
 def stream(seed: int, tag: int, index: int) -> np.random.Generator:
@@ -318,13 +327,21 @@ def _parts(name: str, family: str, transparent: bool, material: dict[str, Any],
     return out
 
 
-def _objects(split: str, no_glass: bool, rng: np.random.Generator) -> list[ObjectSpec]:
-    """The objects of a scene, each followed by its parts (see ``_parts``)."""
+def _objects(split: str, no_glass: bool, rng: np.random.Generator,
+             plastic_rng: np.random.Generator) -> list[ObjectSpec]:
+    """The objects of a scene, each followed by its parts (see ``_parts``).
+
+    Which transparent vessels are thin plastic, and their plastic, come from
+    ``plastic_rng``, a stream of their own, so that the rest of a scene (and a glass
+    vessel's size and outline) is what it was at ``RENDERER_VERSION`` 7."""
     objects: list[ObjectSpec] = []
     placed: list[tuple[float, float, float]] = []
     counts = {True: 0, False: 0}
     for family, transparent in _contents(split, no_glass, rng):
-        shape = shapes.make_object(family, np.random.default_rng(rng.integers(2 ** 63)))
+        thin = (transparent and family in shapes.THIN_WALL_FAMILIES
+                and plastic_rng.random() < THIN_PLASTIC_SHARE)
+        shape = shapes.make_object(family, np.random.default_rng(rng.integers(2 ** 63)),
+                                   thin_wall=thin)
         main = family in shapes.ALL_FAMILIES
         radius = float(np.linalg.norm(shape.mesh.vertices[:, :2], axis=1).max())
         spot = _place(rng, radius, placed,
@@ -335,6 +352,8 @@ def _objects(split: str, no_glass: bool, rng: np.random.Generator) -> list[Objec
         placed.append((*spot, radius))
         material = (materials.sample_glass(rng) if transparent
                     else _opaque_material(family, rng))
+        if thin:
+            material = materials.sample_thin_plastic(plastic_rng)
         name = f"{'glass' if transparent else 'distractor'}{counts[transparent]}"
         counts[transparent] += 1
         R, t = _yaw(yaw), np.array([spot[0], spot[1], 0.0])
@@ -382,11 +401,11 @@ def _lights(rng: np.random.Generator) -> list[Light]:
 
 
 def _smudge(objects: list[ObjectSpec], rng: np.random.Generator) -> None:
-    """Give ``materials.SMUDGE_PROBABILITY`` of the clear glass objects (vessels and glass
-    lids; not liquids, not frosted glass) smudges, from a stream of their own, so the rest
-    of a scene is what it was without them."""
+    """Give ``materials.SMUDGE_PROBABILITY`` of the clear glass and thin plastic objects
+    (vessels and glass lids; not liquids, not frosted glass) smudges, from a stream of
+    their own, so the rest of a scene is what it was without them."""
     for obj in objects:
-        if (obj.transparent and obj.material.get("finish") == "clear"
+        if (obj.transparent and obj.material.get("finish") in SMUDGED_FINISHES
                 and rng.random() < materials.SMUDGE_PROBABILITY):
             obj.material["smudge"] = materials.sample_smudge(rng, obj.mesh.vertices)
 
@@ -401,7 +420,7 @@ def sample_scene(seed: int, scene_index: int) -> SceneSpec:
     rng = stream(seed, _TAG_SCENE, scene_index)
     split = split_of(scene_index)
     no_glass = split != "test_novel" and rng.random() < NO_GLASS_SHARE
-    objects = _objects(split, no_glass, rng)
+    objects = _objects(split, no_glass, rng, stream(seed, _TAG_PLASTIC, scene_index))
     _smudge(objects, stream(seed, _TAG_SMUDGE, scene_index))
     lights = _lights(rng)
     env_kind = materials.pick(rng, ENV_KINDS)

@@ -18,6 +18,7 @@ on its rim, a label band around its wall) and hard negatives for a transparency 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,21 @@ CLOTH_WAVELENGTH_M = (0.03, 0.15)
 SHEET_EDGE_M = 0.02
 #: grid points along each side of a sheet's height field
 SHEET_GRID = 40
+#: thin-walled plastic vessels (PET bottles, disposable cups and tumblers, plastic jars):
+#: the families that come so, their wall and base thickness (metres: a PET wall is
+#: 0.25-0.4 mm, kept above the renderer's ray offsets here), the share of them that are
+#: ribbed (rings pressed into the straight wall) and the ribs' count over the ribbed span,
+#: depth (metres, inwards) and the span (shares of the straight wall's height)
+THIN_WALL_FAMILIES = ("bottle", "cup", "tumbler", "jar")
+THIN_WALL_M = (0.0004, 0.0008)
+THIN_BOTTOM_M = (0.0008, 0.002)
+RIB_SHARE = 0.6
+RIB_COUNT = (3, 10)
+RIB_DEPTH_M = (0.0008, 0.0025)
+RIB_SPAN = (0.12, 0.88)
+#: profile points of a ribbed wall per rib (the ribs' curve needs them; a plain wall's
+#: family keeps its own count)
+RIB_POINTS = 6
 #: balls: radius, metres
 BALL_RADIUS_M = (0.025, 0.07)
 #: screens: share standing upright (a tablet or monitor facing +x) vs lying flat (a phone
@@ -279,8 +295,16 @@ def make_family(family: str, rng: np.random.Generator) -> Mesh:
     return make_object(family, rng).mesh
 
 
-def make_object(family: str, rng: np.random.Generator) -> Shape:
-    """A random instance of a shape family with what its parts need (see ``Shape``)."""
+def make_object(family: str, rng: np.random.Generator, thin_wall: bool = False) -> Shape:
+    """A random instance of a shape family with what its parts need (see ``Shape``).
+
+    ``thin_wall``: a vessel of ``THIN_WALL_FAMILIES`` made of thin plastic (walls
+    ``THIN_WALL_M``, ``RIB_SHARE`` of them ribbed). Its extra draws come after the
+    family's own, so the same generator gives the same size and outline either way.
+    """
+    if thin_wall and family not in THIN_WALL_FAMILIES:
+        raise ValueError(f"{family!r} has no thin-walled form (choose from "
+                         f"{THIN_WALL_FAMILIES})")
     u = rng.uniform
     if family == "box":
         return Shape(box(np.array([u(0.04, 0.1), u(0.04, 0.1), u(0.04, 0.12)])))
@@ -306,14 +330,18 @@ def make_object(family: str, rng: np.random.Generator) -> Shape:
     rim, band = None, None
     if family == "cup":
         r, h, flare = u(0.035, 0.05), u(0.07, 0.11), u(1.0, 1.15)
-        outer = _curve(lambda t: r * (1 + (flare - 1) * t), h, 6)
+        radius_fn, n, straight = _flared(r, flare), 6, 1.0
     elif family == "tumbler":
         r, h, flare = u(0.028, 0.042), u(0.09, 0.15), u(1.05, 1.3)
-        outer = _curve(lambda t: r * (1 + (flare - 1) * t), h, 6)
+        radius_fn, n, straight = _flared(r, flare), 6, 1.0
         bottom = u(0.008, 0.016)
     elif family == "bowl":
         r, h = u(0.06, 0.09), u(0.04, 0.07)
-        outer = _curve(lambda t: r * (0.45 + 0.55 * np.sin(t * np.pi / 2) ** 0.7), h)
+
+        def bowl_r(t: np.ndarray) -> np.ndarray:
+            return r * (0.45 + 0.55 * np.sin(t * np.pi / 2) ** 0.7)
+
+        radius_fn, n, straight = bowl_r, 14, 0.0
     elif family == "bottle":
         r, h, neck = u(0.028, 0.042), u(0.15, 0.25), u(0.010, 0.015)
         shoulder, neck_start = u(0.5, 0.65), u(0.75, 0.82)
@@ -322,8 +350,7 @@ def make_object(family: str, rng: np.random.Generator) -> Shape:
             s = np.clip((t - shoulder) / (neck_start - shoulder), 0, 1)
             return np.where(t < shoulder, r, r + (neck - r) * (3 * s ** 2 - 2 * s ** 3))
 
-        n = 20
-        outer = _curve(bottle_r, h, n)
+        radius_fn, n, straight = bottle_r, 20, shoulder
         wall = min(wall, neck * 0.3)
         rim = (neck, h, (1 - neck_start) * h - h / (n - 1))
         band = (bottom + LABEL_BASE_MARGIN_M, shoulder * h - h / (n - 1), r)
@@ -335,21 +362,50 @@ def make_object(family: str, rng: np.random.Generator) -> Shape:
             s = np.clip((t - lip_start) / (lip_end - lip_start), 0, 1)
             return r * (1 - (1 - lip) * (3 * s ** 2 - 2 * s ** 3))
 
-        n = 16
-        outer = _curve(jar_r, h, n)
+        radius_fn, n, straight = jar_r, 16, lip_start
         rim = (r * lip, h, (1 - lip_end) * h - h / (n - 1))
         band = (bottom + LABEL_BASE_MARGIN_M, lip_start * h - h / (n - 1), r)
     elif family == "vase":
         r, h, waves, amp = u(0.03, 0.05), u(0.14, 0.25), u(0.8, 1.6), u(0.2, 0.4)
-        outer = _curve(lambda t: r * (1 + amp * np.sin(np.pi * waves * t + 0.3)) * (1 - 0.3 * t),
-                       h, 22)
+
+        def vase_r(t: np.ndarray) -> np.ndarray:
+            return r * (1 + amp * np.sin(np.pi * waves * t + 0.3)) * (1 - 0.3 * t)
+
+        radius_fn, n, straight = vase_r, 22, 0.0
     else:
         raise ValueError(f"unknown shape family {family!r} (choose from "
                          f"{ALL_FAMILIES + HARD_NEGATIVE_FAMILIES})")
     if band is not None and band[1] - band[0] < LABEL_MIN_BAND_M:
         band = None
+    outer = _curve(radius_fn, h, n)
+    if thin_wall:
+        wall, bottom = u(*THIN_WALL_M), u(*THIN_BOTTOM_M)
+        if rng.random() < RIB_SHARE:
+            outer = _ribbed(radius_fn, h, straight, int(rng.integers(RIB_COUNT[0],
+                                                                      RIB_COUNT[1] + 1)),
+                            u(*RIB_DEPTH_M))
     return Shape(lathe(hollow_profile(outer, wall, bottom)), cavity=_cavity(outer, wall, bottom),
                  floor_z=bottom, rim=rim, band=band)
+
+
+def _flared(radius: float, flare: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A wall's radius (metres) at shares of its height: ``radius`` at the base, growing
+    linearly to ``radius * flare`` at the rim."""
+    return lambda t: radius * (1 + (flare - 1) * t)
+
+
+def _ribbed(radius_fn: Callable[[np.ndarray], np.ndarray], height: float, straight: float,
+            count: int, depth: float) -> np.ndarray:
+    """(N,2) outer wall of ``radius_fn`` (share of height -> radius, metres) with ``count``
+    rings ``depth`` metres deep pressed in over ``RIB_SPAN`` of its straight part (the
+    share ``straight`` of the height from the base; a bottle's shoulder and neck stay
+    plain). Each rib is a raised-cosine groove."""
+    n = max(RIB_POINTS * count, 2)
+    t = np.linspace(0.0, 1.0, n + 2)
+    low, high = (s * straight for s in RIB_SPAN)
+    span = np.clip((t - low) / (high - low), 0.0, 1.0)
+    groove = np.where((t > low) & (t < high), 0.5 - 0.5 * np.cos(2 * np.pi * count * span), 0.0)
+    return np.stack([radius_fn(t) - depth * groove, t * height], axis=1)
 
 
 def _wineglass(rng: np.random.Generator) -> Shape:
