@@ -50,7 +50,9 @@ optim:
   weight_decay: 0.05
 # 20 epochs of the 1,025 fit frames of data/photo320v7 (2,560 steps, about 95 minutes at
 # 2.2 s a step on 2 cores), the drop at 15: half the first plan's 40, so that the run fits
-# two sessions of 2 cores; run in parts of max_minutes, each resumed with --resume auto
+# two sessions of 2 cores; run in parts, each resumed with --resume auto and a larger
+# trainer.max_minutes (it counts the resumed parts too): the second part ran with
+# --set trainer.max_minutes=130
 schedule:
   milestones: [15]
   gamma: 0.1
