@@ -7,7 +7,8 @@
 # (resumable with --resume auto). The checkpoint is chosen by the validation masked RMSE;
 # the mask threshold is then calibrated on `val` (tode.engine.calibrate), and the student
 # is judged against the teacher per simulated camera on test_novel (docs/experiments.md,
-# "The student's size").
+# "The student's size"). Result: 1.10-1.41x the teacher's masked RMSE, not shipped
+# (docs/experiments.md, "The fast student, part two").
 run_dir: runs/distill-fast
 seed: 13
 deterministic: false
