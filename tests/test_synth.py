@@ -517,17 +517,20 @@ def test_smudge_weight_peaks_at_its_patches_and_fades_away() -> None:
                               "distribution": "ggx", "alpha": 0.3}
 
 
-def test_smudges_mark_clear_glass_only_and_leave_the_rest_of_a_scene(monkeypatch) -> None:
+def test_smudges_mark_clear_glass_and_plastic_only_and_leave_the_rest(monkeypatch) -> None:
     from tode.synth import materials
 
     scenes = [scene.sample_scene(3, s) for s in range(40)]
     clear = [o for sc in scenes for o in sc.objects
-             if o.transparent and o.material.get("finish") == "clear"]
+             if o.transparent and o.material.get("finish") in ("clear", "thin_plastic")]
     smudged = [o for o in clear if "smudge" in o.material]
     # binomial, n ~ 100 clear objects: sd ~ 0.05
     assert 0.2 < len(smudged) / len(clear) < 0.5
+    assert any("smudge" in o.material for o in clear
+               if o.material["finish"] == "thin_plastic")
     assert not any("smudge" in o.material for sc in scenes for o in sc.objects
-                   if not o.transparent or o.material.get("finish") != "clear")
+                   if not o.transparent
+                   or o.material.get("finish") not in ("clear", "thin_plastic"))
     monkeypatch.setattr(materials, "SMUDGE_PROBABILITY", 0.0)
     for s, with_smudges in enumerate(scenes):
         without = scene.sample_scene(3, s).describe()
