@@ -194,6 +194,44 @@ def test_thin_plastic_vessels_share(scenes: list[SceneSpec]) -> None:
                if o.part_of is None and o.material.get("finish") == "thin_plastic")
 
 
+def test_some_vessels_lie_on_their_side_on_the_table(scenes: list[SceneSpec]) -> None:
+    vessels = [(s, o) for s in scenes for o in s.objects
+               if o.part_of is None and o.family in scene.LYING_FAMILIES]
+    lying = [(s, o) for s, o in vessels if o.lying]
+    assert abs(len(lying) / len(vessels) - scene.LYING_SHARE) < 0.05
+    assert not any(o.lying for s in scenes for o in s.objects
+                   if o.part_of is None and o.family not in scene.LYING_FAMILIES)
+    # glass and opaque alike, so that lying does not say "glass"
+    assert {o.transparent for _, o in lying} == {True, False}
+    for s, vessel in lying:
+        group = [o for o in s.objects if vessel.name in (o.name, o.part_of)]
+        assert all(o.lying for o in group)
+        assert "liquid" not in {o.family for o in group}
+        v = np.concatenate([o.mesh.vertices for o in group])
+        # resting on the table, not in it
+        assert v[:, 2].min() == pytest.approx(0.0, abs=1e-6)
+        described = {d["name"]: d for d in s.describe()["objects"]}
+        assert described[vessel.name]["lying"] is True
+    upright = next(o for _, o in vessels if not o.lying)
+    assert upright.mesh.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("family", scene.LYING_FAMILIES)
+def test_lying_pose_lays_the_axis_along_y_on_the_table(family: str) -> None:
+    shape = shapes.make_object(family, np.random.default_rng(5))
+    height = shape.mesh.vertices[:, 2].max()
+    widest = np.linalg.norm(shape.mesh.vertices[:, :2], axis=1).max()
+    R, t = scene._lying_pose([shape.mesh])
+    v = shape.mesh.transformed(R, t).vertices
+    assert np.allclose(R @ R.T, np.eye(3)) and np.linalg.det(R) == pytest.approx(1.0)
+    # its length along y, centred; its width across z, resting on z = 0; x as it was
+    assert v[:, 1].max() - v[:, 1].min() == pytest.approx(height, abs=1e-6)
+    assert v[:, 1].max() + v[:, 1].min() == pytest.approx(0.0, abs=1e-6)
+    assert v[:, 2].min() == pytest.approx(0.0, abs=1e-6)
+    assert v[:, 2].max() == pytest.approx(2 * widest, rel=0.02)
+    assert np.allclose(v[:, 0], shape.mesh.vertices[:, 0], atol=1e-6)
+
+
 def test_thin_plastic_leaves_the_rest_of_the_scene(monkeypatch: pytest.MonkeyPatch) -> None:
     with_plastic = [scene.sample_scene(0, i) for i in range(40)]
     monkeypatch.setattr(scene, "THIN_PLASTIC_SHARE", 0.0)

@@ -58,7 +58,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 6: smudges on clear glass (materials.sample_smudge)
 #: 7: the d415's stream resolution per scene (its nearest depth and unmatched left band)
 #: 8: thin-walled clear plastic vessels, some ribbed (scene.THIN_PLASTIC_SHARE)
-RENDERER_VERSION = 8
+#: 9: bottles, cups, tumblers and jars lying on their side (scene.LYING_SHARE)
+RENDERER_VERSION = 9
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

@@ -56,6 +56,11 @@ LABEL_HEIGHT_SHARE = (0.35, 0.9)
 #: (shapes.make_object's thin_wall, materials.sample_thin_plastic): clear PET bottles,
 #: disposable cups, which barely change what is seen through them
 THIN_PLASTIC_SHARE = 0.5
+#: share of the bottles, cups, tumblers and jars (glass, plastic or opaque alike) lying on
+#: their side, knocked over, as the clear bottle of the D415 capture lies (no liquid in
+#: them: its flat surface would stand upright)
+LYING_FAMILIES = ("bottle", "cup", "tumbler", "jar")
+LYING_SHARE = 0.2
 #: material finishes of opaque objects by family (the others: materials.PRIMITIVE_FINISHES)
 FAMILY_FINISHES = {**{f: materials.VESSEL_FINISHES for f in shapes.VESSEL_FAMILIES},
                    "mug": materials.MUG_FINISHES, "ball": materials.BALL_FINISHES,
@@ -115,6 +120,7 @@ _TAG_RENDER = 3
 _TAG_SENSOR = 4
 _TAG_SMUDGE = 5
 _TAG_PLASTIC = 6
+_TAG_POSE = 7
 
 #: the transparent finishes that take smudges (see ``_smudge``)
 SMUDGED_FINISHES = ("clear", "thin_plastic")
@@ -148,13 +154,15 @@ class ObjectSpec:
     yaw_deg: float
     #: the object this one is a part of (a liquid, lid, label, screen front), or None
     part_of: str | None = None
+    #: lying on its side (a vessel of ``LYING_FAMILIES`` and its parts), else standing
+    lying: bool = False
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for the scene metadata."""
         out = {"name": self.name, "family": self.family, "transparent": self.transparent,
                "material": self.material["type"], "finish": self.material.get("finish"),
                "position_m": list(self.position), "yaw_deg": self.yaw_deg,
-               "material_params": self.material}
+               "lying": self.lying, "material_params": self.material}
         if self.part_of is not None:
             out["part_of"] = self.part_of
         elif self.family in shapes.ALL_FAMILIES:
@@ -300,15 +308,18 @@ def _opaque_material(family: str, rng: np.random.Generator) -> dict[str, Any]:
 
 
 def _parts(name: str, family: str, transparent: bool, material: dict[str, Any],
-           shape: shapes.Shape, rng: np.random.Generator
+           shape: shapes.Shape, rng: np.random.Generator, lying: bool = False
            ) -> list[tuple[str, bool, dict[str, Any], shapes.Mesh]]:
     """(family, transparent, material, object-frame mesh) of an object's parts: a liquid
-    (transparent vessels), a lid (glass on a glass jar with ``GLASS_LID_SHARE``, else
-    opaque), a label (opaque), a screen's glossy front. ``name`` is the object's name."""
+    (transparent vessels standing up), a lid (glass on a glass jar with
+    ``GLASS_LID_SHARE``, else opaque), a label (opaque), a screen's glossy front. ``name``
+    is the object's name."""
     out = []
     if transparent and shape.cavity is not None and rng.random() < LIQUID_SHARE:
         mesh = shapes.liquid(shape.cavity, shape.floor_z, rng.uniform(*LIQUID_FILL))
-        out.append(("liquid", True, materials.sample_liquid(rng), mesh))
+        liquid_material = materials.sample_liquid(rng)
+        if not lying:
+            out.append(("liquid", True, liquid_material, mesh))
     if shape.rim is not None and family in LID_FAMILIES and rng.random() < LID_SHARE:
         glass_lid = (transparent and family in GLASS_LID_FAMILIES
                      and rng.random() < GLASS_LID_SHARE)
@@ -327,13 +338,30 @@ def _parts(name: str, family: str, transparent: bool, material: dict[str, Any],
     return out
 
 
+#: the turn that lays a vessel's axis (z) along y
+_LYING_TURN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def _lying_pose(meshes: list[shapes.Mesh]) -> tuple[np.ndarray, np.ndarray]:
+    """(R 3x3, t (3,) metres) that lay a vessel standing on z = 0 (``meshes[0]``, its parts
+    after it) on its side: its axis along y, centred on the origin, the lowest point of it
+    and its parts (a label stands off the wall) on z = 0."""
+    height = float(meshes[0].vertices[:, 2].max())
+    centre = np.array([0.0, height / 2, 0.0])
+    low = min(float(m.transformed(_LYING_TURN, centre).vertices[:, 2].min()) for m in meshes)
+    return _LYING_TURN, centre - np.array([0.0, 0.0, low])
+
+
 def _objects(split: str, no_glass: bool, rng: np.random.Generator,
-             plastic_rng: np.random.Generator) -> list[ObjectSpec]:
+             plastic_rng: np.random.Generator, pose_rng: np.random.Generator
+             ) -> list[ObjectSpec]:
     """The objects of a scene, each followed by its parts (see ``_parts``).
 
     Which transparent vessels are thin plastic, and their plastic, come from
-    ``plastic_rng``, a stream of their own, so that the rest of a scene (and a glass
-    vessel's size and outline) is what it was at ``RENDERER_VERSION`` 7."""
+    ``plastic_rng``, a stream of their own, so that the choice changes nothing else in a
+    scene (and not a vessel's size and outline); which vessels lie on their side from
+    ``pose_rng`` (``LYING_SHARE``): a lying vessel's wider footprint moves the objects
+    placed after it."""
     objects: list[ObjectSpec] = []
     placed: list[tuple[float, float, float]] = []
     counts = {True: 0, False: 0}
@@ -343,7 +371,12 @@ def _objects(split: str, no_glass: bool, rng: np.random.Generator,
         shape = shapes.make_object(family, np.random.default_rng(rng.integers(2 ** 63)),
                                    thin_wall=thin)
         main = family in shapes.ALL_FAMILIES
-        radius = float(np.linalg.norm(shape.mesh.vertices[:, :2], axis=1).max())
+        lying = family in LYING_FAMILIES and pose_rng.random() < LYING_SHARE
+        # the footprint's radius: the lift onto the table (below, with the parts) moves no
+        # point sideways
+        pose_R, pose_t = _lying_pose([shape.mesh]) if lying else (np.eye(3), np.zeros(3))
+        radius = float(np.linalg.norm(shape.mesh.transformed(pose_R, pose_t).vertices[:, :2],
+                                      axis=1).max())
         spot = _place(rng, radius, placed,
                       PLACEMENT_RADIUS if main else DISTRACTOR_PLACEMENT_RADIUS)
         if spot is None:
@@ -356,13 +389,17 @@ def _objects(split: str, no_glass: bool, rng: np.random.Generator,
             material = materials.sample_thin_plastic(plastic_rng)
         name = f"{'glass' if transparent else 'distractor'}{counts[transparent]}"
         counts[transparent] += 1
-        R, t = _yaw(yaw), np.array([spot[0], spot[1], 0.0])
+        parts = _parts(name, family, transparent, material, shape, rng, lying)
+        if lying:
+            pose_R, pose_t = _lying_pose([shape.mesh, *(p[3] for p in parts)])
+        R = _yaw(yaw) @ pose_R
+        t = _yaw(yaw) @ pose_t + np.array([spot[0], spot[1], 0.0])
         objects.append(ObjectSpec(name, family, transparent, material,
-                                  shape.mesh.transformed(R, t), spot, yaw))
-        for part, part_transparent, part_material, mesh in _parts(
-                name, family, transparent, material, shape, rng):
+                                  shape.mesh.transformed(R, t), spot, yaw, lying=lying))
+        for part, part_transparent, part_material, mesh in parts:
             objects.append(ObjectSpec(f"{name}_{part}", part, part_transparent, part_material,
-                                      mesh.transformed(R, t), spot, yaw, part_of=name))
+                                      mesh.transformed(R, t), spot, yaw, part_of=name,
+                                      lying=lying))
     return objects
 
 
@@ -420,7 +457,8 @@ def sample_scene(seed: int, scene_index: int) -> SceneSpec:
     rng = stream(seed, _TAG_SCENE, scene_index)
     split = split_of(scene_index)
     no_glass = split != "test_novel" and rng.random() < NO_GLASS_SHARE
-    objects = _objects(split, no_glass, rng, stream(seed, _TAG_PLASTIC, scene_index))
+    objects = _objects(split, no_glass, rng, stream(seed, _TAG_PLASTIC, scene_index),
+                       stream(seed, _TAG_POSE, scene_index))
     _smudge(objects, stream(seed, _TAG_SMUDGE, scene_index))
     lights = _lights(rng)
     env_kind = materials.pick(rng, ENV_KINDS)
