@@ -2,15 +2,20 @@
 # run"): run 5's head (the recipe of configs/pretrained-mask-unet.yaml without data.zoom,
 # trained there with run_dir runs/mask-unet-r5 and exported uncalibrated by
 # tode.models.save_checkpoint to runs/mask-unet-r5/export/mask-unet-r5-uncalibrated.safetensors)
-# fine-tuned on its own renders plus a set at RENDERER_VERSION 8, whose transparent
-# vessels are half thin-walled clear plastic (docs/synth.md), rendered with a seed no
-# earlier stage used:
+# fine-tuned on its own renders (RENDERER_VERSION 7) plus two sets with seeds no earlier
+# stage used: RENDERER_VERSION 8, half the transparent vessels thin-walled clear plastic,
+# the first 418 frames of (stopped, then indexed by tode.synth.dataset.index_dataset)
 #   tode synth --out data/photo320v8 --total-frames 1000 --size 320x240 --spp 4 --views 2 \
 #       --seed 61 --sensor mix --workers 2
-#   tode train --config configs/pretrained-mask-unet-ft.yaml \
-#       --root synthetic7=data/photo320v7 --root synthetic8=data/photo320v8
-# The checkpoint is chosen by the validation mask average precision on both sets' `val`
-# splits (scenes no stage of the model trained on), its threshold by tode.engine.calibrate.
+# and RENDERER_VERSION 9, with vessels lying on their side too (docs/synth.md):
+#   tode synth --out data/photo320v9 --total-frames 700 --size 320x240 --spp 4 --views 2 \
+#       --seed 71 --sensor mix --workers 2
+# then
+#   tode train --config configs/pretrained-mask-unet-ft.yaml --root synthetic7=data/photo320v7 \
+#       --root synthetic8=data/photo320v8 --root synthetic9=data/photo320v9
+# The checkpoint is chosen by the validation mask average precision on the three sets'
+# `val` splits (scenes no stage of the model trained on), its threshold by
+# tode.engine.calibrate on the same frames.
 run_dir: runs/mask-unet-r7
 seed: 11
 deterministic: false
@@ -30,9 +35,11 @@ data:
   train:
     - {kind: transcg, root: synthetic7, split: fit, options: {camera: d435, mask_policy: objects}}
     - {kind: transcg, root: synthetic8, split: fit, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic9, split: fit, options: {camera: d435, mask_policy: objects}}
   val:
     - {kind: transcg, root: synthetic7, split: val, options: {camera: d435, mask_policy: objects}}
     - {kind: transcg, root: synthetic8, split: val, options: {camera: d435, mask_policy: objects}}
+    - {kind: transcg, root: synthetic9, split: val, options: {camera: d435, mask_policy: objects}}
   size: [160, 120]
   depth_range: [0.3, 1.5]
   rgb_resize: area
