@@ -15,7 +15,8 @@
 #       --root synthetic8=data/photo320v8 --root synthetic9=data/photo320v9
 # The checkpoint is chosen by the validation mask average precision on the three sets'
 # `val` splits (scenes no stage of the model trained on), its threshold by
-# tode.engine.calibrate on the same frames.
+# tode.engine.calibrate on the same frames. Result: ahead of run 5 and the bundled head on
+# every set's val, behind both on the real D435 frame: not shipped (docs/experiments.md).
 run_dir: runs/mask-unet-r7
 seed: 11
 deterministic: false
