@@ -120,6 +120,13 @@ def test_ribs_press_rings_into_the_straight_wall() -> None:
         groove = dent.max() - dent.min()
         assert groove < 1e-6 or shapes.RIB_DEPTH_M[0] - 1e-4 < groove < shapes.RIB_DEPTH_M[1]
         ribbed.append(bool(groove > 1e-6))
+        if ribbed[-1]:
+            # each rib a groove of its own, drawn with RIB_POINTS or more profile points
+            deep = dent - dent.min() > 0.5 * groove
+            grooves = int((deep[1:] & ~deep[:-1]).sum())
+            assert shapes.RIB_COUNT[0] <= grooves <= shapes.RIB_COUNT[1]
+            span = (dent - dent.min() > 1e-7).sum()
+            assert span >= shapes.RIB_POINTS * grooves
     assert 0.3 < np.mean(ribbed) < 0.9  # RIB_SHARE of 20 tumblers
 
 

@@ -59,7 +59,9 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 7: the d415's stream resolution per scene (its nearest depth and unmatched left band)
 #: 8: thin-walled clear plastic vessels, some ribbed (scene.THIN_PLASTIC_SHARE)
 #: 9: bottles, cups, tumblers and jars lying on their side (scene.LYING_SHARE)
-RENDERER_VERSION = 9
+#: 10: RIB_POINTS profile points per rib within the ribbed span (8-9: as many over the
+#:     whole height, 3-5 a rib)
+RENDERER_VERSION = 10
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)

@@ -110,8 +110,8 @@ RIB_SHARE = 0.6
 RIB_COUNT = (3, 10)
 RIB_DEPTH_M = (0.0008, 0.0025)
 RIB_SPAN = (0.12, 0.88)
-#: profile points of a ribbed wall per rib (the ribs' curve needs them; a plain wall's
-#: family keeps its own count)
+#: profile points per rib of a ribbed wall, spaced alike over its whole height (the ribs'
+#: curve needs them; a plain wall's family keeps its own count)
 RIB_POINTS = 6
 #: balls: radius, metres
 BALL_RADIUS_M = (0.025, 0.07)
@@ -400,9 +400,9 @@ def _ribbed(radius_fn: Callable[[np.ndarray], np.ndarray], height: float, straig
     rings ``depth`` metres deep pressed in over ``RIB_SPAN`` of its straight part (the
     share ``straight`` of the height from the base; a bottle's shoulder and neck stay
     plain). Each rib is a raised-cosine groove."""
-    n = max(RIB_POINTS * count, 2)
-    t = np.linspace(0.0, 1.0, n + 2)
     low, high = (s * straight for s in RIB_SPAN)
+    # RIB_POINTS per rib inside the ribbed span, as densely spaced over the whole height
+    t = np.linspace(0.0, 1.0, int(np.ceil(RIB_POINTS * count / (high - low))) + 2)
     span = np.clip((t - low) / (high - low), 0.0, 1.0)
     groove = np.where((t > low) & (t < high), 0.5 - 0.5 * np.cos(2 * np.pi * count * span), 0.0)
     return np.stack([radius_fn(t) - depth * groove, t * height], axis=1)
