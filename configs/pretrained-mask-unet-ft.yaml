@@ -10,7 +10,8 @@
 # and RENDERER_VERSION 9, with vessels lying on their side too (docs/synth.md):
 #   tode synth --out data/photo320v9 --total-frames 700 --size 320x240 --spp 4 --views 2 \
 #       --seed 71 --sensor mix --workers 2
-# then
+# (the code of commits 169e0df and a6c54c1; today's renderer draws the ribs more finely,
+# RENDERER_VERSION 10), then
 #   tode train --config configs/pretrained-mask-unet-ft.yaml --root synthetic7=data/photo320v7 \
 #       --root synthetic8=data/photo320v8 --root synthetic9=data/photo320v9
 # The checkpoint is chosen by the validation mask average precision on the three sets'
