@@ -359,7 +359,10 @@ def _objects(split: str, no_glass: bool, rng: np.random.Generator,
 
     Which transparent vessels are thin plastic, and their plastic, come from
     ``plastic_rng``, a stream of their own, so that the choice changes nothing else in a
-    scene (and not a vessel's size and outline); which vessels lie on their side from
+    scene (and not a vessel's size and outline), but for the rare scene where the thin
+    rim, less rounded than glass's and so up to about a millimetre wider, does not fit
+    where the glass did (2 of 400 scenes of seed 0) and the objects placed after it move;
+    which vessels lie on their side from
     ``pose_rng`` (``LYING_SHARE``): a lying vessel's wider footprint moves the objects
     placed after it."""
     objects: list[ObjectSpec] = []
