@@ -9,6 +9,7 @@ the exact torch f32 engine, so the bag's and the files' depths can be compared e
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
@@ -528,7 +529,12 @@ def test_ctrl_c_ends_live_cleanly_with_what_was_written(tmp_path, capsys, monkey
     code, stdout, err = _run(capsys, "live", "--from-file", recording, "--no-window",
                              "--record", record, "--rerun", rrd)
     assert code == EXIT_OK, err
-    assert "stopping" in err and "completed 3 frame(s)" in stdout
-    assert len(read_topics(record)[OUT_DEPTH]) == 3  # the bag is whole and readable
+    assert "stopping" in err
+    # Ctrl-C came during the third frame's network call, on the network's thread; Python
+    # runs the handler on the main thread when it next gets the interpreter, so the frame
+    # after it may already be under way and is finished too, never more, and never all six
+    completed = int(re.search(r"completed (\d+) frame\(s\)", stdout).group(1))
+    assert completed in (3, 4), stdout
+    assert len(read_topics(record)[OUT_DEPTH]) == completed  # the bag is whole and readable
     assert rrd.is_file()
     assert signal.getsignal(signal.SIGINT) is before
