@@ -6,9 +6,9 @@ A spec is a plain dict with a ``"type"``:
   1.6 dense flint glass) and a ``tint`` (linear RGB transmittance, 1 = clear); frosted
   glass is a ``roughdielectric`` with a high roughness (``finish`` "frosted"), a liquid a
   ``dielectric`` of IOR 1.33 (``finish`` "liquid"), a thin plastic vessel's wall a
-  ``dielectric`` of a plastic's IOR (``finish`` "thin_plastic"); clear glass may carry ``smudge``
-  (fingerprints and grease: patches where it is blended with a rough film of its own
-  glass, :func:`sample_smudge`);
+  ``dielectric`` of a plastic's IOR (``finish`` "thin_plastic"); clear glass and thin
+  plastic may carry ``smudge`` (fingerprints and grease: patches where it is blended with
+  a rough film of its own material, :func:`sample_smudge`);
 - opaque: ``diffuse`` (``colour``), ``plastic`` (``colour``, ``ior`` 1.5 coat, optional
   ``alpha``), ``metal`` (``metal`` name of Mitsuba's conductor table, ``alpha``), each with
   a ``finish`` naming the look it was drawn for (ceramic, steel, foil, cloth, ...; see
@@ -110,12 +110,18 @@ def _round(values: Any) -> Any:
     return [round(float(v), 3) for v in values] if np.ndim(values) else round(float(values), 3)
 
 
+def _tint(rng: np.random.Generator, probability: float, minimum: float) -> list[float]:
+    """A transmittance (linear RGB): clear, or with ``probability`` each channel uniform in
+    [``minimum``, 1]."""
+    if rng.random() < probability:
+        return _round(rng.uniform(minimum, 1.0, 3))
+    return [1.0, 1.0, 1.0]
+
+
 def sample_glass(rng: np.random.Generator) -> dict[str, Any]:
     """A random transparent material spec (``finish`` "frosted" or "clear")."""
     kind = pick(rng, GLASS_KINDS)
-    tint = [1.0, 1.0, 1.0]
-    if rng.random() < TINT_PROBABILITY:
-        tint = _round(rng.uniform(TINT_MIN, 1.0, 3))
+    tint = _tint(rng, TINT_PROBABILITY, TINT_MIN)
     spec: dict[str, Any] = {"type": "roughdielectric" if kind == "frosted" else kind,
                             "ior": _round(rng.uniform(*IOR_RANGE)), "tint": tint,
                             "finish": "frosted" if kind == "frosted" else "clear"}
@@ -129,9 +135,7 @@ def sample_glass(rng: np.random.Generator) -> dict[str, Any]:
 def sample_thin_plastic(rng: np.random.Generator) -> dict[str, Any]:
     """A clear plastic spec for a thin-walled vessel (``finish`` "thin_plastic"): a smooth
     ``dielectric`` of ``PLASTIC_IOR``, clear or faintly tinted."""
-    tint = [1.0, 1.0, 1.0]
-    if rng.random() < PLASTIC_TINT_PROBABILITY:
-        tint = _round(rng.uniform(PLASTIC_TINT_MIN, 1.0, 3))
+    tint = _tint(rng, PLASTIC_TINT_PROBABILITY, PLASTIC_TINT_MIN)
     return {"type": "dielectric", "ior": _round(rng.uniform(*PLASTIC_IOR)), "tint": tint,
             "finish": "thin_plastic"}
 
@@ -160,10 +164,8 @@ def smudge_weight(smudge: dict[str, Any], vertices: np.ndarray) -> np.ndarray:
 
 def sample_liquid(rng: np.random.Generator) -> dict[str, Any]:
     """A liquid inside a vessel: smooth, IOR ``LIQUID_IOR``, clear water or tinted."""
-    tint = [1.0, 1.0, 1.0]
-    if rng.random() < LIQUID_TINT_PROBABILITY:
-        tint = _round(rng.uniform(LIQUID_TINT_MIN, 1.0, 3))
-    return {"type": "dielectric", "ior": LIQUID_IOR, "tint": tint, "finish": "liquid"}
+    return {"type": "dielectric", "ior": LIQUID_IOR,
+            "tint": _tint(rng, LIQUID_TINT_PROBABILITY, LIQUID_TINT_MIN), "finish": "liquid"}
 
 
 def _pale(rng: np.random.Generator) -> list[float]:

@@ -316,10 +316,11 @@ def _parts(name: str, family: str, transparent: bool, material: dict[str, Any],
     is the object's name."""
     out = []
     if transparent and shape.cavity is not None and rng.random() < LIQUID_SHARE:
-        mesh = shapes.liquid(shape.cavity, shape.floor_z, rng.uniform(*LIQUID_FILL))
-        liquid_material = materials.sample_liquid(rng)
+        # drawn for a lying vessel too, so that its other parts are what they would be
+        fill, liquid_material = rng.uniform(*LIQUID_FILL), materials.sample_liquid(rng)
         if not lying:
-            out.append(("liquid", True, liquid_material, mesh))
+            out.append(("liquid", True, liquid_material,
+                        shapes.liquid(shape.cavity, shape.floor_z, fill)))
     if shape.rim is not None and family in LID_FAMILIES and rng.random() < LID_SHARE:
         glass_lid = (transparent and family in GLASS_LID_FAMILIES
                      and rng.random() < GLASS_LID_SHARE)
@@ -362,9 +363,8 @@ def _objects(split: str, no_glass: bool, rng: np.random.Generator,
     scene (and not a vessel's size and outline), but for the rare scene where the thin
     rim, less rounded than glass's and so up to about a millimetre wider, does not fit
     where the glass did (2 of 400 scenes of seed 0) and the objects placed after it move;
-    which vessels lie on their side from
-    ``pose_rng`` (``LYING_SHARE``): a lying vessel's wider footprint moves the objects
-    placed after it."""
+    which vessels lie on their side from ``pose_rng`` (``LYING_SHARE``): a lying vessel's
+    wider footprint moves the objects placed after it."""
     objects: list[ObjectSpec] = []
     placed: list[tuple[float, float, float]] = []
     counts = {True: 0, False: 0}
