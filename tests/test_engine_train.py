@@ -286,6 +286,55 @@ def test_model_init_from_a_checkpoint_without_the_head_keeps_its_depth_weights(
         init_weights(build_module(config_from_dict(raw)), raw["model"]["init"])
 
 
+def test_model_init_partial_loads_the_tensors_a_narrower_student_shares(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A student with the teacher's encoder and a narrower decoder: the encoder's tensors
+    come from the teacher, every tensor whose shape differs keeps its fresh value."""
+    from tode.engine.train import build_module, init_weights
+    from tode.models import build_model, save_checkpoint
+
+    torch.manual_seed(5)
+    teacher = build_model("tode", residual="filled")
+    save_checkpoint(teacher, tmp_path / "teacher.safetensors")
+    raw = tiny_config(tmp_path / "run")
+    raw["model"] = {"name": "tode", "init": str(tmp_path / "teacher.safetensors"),
+                    "init_partial": True,
+                    "options": {"residual": "filled", "decoder_channels": [128, 48, 32, 24],
+                                "head_channels": 24}}
+    module = build_module(config_from_dict(raw))
+    fresh = {k: v.clone() for k, v in module.model.state_dict().items()}
+    init_weights(module, raw["model"]["init"], partial=True)
+    loaded, source = module.model.state_dict(), teacher.state_dict()
+    same = [k for k in loaded if k in source and source[k].shape == loaded[k].shape]
+    assert any(k.startswith("encoder.") for k in same)
+    assert all(k in same for k in loaded if k.startswith("encoder."))
+    for key in same:
+        assert torch.equal(loaded[key], source[key]), key
+    changed = [k for k in loaded if k not in same]
+    assert "final.0.weight" in changed and "decoder.up4._net.0.weight" in changed
+    for key in changed:
+        assert torch.equal(loaded[key], fresh[key]), key
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert printed == [f"starting from {len(same)} of the {len(loaded)} tensors of the network "
+                       f"from {tmp_path / 'teacher.safetensors'} (model.init_partial); "
+                       f"{len(changed)} newly initialised"]
+    # without the flag the narrower network is refused, as before
+    with pytest.raises(InputError, match=r"model\.init holds"):
+        init_weights(module, raw["model"]["init"])
+    # and another kind of network is refused with it
+    other = tiny_config(tmp_path / "other")
+    other["model"] = {"name": "dfnet"}
+    with pytest.raises(InputError, match="'tode' network, but the config trains 'dfnet'"):
+        init_weights(build_module(config_from_dict(other)), raw["model"]["init"], partial=True)
+
+
+def test_model_init_partial_needs_model_init(tmp_path: Path) -> None:
+    raw = tiny_config(tmp_path / "run")
+    raw["model"] = {"name": "tode", "init_partial": True}
+    with pytest.raises(InputError, match=r"model\.init_partial.*without model\.init"):
+        config_from_dict(raw)
+
+
 def test_a_head_trained_with_mask_weight_0_is_frozen(tmp_path: Path) -> None:
     from tode.engine.train import build_module
 

@@ -71,6 +71,10 @@ class ModelConfig:
     #: (``tode-synth-160``); its network must be this one, or this one without the
     #: transparency head (``mask_head``, then freshly initialised). Not used when resuming.
     init: str | None = None
+    #: load from ``init`` only the tensors whose names and shapes this network shares (a
+    #: narrower student started from its teacher's encoder); the others keep their fresh
+    #: initialisation and one line counts both. False: ``init``'s network must be this one
+    init_partial: bool = False
     #: train only these top-level submodules of the network (e.g. ``[mask_final]``, the
     #: transparency head); every other weight and BatchNorm statistic stays as ``init``
     #: left it. None (the default) trains the whole network
@@ -411,6 +415,9 @@ def _validate(config: TrainConfig) -> None:
             or trainer.monitor in MASK_MONITORS):
         _check_object_masks(config.data, bad)
     _check_distill(config.distill, mask_head, bad)
+    if config.model.init_partial and config.model.init is None:
+        raise bad("model.init_partial", "is true without model.init: name the checkpoint to "
+                  "load the shared tensors from")
     if config.model.train_only is not None and not config.model.train_only:
         raise bad("model.train_only", "is empty: name the submodules to train, or leave "
                   "the key out to train the whole network")

@@ -163,19 +163,25 @@ def adds_mask_head(source: Mapping[str, Any], wanted: Mapping[str, Any]) -> bool
             and others(source) == others(wanted))
 
 
-def init_weights(module: TodeModule, init: str) -> None:
+def init_weights(module: TodeModule, init: str, partial: bool = False) -> None:
     """Load the weights of checkpoint (or bundled model name) ``init`` into ``module``.
 
     The checkpoint's network must be the config's, or the config's without the
     transparency head (fine-tuning into a head): then every depth weight is loaded, the
     head's (``mask_final.*``) keep their fresh initialisation and one line names them.
+    With ``partial`` (``model.init_partial``) any network of the same registry name is
+    accepted and only the tensors whose names and shapes both networks share are loaded.
 
     Raises:
-        InputError: no such file or name, or its network is not the config's.
+        InputError: no such file or name, or its network is not the config's (with
+            ``partial``: another registry name, or no tensor shared).
     """
     path = checkpoint_path(init)
     source = load_checkpoint(path)
     wanted = module.hparams["model"]
+    if partial:
+        _init_shared(module, path, source.model_config, source.state_dict())
+        return
     if source.model_config == wanted:
         module.model.load_state_dict(source.state_dict())
         print_rank_zero(f"starting from the weights of {path}")
@@ -189,6 +195,25 @@ def init_weights(module: TodeModule, init: str) -> None:
     module.model.load_state_dict(state, strict=False)
     print_rank_zero(f"starting from the weights of {path} (model without the transparency "
                     f"head); newly initialised: {', '.join(new)}")
+
+
+def _init_shared(module: TodeModule, path: Path, source_config: dict[str, Any],
+                 state: dict[str, torch.Tensor]) -> None:
+    """Load the tensors of ``state`` whose names and shapes ``module``'s network has."""
+    wanted = module.hparams["model"]
+    if source_config.get("name") != wanted.get("name"):
+        raise InputError(f"{path}: model.init holds a {source_config.get('name')!r} network, "
+                         f"but the config trains {wanted.get('name')!r} (init_partial loads "
+                         f"the shared tensors of the same kind of network)")
+    own = module.model.state_dict()
+    shared = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+    if not shared:
+        raise InputError(f"{path}: model.init shares no tensor of the same name and shape "
+                         f"with the config's network")
+    module.model.load_state_dict(shared, strict=False)
+    print_rank_zero(f"starting from {len(shared)} of the {len(own)} tensors of the network "
+                    f"from {path} (model.init_partial); {len(own) - len(shared)} newly "
+                    f"initialised")
 
 
 def build_trainer(config: TrainConfig, run_dir: Path, *, progress: bool = True,
@@ -239,7 +264,7 @@ def train(config: TrainConfig, roots: Mapping[str, Path], resume: str | None = N
                       yaml.safe_dump(config_to_dict(config), sort_keys=False))
     module = build_module(config)
     if config.model.init is not None and ckpt_path is None:
-        init_weights(module, config.model.init)
+        init_weights(module, config.model.init, config.model.init_partial)
     trainer = build_trainer(config, run_dir, progress=progress, callbacks=callbacks)
     if ckpt_path is not None:
         epoch, step = checkpoint_step(ckpt_path)
