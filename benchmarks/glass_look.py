@@ -1,0 +1,195 @@
+"""How transparent objects look to the network: real captures beside renders at its input
+size (issue #31: the renders' glass against photographs before more content).
+
+The network sees a frame resized (area) to ``NET_SIZE``. At that size, for each frame with
+a transparent mask, two statistics of the grey image (0-1), the mask eroded by one pixel
+against the pixels more than ``OUTSIDE_GAP_PX`` pixels from it:
+- ``detail``: the standard deviation of the Laplacian inside / outside (how much fine
+  structure the transparent pixels carry: edges, streaks, what is seen through them);
+- ``brightness``: the mean grey inside minus outside (darker or lighter than the scene).
+The real D435 frame's mask is benchmarks/pretrained.py's (``d435_mask``); the D415 capture
+has no mask and is only drawn. Render frames are the ``val`` splits of the ``--data``
+sets, grouped by whether every transparent object of the scene is a smooth dielectric
+(``dielectric``, ``thindielectric``) or some are rough (``roughdielectric``).
+
+    python benchmarks/glass_look.py --data ../data/photo320v7 ../data/photo320v8 \
+        ../data/photo320v9 --out ../docs/images/glass-look.png
+
+prints the statistics (median and p10-p90 over frames) and writes a picture: the real
+frames (the D435 with its mask outlined) and the render frames with the most transparent
+pixels, each at the network's size, enlarged ``ZOOM`` times by nearest neighbour.
+
+    python benchmarks/glass_look.py --data ... --env-check 8 --seed 71
+
+also renders (320x240, 4 spp, through the camera model) the first view of scenes 0, 25,
+50, ... (``--env-check`` of them) of ``--seed`` twice, with the environment's strength as
+drawn and times ``ENV_FACTOR``, and prints the medians of both statistics: whether a
+brighter room makes the glass lighter than its surroundings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))
+
+from pretrained import d435_mask  # noqa: E402
+
+from tode.fileio import write_bytes_atomic  # noqa: E402
+
+#: the network's input size (width, height), pixels: the bundled models'
+NET_SIZE = (160, 120)
+#: pixels between the mask and the "outside" pixels it is compared with
+OUTSIDE_GAP_PX = 2
+#: transparent pixels (after erosion) a frame needs to be measured
+MIN_PIXELS = 30
+#: enlargement of the picture's tiles, and its layout
+ZOOM = 2
+COLUMNS = 4
+RENDER_TILES = 5
+REAL = ROOT.parent / ".." / "shared" / "real"
+SMOOTH = ("dielectric", "thindielectric")
+#: ``--env-check``: the environment's strength is multiplied by this; scenes are this far
+#: apart (the period of the `val` scenes of a set), rendered at this size and spp
+ENV_FACTOR = 4.0
+ENV_SCENE_STEP = 25
+ENV_RENDER = (320, 240, 4)
+OUTLINE_RGB = (255, 0, 0)
+
+
+def to_net(image: np.ndarray, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
+    """``image`` resized to the network's input size as the completer resizes colour."""
+    return cv2.resize(image, NET_SIZE, interpolation=interpolation)
+
+
+def look(rgb: np.ndarray, mask: np.ndarray) -> tuple[float, float] | None:
+    """(detail, brightness) of an (H,W,3) uint8 RGB frame's (H,W) bool ``mask`` at the
+    network's size, or None when the mask is too small there."""
+    grey = to_net(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)).astype(np.float32) / 255
+    small = to_net(mask.astype(np.uint8), cv2.INTER_NEAREST)
+    inside = cv2.erode(small, np.ones((3, 3), np.uint8)) > 0
+    size = 2 * OUTSIDE_GAP_PX + 1
+    outside = cv2.dilate(small, np.ones((size, size), np.uint8)) == 0
+    if inside.sum() < MIN_PIXELS or not outside.any():
+        return None
+    lap = cv2.Laplacian(grey, cv2.CV_32F)
+    return (float(lap[inside].std() / max(lap[outside].std(), 1e-6)),
+            float(grey[inside].mean() - grey[outside].mean()))
+
+
+def _rgb(path: Path) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise SystemExit(f"{path}: cannot read the image")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def _tile(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    small = to_net(rgb)
+    if mask is not None:
+        m = to_net(mask.astype(np.uint8), cv2.INTER_NEAREST)
+        small[(m - cv2.erode(m, np.ones((3, 3), np.uint8))) > 0] = OUTLINE_RGB
+    return cv2.resize(small, (NET_SIZE[0] * ZOOM, NET_SIZE[1] * ZOOM),
+                      interpolation=cv2.INTER_NEAREST)
+
+
+def render_frames(roots: list[Path]) -> list[tuple[str, Path]]:
+    """(group, frame folder) of every frame of the ``val`` splits of ``roots``."""
+    frames = []
+    for root in roots:
+        meta = json.loads((root / "metadata.json").read_text())
+        for scene in meta["val"]:
+            spec = json.loads((root / f"scene{scene}" / "metadata.json").read_text())
+            kinds = {o["material_params"]["type"] for o in spec["objects"] if o["transparent"]}
+            group = "smooth only" if kinds <= set(SMOOTH) else "some rough"
+            frames += [(group, folder) for folder in sorted((root / f"scene{scene}").iterdir())
+                       if folder.is_dir()]
+    return frames
+
+
+def _summary(values: list[tuple[float, float]]) -> str:
+    a = np.array(values)
+    detail, bright = a[:, 0], a[:, 1]
+    return (f"detail {np.median(detail):.2f} (p10-p90 {np.percentile(detail, 10):.2f}-"
+            f"{np.percentile(detail, 90):.2f}), brightness {np.median(bright):+.3f} "
+            f"({np.percentile(bright, 10):+.3f} to {np.percentile(bright, 90):+.3f})")
+
+
+def env_check(seed: int, scenes_count: int) -> None:
+    """Print the statistics of ``scenes_count`` renders with the environment as drawn and
+    ``ENV_FACTOR`` times stronger (the same view, sampler seed and camera)."""
+    import dataclasses
+
+    from tode.synth import render
+    from tode.synth import scene as scenes
+
+    render.ensure_variant()
+    width, height, spp = ENV_RENDER
+    values: dict[float, list[tuple[float, float]]] = {1.0: [], ENV_FACTOR: []}
+    for index in range(0, scenes_count * ENV_SCENE_STEP, ENV_SCENE_STEP):
+        spec = scenes.sample_scene(seed, index)
+        view = scenes.sample_view(seed, spec, 2 * index)
+        for factor in values:
+            brighter = dataclasses.replace(spec, env_strength=spec.env_strength * factor)
+            result = render.SceneRenderer(brighter, width, height).render(
+                view, spp, scenes.render_seed(seed, index))
+            value = look(result.rgb, result.instance > 0)
+            if value is not None:
+                values[factor].append(value)
+    for factor, measured in values.items():
+        print(f"environment x{factor:g} ({len(measured)} renders of seed {seed}): "
+              f"{_summary(measured)}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", nargs="+", type=Path, required=True,
+                   help="tode synth sets whose val splits are measured")
+    p.add_argument("--out", type=Path, default=Path("glass-look.png"))
+    p.add_argument("--env-check", type=int, default=0, metavar="N",
+                   help="also render N scenes with the environment as drawn and x4")
+    p.add_argument("--seed", type=int, default=71, help="the scenes of --env-check")
+    args = p.parse_args()
+    d435, d415 = REAL / "transcg-collector-d435", REAL / "d415-xiaomeng"
+    rgb = _rgb(d435 / "rgb.png")
+    raw = cv2.imread(str(d435 / "depth.png"), cv2.IMREAD_UNCHANGED)
+    gt = cv2.imread(str(d435 / "depth-gt.png"), cv2.IMREAD_UNCHANGED)
+    mask = d435_mask(raw, gt)
+    real = look(rgb, mask)
+    assert real is not None
+    print(f"real D435 (1 frame): detail {real[0]:.2f}, brightness {real[1]:+.3f}")
+    tiles = [_tile(rgb), _tile(rgb, mask), _tile(_rgb(d415 / "rgb.png"))]
+    groups: dict[str, list[tuple[float, float]]] = {}
+    ranked = []
+    for group, folder in render_frames(args.data):
+        frame_rgb = _rgb(folder / "rgb1.png")
+        frame_mask = cv2.imread(str(folder / "depth1-gt-mask.png"), cv2.IMREAD_UNCHANGED) > 0
+        value = look(frame_rgb, frame_mask)
+        if value is not None:
+            groups.setdefault(group, []).append(value)
+            ranked.append((float(frame_mask.mean()), folder))
+    for group, values in sorted(groups.items()):
+        print(f"renders, {group} ({len(values)} frames): {_summary(values)}")
+    print(f"renders, all ({sum(map(len, groups.values()))} frames): "
+          f"{_summary([v for vs in groups.values() for v in vs])}")
+    ranked.sort(key=lambda t: -t[0])
+    tiles += [_tile(_rgb(folder / "rgb1.png")) for _, folder in ranked[:RENDER_TILES]]
+    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % COLUMNS)
+    grid = np.vstack([np.hstack(tiles[i:i + COLUMNS]) for i in range(0, len(tiles), COLUMNS)])
+    ok, png = cv2.imencode(".png", cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
+    assert ok
+    write_bytes_atomic(args.out, png.tobytes())
+    print(f"picture: {args.out}")
+    if args.env_check:
+        env_check(args.seed, args.env_check)
+
+
+if __name__ == "__main__":
+    main()
