@@ -10,7 +10,9 @@
 #     --root synthetic8=data/photo320v8 --root synthetic9=data/photo320v9
 # (resumable with --resume auto and a larger trainer.max_minutes). Judged as the first
 # student, by benchmarks/student_verdict.py on photo320v7's test_novel splits
-# (docs/experiments.md, "The fast student, part three").
+# (docs/experiments.md, "The fast student, part three"). Result: 1.006 / 1.018 / 1.049 /
+# 1.142x the teacher's masked RMSE (d435 / d415 / l515 / heuristic; the bar 1.05x), the mask
+# within the bar on all four: fails on the heuristic profile, not shipped.
 run_dir: runs/distill-fast-t24
 seed: 17
 deterministic: false
