@@ -62,6 +62,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "e16-d2242": widths(16, [2, 2, 4, 2], [2, 4, 8, 16], NARROW_DECODER, 32),
     "e24-d2222-narrow": widths(24, [2, 2, 2, 2], [3, 6, 12, 24], NARROW_DECODER, 32),
     "e12-d2222": widths(12, [2, 2, 2, 2], [2, 4, 6, 12], [48, 48, 48, 24], 24),
+    # the teacher's encoder whole (configs/distill-fast-t24.yaml), the decoder narrowed
+    "t24-d2262": widths(24, [2, 2, 6, 2], [3, 6, 12, 24], [128, 48, 32, 24], 24),
 }
 DEFAULT_NAME = "default"
 ENGINES = ("torch", "openvino")
