@@ -163,7 +163,8 @@ def main() -> None:
     gt = cv2.imread(str(d435 / "depth-gt.png"), cv2.IMREAD_UNCHANGED)
     mask = d435_mask(raw, gt)
     real = look(rgb, mask)
-    assert real is not None
+    if real is None:
+        raise SystemExit(f"{d435}: its transparent mask is too small at {NET_SIZE}")
     print(f"real D435 (1 frame): detail {real[0]:.2f}, brightness {real[1]:+.3f}")
     tiles = [_tile(rgb), _tile(rgb, mask), _tile(_rgb(d415 / "rgb.png"))]
     groups: dict[str, list[tuple[float, float]]] = {}
@@ -184,7 +185,8 @@ def main() -> None:
     tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % COLUMNS)
     grid = np.vstack([np.hstack(tiles[i:i + COLUMNS]) for i in range(0, len(tiles), COLUMNS)])
     ok, png = cv2.imencode(".png", cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
-    assert ok
+    if not ok:
+        raise SystemExit(f"{args.out}: could not encode the picture")
     write_bytes_atomic(args.out, png.tobytes())
     print(f"picture: {args.out}")
     if args.env_check:
