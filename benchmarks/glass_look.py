@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from pretrained import d435_mask  # noqa: E402
 
+from tode.data.io import read_depth_png_units, read_mask, read_rgb  # noqa: E402
 from tode.fileio import write_bytes_atomic  # noqa: E402
 
 #: the network's input size (width, height), pixels: the bundled models'
@@ -82,13 +83,6 @@ def look(rgb: np.ndarray, mask: np.ndarray) -> tuple[float, float] | None:
     lap = cv2.Laplacian(grey, cv2.CV_32F)
     return (float(lap[inside].std() / max(lap[outside].std(), 1e-6)),
             float(grey[inside].mean() - grey[outside].mean()))
-
-
-def _rgb(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise SystemExit(f"{path}: cannot read the image")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def _tile(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -158,21 +152,19 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=71, help="the scenes of --env-check")
     args = p.parse_args()
     d435, d415 = REAL / "transcg-collector-d435", REAL / "d415-xiaomeng"
-    rgb = _rgb(d435 / "rgb.png")
-    raw = cv2.imread(str(d435 / "depth.png"), cv2.IMREAD_UNCHANGED)
-    gt = cv2.imread(str(d435 / "depth-gt.png"), cv2.IMREAD_UNCHANGED)
-    mask = d435_mask(raw, gt)
+    rgb = read_rgb(d435 / "rgb.png")
+    mask = d435_mask(read_depth_png_units(d435 / "depth.png"),
+                     read_depth_png_units(d435 / "depth-gt.png"))
     real = look(rgb, mask)
     if real is None:
         raise SystemExit(f"{d435}: its transparent mask is too small at {NET_SIZE}")
     print(f"real D435 (1 frame): detail {real[0]:.2f}, brightness {real[1]:+.3f}")
-    tiles = [_tile(rgb), _tile(rgb, mask), _tile(_rgb(d415 / "rgb.png"))]
+    tiles = [_tile(rgb), _tile(rgb, mask), _tile(read_rgb(d415 / "rgb.png"))]
     groups: dict[str, list[tuple[float, float]]] = {}
     ranked = []
     for group, folder in render_frames(args.data):
-        frame_rgb = _rgb(folder / "rgb1.png")
-        frame_mask = cv2.imread(str(folder / "depth1-gt-mask.png"), cv2.IMREAD_UNCHANGED) > 0
-        value = look(frame_rgb, frame_mask)
+        frame_mask = read_mask(folder / "depth1-gt-mask.png", "01")
+        value = look(read_rgb(folder / "rgb1.png"), frame_mask)
         if value is not None:
             groups.setdefault(group, []).append(value)
             ranked.append((float(frame_mask.mean()), folder))
@@ -181,7 +173,7 @@ def main() -> None:
     print(f"renders, all ({sum(map(len, groups.values()))} frames): "
           f"{_summary([v for vs in groups.values() for v in vs])}")
     ranked.sort(key=lambda t: -t[0])
-    tiles += [_tile(_rgb(folder / "rgb1.png")) for _, folder in ranked[:RENDER_TILES]]
+    tiles += [_tile(read_rgb(folder / "rgb1.png")) for _, folder in ranked[:RENDER_TILES]]
     tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % COLUMNS)
     grid = np.vstack([np.hstack(tiles[i:i + COLUMNS]) for i in range(0, len(tiles), COLUMNS)])
     ok, png = cv2.imencode(".png", cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))

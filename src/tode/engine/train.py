@@ -180,7 +180,7 @@ def init_weights(module: TodeModule, init: str, partial: bool = False) -> None:
     source = load_checkpoint(path)
     wanted = module.hparams["model"]
     if partial:
-        _init_shared(module, path, source.model_config, source.state_dict())
+        _init_shared(module, path, source.model_config, wanted, source.state_dict())
         return
     if source.model_config == wanted:
         module.model.load_state_dict(source.state_dict())
@@ -197,10 +197,10 @@ def init_weights(module: TodeModule, init: str, partial: bool = False) -> None:
                     f"head); newly initialised: {', '.join(new)}")
 
 
-def _init_shared(module: TodeModule, path: Path, source_config: dict[str, Any],
-                 state: dict[str, torch.Tensor]) -> None:
-    """Load the tensors of ``state`` whose names and shapes ``module``'s network has."""
-    wanted = module.hparams["model"]
+def _init_shared(module: TodeModule, path: Path, source_config: Mapping[str, Any],
+                 wanted: Mapping[str, Any], state: dict[str, torch.Tensor]) -> None:
+    """Load the tensors of ``state`` (from a ``source_config`` network) whose names and
+    shapes ``module``'s network (the config's ``wanted``) has."""
     if source_config.get("name") != wanted.get("name"):
         raise InputError(f"{path}: model.init holds a {source_config.get('name')!r} network, "
                          f"but the config trains {wanted.get('name')!r} (init_partial loads "
