@@ -221,15 +221,24 @@ def test_stereo_glass_states_are_drawn_per_scene_by_their_shares() -> None:
         assert abs(counts[state.name] / n - state.probability) < 0.03, (state.name, counts)
 
 
-def test_d415_leaves_the_colour_views_edges_empty(plain_scene) -> None:
+def test_d415_reads_to_the_colour_views_right_edge(plain_scene) -> None:
+    """The D415's imagers see the whole colour view (the real capture has depth up to its
+    right edge): only its left band is empty, no edge is cut by a depth field of view;
+    a profile that sets ``depth_fov_deg`` loses the columns outside it on both sides."""
     r, res = plain_scene
     p = profiles.PROFILES["d415"]
+    assert p.depth_fov_deg is None
     raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H, p, 5,
                                  np.random.default_rng(2))
+    assert (raw[:, -2:] > 0).mean() > 0.5
+    cut = dataclasses.replace(p, depth_fov_deg=60.0)
+    raw = stereo.simulate_stereo(r, TOP_DOWN, res.radiance, W, H, cut, 5,
+                                 np.random.default_rng(2))
     f = scene.intrinsics(W, H)[0, 0]
-    half = f * np.tan(np.radians(p.depth_fov_deg) / 2)
+    half = f * np.tan(np.radians(60.0) / 2)
     outside = np.abs(np.arange(W) - (W - 1) / 2) > half
-    assert outside.any() and not raw[:, outside].any()
+    assert outside[-1] and not raw[:, outside].any()
+    assert (raw[:, ~outside][:, -2:] > 0).mean() > 0.5
 
 
 def test_d415_stream_resolution_sets_its_nearest_depth_and_left_band(plain_scene) -> None:

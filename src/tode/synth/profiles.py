@@ -3,7 +3,7 @@
 | profile | camera | model |
 |---|---|---|
 | ``d435`` | RealSense D435 | active stereo, simulated physically (:mod:`tode.synth.stereo`) |
-| ``d415`` | RealSense D415 | the same, its baseline, projector and depth field of view |
+| ``d415`` | RealSense D415 | the same, its baseline, projector and stream widths (its left band) |
 | ``l515`` | RealSense L515 | time of flight through the glass (:mod:`tode.synth.tof`) |
 | ``heuristic`` | D435-like | the statistical model (:mod:`tode.synth.sensor`), the first one |
 | ``mix`` | | one of the above drawn per scene (``MIX_WEIGHTS``): the training default |
@@ -173,19 +173,23 @@ register_profile(CameraProfile(
     "d435", "RealSense D435: active stereo, simulated physically", StereoParams(), _stereo,
     mix_weight=0.25, real_name="real D435", real_ranges=heuristic_model.REAL_D435_RANGES,
     simulated_ranges=_STEREO_SIMULATED, specular=True))
-# D415: 55 mm baseline, a narrower projector, depth field of view (65 degrees) narrower
-# than the colour camera's, and no widened imagers: the left band without a match stays,
-# as wide as each scene's stream resolution makes it (a tenth of the width at 1280x720, a
-# fifth at 640x480: stereo.stream_min_range_m)
+# D415: 55 mm baseline, a narrower projector and no widened imagers: the left band
+# without a match stays, as wide as each scene's stream resolution makes it (a tenth of
+# the width at 1280x720, a fifth at 640x480: stereo.stream_min_range_m). Its imagers see
+# the whole colour view (the real D415 capture's depth stream: fx 443.9 px at 640 wide, 72
+# degrees; it has depth up to its right edge), so no columns are cut on either side:
+# Intel's 65-degree depth field of view is that view less the left band (61 + 579 columns
+# of the capture: 579 span 66 degrees), which the band already leaves empty
 D415_BASELINE_M = 0.055
+#: Intel's depth field of view of the D415, degrees: only its MinZ per stream width uses it
 D415_DEPTH_FOV_DEG = 65.0
 #: the D415's depth stream widths a scene is drawn at: 1280x720 (its recommended mode, the
 #: real D415 capture's), 848x480 and 640x480
 D415_STREAM_WIDTHS_PX = (1280, 848, 640)
 register_profile(CameraProfile(
-    "d415", "RealSense D415: the D435's model with its baseline, projector and depth FOV",
+    "d415", "RealSense D415: the D435's model with its baseline, projector and stream widths",
     StereoParams(name="d415", baseline_m=D415_BASELINE_M, projector_offset_m=0.0275,
-                 projector_fov_deg=67.0, wide_fov=False, depth_fov_deg=D415_DEPTH_FOV_DEG,
+                 projector_fov_deg=67.0, wide_fov=False,
                  stream_min_range_m=tuple(
                      stream_min_range_m(width, D415_DEPTH_FOV_DEG, D415_BASELINE_M)
                      for width in D415_STREAM_WIDTHS_PX)), _stereo,

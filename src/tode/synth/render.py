@@ -61,7 +61,9 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #: 9: bottles, cups, tumblers and jars lying on their side (scene.LYING_SHARE)
 #: 10: RIB_POINTS profile points per rib within the ribbed span (8-9: as many over the
 #:     whole height, 3-5 a rib)
-RENDERER_VERSION = 10
+#: 11: the d415 reads the whole colour view but its left band (no 65-degree cut of both
+#:     edges, which counted the band twice)
+RENDERER_VERSION = 11
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)
