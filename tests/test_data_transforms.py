@@ -196,6 +196,31 @@ def test_colour_dropout_blacks_out_the_colour_only_at_its_rate() -> None:
         T.ColourDropout(1.5)
 
 
+def test_depth_dropout_empties_the_depth_only_at_its_rate_and_never_with_the_colour() -> None:
+    item = make_item()
+    dropped = T.DepthDropout(0.3)(dict(item), Always())
+    assert torch.count_nonzero(dropped["depth"]) == 0 and torch.count_nonzero(item["depth"])
+    for key in ("rgb", "depth_gt", "mask", "K"):
+        assert torch.equal(dropped[key], item[key])
+    rng = np.random.default_rng(6)
+    emptied = sum(not T.DepthDropout(0.3)(dict(item), rng)["depth"].any() for _ in range(2000))
+    assert 0.27 < emptied / 2000 < 0.33  # binomial sd at n=2000: 0.010
+    # after the colour's dropout: a frame keeps at least one input, and the depth is
+    # emptied on 0.3 of the frames whose colour was kept
+    recipe = T.default_train_transform(colour_dropout=0.3, depth_dropout=0.3)
+    assert [type(t) for t in recipe.transforms[-2:]] == [T.ColourDropout, T.DepthDropout]
+    both = T.Compose([T.ColourDropout(0.3), T.DepthDropout(0.3)])
+    outcomes = [both(dict(item), rng) for _ in range(2000)]
+    no_colour = [not o["rgb"].any() for o in outcomes]
+    no_depth = [not o["depth"].any() for o in outcomes]
+    assert not any(c and d for c, d in zip(no_colour, no_depth, strict=True))
+    assert 0.27 < sum(no_colour) / 2000 < 0.33
+    assert 0.18 < sum(no_depth) / 2000 < 0.24  # 0.3 x 0.7 = 0.21, sd 0.009
+    assert not any(isinstance(t, T.DepthDropout) for t in T.default_train_transform().transforms)
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        T.DepthDropout(-0.1)
+
+
 class FixedDraws(Always):
     """Every probability fires; integer draws are the given values (a pair for a shift)."""
 

@@ -385,6 +385,28 @@ class ColourDropout:
         return item
 
 
+class DepthDropout:
+    """With probability ``p``, the whole raw depth missing (zeros; colour, GT, masks and K
+    untouched), so that a mask network trained on renders also learns the colour's cues
+    of glass and cannot lean on the simulated sensor's failures for every frame (on real
+    frames a camera often reads glass right; not in the paper). A frame whose colour is
+    all black (:class:`ColourDropout` ran before it) keeps its depth: a frame with
+    neither input teaches nothing."""
+
+    def __init__(self, p: float) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p}")
+        self.p = p
+
+    def __repr__(self) -> str:
+        return f"DepthDropout(p={self.p})"
+
+    def __call__(self, item: Item, rng: np.random.Generator) -> Item:
+        if rng.random() < self.p and item["rgb"].any():
+            item["depth"] = torch.zeros_like(item["depth"])
+        return item
+
+
 def _blob_field(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     """Smooth random field (H, W) in float32: Gaussian values on a coarse grid of one per
     :data:`FALSE_HOLE_CELL_PX` pixels, resized bicubically; its upper quantiles are blobs
@@ -631,7 +653,7 @@ class InpaintEllipseDepth:
 def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
                             photometric: float = 0.0, colour_dropout: float = 0.0,
                             aspect_squash: float = 0.0, colour_shift: int = 0,
-                            failure_swap: float = 0.0) -> Compose:
+                            failure_swap: float = 0.0, depth_dropout: float = 0.0) -> Compose:
     """The TODE authors' training augmentation with K kept right on flips: with p=0.8 HLS
     jitter then Gaussian noise (90%) or motion blur (10%); horizontal and vertical flips
     (p=0.5 each); optionally (``depth_augmentation``; the authors turn it off for TransCG)
@@ -640,9 +662,10 @@ def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
     ``photometric`` > 0 then :class:`PhotometricAugment` at that strength; after the flips,
     ``colour_shift`` > 0 moves the colour by up to that many pixels
     (:class:`ColourShift`), ``failure_swap`` > 0 adds :class:`FailureSwap` (the raw depth's
-    failures decoupled from the label) at that probability, and ``colour_dropout`` > 0 ends
-    with :class:`ColourDropout` at that probability. At the defaults (0) the transform is
-    exactly the authors'."""
+    failures decoupled from the label) at that probability, ``colour_dropout`` > 0 ends
+    with :class:`ColourDropout` at that probability and ``depth_dropout`` > 0 then with
+    :class:`DepthDropout` (never on a frame whose colour was dropped). At the defaults (0)
+    the transform is exactly the authors'."""
     colour = RandomApply([HLSJitter(), OneOf([GaussianNoise(), MotionBlur()],
                                              [NOISE_PROBABILITY, 1.0 - NOISE_PROBABILITY])],
                          p=COLOUR_PROBABILITY)
@@ -657,6 +680,8 @@ def default_train_transform(seed: int = 0, depth_augmentation: bool = False,
         steps.append(FailureSwap(failure_swap))
     if colour_dropout > 0:
         steps.append(ColourDropout(colour_dropout))
+    if depth_dropout > 0:
+        steps.append(DepthDropout(depth_dropout))
     if depth_augmentation:
         steps.insert(0, InpaintEllipseDepth())
     return Compose(steps, seed=seed)

@@ -119,6 +119,10 @@ class DataConfig:
     #: with ``augment``, the probability that a training frame's colour is all black
     #: (``tode.data.transforms.ColourDropout``): the depth's own cues learnt too; 0 = off
     colour_dropout: float = 0.0
+    #: with ``augment``, the probability that a training frame's raw depth is all missing
+    #: (``tode.data.transforms.DepthDropout``; never on a frame whose colour was dropped):
+    #: the colour's own cues learnt too; 0 = off
+    depth_dropout: float = 0.0
     #: with ``augment``, the probability that a training frame is cut to a 16:9 band and
     #: stretched back, as a 16:9 camera's frame is resized to the network's 4:3
     #: (``tode.data.transforms.AspectSquash``); 0 = off
@@ -363,6 +367,8 @@ def _validate(config: TrainConfig) -> None:
         raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
     if not 0.0 <= data.colour_dropout <= 1.0:
         raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
+    if not 0.0 <= data.depth_dropout <= 1.0:
+        raise bad("data.depth_dropout", f"{data.depth_dropout} is not in [0, 1]")
     if not 0.0 <= data.failure_swap <= 1.0:
         raise bad("data.failure_swap", f"{data.failure_swap} is not in [0, 1]")
     if not 0.0 <= data.zoom <= 1.0:

@@ -33,7 +33,8 @@ def open_configured(ds: DatasetConfig, roots: Mapping[str, Path], data: DataConf
                                          colour_dropout=data.colour_dropout,
                                          aspect_squash=data.aspect_squash,
                                          colour_shift=data.colour_shift,
-                                         failure_swap=data.failure_swap)
+                                         failure_swap=data.failure_swap,
+                                         depth_dropout=data.depth_dropout)
                  if (train and data.augment) else None)
     zoom = RandomZoom(data.zoom, seed=seed) if (train and data.augment and data.zoom > 0) else None
     try:
