@@ -366,10 +366,9 @@ class PhotometricAugment:
         return item
 
 
-class ColourDropout:
-    """With probability ``p``, the whole colour image black (zeros; depth, masks and K
-    untouched), so that a network trained on renders also learns the cues of the depth
-    alone and cannot lean on a renderer's colour for every frame (not in the paper)."""
+class _InputDropout:
+    """One of the network's two inputs blanked with probability ``p`` (the subclass says
+    which, in its ``__call__``)."""
 
     def __init__(self, p: float) -> None:
         if not 0.0 <= p <= 1.0:
@@ -377,7 +376,13 @@ class ColourDropout:
         self.p = p
 
     def __repr__(self) -> str:
-        return f"ColourDropout(p={self.p})"
+        return f"{type(self).__name__}(p={self.p})"
+
+
+class ColourDropout(_InputDropout):
+    """With probability ``p``, the whole colour image black (zeros; depth, masks and K
+    untouched), so that a network trained on renders also learns the cues of the depth
+    alone and cannot lean on a renderer's colour for every frame (not in the paper)."""
 
     def __call__(self, item: Item, rng: np.random.Generator) -> Item:
         if rng.random() < self.p:
@@ -385,21 +390,13 @@ class ColourDropout:
         return item
 
 
-class DepthDropout:
+class DepthDropout(_InputDropout):
     """With probability ``p``, the whole raw depth missing (zeros; colour, GT, masks and K
     untouched), so that a mask network trained on renders also learns the colour's cues
     of glass and cannot lean on the simulated sensor's failures for every frame (on real
     frames a camera often reads glass right; not in the paper). A frame whose colour is
     all black (:class:`ColourDropout` ran before it) keeps its depth: a frame with
     neither input teaches nothing."""
-
-    def __init__(self, p: float) -> None:
-        if not 0.0 <= p <= 1.0:
-            raise ValueError(f"p must be in [0, 1], got {p}")
-        self.p = p
-
-    def __repr__(self) -> str:
-        return f"DepthDropout(p={self.p})"
 
     def __call__(self, item: Item, rng: np.random.Generator) -> Item:
         if rng.random() < self.p and item["rgb"].any():
