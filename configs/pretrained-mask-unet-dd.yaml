@@ -8,7 +8,10 @@
 #   tode train --config configs/pretrained-mask-unet-dd.yaml --root synthetic7=data/photo320v7 \
 #       --root synthetic8=data/photo320v8 --root synthetic9=data/photo320v9
 # The checkpoint is chosen by the validation mask average precision on the three sets'
-# `val` splits, its threshold by tode.engine.calibrate on the same frames.
+# `val` splits, its threshold by tode.engine.calibrate on the same frames. Result: a colour
+# cue learnt on the renders (colour alone: v7 val AP 0.158 -> 0.409) that finds nothing on
+# the real D435 frame (0.075; both inputs 0.217 against the bundled head's 0.258): not
+# shipped (docs/experiments.md).
 run_dir: runs/mask-unet-r9
 seed: 13
 deterministic: false
