@@ -7,8 +7,9 @@ against the pixels more than ``OUTSIDE_GAP_PX`` pixels from it:
 - ``detail``: the standard deviation of the Laplacian inside / outside (how much fine
   structure the transparent pixels carry: edges, streaks, what is seen through them);
 - ``brightness``: the mean grey inside minus outside (darker or lighter than the scene).
-The real D435 frame's mask is benchmarks/pretrained.py's (``d435_mask``); the D415 capture
-has no mask and is only drawn. Render frames are the ``val`` splits of the ``--data``
+The real D435 frame's mask is benchmarks/pretrained.py's (``d435_mask``), measured whole and
+without its objects' tracking markers and labels (:func:`without_markers`); the D415
+capture has no mask and is only drawn. Render frames are the ``val`` splits of the ``--data``
 sets, grouped by whether every transparent object of the scene is a smooth dielectric
 (``dielectric``, ``thindielectric``) or some are rough (``roughdielectric``).
 
@@ -25,14 +26,24 @@ also renders (320x240, 4 spp, through the camera model) the first view of scenes
 50, ... (``--env-check`` of them) of ``--seed`` twice, with the environment's strength as
 drawn and times ``ENV_FACTOR``, and prints the medians of both statistics: whether a
 brighter room makes the glass lighter than its surroundings.
+
+    python benchmarks/glass_look.py --data ... --clear-check 12 --seed 71
+
+does the same with the scenes' clear glass as drawn and made clean (:func:`clean_glass`:
+no tint, no smudge, rough glass smooth; frosted glass and liquids as drawn): whether the
+tints, smudges and rough glass are what makes the renders' glass darker and smoother
+than the photograph's.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -63,6 +74,11 @@ ENV_FACTOR = 4.0
 ENV_SCENE_STEP = 25
 ENV_RENDER = (320, 240, 4)
 OUTLINE_RGB = (255, 0, 0)
+#: the real D435 frame's tracking markers and labels (yellow, printed): pixels of HSV
+#: saturation and value above these (0-255), and this many pixels around them
+MARKER_SATURATION = 80
+MARKER_VALUE = 120
+MARKER_MARGIN_PX = 4
 
 
 def to_net(image: np.ndarray, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
@@ -83,6 +99,15 @@ def look(rgb: np.ndarray, mask: np.ndarray) -> tuple[float, float] | None:
     lap = cv2.Laplacian(grey, cv2.CV_32F)
     return (float(lap[inside].std() / max(lap[outside].std(), 1e-6)),
             float(grey[inside].mean() - grey[outside].mean()))
+
+
+def without_markers(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H,W) bool: ``mask`` less its saturated, bright pixels (the TransCG objects' yellow
+    tracking markers and labels) and ``MARKER_MARGIN_PX`` pixels around them."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    marker = ((hsv[..., 1] > MARKER_SATURATION) & (hsv[..., 2] > MARKER_VALUE)).astype(np.uint8)
+    size = 2 * MARKER_MARGIN_PX + 1
+    return mask & (cv2.dilate(marker, np.ones((size, size), np.uint8)) == 0)
 
 
 def _tile(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -116,30 +141,51 @@ def _summary(values: list[tuple[float, float]]) -> str:
             f"({np.percentile(bright, 10):+.3f} to {np.percentile(bright, 90):+.3f})")
 
 
-def env_check(seed: int, scenes_count: int) -> None:
-    """Print the statistics of ``scenes_count`` renders with the environment as drawn and
-    ``ENV_FACTOR`` times stronger (the same view, sampler seed and camera)."""
-    import dataclasses
+def clean_glass(material: dict) -> dict:
+    """A transparent object's material made clean: a clear glass (``finish`` "clear", rough
+    or smooth) smooth and untinted without smudges, a thin plastic untinted; frosted glass
+    and liquids unchanged."""
+    if material.get("finish") not in ("clear", "thin_plastic"):
+        return material
+    clean = {k: v for k, v in material.items() if k not in ("smudge", "alpha")}
+    if clean["type"] == "roughdielectric":
+        clean["type"] = "dielectric"
+    return clean | {"tint": [1.0, 1.0, 1.0]}
 
+
+def _brighter_room(spec: Any) -> Any:
+    return dataclasses.replace(spec, env_strength=spec.env_strength * ENV_FACTOR)
+
+
+def _clean_scene(spec: Any) -> Any:
+    objects = [dataclasses.replace(o, material=clean_glass(o.material)) if o.transparent
+               else o for o in spec.objects]
+    return dataclasses.replace(spec, objects=objects)
+
+
+def variant_check(seed: int, scenes_count: int, variants: dict[str, Callable[[Any], Any]]
+                  ) -> None:
+    """Print the statistics of ``scenes_count`` renders of each scene as drawn and as each of
+    ``variants`` (name -> scene spec changed) makes it (the same view, sampler seed and
+    camera)."""
     from tode.synth import render
     from tode.synth import scene as scenes
 
     render.ensure_variant()
     width, height, spp = ENV_RENDER
-    values: dict[float, list[tuple[float, float]]] = {1.0: [], ENV_FACTOR: []}
+    changes: dict[str, Callable[[Any], Any]] = {"as drawn": lambda spec: spec, **variants}
+    values: dict[str, list[tuple[float, float]]] = {name: [] for name in changes}
     for index in range(0, scenes_count * ENV_SCENE_STEP, ENV_SCENE_STEP):
         spec = scenes.sample_scene(seed, index)
         view = scenes.sample_view(seed, spec, 2 * index)
-        for factor in values:
-            brighter = dataclasses.replace(spec, env_strength=spec.env_strength * factor)
-            result = render.SceneRenderer(brighter, width, height).render(
+        for name, change in changes.items():
+            result = render.SceneRenderer(change(spec), width, height).render(
                 view, spp, scenes.render_seed(seed, index))
             value = look(result.rgb, result.instance > 0)
             if value is not None:
-                values[factor].append(value)
-    for factor, measured in values.items():
-        print(f"environment x{factor:g} ({len(measured)} renders of seed {seed}): "
-              f"{_summary(measured)}")
+                values[name].append(value)
+    for name, measured in values.items():
+        print(f"{name} ({len(measured)} renders of seed {seed}): {_summary(measured)}")
 
 
 def main() -> None:
@@ -149,7 +195,10 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("glass-look.png"))
     p.add_argument("--env-check", type=int, default=0, metavar="N",
                    help="also render N scenes with the environment as drawn and x4")
-    p.add_argument("--seed", type=int, default=71, help="the scenes of --env-check")
+    p.add_argument("--clear-check", type=int, default=0, metavar="N",
+                   help="also render N scenes with their glass as drawn and made clean")
+    p.add_argument("--seed", type=int, default=71,
+                   help="the scenes of --env-check and --clear-check")
     args = p.parse_args()
     d435, d415 = REAL / "transcg-collector-d435", REAL / "d415-xiaomeng"
     rgb = read_rgb(d435 / "rgb.png")
@@ -159,6 +208,11 @@ def main() -> None:
     if real is None:
         raise SystemExit(f"{d435}: its transparent mask is too small at {NET_SIZE}")
     print(f"real D435 (1 frame): detail {real[0]:.2f}, brightness {real[1]:+.3f}")
+    glass = without_markers(rgb, mask)
+    bare = look(rgb, glass)
+    if bare is not None:
+        print(f"real D435, its markers and labels left out ({glass.sum()} of {mask.sum()} "
+              f"mask pixels): detail {bare[0]:.2f}, brightness {bare[1]:+.3f}")
     tiles = [_tile(rgb), _tile(rgb, mask), _tile(read_rgb(d415 / "rgb.png"))]
     groups: dict[str, list[tuple[float, float]]] = {}
     ranked = []
@@ -182,7 +236,9 @@ def main() -> None:
     write_bytes_atomic(args.out, png.tobytes())
     print(f"picture: {args.out}")
     if args.env_check:
-        env_check(args.seed, args.env_check)
+        variant_check(args.seed, args.env_check, {f"environment x{ENV_FACTOR:g}": _brighter_room})
+    if args.clear_check:
+        variant_check(args.seed, args.clear_check, {"clean glass": _clean_scene})
 
 
 if __name__ == "__main__":
