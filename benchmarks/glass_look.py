@@ -33,6 +33,13 @@ does the same with the scenes' clear glass as drawn and made clean (:func:`clean
 no tint, no smudge, rough glass smooth; frosted glass and liquids as drawn): whether the
 tints, smudges and rough glass are what makes the renders' glass darker and smoother
 than the photograph's.
+
+    python benchmarks/glass_look.py --data ... --denoise-check 6 --seed 71
+
+renders the scenes' views as ``tode synth`` does (4 spp, denoised) and at
+``REFERENCE_SPP`` samples per pixel without and with the denoiser: how much of the glass's
+fine structure the few-sample denoised render keeps. Scenes without glass are skipped by
+every check.
 """
 
 from __future__ import annotations
@@ -73,6 +80,8 @@ SMOOTH = ("dielectric", "thindielectric")
 ENV_FACTOR = 4.0
 ENV_SCENE_STEP = 25
 ENV_RENDER = (320, 240, 4)
+#: ``--denoise-check``: samples per pixel of the near-converged renders it compares with
+REFERENCE_SPP = 256
 OUTLINE_RGB = (255, 0, 0)
 #: the real D435 frame's tracking markers and labels (yellow, printed): pixels of HSV
 #: saturation and value above these (0-255), and this many pixels around them
@@ -153,35 +162,62 @@ def clean_glass(material: dict) -> dict:
     return clean | {"tint": [1.0, 1.0, 1.0]}
 
 
-def _brighter_room(spec: Any) -> Any:
-    return dataclasses.replace(spec, env_strength=spec.env_strength * ENV_FACTOR)
+Render = Callable[[Any, Any, int], np.ndarray]
 
 
-def _clean_scene(spec: Any) -> Any:
+def _rendered(spec: Any, view: Any, seed: int, spp: int = ENV_RENDER[2],
+              denoised: bool = True) -> np.ndarray:
+    """(H,W,3) uint8 RGB of ``view`` of ``spec`` at ``ENV_RENDER``'s size, ``spp`` samples
+    per pixel, through the camera model; with ``denoised`` as ``tode synth`` renders it
+    (the denoiser), else the few fireflies clamped only."""
+    from tode.synth import camera, render
+
+    width, height, _ = ENV_RENDER
+    renderer = render.SceneRenderer(spec, width, height)
+    if denoised and spp == ENV_RENDER[2]:
+        return renderer.render(view, spp, seed).rgb
+    radiance, albedo, shading = renderer.guided_colour(view, spp, seed)
+    glass = renderer.ground_truth(view)[2] > 0
+    linear = (render.denoise(radiance, albedo, shading, glass) if denoised
+              else render.clamp_fireflies(radiance))
+    return camera.photograph(linear, camera.camera_rng(seed))
+
+
+def _brighter_room(spec: Any, view: Any, seed: int) -> np.ndarray:
+    return _rendered(dataclasses.replace(spec, env_strength=spec.env_strength * ENV_FACTOR),
+                     view, seed)
+
+
+def _clean_scene(spec: Any, view: Any, seed: int) -> np.ndarray:
     objects = [dataclasses.replace(o, material=clean_glass(o.material)) if o.transparent
                else o for o in spec.objects]
-    return dataclasses.replace(spec, objects=objects)
+    return _rendered(dataclasses.replace(spec, objects=objects), view, seed)
 
 
-def variant_check(seed: int, scenes_count: int, variants: dict[str, Callable[[Any], Any]]
-                  ) -> None:
+def _converged(denoised: bool) -> Render:
+    def rendered(spec: Any, view: Any, seed: int) -> np.ndarray:
+        return _rendered(spec, view, seed, REFERENCE_SPP, denoised)
+    return rendered
+
+
+def variant_check(seed: int, scenes_count: int, variants: dict[str, Render]) -> None:
     """Print the statistics of ``scenes_count`` renders of each scene as drawn and as each of
-    ``variants`` (name -> scene spec changed) makes it (the same view, sampler seed and
-    camera)."""
+    ``variants`` (name -> the view rendered otherwise) renders it (the same view, sampler
+    seed and camera)."""
     from tode.synth import render
     from tode.synth import scene as scenes
 
     render.ensure_variant()
-    width, height, spp = ENV_RENDER
-    changes: dict[str, Callable[[Any], Any]] = {"as drawn": lambda spec: spec, **variants}
+    changes: dict[str, Render] = {"as drawn": _rendered, **variants}
     values: dict[str, list[tuple[float, float]]] = {name: [] for name in changes}
     for index in range(0, scenes_count * ENV_SCENE_STEP, ENV_SCENE_STEP):
         spec = scenes.sample_scene(seed, index)
+        if not any(o.transparent for o in spec.objects):
+            continue
         view = scenes.sample_view(seed, spec, 2 * index)
+        glass = render.SceneRenderer(spec, *ENV_RENDER[:2]).ground_truth(view)[2] > 0
         for name, change in changes.items():
-            result = render.SceneRenderer(change(spec), width, height).render(
-                view, spp, scenes.render_seed(seed, index))
-            value = look(result.rgb, result.instance > 0)
+            value = look(change(spec, view, scenes.render_seed(seed, index)), glass)
             if value is not None:
                 values[name].append(value)
     for name, measured in values.items():
@@ -197,8 +233,11 @@ def main() -> None:
                    help="also render N scenes with the environment as drawn and x4")
     p.add_argument("--clear-check", type=int, default=0, metavar="N",
                    help="also render N scenes with their glass as drawn and made clean")
+    p.add_argument("--denoise-check", type=int, default=0, metavar="N",
+                   help=f"also render N scenes at {ENV_RENDER[2]} spp denoised (as tode synth "
+                   f"does) and at {REFERENCE_SPP} spp without and with the denoiser")
     p.add_argument("--seed", type=int, default=71,
-                   help="the scenes of --env-check and --clear-check")
+                   help="the scenes of --env-check, --clear-check and --denoise-check")
     args = p.parse_args()
     d435, d415 = REAL / "transcg-collector-d435", REAL / "d415-xiaomeng"
     rgb = read_rgb(d435 / "rgb.png")
@@ -239,6 +278,10 @@ def main() -> None:
         variant_check(args.seed, args.env_check, {f"environment x{ENV_FACTOR:g}": _brighter_room})
     if args.clear_check:
         variant_check(args.seed, args.clear_check, {"clean glass": _clean_scene})
+    if args.denoise_check:
+        variant_check(args.seed, args.denoise_check,
+                      {f"{REFERENCE_SPP} spp, not denoised": _converged(False),
+                       f"{REFERENCE_SPP} spp, denoised": _converged(True)})
 
 
 if __name__ == "__main__":
