@@ -123,3 +123,34 @@ def test_denoised_render_has_no_monte_carlo_noise() -> None:
     res = r.render(view, 2, 7)
     assert res.rgb.dtype == np.uint8 and res.radiance.dtype == np.float32
     assert np.array_equal(res.rgb, r.render(view, 2, 7).rgb)
+
+
+def test_the_glass_pass_resamples_only_the_glass_box_and_keeps_its_structure() -> None:
+    """``SceneRenderer.glass_pass``: the transparent objects' bounding box rendered again at
+    GLASS_SPP samples per pixel (deterministically), the rest of the frame untouched, and
+    inside the box far less sampling noise than the few-sample pass (the structure seen
+    through the glass is what the denoiser then keeps)."""
+    from tode.synth import render
+    from tode.synth import scene as scenes
+
+    render.ensure_variant()
+    spec = scenes.sample_scene(3, 1)
+    assert any(o.transparent for o in spec.objects)
+    view = scenes.sample_view(3, spec, 1)
+    r = render.SceneRenderer(spec, 96, 72)
+    glass = r.ground_truth(view)[2] > 0
+    radiance = r.guided_colour(view, 4, 7)[0]
+    again = r.guided_colour(view, 4, 8)[0]
+    out = r.glass_pass(view, radiance, glass, 4, 7)
+    assert np.array_equal(out, r.glass_pass(view, radiance, glass, 4, 7))
+    left, top, width, height = render._bounding_box(glass)
+    box = np.zeros(glass.shape, bool)
+    box[top:top + height, left:left + width] = True
+    assert np.array_equal(out[~box], radiance[~box]) and not np.array_equal(out[box], radiance[box])
+    # two independent passes differ by their sampling noise: at GLASS_SPP (128) it is
+    # about sqrt(32) times smaller than at 4 spp
+    noise_4 = float(np.median(np.abs(radiance[glass] - again[glass])))
+    other = r.glass_pass(view, again, glass, 4, 8)
+    assert float(np.median(np.abs(out[glass] - other[glass]))) < 0.4 * noise_4
+    assert np.array_equal(r.glass_pass(view, radiance, glass, render.GLASS_SPP, 7), radiance)
+    assert np.array_equal(r.glass_pass(view, radiance, np.zeros_like(glass), 4, 7), radiance)

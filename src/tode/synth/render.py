@@ -63,7 +63,8 @@ from tode.synth.scene import ROOM_HALF_SIZE, ROOM_HEIGHT, Light, SceneSpec, View
 #:     whole height, 3-5 a rib)
 #: 11: the d415 reads the whole colour view but its left band (no 65-degree cut of both
 #:     edges, which counted the band twice)
-RENDERER_VERSION = 11
+#: 12: the transparent objects' bounding box at GLASS_SPP samples per pixel before denoising
+RENDERER_VERSION = 12
 #: the CPU variant that works on every machine (llvm_ad_rgb fails with old system LLVMs)
 VARIANT = "scalar_rgb"
 #: path length of the colour render (glass needs many bounces: 2 interfaces per wall)
@@ -95,6 +96,14 @@ DENOISE_FILTER = "box"
 #: at 1.5-4 (x 2^0.8 exposure bias), i.e. at 8-39 x the mean, so only energy that would
 #: have been clipped white is removed, and no single lucky sample can spread a bright blob
 FIREFLY_CLAMP = 16.0
+#: samples per pixel of a second colour pass over the transparent objects' bounding box,
+#: which replaces the few-sample pass there before denoising: at 4 spp what is seen through
+#: glass is noise and the denoiser smooths it away (its fine structure at the network's
+#: size 1.21, against 1.84 with this pass and 1.98 at 256 spp everywhere:
+#: ``benchmarks/glass_look.py --denoise-check``), for about 0.8x the few-sample pass's time
+GLASS_SPP = 128
+#: the glass pass's sampler seed is the frame's plus this (its own samples)
+GLASS_SEED_OFFSET = 1
 #: the denoiser's albedo of transparent pixels: a smooth dielectric has no diffuse albedo
 #: (the AOV is 0 there), and OIDN recommends 1 for such surfaces, keeping what is seen
 #: through them as "lighting" that it may smooth but not lose
@@ -635,6 +644,24 @@ class SceneRenderer:
         return (np.nan_to_num(radiance), np.clip(guides[..., 0:3], 0.0, 1.0),
                 np.clip(guides[..., 3:6], -1.0, 1.0))
 
+    def glass_pass(self, view: View, radiance: np.ndarray, glass: np.ndarray, spp: int,
+                   seed: int) -> np.ndarray:
+        """``radiance`` (H,W,3) with the bounding box of ``glass`` (H,W) bool rendered again
+        at ``GLASS_SPP`` samples per pixel (box filter, sampler seed ``seed`` +
+        ``GLASS_SEED_OFFSET``); unchanged without glass or when ``spp`` is not fewer."""
+        box = _bounding_box(glass)
+        if box is None or spp >= GLASS_SPP:
+            return radiance
+        left, top, width, height = box
+        pass_seed = seed + GLASS_SEED_OFFSET
+        sensor = _sensor(self.mi, view, self.width, self.height, gt=False, spp=GLASS_SPP,
+                         seed=pass_seed, crop=box, rfilter=DENOISE_FILTER)
+        crop = np.array(self.mi.render(self.scene, sensor=sensor, integrator=self.path,
+                                       spp=GLASS_SPP, seed=pass_seed), dtype=np.float32)
+        out = radiance.copy()
+        out[top:top + height, left:left + width] = np.nan_to_num(crop[..., :3])
+        return out
+
     def ground_truth(self, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Exact first-surface planar depth (H,W) metres, camera-frame unit normals (H,W,3),
         transparent-object instance (H,W) int16 (0 = none) and shiny-distractor mask (H,W)."""
@@ -695,6 +722,7 @@ class SceneRenderer:
         """Render ``view`` with ``spp`` samples per pixel and sampler ``seed``."""
         depth, normals, instance, shiny = self.ground_truth(view)
         radiance, albedo, shading = self.guided_colour(view, spp, seed)
+        radiance = self.glass_pass(view, radiance, instance > 0, spp, seed)
         linear = denoise(radiance, albedo, shading, instance > 0)
         rgb = camera.photograph(linear, camera.camera_rng(seed))
         return RenderResult(rgb=rgb, radiance=linear, depth=depth,
