@@ -39,7 +39,8 @@ than the photograph's.
 renders the scenes' views as ``tode synth`` does (4 spp, denoised) and at
 ``REFERENCE_SPP`` samples per pixel without and with the denoiser: how much of the glass's
 fine structure the few-sample denoised render keeps. Scenes without glass are skipped by
-every check.
+every check. ``--pair BEFORE AFTER --pair-out F`` draws two renders of the same scenes and
+views (e.g. made before and after a renderer change) side by side.
 """
 
 from __future__ import annotations
@@ -82,6 +83,8 @@ ENV_SCENE_STEP = 25
 ENV_RENDER = (320, 240, 4)
 #: ``--denoise-check``: samples per pixel of the near-converged renders it compares with
 REFERENCE_SPP = 256
+#: ``--pair``: frames in its picture
+PAIR_ROWS = 3
 OUTLINE_RGB = (255, 0, 0)
 #: the real D435 frame's tracking markers and labels (yellow, printed): pixels of HSV
 #: saturation and value above these (0-255), and this many pixels around them
@@ -224,6 +227,26 @@ def variant_check(seed: int, scenes_count: int, variants: dict[str, Render]) -> 
         print(f"{name} ({len(measured)} renders of seed {seed}): {_summary(measured)}")
 
 
+def pair_picture(before: Path, after: Path, out: Path, rows: int = PAIR_ROWS) -> None:
+    """Write ``out``: the ``rows`` val frames of ``after`` with the most transparent pixels,
+    each beside the same frame of ``before`` (two renders of the same scenes and views), at
+    the network's size, enlarged ``ZOOM`` times: before on the left."""
+    ranked = []
+    for _, folder in render_frames([after]):
+        ranked.append((float(read_mask(folder / "depth1-gt-mask.png", "01").mean()), folder))
+    ranked.sort(key=lambda t: -t[0])
+    lines = []
+    for _, folder in ranked[:rows]:
+        twin = before / folder.relative_to(after)
+        lines.append(np.hstack([_tile(read_rgb(twin / "rgb1.png")),
+                                _tile(read_rgb(folder / "rgb1.png"))]))
+    ok, png = cv2.imencode(".png", cv2.cvtColor(np.vstack(lines), cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise SystemExit(f"{out}: could not encode the picture")
+    write_bytes_atomic(out, png.tobytes())
+    print(f"pair picture: {out}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", nargs="+", type=Path, required=True,
@@ -238,6 +261,9 @@ def main() -> None:
                    f"does) and at {REFERENCE_SPP} spp without and with the denoiser")
     p.add_argument("--seed", type=int, default=71,
                    help="the scenes of --env-check, --clear-check and --denoise-check")
+    p.add_argument("--pair", nargs=2, type=Path, metavar=("BEFORE", "AFTER"),
+                   help="two renders of the same scenes: a picture of their glass side by side")
+    p.add_argument("--pair-out", type=Path, default=Path("glass-pair.png"))
     args = p.parse_args()
     d435, d415 = REAL / "transcg-collector-d435", REAL / "d415-xiaomeng"
     rgb = read_rgb(d435 / "rgb.png")
@@ -274,6 +300,8 @@ def main() -> None:
         raise SystemExit(f"{args.out}: could not encode the picture")
     write_bytes_atomic(args.out, png.tobytes())
     print(f"picture: {args.out}")
+    if args.pair:
+        pair_picture(*args.pair, args.pair_out)
     if args.env_check:
         variant_check(args.seed, args.env_check, {f"environment x{ENV_FACTOR:g}": _brighter_room})
     if args.clear_check:

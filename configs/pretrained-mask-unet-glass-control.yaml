@@ -1,4 +1,4 @@
-# Issue #31 run 10b, the control of configs/pretrained-mask-unet-glass.yaml: the same
+# Issue #31 run 10b (not run yet), the control of configs/pretrained-mask-unet-glass.yaml: the same
 # recipe and steps on the same 300 frames rendered without the glass pass (RENDERER_VERSION
 # 12's code with render.GLASS_SPP set to 0, i.e. version 11's colour; a scratch copy of the
 # source, not a setting of tode synth):

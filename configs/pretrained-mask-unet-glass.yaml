@@ -1,4 +1,5 @@
-# Issue #31 run 10a (docs/experiments.md, "The tenth run"): run 9's head
+# Issue #31 run 10a (not run yet; its two render sets below were made, outside the repository):
+# run 9's head
 # (configs/pretrained-mask-unet-dd.yaml, exported uncalibrated to
 # runs/mask-unet-r9/export/mask-unet-r9-uncalibrated.safetensors) fine-tuned with run 9's
 # recipe on renders whose glass is sampled (RENDERER_VERSION 12, the glass pass), the first
