@@ -61,6 +61,7 @@ def test_unknown_key_is_named(data: dict, key: str) -> None:
     ({"data": {"train": [{"kind": "transcg", "root": "/abs/path"}]}}, r"data.train\[0\].root"),
     ({"data": {"aspect_squash": 1.5}}, "data.aspect_squash"),
     ({"data": {"zoom": -0.1}}, "data.zoom"),
+    ({"data": {"depth_dropout": 1.2}}, "data.depth_dropout"),
     ({"data": {"colour_shift": -2}}, "data.colour_shift"),
     ({"data": {"colour_shift": 1.5}}, "data.colour_shift"),
 ])

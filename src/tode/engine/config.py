@@ -348,6 +348,11 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     return cls(**kwargs)
 
 
+#: the ``data`` keys that are a strength or a probability in [0, 1], checked in this order
+UNIT_INTERVAL_DATA_KEYS = ("photometric", "colour_dropout", "depth_dropout", "failure_swap",
+                           "zoom", "aspect_squash")
+
+
 def _validate(config: TrainConfig) -> None:
     """Checks of values (not types) that would otherwise fail deep inside training."""
     def bad(key: str, why: str) -> InputError:
@@ -363,18 +368,10 @@ def _validate(config: TrainConfig) -> None:
                 raise bad(f"data.{group}[{i}].root", f"{ds.root!r} must be a root name "
                           "(lower-case letters, digits, '_'), not a path; give the path "
                           f"with {ROOT_FLAG} NAME=PATH or {ENV_PREFIX}NAME{ENV_SUFFIX}")
-    if not 0.0 <= data.photometric <= 1.0:
-        raise bad("data.photometric", f"{data.photometric} is not in [0, 1]")
-    if not 0.0 <= data.colour_dropout <= 1.0:
-        raise bad("data.colour_dropout", f"{data.colour_dropout} is not in [0, 1]")
-    if not 0.0 <= data.depth_dropout <= 1.0:
-        raise bad("data.depth_dropout", f"{data.depth_dropout} is not in [0, 1]")
-    if not 0.0 <= data.failure_swap <= 1.0:
-        raise bad("data.failure_swap", f"{data.failure_swap} is not in [0, 1]")
-    if not 0.0 <= data.zoom <= 1.0:
-        raise bad("data.zoom", f"{data.zoom} is not in [0, 1]")
-    if not 0.0 <= data.aspect_squash <= 1.0:
-        raise bad("data.aspect_squash", f"{data.aspect_squash} is not in [0, 1]")
+    for key in UNIT_INTERVAL_DATA_KEYS:
+        value = getattr(data, key)
+        if not 0.0 <= value <= 1.0:
+            raise bad(f"data.{key}", f"{value} is not in [0, 1]")
     if data.colour_shift < 0:
         raise bad("data.colour_shift", f"{data.colour_shift} is not >= 0 pixels")
     if trainer.precision not in TRAINER_PRECISIONS:
