@@ -122,6 +122,14 @@ def without_markers(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return mask & (cv2.dilate(marker, np.ones((size, size), np.uint8)) == 0)
 
 
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    """Write (H,W,3) uint8 RGB ``rgb`` to ``path`` as a PNG (atomically)."""
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise SystemExit(f"{path}: could not encode the picture")
+    write_bytes_atomic(path, png.tobytes())
+
+
 def _tile(rgb: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     small = to_net(rgb)
     if mask is not None:
@@ -240,10 +248,7 @@ def pair_picture(before: Path, after: Path, out: Path, rows: int = PAIR_ROWS) ->
         twin = before / folder.relative_to(after)
         lines.append(np.hstack([_tile(read_rgb(twin / "rgb1.png")),
                                 _tile(read_rgb(folder / "rgb1.png"))]))
-    ok, png = cv2.imencode(".png", cv2.cvtColor(np.vstack(lines), cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise SystemExit(f"{out}: could not encode the picture")
-    write_bytes_atomic(out, png.tobytes())
+    _write_png(out, np.vstack(lines))
     print(f"pair picture: {out}")
 
 
@@ -295,10 +300,7 @@ def main() -> None:
     tiles += [_tile(read_rgb(folder / "rgb1.png")) for _, folder in ranked[:RENDER_TILES]]
     tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % COLUMNS)
     grid = np.vstack([np.hstack(tiles[i:i + COLUMNS]) for i in range(0, len(tiles), COLUMNS)])
-    ok, png = cv2.imencode(".png", cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise SystemExit(f"{args.out}: could not encode the picture")
-    write_bytes_atomic(args.out, png.tobytes())
+    _write_png(args.out, grid)
     print(f"picture: {args.out}")
     if args.pair:
         pair_picture(*args.pair, args.pair_out)
