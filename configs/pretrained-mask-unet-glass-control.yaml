@@ -1,4 +1,4 @@
-# Issue #31 run 10b (not run yet), the control of configs/pretrained-mask-unet-glass.yaml: the same
+# Issue #31 run 10b (docs/experiments.md, "The tenth run"), the control of configs/pretrained-mask-unet-glass.yaml: the same
 # recipe and steps on the same 300 frames rendered without the glass pass (RENDERER_VERSION
 # 12's code with render.GLASS_SPP set to 0, i.e. version 11's colour; a scratch copy of the
 # source, not a setting of tode synth):
@@ -6,6 +6,8 @@
 #       --seed 81 --sensor mix --workers 1      (with GLASS_SPP = 0)
 #   tode train --config configs/pretrained-mask-unet-glass-control.yaml \
 #       --root synthetic7=data/photo320v7 --root synthetic10c=data/photo320v10c
+# Result (epoch 4 kept): real D435 frame AP 0.159 (both inputs) and 0.042 (colour alone),
+# below the glass-pass run's 0.227 and 0.128; not shipped.
 run_dir: runs/mask-unet-r10b
 seed: 17
 deterministic: false

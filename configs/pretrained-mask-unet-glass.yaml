@@ -1,4 +1,5 @@
-# Issue #31 run 10a (not run yet; its two render sets below were made, outside the repository):
+# Issue #31 run 10a (docs/experiments.md, "The tenth run"; its two render sets below are
+# outside the repository):
 # run 9's head
 # (configs/pretrained-mask-unet-dd.yaml, exported uncalibrated to
 # runs/mask-unet-r9/export/mask-unet-r9-uncalibrated.safetensors) fine-tuned with run 9's
@@ -10,6 +11,8 @@
 #       --root synthetic10=data/photo320v10
 # Its control, configs/pretrained-mask-unet-glass-control.yaml, is the same on the same
 # scenes and views rendered without the glass pass.
+# Result (epoch 4 kept): on the real D435 frame AP 0.227 with both inputs and 0.128 with
+# colour alone, against the control's 0.159 and 0.042; level on the renders; not shipped.
 run_dir: runs/mask-unet-r10a
 seed: 17
 deterministic: false
