@@ -423,6 +423,30 @@ def test_write_outputs_removes_the_visualisation_of_a_failed_frame(tmp_path) -> 
     assert list(tmp_path.iterdir()) == []
 
 
+def test_visualisation_shrinks_the_tiles_of_a_large_capture() -> None:
+    """A capture taller than VIZ_MAX_TILE_HEIGHT is drawn with tiles shrunk by an integer
+    factor, each the 2x2 mean of the capture's pixels (the RGB tile)."""
+    from tode.deploy.files import VIZ_MAX_TILE_HEIGHT, visualisation
+    from tode.viz import TILE_GAP_PX
+
+    h, w = VIZ_MAX_TILE_HEIGHT + 20, 60  # just over the cap: shrunk by 2
+    rgb, depth_mm = _frame(w, h)
+    depth = depth_mm.astype(np.float32) / 1000
+
+    class Plain:
+        def __init__(self) -> None:
+            self.depth, self.raw, self.mask = depth, depth, None
+            self.raw_valid, self.weight, self.auto_weight = depth > 0, None, None
+
+    panel = visualisation(rgb, Plain())
+    th, tw = h // 2, w // 2
+    assert panel.shape[1] == 4 * tw + 3 * TILE_GAP_PX
+    mean = rgb.reshape(th, 2, tw, 2, 3).astype(np.float64).mean(axis=(1, 3))
+    offsets = [y for y in range(panel.shape[0] - th)
+               if np.abs(panel[y:y + th, :tw].astype(np.float64) - mean).max() <= 1]
+    assert len(offsets) == 1  # the RGB tile, below its title
+
+
 def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, capsys) -> None:
     rgb_path, depth_path, _, _ = _write_pair(tmp_path, "x")
     code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",

@@ -41,6 +41,10 @@ CHANGE_PERCENTILE = 99.0
 CHANGE_FLOOR_M = 0.01
 #: tiles of the visualisation are enlarged (nearest, integer factor) to at least this height
 VIZ_MIN_TILE_HEIGHT = 240
+#: and shrunk (area, integer factor) to at most this height: a 1280x720 capture's five
+#: full-size tiles made a 6416x899 picture whose PNG encoding was the slowest step of
+#: writing a frame (benchmarks/cold_start.py)
+VIZ_MAX_TILE_HEIGHT = 480
 #: the prefix of the folder inside ``--out`` where a publishing run writes each frame
 #: before it moves the frame's files into place
 PUBLISH_STAGE_PREFIX = ".tode-frame-"
@@ -127,7 +131,8 @@ def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
     with the outline of the region where the ``auto`` policy uses the network (the grown
     and feathered mask, ``Completion.auto_weight`` > 0, worked out here where the policy
     did not, less the pixels where the policy's ``Completion.weight`` kept the raw
-    depth)."""
+    depth). Tiles are at least VIZ_MIN_TILE_HEIGHT and at most VIZ_MAX_TILE_HEIGHT pixels
+    tall (integer factors)."""
     from tode import viz
     from tode.deploy.policies import auto_weight
 
@@ -148,9 +153,16 @@ def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
             region &= completion.weight > 0
         tiles.append(viz.probability_colorize(completion.mask, region))
         titles.append("transparency 0-1; green: auto uses the network")
-    factor = -(-VIZ_MIN_TILE_HEIGHT // rgb.shape[0])  # ceil: small captures are enlarged
+    height, width = rgb.shape[:2]
+    factor = -(-VIZ_MIN_TILE_HEIGHT // height)  # ceil: small captures are enlarged
+    shrink = -(-height // VIZ_MAX_TILE_HEIGHT)  # ceil: large ones shrunk
     if factor > 1:
         tiles = [np.repeat(np.repeat(t, factor, axis=0), factor, axis=1) for t in tiles]
+    elif shrink > 1:
+        import cv2
+
+        size = (max(1, width // shrink), max(1, height // shrink))
+        tiles = [cv2.resize(t, size, interpolation=cv2.INTER_AREA) for t in tiles]
     return viz.panel(tiles, titles, colorbar=(lo, hi, "depth (m); change: red = farther"))
 
 
