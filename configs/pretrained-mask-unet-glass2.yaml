@@ -10,6 +10,8 @@
 #       --root synthetic10=data/photo320v10 --root synthetic11=data/photo320v11
 # The checkpoint is chosen by the validation mask average precision on the three sets' val
 # splits (scenes no stage trained on), its threshold by tode.engine.calibrate on the same.
+# Result (epoch 3 kept): the best head on the renders (v7 val AP 0.715), behind run 10a on
+# the real D435 frame (0.188 against 0.227; the bundled head 0.258): not shipped.
 run_dir: runs/mask-unet-r11
 seed: 19
 deterministic: false
