@@ -1,6 +1,8 @@
 """Shared test settings: deterministic, small thread count for the 2-core machines."""
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 import threading
@@ -12,8 +14,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 torch.set_num_threads(2)
-# exports of checkpoints for the ONNX engines go to a folder of this run, not ~/.cache
-os.environ.setdefault("TODE_CACHE_DIR", tempfile.mkdtemp(prefix="tode-test-cache-"))
+# exports of checkpoints for the ONNX engines go to a folder of this run, not ~/.cache; the
+# folder (about 330 MB after a full run) is removed when the run ends, or a machine that runs
+# the suite again and again fills its disk
+if "TODE_CACHE_DIR" not in os.environ:
+    os.environ["TODE_CACHE_DIR"] = tempfile.mkdtemp(prefix="tode-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["TODE_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)
