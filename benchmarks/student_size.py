@@ -64,6 +64,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "e12-d2222": widths(12, [2, 2, 2, 2], [2, 4, 6, 12], [48, 48, 48, 24], 24),
     # the teacher's encoder whole (configs/distill-fast-t24.yaml), the decoder narrowed
     "t24-d2262": widths(24, [2, 2, 6, 2], [3, 6, 12, 24], [128, 48, 32, 24], 24),
+    # that encoder with the heads at half size and wider (configs/distill-fast-s2.yaml)
+    "s2-d2262": widths(24, [2, 2, 6, 2], [3, 6, 12, 24], [128, 48, 32, 64], 64)
+    | {"head_stride": 2},
 }
 DEFAULT_NAME = "default"
 ENGINES = ("torch", "openvino")

@@ -403,3 +403,43 @@ def test_a_student_with_a_mask_head_round_trips_through_its_checkpoint(tmp_path)
 def test_bad_widths_raise_one_line_value_errors(options: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         build_model("tode", **options)
+
+
+@pytest.mark.parametrize("mask_head_inputs", ["pyramid+input", "features+input", "features"])
+def test_head_stride_2_runs_the_heads_at_half_size_and_upsamples_their_outputs(
+        mask_head_inputs: str) -> None:
+    import torch.nn.functional as F
+
+    from tode.models.common import fill_missing_depth
+    from tode.models.tode_trans import mask_logit_conv
+
+    options = {**STUDENT, "mask_head": True, "mask_head_inputs": mask_head_inputs,
+               "residual": "filled"}
+    model = build_model("tode", head_stride=2, **options).eval()
+    full = build_model("tode", **options)
+    # only the last decoder block's upsampling layer differs: a 1x1 conv in place of the
+    # 2x2 transposed conv, so a full-size network's other weights load into it by shape
+    differ = {k for k, v in model.state_dict().items() if full.state_dict()[k].shape != v.shape}
+    assert differ == {"decoder.up4.up_net.0.weight"}
+    assert model.decoder.up4.up_net[0].kernel_size == (1, 1)
+    seen: dict[str, torch.Tensor] = {}
+    model.final[3].register_forward_hook(lambda _m, _i, out: seen.update(depth=out))
+    mask_logit_conv(model).register_forward_hook(lambda _m, _i, out: seen.update(logit=out))
+    rgb, depth = _inputs(1, 72, 100)  # padded to 80x112, so the heads run at 40x56
+    depth[..., 10:30, 20:50] = 0.0
+    with torch.no_grad():
+        out = model(rgb, depth)
+    assert out.shape == (1, 2, 72, 100)
+    assert seen["depth"].shape == seen["logit"].shape == (1, 1, 40, 56)
+
+    def up(x: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(x, size=(80, 112), mode="bilinear")[..., :72, :100]
+
+    expected_depth = torch.relu(up(seen["depth"]) + fill_missing_depth(depth))
+    torch.testing.assert_close(out[:, :1], expected_depth)
+    torch.testing.assert_close(out[:, 1:], up(seen["logit"]))
+
+
+def test_head_stride_other_than_1_or_2_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"head_stride must be one of \(1, 2\), got 4"):
+        build_model("tode", head_stride=4)

@@ -74,6 +74,9 @@ MASK_HEAD_INPUTS: tuple[str, ...] = get_args(MaskHeadInputs)
 PYRAMID_CHANNELS = 64
 #: ``pyramid+input``: channels of the input branch's convs at full and at half size
 INPUT_BRANCH_CHANNELS = (16, 32)
+#: the ``head_stride`` option's values: the heads at the input's size (the paper's) or at
+#: half of it
+HEAD_STRIDES = (1, 2)
 
 
 def _check_widths(embed_dim: int, depths: Sequence[int], num_heads: Sequence[int],
@@ -123,9 +126,11 @@ class FusionGate(nn.Module):
 
 class DecoderBlock(nn.Module):
     """conv3x3-BN-LeakyReLU x2 with a residual add (channels kept), then a 2x
-    transposed conv -> BN -> ReLU to ``out_channels``."""
+    transposed conv -> BN -> ReLU to ``out_channels``; with ``upsample=False`` a 1x1 conv
+    in place of the transposed conv, so the block keeps its input's size."""
 
-    def __init__(self, in_channels: int, out_channels: int, bn_eps: BnEps) -> None:
+    def __init__(self, in_channels: int, out_channels: int, bn_eps: BnEps,
+                 upsample: bool = True) -> None:
         super().__init__()
         self._net = nn.Sequential(
             nn.Conv2d(in_channels, in_channels, 3, padding=1),
@@ -136,33 +141,37 @@ class DecoderBlock(nn.Module):
             nn.LeakyReLU(),
         )
         self.up_net = nn.Sequential(
-            nn.ConvTranspose2d(in_channels, out_channels, kernel_size=2, stride=2),
+            nn.ConvTranspose2d(in_channels, out_channels, kernel_size=2, stride=2)
+            if upsample else nn.Conv2d(in_channels, out_channels, 1),
             nn.BatchNorm2d(out_channels, eps=_eps(bn_eps, slip_channels=out_channels)),
             nn.ReLU(),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(N,C_in,h,w) -> (N,C_out,2h,2w)."""
+        """(N,C_in,h,w) -> (N,C_out,2h,2w), or (N,C_out,h,w) without ``upsample``."""
         return self.up_net(x + self._net(x))
 
 
 class Decoder(nn.Module):
-    """Four decoder blocks; skips are concatenated before blocks 2-4."""
+    """Four decoder blocks; skips are concatenated before blocks 2-4. With
+    ``upsample_last=False`` the last block keeps the first stage's size (half the input)."""
 
     def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps,
-                 channels: Sequence[int] = DECODER_CHANNELS) -> None:
+                 channels: Sequence[int] = DECODER_CHANNELS, upsample_last: bool = True
+                 ) -> None:
         super().__init__()
         c1, c2, c3, c4 = encoder_dims
         o1, o2, o3, o4 = channels
         self.up1 = DecoderBlock(c4, o1, bn_eps)
         self.up2 = DecoderBlock(o1 + c3, o2, bn_eps)
         self.up3 = DecoderBlock(o2 + c2, o3, bn_eps)
-        self.up4 = DecoderBlock(o3 + c1, o4, bn_eps)
+        self.up4 = DecoderBlock(o3 + c1, o4, bn_eps, upsample=upsample_last)
 
     def forward(self, f1: torch.Tensor, f2: torch.Tensor, f3: torch.Tensor, f4: torch.Tensor
                 ) -> torch.Tensor:
         """Stage features (fused where fusion is on; f1 always unfused) -> (N,C,H,W), C
-        the last block's channels (64 in the paper)."""
+        the last block's channels (64 in the paper); (N,C,H/2,W/2) without
+        ``upsample_last``."""
         x = self.up1(f4)
         x = self.up2(torch.cat([x, f3], dim=1))
         x = self.up3(torch.cat([x, f2], dim=1))
@@ -222,7 +231,8 @@ class MaskPyramidHead(nn.Module):
         """features (N,C,H,W) the decoder's last (``decoder_channels``); stages the
         encoder's (fused) stage features, (N,C_i,H/2^i,W/2^i) for i = 1..4; x (N,C,H,W) the
         network's input, read by the input branch (when built with ``input_channels``) ->
-        the logit (N,1,H,W)."""
+        the logit (N,1,H,W). With ``head_stride`` 2 the features are (N,C,H/2,W/2): the
+        branch's full-size features are area-resized to them, and so is the logit."""
         top = self.lateral[-1](stages[-1])
         for lateral, stage in zip(self.lateral[-2::-1], stages[-2::-1], strict=True):
             top = lateral(stage) + F.interpolate(top, size=stage.shape[-2:], mode="nearest")
@@ -234,11 +244,25 @@ class MaskPyramidHead(nn.Module):
             half = self.branch_half(full)
             top = torch.cat([top, F.interpolate(half, size=top.shape[-2:], mode="nearest")],
                             dim=1)
-            fine_inputs.append(full)
+            fine_inputs.append(_to_size(full, features.shape[-2:]))
         mid = F.interpolate(self.mid(top), size=features.shape[-2:], mode="bilinear",
                             align_corners=False)
         hidden = self.fine[:-1](torch.cat([mid, *fine_inputs], dim=1))
         return float32_layer(self.logit_conv, hidden)
+
+
+def _to_size(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
+    """x (N,C,h,w) area-resized to ``size`` (h', w') where it differs; else x itself."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=tuple(size), mode="area")
+
+
+def _upsample_to(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
+    """x (N,C,h,w) resized bilinearly to ``size`` (h', w') where it differs; else x."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int, eps: float, stride: int
@@ -308,6 +332,13 @@ class TodeTrans(nn.Module):
             head_channels: the depth head's hidden channels. Defaults the paper's.
         mask_head_channels: the hidden channels of the "features" and "pyramid" heads
             (:data:`MASK_HEAD_CHANNELS` by default; the U-Net has its own widths).
+        head_stride: 1 (the paper's): the last decoder block upsamples to the input's
+            size and the heads run there; 2: that block keeps half the size (a 1x1 conv
+            in place of its transposed conv), the depth head and the "features" and
+            "pyramid" transparency heads run at half size, and their outputs (the depth
+            correction before the residual add, the logit) are upsampled bilinearly to
+            the input's size. Not in the paper: a quarter of the finest stage's cost, for
+            fast student networks (the U-Net heads keep their own sizes).
     """
 
     #: input sides must be multiples of this (patch 2 x three patch mergings)
@@ -321,8 +352,10 @@ class TodeTrans(nn.Module):
                  num_heads: Sequence[int] = SWIN_HEADS,
                  decoder_channels: Sequence[int] = DECODER_CHANNELS,
                  head_channels: int = HEAD_CHANNELS,
-                 mask_head_channels: int = MASK_HEAD_CHANNELS) -> None:
+                 mask_head_channels: int = MASK_HEAD_CHANNELS, head_stride: int = 1) -> None:
         super().__init__()
+        if head_stride not in HEAD_STRIDES:
+            raise ValueError(f"head_stride must be one of {HEAD_STRIDES}, got {head_stride!r}")
         _check_widths(embed_dim, depths, num_heads, decoder_channels,
                       min(head_channels, mask_head_channels))
         decoder_channels = tuple(int(c) for c in decoder_channels)
@@ -345,7 +378,9 @@ class TodeTrans(nn.Module):
                                    depths=tuple(depths), num_heads=tuple(num_heads),
                                    drop_path_rate=drop_path_rate)
         self.fuse = FusionGate()
-        self.decoder = Decoder(self.encoder.dims, bn_eps, decoder_channels)
+        self.head_stride = head_stride
+        self.decoder = Decoder(self.encoder.dims, bn_eps, decoder_channels,
+                               upsample_last=head_stride == 1)
         self.final = nn.Sequential(
             nn.Conv2d(decoder_channels[-1], head_channels, 3, padding=1),
             nn.BatchNorm2d(head_channels, eps=_eps(bn_eps, slip_channels=head_channels)),
@@ -427,7 +462,7 @@ class TodeTrans(nn.Module):
         hidden = self.final[:3](features)
         # the output conv, the residual add and the ReLU run in float32 under autocast
         head_out = float32_layer(self.final[3], hidden)
-        correction = crop_to(head_out, size)
+        correction = crop_to(_upsample_to(head_out, x.shape[-2:]), size)
         if self.residual:
             base = depth
             if self.residual in ("filled", "filled-smooth"):
@@ -441,14 +476,13 @@ class TodeTrans(nn.Module):
             logit = crop_to(self.mask_final(x, (f1, f2, f3)), size)
             return torch.cat([out, logit], dim=1)
         if isinstance(self.mask_final, MaskPyramidHead):
-            logit = crop_to(self.mask_final(features, (f1, f2, f3, f4), x), size)
-            return torch.cat([out, logit], dim=1)
+            logit = self.mask_final(features, (f1, f2, f3, f4), x)
+            return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
         if self.mask_head_inputs == "features+input":
-            features = torch.cat([features, x.to(features.dtype), head_out.to(features.dtype)],
-                                 dim=1)
-        logit = crop_to(float32_layer(mask_logit_conv(self), self.mask_final[:-1](features)),
-                        size)
-        return torch.cat([out, logit], dim=1)
+            features = torch.cat([features, _to_size(x.to(features.dtype), features.shape[-2:]),
+                                  head_out.to(features.dtype)], dim=1)
+        logit = float32_layer(mask_logit_conv(self), self.mask_final[:-1](features))
+        return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
 
 
 def mask_logit_conv(model: TodeTrans) -> nn.Conv2d:
