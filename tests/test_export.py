@@ -192,3 +192,25 @@ def test_filled_residual_network_exports_to_onnx(tmp_path: Path) -> None:
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})[0]
     assert np.abs(out - expected).max() < TOLERANCE_M
+
+
+def test_a_network_with_its_heads_at_half_size_exports_to_onnx(tmp_path: Path) -> None:
+    """``head_stride=2`` (its pooling and upsampling) survives the export: the ONNX file
+    agrees with PyTorch at batch 1 and 2 (the batch is the export's dynamic axis)."""
+    from tode.deploy.export import export_onnx
+
+    torch.manual_seed(0)
+    model = build_model("tode", residual="filled", mask_head=True,
+                        mask_head_inputs="pyramid+input", head_stride=2, embed_dim=12,
+                        num_heads=[3, 6, 12, 24], decoder_channels=[32, 32, 16, 16],
+                        head_channels=16, mask_head_channels=8).eval()
+    path = tmp_path / "half.onnx"
+    export_onnx(model, path, (NET_W, NET_H))
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    for batch in (1, 2):
+        rgb, depth = example_inputs((NET_W, NET_H), batch=batch, seed=5)
+        with torch.no_grad():
+            expected = model(rgb, depth).numpy()
+        out = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})
+        assert np.abs(out[0] - expected[:, :1]).max() < TOLERANCE_M
+        assert np.abs(out[1] - expected[:, 1:]).max() < 1e-3

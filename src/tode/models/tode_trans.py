@@ -193,9 +193,12 @@ class MaskPyramidHead(nn.Module):
 
     def __init__(self, encoder_dims: tuple[int, ...], bn_eps: BnEps,
                  input_channels: int = 0, decoder_channels: int = DECODER_CHANNELS[-1],
-                 channels: int = MASK_HEAD_CHANNELS) -> None:
+                 channels: int = MASK_HEAD_CHANNELS, stride: int = 1) -> None:
         super().__init__()
         eps = _eps(bn_eps)
+        #: the decoder features' size is the input's / this (:class:`TodeTrans`'s
+        #: ``head_stride``)
+        self.stride = stride
         self.lateral = nn.ModuleList(nn.Conv2d(dim, PYRAMID_CHANNELS, 1) for dim in encoder_dims)
         # the optional input branch: colour and raw depth through convs of its own, at full
         # and half size, for the low-level cues (refraction, highlights, the raw depth's
@@ -231,8 +234,8 @@ class MaskPyramidHead(nn.Module):
         """features (N,C,H,W) the decoder's last (``decoder_channels``); stages the
         encoder's (fused) stage features, (N,C_i,H/2^i,W/2^i) for i = 1..4; x (N,C,H,W) the
         network's input, read by the input branch (when built with ``input_channels``) ->
-        the logit (N,1,H,W). With ``head_stride`` 2 the features are (N,C,H/2,W/2): the
-        branch's full-size features are area-resized to them, and so is the logit."""
+        the logit (N,1,H,W); with ``stride`` 2 the features and the logit are
+        (N,C,H/2,W/2), and the branch's full-size features are averaged down to them."""
         top = self.lateral[-1](stages[-1])
         for lateral, stage in zip(self.lateral[-2::-1], stages[-2::-1], strict=True):
             top = lateral(stage) + F.interpolate(top, size=stage.shape[-2:], mode="nearest")
@@ -244,18 +247,19 @@ class MaskPyramidHead(nn.Module):
             half = self.branch_half(full)
             top = torch.cat([top, F.interpolate(half, size=top.shape[-2:], mode="nearest")],
                             dim=1)
-            fine_inputs.append(_to_size(full, features.shape[-2:]))
+            fine_inputs.append(_downsample(full, self.stride))
         mid = F.interpolate(self.mid(top), size=features.shape[-2:], mode="bilinear",
                             align_corners=False)
         hidden = self.fine[:-1](torch.cat([mid, *fine_inputs], dim=1))
         return float32_layer(self.logit_conv, hidden)
 
 
-def _to_size(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
-    """x (N,C,h,w) area-resized to ``size`` (h', w') where it differs; else x itself."""
-    if tuple(x.shape[-2:]) == tuple(size):
-        return x
-    return F.interpolate(x, size=tuple(size), mode="area")
+def _downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
+    """x (N,C,h,w) averaged over ``factor`` x ``factor`` blocks, (N,C,h/factor,w/factor)
+    (sides are multiples of it: the input is padded to a multiple of 16); x itself for 1.
+    A pooling of a fixed factor, not a resize to a traced size, so that it exports to
+    ONNX with dynamic sides."""
+    return x if factor == 1 else F.avg_pool2d(x, factor)
 
 
 def _upsample_to(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
@@ -399,7 +403,8 @@ class TodeTrans(nn.Module):
         elif self.mask_head and mask_head_inputs in ("pyramid", "pyramid+input"):
             branch = INPUT_CHANNELS[inputs] if mask_head_inputs == "pyramid+input" else 0
             self.mask_final = MaskPyramidHead(self.encoder.dims, bn_eps, branch,
-                                              decoder_channels[-1], mask_head_channels)
+                                              decoder_channels[-1], mask_head_channels,
+                                              head_stride)
         elif self.mask_head:
             # the input's channels and the one of the depth head's output
             extra = INPUT_CHANNELS[inputs] + 1 if mask_head_inputs == "features+input" else 0
@@ -479,7 +484,7 @@ class TodeTrans(nn.Module):
             logit = self.mask_final(features, (f1, f2, f3, f4), x)
             return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
         if self.mask_head_inputs == "features+input":
-            features = torch.cat([features, _to_size(x.to(features.dtype), features.shape[-2:]),
+            features = torch.cat([features, _downsample(x.to(features.dtype), self.head_stride),
                                   head_out.to(features.dtype)], dim=1)
         logit = float32_layer(mask_logit_conv(self), self.mask_final[:-1](features))
         return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
