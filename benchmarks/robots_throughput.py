@@ -16,7 +16,7 @@ figures they print: frames per second over the frame loop (the model loaded and 
 before it), milliseconds per frame of each stage, and the latency of each frame from when
 it came in (a recording's frameset reaching the process) to when its outputs were written,
 median and p95. Judges the issue's targets (:data:`GOAL_FPS_640` with the default model;
-:data:`GOAL_FPS_FAST` with a fast model, not shipped yet). Writes
+:data:`GOAL_FPS_FAST` with a fast model, none shipped: docs/pretrained.md). Writes
 ``benchmarks/results/robots/throughput.json`` and replaces this benchmark's section of
 BENCHMARKS.md (``--no-write`` to skip).
 
@@ -56,7 +56,8 @@ from tode.robots.realsense import write_recording
 REAL = ROOT.parent / "shared" / "real" / "transcg-collector-d435"
 SIZES = [(640, 480), (1280, 720)]
 GOAL_FPS_640 = 15.0
-#: the goal of the fast model (issue #34 item 4) at 640x480; none is shipped yet
+#: the goal of the fast model (issue #34 item 4) at 640x480; none is shipped (no student
+#: passed its accuracy bar: docs/pretrained.md, "Tried, not shipped: a fast student")
 GOAL_FPS_FAST = 30.0
 #: the recording's depth stream against its colour stream: focal lengths x this, principal
 #: point moved by these pixels at 640x360 (the D415 capture's streams: fx 443.9 against
@@ -193,7 +194,7 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
         f"--from-file --no-window`, 640x480): {GOAL_FPS_640:g} fps with the default model: "
         f"{verdict} ({fps_640:.1f} fps; latency p95 {live_640['latency']['p95_ms']:.0f} ms); "
         f"{GOAL_FPS_FAST:g} fps with the fast model: not measured (no fast model is "
-        "shipped: issue #34 item 4).",
+        "shipped: no student passed its accuracy bar, docs/pretrained.md).",
         "",
         f"Machine: {machine_line()}. Command: `{command_line()}`",
         "",
