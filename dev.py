@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -25,6 +26,9 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 STAMP = VENV / ".tode-requirements.sha256"
 PINNED = [ROOT / "requirements.txt", ROOT / "pyproject.toml"]
+#: free disk space below which the pinned environment cannot be installed: .venv takes
+#: about 8 GB (7.8 GB measured on Linux x86_64, most of it torch's CUDA build)
+VENV_MIN_FREE_BYTES = 7 * 10**9
 #: system libraries that pinned wheels need -> the Debian package that brings each
 #: (pyrealsense2 loads libusb-1.0)
 SYSTEM_LIBRARIES = {"usb-1.0": "libusb-1.0-0"}
@@ -48,6 +52,10 @@ def ensure_venv() -> None:
         return
     if sys.version_info < (3, 11):  # noqa: UP036 - dev.py runs on whatever python3 is
         sys.exit(f"dev.py: Python >= 3.11 is needed, this is {sys.version.split()[0]}")
+    free = shutil.disk_usage(ROOT).free
+    if free < VENV_MIN_FREE_BYTES and not python.exists():
+        sys.exit(f"dev.py: {free / 1e9:.1f} GB free on the disk of {ROOT}; the pinned "
+                 f"environment (.venv) takes about 8 GB: free some space and run again")
     print(f"dev.py: setting up {VENV} from requirements.txt (first run only) ...", flush=True)
     if not python.exists():
         venv.create(VENV, with_pip=True)
@@ -64,7 +72,6 @@ def ensure_system_libraries() -> None:
     with apt-get if this is root on Debian; otherwise say what is missing (the tests that
     need it then skip)."""
     import ctypes.util
-    import shutil
 
     missing = [package for library, package in SYSTEM_LIBRARIES.items()
                if ctypes.util.find_library(library) is None]
