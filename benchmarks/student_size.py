@@ -67,6 +67,10 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # that encoder with the heads at half size and wider (configs/distill-fast-s2.yaml)
     "s2-d2262": widths(24, [2, 2, 6, 2], [3, 6, 12, 24], [128, 48, 32, 64], 64)
     | {"head_stride": 2},
+    # the mask head's input branch dropped for a wider full-size depth path
+    # (configs/distill-fast-w56.yaml)
+    "w56-d2262": widths(24, [2, 2, 6, 2], [3, 6, 12, 24], [128, 48, 32, 32], 56, 8)
+    | {"mask_head_inputs": "pyramid"},
 }
 DEFAULT_NAME = "default"
 ENGINES = ("torch", "openvino")
