@@ -257,8 +257,8 @@ class MaskPyramidHead(nn.Module):
 def _downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
     """x (N,C,h,w) averaged over ``factor`` x ``factor`` blocks, (N,C,h/factor,w/factor)
     (sides are multiples of it: the input is padded to a multiple of 16); x itself for 1.
-    A pooling of a fixed factor, not a resize to a traced size, so that it exports to
-    ONNX with dynamic sides."""
+    A pooling of a fixed factor, not a resize to another tensor's size: the ONNX exporter
+    cannot turn a traced size into a pooling's output size."""
     return x if factor == 1 else F.avg_pool2d(x, factor)
 
 
