@@ -2,9 +2,10 @@
 
 The student's bar is at most a third of the default's FLOPs. This script builds the
 shipped default (its model config read from the checkpoint's header) and candidate
-students that change only its widths and depths (``TodeTrans``'s ``embed_dim``,
+students that change its widths and depths (``TodeTrans``'s ``embed_dim``,
 ``depths``, ``num_heads``, ``decoder_channels``, ``head_channels``,
-``mask_head_channels``), and reports for each: parameters, FLOPs at the network size
+``mask_head_channels``; two also its ``head_stride`` or ``mask_head_inputs``), and reports
+for each: parameters, FLOPs at the network size
 (``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2) with their share of the
 default's, and the latency at batch 1 in torch f32 and OpenVINO f32 (the default mode's
 engine), each built through the engine registry as ``tode complete`` builds it, timed in

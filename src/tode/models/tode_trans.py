@@ -262,11 +262,11 @@ def _downsample(x: torch.Tensor, factor: int) -> torch.Tensor:
     return x if factor == 1 else F.avg_pool2d(x, factor)
 
 
-def _upsample_to(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
-    """x (N,C,h,w) resized bilinearly to ``size`` (h', w') where it differs; else x."""
-    if tuple(x.shape[-2:]) == tuple(size):
-        return x
-    return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False)
+def _upsample(x: torch.Tensor, factor: int) -> torch.Tensor:
+    """x (N,C,h,w) enlarged bilinearly by ``factor``, (N,C,h*factor,w*factor); x itself
+    for 1 (the inverse of :func:`_downsample`'s sizes, chosen by the same static factor)."""
+    return x if factor == 1 else F.interpolate(x, scale_factor=factor, mode="bilinear",
+                                               align_corners=False)
 
 
 def _conv_bn_relu(in_channels: int, out_channels: int, eps: float, stride: int
@@ -467,7 +467,7 @@ class TodeTrans(nn.Module):
         hidden = self.final[:3](features)
         # the output conv, the residual add and the ReLU run in float32 under autocast
         head_out = float32_layer(self.final[3], hidden)
-        correction = crop_to(_upsample_to(head_out, x.shape[-2:]), size)
+        correction = crop_to(_upsample(head_out, self.head_stride), size)
         if self.residual:
             base = depth
             if self.residual in ("filled", "filled-smooth"):
@@ -482,12 +482,12 @@ class TodeTrans(nn.Module):
             return torch.cat([out, logit], dim=1)
         if isinstance(self.mask_final, MaskPyramidHead):
             logit = self.mask_final(features, (f1, f2, f3, f4), x)
-            return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
+            return torch.cat([out, crop_to(_upsample(logit, self.head_stride), size)], dim=1)
         if self.mask_head_inputs == "features+input":
             features = torch.cat([features, _downsample(x.to(features.dtype), self.head_stride),
                                   head_out.to(features.dtype)], dim=1)
         logit = float32_layer(mask_logit_conv(self), self.mask_final[:-1](features))
-        return torch.cat([out, crop_to(_upsample_to(logit, x.shape[-2:]), size)], dim=1)
+        return torch.cat([out, crop_to(_upsample(logit, self.head_stride), size)], dim=1)
 
 
 def mask_logit_conv(model: TodeTrans) -> nn.Conv2d:
