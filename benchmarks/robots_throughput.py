@@ -75,6 +75,8 @@ MEDIAN = re.compile(r"median ([\d.]+) ms from frame to frame \(([\d.]+) fps\)")
 LATENCY = re.compile(r"latency from frame in to written: median ([\d.]+), p95 ([\d.]+) ms")
 STAGE = re.compile(r"((?:[a-z+]+ )*?[a-z+]+) ([\d.]+)")
 INNER = "of which "
+#: the engine mode a command names on stderr (``tode.deploy.modes``' "mode NAME (why; ran)")
+MODE = re.compile(r"\bmode ([a-z]+-[a-z0-9]+) \(")
 LIVE_COMMAND = "live --from-file --no-window"
 
 
@@ -147,6 +149,14 @@ def stages(stderr: str) -> dict[str, float]:
     return {name.removeprefix(INNER): float(ms) for name, ms in STAGE.findall(line)}
 
 
+def mode(stderr: str) -> str:
+    """The engine mode the command said it ran."""
+    found = MODE.findall(stderr)
+    if not found:
+        raise SystemExit(f"no engine mode named in the command's stderr: {stderr[-500:]}")
+    return found[-1]
+
+
 def measure(size: tuple[int, int], count: int, folder: Path) -> dict[str, dict]:
     """Both commands on ``count`` frames at ``size``."""
     frames = make_frames(size, count)
@@ -157,14 +167,15 @@ def measure(size: tuple[int, int], count: int, folder: Path) -> dict[str, dict]:
     out, err = tode("complete", "--bag", bag, "--out", folder / f"{name}-out.mcap")
     seconds, fps = (float(v) for v in BAG_FPS.search(out).groups())
     rows = {"complete --bag": {"frames": count, "seconds": seconds, "fps": fps,
-                               "median_fps": median_fps(err), "latency": latency(err),
-                               "ms_per_frame": stages(err)}}
+                               "mode": mode(err), "median_fps": median_fps(err),
+                               "latency": latency(err), "ms_per_frame": stages(err)}}
     for command, extra in ((LIVE_COMMAND, ()), (f"{LIVE_COMMAND} --out DIR",
                             ("--out", folder / f"{name}-files"))):
         out, err = tode("live", "--from-file", recording, "--no-window", *extra)
         done, seconds, fps, dropped = LIVE_FPS.search(out).groups()
         rows[command] = {"frames": int(done), "seconds": float(seconds), "fps": float(fps),
-                         "dropped": int(dropped), "median_fps": median_fps(err),
+                         "dropped": int(dropped), "mode": mode(err),
+                         "median_fps": median_fps(err),
                          "latency": latency(err), "ms_per_frame": stages(err)}
     return rows
 
@@ -174,6 +185,7 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
     live_640 = results["640x480"][LIVE_COMMAND]
     fps_640 = live_640["median_fps"]
     verdict = "**met**" if fps_640 >= GOAL_FPS_640 else "**NOT met**"
+    modes = sorted({row["mode"] for rows in results.values() for row in rows.values()})
     lines = [
         "## Throughput on a robot (`benchmarks/robots_throughput.py`)",
         "",
@@ -181,8 +193,8 @@ def report(results: dict[str, dict[str, dict]], frames: int) -> str:
         f"wrapper's topics, output bag with the input copied) and `tode live --from-file "
         f"--no-window` (a RealSense `.db3` recording, every frame; and with `--out DIR`, "
         f"the per-frame files, not part of the goal) on {frames} frames of the "
-        "D435 capture, in this CPU's default mode (the bundled model at 160x120; "
-        "`tode.deploy.modes.default_mode`), "
+        f"D435 capture, in this CPU's default mode, {' / '.join(modes)} as the commands "
+        "said (the bundled model at 160x120; `tode.deploy.modes.default_mode`), "
         "over the frame loop (model loaded and warmed up before it), as the run's mean and "
         "from the median time between completed frames. This machine's scheduler pauses "
         "and resumes whole processes while other jobs run: the mean includes those pauses, "
