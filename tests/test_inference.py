@@ -447,6 +447,31 @@ def test_visualisation_shrinks_the_tiles_of_a_large_capture() -> None:
     assert len(offsets) == 1  # the RGB tile, below its title
 
 
+@pytest.mark.parametrize(("h", "expected"), [(480, 240), (720, 240), (360, 360), (200, 400)])
+def test_visualisation_under_the_stream_cap_shrinks_to_it_but_not_below_the_least_height(
+        h: int, expected: int) -> None:
+    """Under VIZ_STREAM_TILE_HEIGHT (240 rows) 480- and 720-row captures are drawn at 240
+    rows (factors 2 and 3); a 360-row one keeps its size (a factor 2 would take it under
+    VIZ_MIN_TILE_HEIGHT); a 200-row one is enlarged by 2, as under the default cap. The
+    tiles' width tells their size: the panel is four tiles and three gaps wide."""
+    from tode.deploy.files import VIZ_MIN_TILE_HEIGHT, VIZ_STREAM_TILE_HEIGHT, visualisation
+    from tode.viz import TILE_GAP_PX
+
+    assert VIZ_STREAM_TILE_HEIGHT == VIZ_MIN_TILE_HEIGHT == 240
+    w = h // 3 * 2
+    rgb, depth_mm = _frame(w, h)
+    depth = depth_mm.astype(np.float32) / 1000
+
+    class Plain:
+        def __init__(self) -> None:
+            self.depth, self.raw, self.mask = depth, depth, None
+            self.raw_valid, self.weight, self.auto_weight = depth > 0, None, None
+
+    panel = visualisation(rgb, Plain(), VIZ_STREAM_TILE_HEIGHT)
+    tw = w * expected // h
+    assert panel.shape[1] == 4 * tw + 3 * TILE_GAP_PX
+
+
 def test_cli_without_intrinsics_writes_no_point_cloud(tmp_path, checkpoint, capsys) -> None:
     rgb_path, depth_path, _, _ = _write_pair(tmp_path, "x")
     code, err = _complete(["--checkpoint", str(checkpoint), "--rgb", str(rgb_path), "--depth",

@@ -386,6 +386,28 @@ def test_live_out_writes_the_files_tode_complete_writes_the_mask_included(tmp_pa
         assert mask.dtype == np.uint8 and mask.shape == depth.shape and np.all(mask == 128)
 
 
+def test_live_out_draws_its_picture_under_the_stream_cap(tmp_path) -> None:
+    """``tode live --out``'s sink draws a 480-row frame's picture with 240-row tiles
+    (VIZ_STREAM_TILE_HEIGHT), where ``tode complete`` keeps 480 (VIZ_MAX_TILE_HEIGHT)."""
+    from tode.deploy.completer import Completion
+    from tode.deploy.files import VIZ_MAX_TILE_HEIGHT, VIZ_STREAM_TILE_HEIGHT
+    from tode.deploy.loop import SourceFrame
+    from tode.robots.cli_live import FolderSink
+    from tode.viz import TILE_GAP_PX
+
+    h, w = VIZ_MAX_TILE_HEIGHT, 160
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    depth = rng.uniform(0.4, 1.2, (h, w)).astype(np.float32)
+    completion = Completion(depth, depth[::4, ::4], depth, None, None)
+    sink = FolderSink(tmp_path / "live")
+    sink.write(SourceFrame("000000", "frame 0", rgb, depth, 1000.0), completion)
+    sink.close()
+    picture = cv2.imread(str(tmp_path / "live" / "000000_viz.png"))
+    tile_w = w * VIZ_STREAM_TILE_HEIGHT // h
+    assert picture.shape[1] == 4 * tile_w + 3 * TILE_GAP_PX
+
+
 def test_upsample_is_a_model_option_of_live_and_of_bags(tmp_path, capsys, monkeypatch) -> None:
     from tode.deploy.completer import DepthCompleter
 

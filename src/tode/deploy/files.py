@@ -45,6 +45,10 @@ VIZ_MIN_TILE_HEIGHT = 240
 #: full-size tiles made a 6416x899 picture whose PNG encoding was the slowest step of
 #: writing a frame (benchmarks/cold_start.py)
 VIZ_MAX_TILE_HEIGHT = 480
+#: the cap of a stream's per-frame picture (``tode live --out``): a quarter of the pixels
+#: of VIZ_MAX_TILE_HEIGHT's for a 640x480 stream, whose five 480-row tiles took 130 ms of
+#: CPU a frame to draw and encode (benchmarks/robots_throughput.py, ``--out DIR``)
+VIZ_STREAM_TILE_HEIGHT = 240
 #: the prefix of the folder inside ``--out`` where a publishing run writes each frame
 #: before it moves the frame's files into place
 PUBLISH_STAGE_PREFIX = ".tode-frame-"
@@ -124,15 +128,17 @@ def output_paths(out: Path, name: str, exr: bool, npy: bool, viz: bool, ply: boo
     return paths
 
 
-def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
+def visualisation(rgb: np.ndarray, completion: Completion,
+                  max_tile_height: int = VIZ_MAX_TILE_HEIGHT) -> np.ndarray:
     """RGB | raw | completed | change panel (uint8 RGB) of the (H,W,3) uint8 ``rgb`` and
     its :class:`~tode.deploy.completer.Completion`, depth tiles on one colour scale; a
     model with a mask head adds a fifth tile, the (H,W) transparency probability in grey
     with the outline of the region where the ``auto`` policy uses the network (the grown
     and feathered mask, ``Completion.auto_weight`` > 0, worked out here where the policy
     did not, less the pixels where the policy's ``Completion.weight`` kept the raw
-    depth). Tiles are at least VIZ_MIN_TILE_HEIGHT and at most VIZ_MAX_TILE_HEIGHT pixels
-    tall (integer factors)."""
+    depth). Tiles are at least VIZ_MIN_TILE_HEIGHT pixels tall and at most
+    ``max_tile_height`` where an integer factor allows both (the least height wins: a
+    360-row capture keeps its size under a cap of 240)."""
     from tode import viz
     from tode.deploy.policies import auto_weight
 
@@ -155,7 +161,8 @@ def visualisation(rgb: np.ndarray, completion: Completion) -> np.ndarray:
         titles.append("transparency 0-1; green: auto uses the network")
     height, width = rgb.shape[:2]
     factor = -(-VIZ_MIN_TILE_HEIGHT // height)  # ceil: small captures are enlarged
-    shrink = -(-height // VIZ_MAX_TILE_HEIGHT)  # ceil: large ones shrunk
+    # ceil: large ones shrunk, but never below the least height
+    shrink = min(-(-height // max_tile_height), max(1, height // VIZ_MIN_TILE_HEIGHT))
     if factor > 1:
         tiles = [np.repeat(np.repeat(t, factor, axis=0), factor, axis=1) for t in tiles]
     elif shrink > 1:
@@ -178,9 +185,10 @@ def write_exr(path: Path, depth: np.ndarray) -> None:
 
 
 def write_outputs(paths: dict[str, Path], rgb: np.ndarray, depth_scale: float,
-                  completion: Completion) -> None:
+                  completion: Completion, viz_tile_height: int = VIZ_MAX_TILE_HEIGHT) -> None:
     """Write one frame's outputs (``paths``, :func:`output_paths`) of its (H,W,3) uint8
-    ``rgb`` and its completion, the depth PNG in ``depth_scale`` units per metre,
+    ``rgb`` and its completion, the depth PNG in ``depth_scale`` units per metre, the
+    picture's tiles at most ``viz_tile_height`` pixels tall (:func:`visualisation`),
     atomically; if any fails, remove the ones already written.
 
     The visualisation is drawn and encoded in a second thread while the other files are
@@ -195,7 +203,8 @@ def write_outputs(paths: dict[str, Path], rgb: np.ndarray, depth_scale: float,
     from tode.viz import FAST_PNG_LEVEL, probability_grey, save_png
 
     def write_viz() -> None:
-        save_png(paths["viz"], visualisation(rgb, completion), FAST_PNG_LEVEL)
+        save_png(paths["viz"], visualisation(rgb, completion, viz_tile_height),
+                 FAST_PNG_LEVEL)
 
     depth = completion.depth
     written: list[Path] = []

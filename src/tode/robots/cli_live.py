@@ -50,7 +50,9 @@ LIVE_SETTINGS = "live"
 
 class FolderSink:
     """``--out DIR``: per frame the files ``tode complete`` writes (depth PNG, the mask PNG
-    of a model with a mask head, picture, PLY), named by the frame's index from 0, and
+    of a model with a mask head, picture, PLY; the picture's tiles at most
+    :data:`~tode.deploy.files.VIZ_STREAM_TILE_HEIGHT` tall), named by the frame's index
+    from 0, and
     the record of them (:class:`tode.deploy.outputs.OutputRecord`, saved every
     :data:`RECORD_EVERY` frames and at the end). A folder holding an earlier run's
     outputs is refused unless ``overwrite`` (then only tode's own, unchanged files are
@@ -77,11 +79,11 @@ class FolderSink:
 
     def write(self, frame: SourceFrame, completion: Completion) -> None:
         """Write the frame's files (each atomically; none if one fails)."""
-        from tode.deploy.files import output_paths, write_outputs
+        from tode.deploy.files import VIZ_STREAM_TILE_HEIGHT, output_paths, write_outputs
 
         paths = output_paths(self.out, frame.name, False, False, self.viz, frame.K is not None,
                              completion.mask is not None)
-        write_outputs(paths, frame.rgb, frame.write_scale, completion)
+        write_outputs(paths, frame.rgb, frame.write_scale, completion, VIZ_STREAM_TILE_HEIGHT)
         self.record.add(frame.name, paths.values(), LIVE_SETTINGS)
         self._unsaved += 1
         if self._unsaved >= RECORD_EVERY:
