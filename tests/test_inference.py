@@ -423,13 +423,9 @@ def test_write_outputs_removes_the_visualisation_of_a_failed_frame(tmp_path) -> 
     assert list(tmp_path.iterdir()) == []
 
 
-def test_visualisation_shrinks_the_tiles_of_a_large_capture() -> None:
-    """A capture taller than VIZ_MAX_TILE_HEIGHT is drawn with tiles shrunk by an integer
-    factor, each the 2x2 mean of the capture's pixels (the RGB tile)."""
-    from tode.deploy.files import VIZ_MAX_TILE_HEIGHT, visualisation
-    from tode.viz import TILE_GAP_PX
-
-    h, w = VIZ_MAX_TILE_HEIGHT + 20, 60  # just over the cap: shrunk by 2
+def _plain_completion(w: int, h: int) -> tuple[np.ndarray, object]:
+    """A w x h frame's RGB and a completion without a mask that changed nothing (the raw
+    depth returned), for drawing its picture."""
     rgb, depth_mm = _frame(w, h)
     depth = depth_mm.astype(np.float32) / 1000
 
@@ -438,7 +434,18 @@ def test_visualisation_shrinks_the_tiles_of_a_large_capture() -> None:
             self.depth, self.raw, self.mask = depth, depth, None
             self.raw_valid, self.weight, self.auto_weight = depth > 0, None, None
 
-    panel = visualisation(rgb, Plain())
+    return rgb, Plain()
+
+
+def test_visualisation_shrinks_the_tiles_of_a_large_capture() -> None:
+    """A capture taller than VIZ_MAX_TILE_HEIGHT is drawn with tiles shrunk by an integer
+    factor, each the 2x2 mean of the capture's pixels (the RGB tile)."""
+    from tode.deploy.files import VIZ_MAX_TILE_HEIGHT, visualisation
+    from tode.viz import TILE_GAP_PX
+
+    h, w = VIZ_MAX_TILE_HEIGHT + 20, 60  # just over the cap: shrunk by 2
+    rgb, completion = _plain_completion(w, h)
+    panel = visualisation(rgb, completion)
     th, tw = h // 2, w // 2
     assert panel.shape[1] == 4 * tw + 3 * TILE_GAP_PX
     mean = rgb.reshape(th, 2, tw, 2, 3).astype(np.float64).mean(axis=(1, 3))
@@ -459,15 +466,8 @@ def test_visualisation_under_the_stream_cap_shrinks_to_it_but_not_below_the_leas
 
     assert VIZ_STREAM_TILE_HEIGHT == VIZ_MIN_TILE_HEIGHT == 240
     w = h // 3 * 2
-    rgb, depth_mm = _frame(w, h)
-    depth = depth_mm.astype(np.float32) / 1000
-
-    class Plain:
-        def __init__(self) -> None:
-            self.depth, self.raw, self.mask = depth, depth, None
-            self.raw_valid, self.weight, self.auto_weight = depth > 0, None, None
-
-    panel = visualisation(rgb, Plain(), VIZ_STREAM_TILE_HEIGHT)
+    rgb, completion = _plain_completion(w, h)
+    panel = visualisation(rgb, completion, VIZ_STREAM_TILE_HEIGHT)
     tw = w * expected // h
     assert panel.shape[1] == 4 * tw + 3 * TILE_GAP_PX
 
